@@ -1,0 +1,371 @@
+//! Lockstep runs: the conveyor task against the simulated cell and the drive logic in one thread,
+//! on a virtual clock. Same task code as in real time; only the ports and the clock differ.
+//!
+//! Each cycle at virtual time t: the plant samples its sensors at t and sends them; the task runs
+//! read -> control -> safety -> publish; the drive takes the command and reports; the plant holds
+//! the applied voltage from t to t + period.
+
+use std::cell::Cell;
+use std::rc::Rc;
+use std::sync::atomic::AtomicBool;
+
+use rtcd_hal::device::Sink;
+use rtcd_hal::wire::{rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors};
+use rtcd_sim::conveyor::{ConveyorCell, ConveyorTruth};
+
+use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
+use crate::config::Config;
+use crate::drive::{Drive, DriveParams};
+use crate::ring::{ring, Consumer, Producer};
+use crate::rt::ticker::VirtualTicker;
+use crate::scheduler::{self, CycleHooks, Health};
+use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
+use crate::tasks::Task;
+use crate::telemetry::Record;
+
+/// The simulated side: the cell and the drive.
+pub struct ConveyorSim {
+    clock: VirtualClock,
+    cell: ConveyorCell,
+    drive: Drive,
+    dt_s: f64,
+    sensors_tx: MailSender<ConveyorSensors>,
+    commands_rx: MailReceiver<ActuatorCommand>,
+    reports_tx: MailSender<ActuatorReport>,
+    report_seq: u64,
+}
+
+impl ConveyorSim {
+    pub fn truth(&self) -> ConveyorTruth {
+        self.cell.truth()
+    }
+}
+
+/// A plant sample as rtcd-plant sends it: shared by the lockstep backend and the plant process.
+pub fn conveyor_sample(cell: &mut ConveyorCell, applied_report_seq: u64) -> ConveyorSensors {
+    let r = cell.sense();
+    let mut flags = 0;
+    if cell.params().sensor_has_flag {
+        flags |= rel_flags::FLAG_AVAILABLE;
+        if r.rel_saturated {
+            flags |= rel_flags::SATURATED;
+        }
+    }
+    ConveyorSensors {
+        belt_counts: r.belt_counts,
+        table_counts: r.table_counts,
+        rel_e_m: r.rel_e_m,
+        rel_flags: flags,
+        workpiece_count: r.workpiece_count,
+        applied_report_seq,
+        ..Default::default()
+    }
+}
+
+impl CycleHooks for ConveyorSim {
+    fn before(&mut self, now_ns: u64) {
+        self.clock.set(now_ns);
+        let s = conveyor_sample(&mut self.cell, self.report_seq);
+        let _ = self.sensors_tx.send(s);
+    }
+
+    fn after(&mut self, now_ns: u64) {
+        while let Some(cmd) = self.commands_rx.receive_one() {
+            self.drive.on_command(&cmd, now_ns);
+        }
+        self.drive.check_freshness(now_ns);
+        if let Ok(h) = self.reports_tx.send(self.drive.report()) {
+            self.report_seq = h.seq;
+        }
+        let u = self.drive.outputs()[0];
+        self.cell.step(u, self.dt_s);
+    }
+}
+
+type LockstepTask = ConveyorTask<
+    MailReceiver<ConveyorSensors>,
+    MailSender<ActuatorCommand>,
+    MailReceiver<ActuatorReport>,
+>;
+
+/// A conveyor task in lockstep, driven cycle by cycle.
+pub struct ConveyorLockstep {
+    pub task: LockstepTask,
+    pub sim: ConveyorSim,
+    ticker: VirtualTicker,
+    telemetry: Producer<Record>,
+    consumer: Option<Consumer<Record>>,
+    params_rx: Consumer<ConveyorParams>,
+    params_tx: Producer<ConveyorParams>,
+    stop: AtomicBool,
+    health: Health,
+}
+
+impl ConveyorLockstep {
+    /// Builds the task and the simulated cell from a configuration; `ring_records` bounds the
+    /// telemetry kept between drains.
+    pub fn new(cfg: &Config, ring_records: usize) -> Result<Self, String> {
+        let c = &cfg.conveyor;
+        let p = ConveyorParams::from_config(c);
+        let clock: VirtualClock = Rc::new(Cell::new(0));
+        let (sensors_tx, sensors_rx) = mailbox::<ConveyorSensors>(&clock);
+        let (commands_tx, commands_rx) = mailbox::<ActuatorCommand>(&clock);
+        let (reports_tx, reports_rx) = mailbox::<ActuatorReport>(&clock);
+        let cell =
+            ConveyorCell::new(c.plant.params()).map_err(|e| format!("conveyor.plant: {e}"))?;
+        let drive = Drive::new(DriveParams {
+            channels: 1,
+            output_limit: c.actuator.output_limit,
+            deadline_ns: p.period_ns * c.actuator.freshness_periods as u64,
+        });
+        let (telemetry, consumer) = ring::<Record>(ring_records);
+        let (params_tx, params_rx) = ring::<ConveyorParams>(4);
+        Ok(Self {
+            task: ConveyorTask::new(p, sensors_rx, commands_tx, reports_rx),
+            sim: ConveyorSim {
+                clock,
+                cell,
+                drive,
+                dt_s: p.period_ns as f64 * 1e-9,
+                sensors_tx,
+                commands_rx,
+                reports_tx,
+                report_seq: 0,
+            },
+            ticker: VirtualTicker::new(p.period_ns, 0),
+            telemetry,
+            consumer: Some(consumer),
+            params_rx,
+            params_tx,
+            stop: AtomicBool::new(false),
+            health: Health::default(),
+        })
+    }
+
+    /// The reading end of the telemetry ring (once).
+    pub fn take_telemetry(&mut self) -> Option<Consumer<Record>> {
+        self.consumer.take()
+    }
+
+    /// Queues new parameters for the next cycle (as a SIGHUP reload would).
+    pub fn reload(&mut self, p: ConveyorParams) -> bool {
+        self.params_tx.push(p)
+    }
+
+    pub fn request_stop(&mut self) {
+        self.task.request_stop();
+    }
+
+    /// Runs `cycles` cycles, or fewer if the task shuts down. Allocation-free.
+    pub fn run(&mut self, cycles: u64) {
+        scheduler::run(
+            &mut self.task,
+            &mut self.ticker,
+            &mut self.sim,
+            &mut self.telemetry,
+            &mut self.params_rx,
+            &self.stop,
+            &self.health,
+            Some(cycles),
+        );
+    }
+
+    /// Records pushed and not yet taken by the writer.
+    pub fn telemetry_pending(&self) -> usize {
+        self.telemetry.pending()
+    }
+
+    pub fn health(&self) -> &Health {
+        &self.health
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lifecycle::State;
+
+    fn drain(c: &mut Consumer<Record>) -> Vec<Record> {
+        std::iter::from_fn(|| c.pop()).collect()
+    }
+
+    #[test]
+    fn two_runs_give_identical_traces() {
+        let cfg = Config::parse("").unwrap();
+        let run = || {
+            let mut ls = ConveyorLockstep::new(&cfg, 1 << 13).unwrap();
+            let mut c = ls.take_telemetry().unwrap();
+            ls.run(5_000);
+            drain(&mut c)
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a.len(), 5_000);
+        assert!(a == b, "lockstep runs differ");
+    }
+
+    #[test]
+    fn the_plant_becomes_active_and_tracks_a_workpiece() {
+        let cfg = Config::parse("").unwrap();
+        let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
+        let mut c = ls.take_telemetry().unwrap();
+        ls.run(1_900);
+        let recs = drain(&mut c);
+        assert_eq!(ls.task.state(), State::Active);
+        assert!(recs
+            .iter()
+            .any(|r| r.mode == crate::telemetry::summary::conveyor_mode::TRACKING));
+        // The first workpiece passes at 0.5 s and is followed for 1.5 s: at 1.9 s the table is on it.
+        let tr = ls.sim.truth();
+        assert!(tr.e_m.abs() < 0.5e-3, "true error {} m", tr.e_m);
+        assert!(
+            tr.table_x_m > 0.2,
+            "the table moved with the belt: {}",
+            tr.table_x_m
+        );
+    }
+
+    #[test]
+    fn a_stop_request_publishes_safe_commands_then_shuts_down() {
+        let cfg = Config::parse("").unwrap();
+        let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
+        let mut c = ls.take_telemetry().unwrap();
+        ls.run(1_000);
+        ls.request_stop();
+        ls.run(1_000);
+        assert_eq!(ls.task.state(), State::Shutdown);
+        let recs = drain(&mut c);
+        let safe: Vec<_> = recs
+            .iter()
+            .filter(|r| r.state == State::SafeStop as u8 && r.cmd_seq > 0)
+            .collect();
+        // safe_stop_ms = 10 at 1 kHz: ten or eleven safe commands, and the drive applies zero.
+        assert!(
+            (10..=11).contains(&safe.len()),
+            "{} safe commands",
+            safe.len()
+        );
+        assert_eq!(ls.sim.drive.outputs(), [0.0]);
+        assert!(recs.last().unwrap().state == State::Shutdown as u8);
+    }
+}
+
+/// `rtcd lockstep`: runs `seconds` of virtual time, prints the summary and the speed.
+pub fn cli(
+    seconds: f64,
+    json: bool,
+    config: Option<&std::path::Path>,
+    trace_dir: Option<&std::path::Path>,
+) -> i32 {
+    use crate::config::EXIT_CONFIG;
+    use crate::tasks::conveyor::SIGNAL_NAMES;
+    use crate::telemetry::summary::SummaryBuilder;
+    use crate::telemetry::writer::{trace_path, TraceWriter};
+    use std::sync::Arc;
+
+    let cfg = match config {
+        Some(p) => Config::load(p),
+        None => Config::parse(crate::config::EXAMPLE),
+    };
+    let cfg = match cfg {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("rtcd lockstep: {e}");
+            return EXIT_CONFIG;
+        }
+    };
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 1e6) {
+        eprintln!("rtcd lockstep: --seconds {seconds}: must be above 0 and at most 1e6");
+        return EXIT_CONFIG;
+    }
+    if let Some(d) = trace_dir {
+        if let Err(e) = std::fs::create_dir_all(d) {
+            eprintln!("rtcd lockstep: {}: {e}", d.display());
+            return 73;
+        }
+    }
+    let mut ls = match ConveyorLockstep::new(&cfg, 1 << 16) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("rtcd lockstep: {e}");
+            return EXIT_CONFIG;
+        }
+    };
+    let period_ns = cfg.conveyor.task.period_ns();
+    let cycles = (seconds * 1e9 / period_ns as f64).round() as u64;
+    let consumer = ls
+        .take_telemetry()
+        .expect("fresh lockstep has its consumer");
+    let done = Arc::new(AtomicBool::new(false));
+    let writer = {
+        let w = TraceWriter {
+            consumer,
+            builder: SummaryBuilder::new("conveyor", period_ns, cfg.conveyor.control.settle_band_m),
+            trace_path: trace_dir.map(|d| trace_path(d, "conveyor")),
+            signal_names: SIGNAL_NAMES,
+        };
+        let done = done.clone();
+        std::thread::spawn(move || w.run(done))
+    };
+    let t0 = std::time::Instant::now();
+    // In slices, so the writer keeps up with a ring of bounded size.
+    let mut left = cycles;
+    while left > 0 {
+        let n = left.min(16_384);
+        ls.run(n);
+        left -= n;
+        // Let the writer catch up before the next slice (it runs at its own pace).
+        while ls.telemetry_pending() > 1 << 15 && !writer.is_finished() {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    done.store(true, std::sync::atomic::Ordering::Release);
+    let result = match writer.join() {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => {
+            eprintln!("rtcd lockstep: {e}");
+            return 73;
+        }
+        Err(_) => {
+            eprintln!("rtcd lockstep: the trace writer panicked");
+            return 1;
+        }
+    };
+    let speed = cycles as f64 / wall_s;
+    let truth = ls.sim.truth();
+    let out = serde_json::json!({
+        "cycles": cycles,
+        "virtual_s": seconds,
+        "wall_s": wall_s,
+        "cycles_per_s": speed,
+        "times_real_time": seconds / wall_s,
+        "trace_records_dropped": result.records_dropped,
+        "final_true_e_m": truth.e_m,
+        "summary": result.summary,
+    });
+    if json {
+        println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    } else {
+        println!(
+            "lockstep: {cycles} cycles ({seconds} s virtual) in {wall_s:.3} s wall: {speed:.0} cycles/s, {:.0}x real time",
+            seconds / wall_s
+        );
+        for (i, t) in result.summary.tracks.iter().enumerate() {
+            println!(
+                "  workpiece {}: settling {} s, peak |e| {:.3} mm",
+                i + 1,
+                t.settling_s.map_or("never".into(), |s| format!("{s:.3}")),
+                t.peak_abs_e_m * 1e3
+            );
+        }
+        println!(
+            "  trace records dropped: {}{}",
+            result.records_dropped,
+            trace_dir.map_or(String::new(), |d| format!(
+                ", trace in {}",
+                trace_path(d, "conveyor").display()
+            ))
+        );
+    }
+    0
+}

@@ -1,0 +1,8 @@
+//! Backends: how a task reaches its hardware.
+//!
+//! - IPC (real time): the ports of [`rtcd_hal::ipc`], to rtcd-plant and rtcd-actuator processes.
+//! - In-process ([`inproc`]): the plant from rtcd-sim and the drive logic in the same thread, in
+//!   lockstep on a virtual clock: deterministic, no sleeping, faster than real time.
+
+pub mod inproc;
+pub mod lockstep;

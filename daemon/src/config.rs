@@ -1,0 +1,511 @@
+//! The daemon's configuration: one TOML file (default /etc/rtcd/rtcd.toml).
+//!
+//! Unknown keys are errors, every value is checked, and every error is one line naming the key and
+//! the reason. The daemon exits with [`EXIT_CONFIG`] (EX_CONFIG, 78) on an invalid file; SIGHUP
+//! reloads it, and an invalid new file is refused while the running one stays in force.
+//!
+//! `config/rtcd.toml` in the repository documents every key; `rtcd demo` uses it.
+
+use serde::Deserialize;
+use std::path::Path;
+
+/// sysexits.h EX_CONFIG: the configuration is invalid.
+pub const EXIT_CONFIG: i32 = 78;
+/// sysexits.h EX_NOPERM: the real-time set-up was refused under policy `strict`.
+pub const EXIT_NOPERM: i32 = 77;
+/// sysexits.h EX_UNAVAILABLE: a process the daemon needs is missing, or another instance runs.
+pub const EXIT_UNAVAILABLE: i32 = 69;
+
+/// Where the daemon looks without `--config`.
+pub const DEFAULT_PATH: &str = "/etc/rtcd/rtcd.toml";
+
+/// The example configuration shipped in the repository, documented key by key.
+pub const EXAMPLE: &str = include_str!("../../config/rtcd.toml");
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Keeps several daemons (or test runs) apart: part of every service name.
+    #[serde(default = "default_instance")]
+    pub instance: String,
+    #[serde(default)]
+    pub rt: RtConfig,
+    #[serde(default)]
+    pub telemetry: TelemetryConfig,
+    #[serde(default)]
+    pub conveyor: ConveyorConfig,
+}
+
+fn default_instance() -> String {
+    "main".into()
+}
+
+/// What to do when a real-time setting cannot take effect.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RtPolicy {
+    /// Log what took effect and what did not, and go on.
+    Warn,
+    /// Refuse to start unless every setting took effect.
+    Strict,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtConfig {
+    pub policy: RtPolicy,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE) at start-up.
+    pub mlockall: bool,
+    /// Stack of each real-time thread touched at start so its pages are resident, KiB.
+    pub prefault_stack_kib: u32,
+}
+
+impl Default for RtConfig {
+    fn default() -> Self {
+        Self {
+            policy: RtPolicy::Warn,
+            mlockall: true,
+            prefault_stack_kib: 256,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TelemetryConfig {
+    /// Folder of the trace files (one CSV a plant) and the run summary.
+    pub trace_dir: String,
+    /// Records the ring between the cycle and the writer holds (rounded up to a power of two).
+    pub ring_records: u32,
+}
+
+impl Default for TelemetryConfig {
+    fn default() -> Self {
+        Self {
+            trace_dir: "/var/lib/rtcd/trace".into(),
+            ring_records: 65_536,
+        }
+    }
+}
+
+/// The conveyor tracking cell's task.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConveyorConfig {
+    pub enabled: bool,
+    pub task: TaskConfig,
+    pub control: ConveyorControl,
+    pub limits: ConveyorLimits,
+    pub actuator: ActuatorConfig,
+    pub plant: ConveyorPlantConfig,
+}
+
+impl Default for ConveyorConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            task: TaskConfig::default(),
+            control: ConveyorControl::default(),
+            limits: ConveyorLimits::default(),
+            actuator: ActuatorConfig::default(),
+            plant: ConveyorPlantConfig::default(),
+        }
+    }
+}
+
+/// Scheduling and lifecycle of one plant's task.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TaskConfig {
+    /// Cycle rate, Hz (1 Hz to 20 kHz).
+    pub rate_hz: f64,
+    /// SCHED_FIFO priority, 1 to 99.
+    pub priority: u8,
+    /// CPU to pin the task's thread to; none = any.
+    pub cpu: Option<usize>,
+    /// No new sensor sample for this many periods: the plant goes to SafeStop.
+    pub stale_after_periods: u32,
+    /// In SafeStop, everything must be healthy for this long before the plant is re-armed, ms.
+    pub rearm_after_ms: u32,
+    /// On a stop request, safe commands are published for this long before shutdown, ms.
+    pub safe_stop_ms: u32,
+    /// An actuator that has not reported for this long is missing, ms.
+    pub actuator_timeout_ms: u32,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000.0,
+            priority: 80,
+            cpu: None,
+            stale_after_periods: 2,
+            rearm_after_ms: 500,
+            safe_stop_ms: 10,
+            actuator_timeout_ms: 100,
+        }
+    }
+}
+
+impl TaskConfig {
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.rate_hz).round() as u64
+    }
+}
+
+/// The table axis's PD law with belt-speed feed-forward, and the tracking cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConveyorControl {
+    /// Proportional gain on the tracking error, V/m.
+    pub kp_v_per_m: f64,
+    /// Derivative gain, V s/m.
+    pub kd_v_s_per_m: f64,
+    /// Time constant of the derivative's low-pass filter, s.
+    pub derivative_filter_s: f64,
+    /// Belt-speed feed-forward (1 = the full inverse of the servo gain, 0 = none).
+    pub feedforward: f64,
+    /// How long the table follows each workpiece before it returns home, s.
+    pub track_s: f64,
+    /// Home is reached when the table is within this distance of it, m.
+    pub home_tolerance_m: f64,
+    /// Tracking is settled when |e| stays within this, m (the spec: 0.5 mm).
+    pub settle_band_m: f64,
+}
+
+impl Default for ConveyorControl {
+    fn default() -> Self {
+        Self {
+            kp_v_per_m: 450.0,
+            kd_v_s_per_m: 17.0,
+            derivative_filter_s: 0.003,
+            feedforward: 1.0,
+            track_s: 1.5,
+            home_tolerance_m: 1e-3,
+            settle_band_m: 0.5e-3,
+        }
+    }
+}
+
+/// The cell's safety limits.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConveyorLimits {
+    /// Largest command, V.
+    pub voltage_limit_v: f64,
+    /// Table travel, m: outside it the plant is stopped.
+    pub table_min_m: f64,
+    pub table_max_m: f64,
+    /// Relative sensor half-range, m; readings beyond it are faults.
+    pub sensor_range_m: f64,
+}
+
+impl Default for ConveyorLimits {
+    fn default() -> Self {
+        Self {
+            voltage_limit_v: 10.0,
+            table_min_m: -0.05,
+            table_max_m: 0.60,
+            sensor_range_m: 2e-3,
+        }
+    }
+}
+
+/// The actuator process of a plant (rtcd-actuator).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuatorConfig {
+    /// No fresh command within this many of the task's periods: latch the safe output.
+    pub freshness_periods: u32,
+    /// The drive's own output limit (applied after the daemon's), in the group's unit.
+    pub output_limit: f64,
+    /// Spin on the command port instead of sleeping on its event (lower latency, a whole core).
+    pub busy_poll: bool,
+}
+
+impl Default for ActuatorConfig {
+    fn default() -> Self {
+        Self {
+            freshness_periods: 3,
+            output_limit: 10.0,
+            busy_poll: false,
+        }
+    }
+}
+
+/// The simulated cell that rtcd-plant (and the lockstep backend) runs.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConveyorPlantConfig {
+    pub belt_speed_m_per_s: f64,
+    pub gain_m_per_v_s: f64,
+    pub tau_s: f64,
+    pub sensor_has_flag: bool,
+    pub workpiece_period_s: f64,
+    pub seed: u64,
+}
+
+impl Default for ConveyorPlantConfig {
+    fn default() -> Self {
+        let p = rtcd_sim::conveyor::ConveyorParams::default();
+        Self {
+            belt_speed_m_per_s: p.belt_speed_m_per_s,
+            gain_m_per_v_s: p.gain_m_per_v_s,
+            tau_s: p.tau_s,
+            sensor_has_flag: p.sensor_has_flag,
+            workpiece_period_s: p.workpiece_period_s,
+            seed: p.seed,
+        }
+    }
+}
+
+impl ConveyorPlantConfig {
+    pub fn params(&self) -> rtcd_sim::conveyor::ConveyorParams {
+        rtcd_sim::conveyor::ConveyorParams {
+            belt_speed_m_per_s: self.belt_speed_m_per_s,
+            gain_m_per_v_s: self.gain_m_per_v_s,
+            tau_s: self.tau_s,
+            sensor_has_flag: self.sensor_has_flag,
+            workpiece_period_s: self.workpiece_period_s,
+            seed: self.seed,
+            ..Default::default()
+        }
+    }
+}
+
+impl Config {
+    /// Parses and checks a TOML text. The error is one line: the key and the reason.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let cfg: Config = toml::from_str(text).map_err(|e| one_line_toml_error(&e, text))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and checks a file; the error names the file.
+    pub fn load(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        Self::parse(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        rtcd_hal::services::validate_instance(&self.instance)
+            .map_err(|e| format!("instance: {e}"))?;
+        if self.rt.prefault_stack_kib > 8192 {
+            return Err(format!(
+                "rt.prefault_stack_kib: {} is above 8192 (the threads' stacks are 8 MiB)",
+                self.rt.prefault_stack_kib
+            ));
+        }
+        if self.telemetry.trace_dir.is_empty() {
+            return Err("telemetry.trace_dir: must not be empty".into());
+        }
+        if !(64..=1 << 22).contains(&self.telemetry.ring_records) {
+            return Err(format!(
+                "telemetry.ring_records: {} is outside 64..=4194304",
+                self.telemetry.ring_records
+            ));
+        }
+        let c = &self.conveyor;
+        validate_task("conveyor.task", &c.task)?;
+        let k = &c.control;
+        finite_in("conveyor.control.kp_v_per_m", k.kp_v_per_m, 0.0, 1e6)?;
+        finite_in("conveyor.control.kd_v_s_per_m", k.kd_v_s_per_m, 0.0, 1e5)?;
+        finite_in(
+            "conveyor.control.derivative_filter_s",
+            k.derivative_filter_s,
+            0.0,
+            1.0,
+        )?;
+        finite_in("conveyor.control.feedforward", k.feedforward, 0.0, 2.0)?;
+        finite_in("conveyor.control.track_s", k.track_s, 0.01, 3600.0)?;
+        finite_in(
+            "conveyor.control.home_tolerance_m",
+            k.home_tolerance_m,
+            1e-6,
+            0.1,
+        )?;
+        finite_in("conveyor.control.settle_band_m", k.settle_band_m, 1e-6, 0.1)?;
+        let l = &c.limits;
+        finite_in(
+            "conveyor.limits.voltage_limit_v",
+            l.voltage_limit_v,
+            1e-3,
+            1000.0,
+        )?;
+        finite_in("conveyor.limits.table_min_m", l.table_min_m, -10.0, 10.0)?;
+        finite_in("conveyor.limits.table_max_m", l.table_max_m, -10.0, 10.0)?;
+        if l.table_min_m >= l.table_max_m {
+            return Err(format!(
+                "conveyor.limits.table_min_m: {} must be below table_max_m {}",
+                l.table_min_m, l.table_max_m
+            ));
+        }
+        finite_in(
+            "conveyor.limits.sensor_range_m",
+            l.sensor_range_m,
+            1e-6,
+            1.0,
+        )?;
+        let a = &c.actuator;
+        if !(1..=1000).contains(&a.freshness_periods) {
+            return Err(format!(
+                "conveyor.actuator.freshness_periods: {} is outside 1..=1000",
+                a.freshness_periods
+            ));
+        }
+        finite_in("conveyor.actuator.output_limit", a.output_limit, 1e-3, 1e4)?;
+        let p = &c.plant;
+        c.plant
+            .params()
+            .validate()
+            .map_err(|e| format!("conveyor.plant.{e}"))?;
+        finite_in(
+            "conveyor.plant.belt_speed_m_per_s",
+            p.belt_speed_m_per_s,
+            0.0,
+            2.0,
+        )?;
+        Ok(())
+    }
+}
+
+fn validate_task(key: &str, t: &TaskConfig) -> Result<(), String> {
+    finite_in(&format!("{key}.rate_hz"), t.rate_hz, 1.0, 20_000.0)?;
+    if !(1..=99).contains(&t.priority) {
+        return Err(format!("{key}.priority: {} is outside 1..=99", t.priority));
+    }
+    if let Some(cpu) = t.cpu {
+        // SAFETY: sysconf has no memory effects.
+        let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) };
+        if n > 0 && cpu >= n as usize {
+            return Err(format!(
+                "{key}.cpu: CPU {cpu} does not exist (this machine has {n})"
+            ));
+        }
+    }
+    if !(1..=10_000).contains(&t.stale_after_periods) {
+        return Err(format!(
+            "{key}.stale_after_periods: {} is outside 1..=10000",
+            t.stale_after_periods
+        ));
+    }
+    if t.rearm_after_ms > 3_600_000 {
+        return Err(format!(
+            "{key}.rearm_after_ms: {} is above one hour",
+            t.rearm_after_ms
+        ));
+    }
+    if !(1..=10_000).contains(&t.safe_stop_ms) {
+        return Err(format!(
+            "{key}.safe_stop_ms: {} is outside 1..=10000",
+            t.safe_stop_ms
+        ));
+    }
+    if !(1..=60_000).contains(&t.actuator_timeout_ms) {
+        return Err(format!(
+            "{key}.actuator_timeout_ms: {} is outside 1..=60000",
+            t.actuator_timeout_ms
+        ));
+    }
+    Ok(())
+}
+
+fn finite_in(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
+    if !v.is_finite() {
+        return Err(format!("{key}: {v} is not a finite number"));
+    }
+    if v < lo || v > hi {
+        return Err(format!("{key}: {v} is outside {lo}..={hi}"));
+    }
+    Ok(())
+}
+
+/// toml's errors span several lines with a source excerpt; rtcd prints one line: where and why.
+fn one_line_toml_error(e: &toml::de::Error, text: &str) -> String {
+    let msg = e.message().replace('\n', " ");
+    match e.span() {
+        Some(span) => {
+            let line = text[..span.start.min(text.len())].matches('\n').count() + 1;
+            format!("line {line}: {msg}")
+        }
+        None => msg,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_example_is_valid_and_matches_the_defaults_where_it_says_so() {
+        let cfg = Config::parse(EXAMPLE).expect("config/rtcd.toml must be valid");
+        assert_eq!(cfg.conveyor.task.rate_hz, 1000.0);
+        assert_eq!(cfg.conveyor.actuator.freshness_periods, 3);
+    }
+
+    #[test]
+    fn an_empty_file_gives_the_defaults() {
+        let cfg = Config::parse("").unwrap();
+        assert_eq!(cfg.instance, "main");
+        assert_eq!(cfg.conveyor.task.period_ns(), 1_000_000);
+    }
+
+    fn err(text: &str) -> String {
+        let e = Config::parse(text).unwrap_err();
+        assert!(!e.contains('\n'), "not one line: {e}");
+        e
+    }
+
+    #[test]
+    fn unknown_keys_are_errors_that_name_the_key() {
+        let e = err("[conveyor.task]\nrate_hzz = 10\n");
+        assert!(e.contains("rate_hzz") && e.contains("line 2"), "{e}");
+        assert!(err("bogus = 1").contains("bogus"));
+    }
+
+    #[test]
+    fn bad_values_name_the_key_and_the_reason() {
+        let e = err("[conveyor.task]\nrate_hz = 0\n");
+        assert!(
+            e.contains("conveyor.task.rate_hz") && e.contains("outside"),
+            "{e}"
+        );
+        let e = err("[conveyor.task]\npriority = 100\n");
+        assert!(e.contains("conveyor.task.priority"), "{e}");
+        let e = err("[conveyor.limits]\ntable_min_m = 1.0\ntable_max_m = 0.5\n");
+        assert!(e.contains("table_min_m"), "{e}");
+        let e = err("instance = \"a b\"");
+        assert!(e.contains("instance"), "{e}");
+        let e = err("[conveyor.task]\nrate_hz = \"fast\"\n");
+        assert!(e.contains("line 2"), "{e}");
+        let e = err("[conveyor.plant]\ntau_s = -1.0\n");
+        assert!(e.contains("conveyor.plant.tau_s"), "{e}");
+        let e = err("[rt]\npolicy = \"maybe\"\n");
+        assert!(e.contains("maybe") || e.contains("variant"), "{e}");
+    }
+
+    #[test]
+    fn ten_kilohertz_is_accepted() {
+        let cfg = Config::parse("[conveyor.task]\nrate_hz = 10000\n").unwrap();
+        assert_eq!(cfg.conveyor.task.period_ns(), 100_000);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn no_input_panics_and_errors_are_one_line(text in "\\PC{0,200}") {
+            if let Err(e) = Config::parse(&text) {
+                proptest::prop_assert!(!e.contains('\n'));
+            }
+        }
+
+        #[test]
+        fn any_rate_gives_a_valid_config_or_a_named_error(rate in proptest::num::f64::ANY) {
+            let text = format!("[conveyor.task]\nrate_hz = {rate:?}\n");
+            match Config::parse(&text) {
+                Ok(c) => proptest::prop_assert!(c.conveyor.task.rate_hz >= 1.0),
+                Err(e) => proptest::prop_assert!(e.contains("rate_hz") || e.contains("line")),
+            }
+        }
+    }
+}

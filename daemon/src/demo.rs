@@ -1,0 +1,370 @@
+//! `rtcd demo`: the plant, the actuator and the daemon as separate processes in real time on
+//! simulated hardware, stopped cleanly, with a summary (and cyclictest beside it when installed).
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+
+use crate::config::{Config, EXAMPLE};
+use crate::cyclictest;
+
+pub struct DemoOptions {
+    pub seconds: f64,
+    pub json: bool,
+    pub config: Option<PathBuf>,
+    pub run_dir: Option<PathBuf>,
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+    log: PathBuf,
+}
+
+impl Proc {
+    fn spawn(name: &'static str, exe: &Path, args: &[&str], dir: &Path) -> Result<Self, String> {
+        let log = dir.join(format!("{name}.log"));
+        let f = std::fs::File::create(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+        let child = Command::new(exe)
+            .args(args)
+            .env(
+                "RUST_LOG",
+                std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()),
+            )
+            .stdin(Stdio::null())
+            .stdout(f.try_clone().map_err(|e| e.to_string())?)
+            .stderr(f)
+            .spawn()
+            .map_err(|e| format!("cannot start {name} ({}): {e}", exe.display()))?;
+        Ok(Self { name, child, log })
+    }
+
+    fn signal(&self, sig: i32) {
+        // SAFETY: kill has no memory effects; the pid is our own child, not yet reaped.
+        unsafe { libc::kill(self.child.id() as i32, sig) };
+    }
+
+    /// Waits up to `limit` for the exit; kills it past that. Returns (exit code, time taken).
+    fn stop(&mut self, limit: Duration) -> (Option<i32>, Duration) {
+        let t = Instant::now();
+        self.signal(libc::SIGTERM);
+        loop {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                return (st.code(), t.elapsed());
+            }
+            if t.elapsed() > limit {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                return (None, t.elapsed());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    fn log_tail(&self) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(5)..].join("\n")
+    }
+}
+
+/// Builds the demo's configuration: the given file (or the repository's example) with its own
+/// instance and trace folder, so that it never meets an installed daemon.
+fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(String, Config), String> {
+    let text = match base {
+        Some(p) => std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
+        None => EXAMPLE.to_string(),
+    };
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| e.message().to_string())?;
+    table.insert(
+        "instance".into(),
+        toml::Value::String(format!("demo-{}", std::process::id())),
+    );
+    let tele = table
+        .entry("telemetry")
+        .or_insert_with(|| toml::Value::Table(Default::default()));
+    if let Some(t) = tele.as_table_mut() {
+        t.insert(
+            "trace_dir".into(),
+            toml::Value::String(dir.join("trace").display().to_string()),
+        );
+    }
+    let out = toml::to_string(&table).map_err(|e| e.to_string())?;
+    let cfg = Config::parse(&out)?;
+    Ok((out, cfg))
+}
+
+pub fn run(opts: &DemoOptions) -> i32 {
+    match run_inner(opts) {
+        Ok(ok) => {
+            if ok {
+                0
+            } else {
+                1
+            }
+        }
+        Err(e) => {
+            eprintln!("rtcd demo: {e}");
+            1
+        }
+    }
+}
+
+fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
+    if !(opts.seconds.is_finite() && opts.seconds > 0.0 && opts.seconds <= 86_400.0) {
+        return Err(format!(
+            "--seconds {}: must be above 0 and at most 86400",
+            opts.seconds
+        ));
+    }
+    let dir = opts
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("rtcd-demo-{}", std::process::id())));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let (text, cfg) = demo_config(opts.config.as_deref(), &dir)?;
+    let cfg_path = dir.join("rtcd.toml");
+    std::fs::write(&cfg_path, text).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+    let exe = std::env::current_exe().map_err(|e| format!("cannot find my own binary: {e}"))?;
+    let cfgs = cfg_path.display().to_string();
+    let actuator_stats = dir.join("actuator.json");
+    let plant_stats = dir.join("plant.json");
+    let a_stats = actuator_stats.display().to_string();
+    let p_stats = plant_stats.display().to_string();
+
+    let say = |s: &str| {
+        if !opts.json {
+            eprintln!("{s}");
+        }
+    };
+    say(&format!(
+        "rtcd demo: conveyor cell at {} Hz for {} s, instance '{}', files in {}",
+        cfg.conveyor.task.rate_hz,
+        opts.seconds,
+        cfg.instance,
+        dir.display()
+    ));
+    let mut procs = vec![
+        Proc::spawn(
+            "actuator",
+            &exe,
+            &[
+                "actuator", "--config", &cfgs, "--plant", "conveyor", "--stats", &a_stats,
+            ],
+            &dir,
+        )?,
+        Proc::spawn(
+            "plant",
+            &exe,
+            &["plant", "--config", &cfgs, "--stats", &p_stats],
+            &dir,
+        )?,
+    ];
+    std::thread::sleep(Duration::from_millis(200));
+    procs.push(Proc::spawn(
+        "daemon",
+        &exe,
+        &["run", "--config", &cfgs],
+        &dir,
+    )?);
+
+    let seconds = opts.seconds.ceil() as u64;
+    let cyclic = if cyclictest::installed() {
+        let out = std::fs::File::create(dir.join("cyclictest.txt")).map_err(|e| e.to_string())?;
+        let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
+        Some(
+            cyclictest::spawn(period_us, cfg.conveyor.task.priority, Some(1), seconds, out)
+                .map_err(|e| e.to_string())?,
+        )
+    } else {
+        say("rtcd demo: cyclictest is not installed (apt-get install rt-tests): no baseline in this run");
+        None
+    };
+
+    // Run, with progress on a terminal.
+    let start = Instant::now();
+    let tty = std::io::stderr().is_terminal() && !opts.json;
+    let mut early_exit = None;
+    while start.elapsed().as_secs_f64() < opts.seconds {
+        std::thread::sleep(Duration::from_millis(100));
+        for p in procs.iter_mut() {
+            if let Ok(Some(st)) = p.child.try_wait() {
+                early_exit = Some(format!("{} exited early ({st}):\n{}", p.name, p.log_tail()));
+            }
+        }
+        if early_exit.is_some() {
+            break;
+        }
+        if tty {
+            eprint!(
+                "\r  running {:>5.1} / {} s",
+                start.elapsed().as_secs_f64(),
+                opts.seconds
+            );
+            let _ = std::io::stderr().flush();
+        }
+    }
+    if tty {
+        eprintln!();
+    }
+
+    // Stop: the daemon first (its SafeStop sends the safe commands), then the hardware.
+    let (daemon_code, daemon_exit) = procs[2].stop(Duration::from_secs(5));
+    let (act_code, _) = procs[0].stop(Duration::from_secs(2));
+    let (plant_code, _) = procs[1].stop(Duration::from_secs(2));
+    let cyclic_figures = match cyclic {
+        Some(mut c) => {
+            let _ = c.wait();
+            let text = std::fs::read_to_string(dir.join("cyclictest.txt")).unwrap_or_default();
+            cyclictest::parse_histogram(&text).ok()
+        }
+        None => None,
+    };
+    if let Some(e) = early_exit {
+        return Err(e);
+    }
+
+    let read = |p: &Path| -> Result<Value, String> {
+        let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
+    };
+    let daemon = read(&dir.join("trace").join("summary.json"))?;
+    let actuator = read(&actuator_stats)?;
+    let plant = read(&plant_stats)?;
+    let conv = &daemon["plants"][0];
+    let ratio = |ours: &Value, theirs: f64| -> Value {
+        match ours.as_f64() {
+            Some(o) if theirs > 0.0 => json!(o / theirs),
+            _ => Value::Null,
+        }
+    };
+    let versus = cyclic_figures.as_ref().map(|c| {
+        json!({
+            "cyclictest": c,
+            "ratio_p50": ratio(&conv["wakeup_latency"]["p50_us"], c.p50_us),
+            "ratio_p99": ratio(&conv["wakeup_latency"]["p99_us"], c.p99_us),
+        })
+    });
+    let sent = conv["commands_sent"].as_u64().unwrap_or(0)
+        + conv["safe_commands_sent"].as_u64().unwrap_or(0);
+    let received = actuator["commands_received"].as_u64().unwrap_or(0);
+    let lost = actuator["command_gaps"].as_u64().unwrap_or(0);
+    let clean = daemon_code == Some(0)
+        && act_code == Some(0)
+        && plant_code == Some(0)
+        && lost == 0
+        && sent == received;
+    let report = json!({
+        "seconds": opts.seconds,
+        "run_dir": dir.display().to_string(),
+        "exit_codes": {"daemon": daemon_code, "actuator": act_code, "plant": plant_code},
+        "daemon_stop_ms": daemon_exit.as_secs_f64() * 1e3,
+        "commands": {"sent": sent, "received": received, "lost": lost},
+        "daemon": daemon,
+        "actuator": actuator,
+        "plant": plant,
+        "baseline": versus,
+        "clean": clean,
+    });
+    if opts.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
+        );
+    } else {
+        print_summary(&report);
+    }
+    Ok(clean)
+}
+
+fn us(v: &Value) -> String {
+    v.as_f64().map_or("-".into(), |x| format!("{x:.1}"))
+}
+
+fn print_summary(r: &Value) {
+    let c = &r["daemon"]["plants"][0];
+    println!(
+        "rtcd demo summary ({} s, files in {})",
+        r["seconds"],
+        r["run_dir"].as_str().unwrap_or("")
+    );
+    println!("conveyor tracking:");
+    let tracks = c["tracks"].as_array().cloned().unwrap_or_default();
+    for (i, t) in tracks.iter().enumerate() {
+        println!(
+            "  workpiece {}: settling {} s, peak |e| {} mm (sensor clips at 2 mm), rms e after settling {} um",
+            i + 1,
+            t["settling_s"].as_f64().map_or("never".into(), |s| format!("{s:.3}")),
+            t["peak_abs_e_m"].as_f64().map_or("-".into(), |e| format!("{:.3}", e * 1e3)),
+            t["rms_e_settled_m"].as_f64().map_or("-".into(), |e| format!("{:.1}", e * 1e6)),
+        );
+    }
+    if tracks.is_empty() {
+        println!("  no workpiece tracked (run longer than 0.6 s)");
+    }
+    println!(
+        "loop ({} cycles, {} overruns, {} periods skipped, {} SafeStops):",
+        c["cycles"], c["overruns"], c["skipped_periods"], c["safe_stops"]
+    );
+    let row = |name: &str, p: &Value| {
+        println!(
+            "  {name:<34} p50 {:>8} us  p99 {:>8} us  p99.9 {:>8} us  max {:>8} us",
+            us(&p["p50_us"]),
+            us(&p["p99_us"]),
+            us(&p["p999_us"]),
+            us(&p["max_us"])
+        );
+    };
+    row("wake-up latency (daemon)", &c["wakeup_latency"]);
+    if let Some(b) = r["baseline"].as_object() {
+        let ct = &b["cyclictest"];
+        row("wake-up latency (cyclictest)", ct);
+        println!(
+            "  daemon / cyclictest: p50 x{}  p99 x{}",
+            b["ratio_p50"]
+                .as_f64()
+                .map_or("-".into(), |v| format!("{v:.2}")),
+            b["ratio_p99"]
+                .as_f64()
+                .map_or("-".into(), |v| format!("{v:.2}"))
+        );
+    } else {
+        println!("  cyclictest: not installed, no baseline (apt-get install rt-tests)");
+    }
+    row("compute per cycle", &c["compute"]);
+    println!("IPC:");
+    row("sensor age at use (plant->daemon)", &c["sensor_age"]);
+    row(
+        "daemon publish -> actuator applied",
+        &c["command_to_actuator"],
+    );
+    row("sensor stamp -> actuator applied", &c["closed_loop"]);
+    println!(
+        "commands: sent {}, received {}, lost {}; sensor gaps {}; trace records {} written, {} dropped",
+        r["commands"]["sent"], r["commands"]["received"], r["commands"]["lost"],
+        c["sensor_gaps"], r["daemon"]["trace_records_written"], r["daemon"]["trace_records_dropped"]
+    );
+    println!(
+        "stop: daemon exited {} in {:.1} ms; actuator output at the end {} V",
+        r["exit_codes"]["daemon"],
+        r["daemon_stop_ms"].as_f64().unwrap_or(0.0),
+        r["actuator"]["final_output"]
+    );
+    println!(
+        "trace: {}/trace/trace-conveyor.csv",
+        r["run_dir"].as_str().unwrap_or("")
+    );
+    println!(
+        "{}",
+        if r["clean"].as_bool() == Some(true) {
+            "clean run"
+        } else {
+            "NOT a clean run: see the figures above and the logs"
+        }
+    );
+}

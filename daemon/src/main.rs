@@ -1,0 +1,126 @@
+//! The rtcd binary: the daemon (`rtcd run`), the demo, the lockstep run, the config check, and
+//! the simulated plant and actuator processes the demo starts.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use rtcd::config::{Config, DEFAULT_PATH, EXIT_CONFIG};
+
+#[derive(Parser)]
+#[command(name = "rtcd", version, about = "rtcd: a real-time control daemon")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the daemon (as the systemd service does).
+    Run {
+        #[arg(long, default_value = DEFAULT_PATH)]
+        config: PathBuf,
+    },
+    /// Run plant, actuator and daemon as separate processes on simulated hardware, then summarise.
+    Demo {
+        /// How long to run, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+        /// A configuration to start from (default: the repository's config/rtcd.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Where the logs, traces and summaries go (default: a new folder in the temp dir).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+    },
+    /// Run the conveyor task in lockstep against the simulated cell on a virtual clock.
+    Lockstep {
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        #[arg(long)]
+        json: bool,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Write the trace (trace-conveyor.csv) into this folder.
+        #[arg(long)]
+        trace: Option<PathBuf>,
+    },
+    /// Check a configuration file: exit 0 if valid, 78 with a one-line reason if not.
+    CheckConfig { file: PathBuf },
+    /// The simulated conveyor cell (what rtcd-plant runs).
+    Plant {
+        #[arg(long, default_value = DEFAULT_PATH)]
+        config: PathBuf,
+        /// Write closing figures here as JSON.
+        #[arg(long)]
+        stats: Option<PathBuf>,
+    },
+    /// The actuator process of a plant (what rtcd-actuator runs).
+    Actuator {
+        #[arg(long, default_value = DEFAULT_PATH)]
+        config: PathBuf,
+        #[arg(long, default_value = "conveyor")]
+        plant: String,
+        #[arg(long)]
+        stats: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .init();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 64 } else { 0 });
+        }
+    };
+    let code = match cli.cmd {
+        Cmd::Run { config } => rtcd::service::run(&config),
+        Cmd::Demo {
+            seconds,
+            json,
+            config,
+            dir,
+        } => rtcd::demo::run(&rtcd::demo::DemoOptions {
+            seconds,
+            json,
+            config,
+            run_dir: dir,
+        }),
+        Cmd::Lockstep {
+            seconds,
+            json,
+            config,
+            trace,
+        } => rtcd::backend::lockstep::cli(seconds, json, config.as_deref(), trace.as_deref()),
+        Cmd::CheckConfig { file } => match Config::load(&file) {
+            Ok(_) => {
+                println!("{}: valid", file.display());
+                0
+            }
+            Err(e) => {
+                eprintln!("rtcd: {e}");
+                EXIT_CONFIG
+            }
+        },
+        Cmd::Plant { config, stats } => rtcd::procs::plant::run(&config, stats.as_deref()),
+        Cmd::Actuator {
+            config,
+            plant,
+            stats,
+        } => rtcd::procs::actuator::run(&config, &plant, stats.as_deref()),
+    };
+    ExitCode::from(code.clamp(0, 255) as u8)
+}

@@ -1,0 +1,186 @@
+//! Start-up real-time set-up with a `warn` or `strict` policy.
+
+use crate::config::RtPolicy;
+use thread_priority::{
+    set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy, ThreadPriority,
+    ThreadPriorityValue, ThreadSchedulePolicy,
+};
+
+/// One setting and whether it took effect.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Outcome {
+    pub what: String,
+    /// None when it took effect; the reason otherwise.
+    pub failure: Option<String>,
+}
+
+/// What the set-up of the process or of one thread achieved.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RtReport {
+    pub outcomes: Vec<Outcome>,
+}
+
+impl RtReport {
+    fn push(&mut self, what: String, result: Result<(), String>) {
+        self.outcomes.push(Outcome {
+            what,
+            failure: result.err(),
+        });
+    }
+
+    pub fn all_ok(&self) -> bool {
+        self.outcomes.iter().all(|o| o.failure.is_none())
+    }
+
+    /// Applies the policy: under `strict` the first failure is an error (one line).
+    pub fn enforce(&self, policy: RtPolicy) -> Result<(), String> {
+        if policy == RtPolicy::Strict {
+            if let Some(o) = self.outcomes.iter().find(|o| o.failure.is_some()) {
+                return Err(format!(
+                    "rt.policy = \"strict\": {} failed: {}",
+                    o.what,
+                    o.failure.as_deref().unwrap_or("")
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Logs each outcome (warn for failures) through tracing.
+    pub fn log(&self) {
+        for o in &self.outcomes {
+            match &o.failure {
+                None => tracing::info!("real-time: {} took effect", o.what),
+                Some(why) => tracing::warn!("real-time: {} did not take effect: {why}", o.what),
+            }
+        }
+    }
+}
+
+/// mlockall(MCL_CURRENT | MCL_FUTURE) for the whole process: no page fault on the cycle path.
+pub fn lock_memory(report: &mut RtReport) {
+    // SAFETY: mlockall has no memory-safety preconditions.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    let result = if rc == 0 {
+        Ok(())
+    } else {
+        Err(format!(
+            "{} (needs CAP_IPC_LOCK or a large LimitMEMLOCK)",
+            std::io::Error::last_os_error()
+        ))
+    };
+    report.push("mlockall(MCL_CURRENT|MCL_FUTURE)".into(), result);
+}
+
+/// Puts the calling thread under SCHED_FIFO at `priority`, pins it to `cpu`, and touches
+/// `prefault_stack_kib` of its stack.
+pub fn setup_current_thread(
+    priority: u8,
+    cpu: Option<usize>,
+    prefault_stack_kib: u32,
+    report: &mut RtReport,
+) {
+    let fifo = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
+    let result = ThreadPriorityValue::try_from(priority)
+        .map_err(|e| format!("priority {priority}: {e}"))
+        .and_then(|p| {
+            set_thread_priority_and_policy(
+                thread_native_id(),
+                ThreadPriority::Crossplatform(p),
+                fifo,
+            )
+            .map_err(|e| format!("{e:?} (needs CAP_SYS_NICE or LimitRTPRIO)"))
+        });
+    report.push(format!("SCHED_FIFO priority {priority}"), result);
+    if let Some(cpu) = cpu {
+        report.push(format!("affinity to CPU {cpu}"), pin_to_cpu(cpu));
+    }
+    if prefault_stack_kib > 0 {
+        prefault_stack(prefault_stack_kib as usize * 1024);
+        report.push(format!("stack pre-fault {prefault_stack_kib} KiB"), Ok(()));
+    }
+}
+
+/// sched_setaffinity of the calling thread to one CPU.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return Err(format!("CPU {cpu} is beyond CPU_SETSIZE"));
+    }
+    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes within it (cpu checked above);
+    // sched_setaffinity(0, ..) applies to the calling thread.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error().to_string())
+    }
+}
+
+/// Touches `bytes` of stack below the caller so those pages are mapped (and, after mlockall,
+/// locked) before the first cycle.
+#[inline(never)]
+pub fn prefault_stack(bytes: usize) {
+    const CHUNK: usize = 16 * 1024;
+    fn touch(remaining: usize) {
+        let mut buf = [0u8; CHUNK];
+        // Volatile so the compiler keeps the writes; one per page is enough.
+        for i in (0..CHUNK).step_by(4096) {
+            // SAFETY: i < CHUNK, inside buf.
+            unsafe { core::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
+        }
+        if remaining > CHUNK {
+            touch(remaining - CHUNK);
+        }
+        core::hint::black_box(&buf);
+    }
+    touch(bytes);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strict_refuses_on_any_failure_and_warn_goes_on() {
+        let mut r = RtReport::default();
+        r.push("a".into(), Ok(()));
+        assert!(r.enforce(RtPolicy::Strict).is_ok());
+        r.push("SCHED_FIFO priority 80".into(), Err("EPERM".into()));
+        assert!(!r.all_ok());
+        assert!(r.enforce(RtPolicy::Warn).is_ok());
+        let e = r.enforce(RtPolicy::Strict).unwrap_err();
+        assert!(e.contains("SCHED_FIFO") && e.contains("EPERM"), "{e}");
+    }
+
+    #[test]
+    fn pinning_to_a_cpu_that_does_not_exist_fails() {
+        assert!(pin_to_cpu(100_000).is_err());
+        // CPU 0 exists everywhere; pinning a helper thread there must work without privileges.
+        std::thread::spawn(|| assert_eq!(pin_to_cpu(0), Ok(())))
+            .join()
+            .unwrap();
+    }
+
+    #[test]
+    fn fifo_takes_effect_when_privileged_and_reports_why_when_not() {
+        std::thread::spawn(|| {
+            let mut r = RtReport::default();
+            setup_current_thread(10, None, 64, &mut r);
+            let fifo = &r.outcomes[0];
+            let policy = thread_priority::unix::thread_schedule_policy().unwrap();
+            let is_fifo =
+                policy == ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
+            // Whatever the privileges, the report must tell the truth.
+            assert_eq!(fifo.failure.is_none(), is_fifo, "{r:?}");
+            if !is_fifo {
+                println!("skip: SCHED_FIFO not permitted here: {:?}", fifo.failure);
+            }
+        })
+        .join()
+        .unwrap();
+    }
+}

@@ -1,0 +1,77 @@
+//! The runner of one periodic task: ticker, stop flag, reloads, telemetry, health.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
+
+use crate::lifecycle::State;
+use crate::ring::{Consumer, Producer};
+use crate::rt::ticker::Ticker;
+use crate::tasks::Task;
+use crate::telemetry::Record;
+
+/// What the supervisor (systemd watchdog, STATUS) reads of a running task. Atomics only.
+#[derive(Debug, Default)]
+pub struct Health {
+    pub cycles: AtomicU64,
+    pub overruns: AtomicU64,
+    pub state: AtomicU8,
+    pub last_wake_ns: AtomicU64,
+}
+
+impl Health {
+    pub fn state(&self) -> State {
+        State::from_u8(self.state.load(Ordering::Relaxed)).unwrap_or(State::Init)
+    }
+}
+
+/// Hooks around each cycle: the in-process backend steps the plant and the actuator here.
+pub trait CycleHooks {
+    fn before(&mut self, _now_ns: u64) {}
+    fn after(&mut self, _now_ns: u64) {}
+}
+
+/// No hooks: the real-time IPC backend.
+pub struct NoHooks;
+impl CycleHooks for NoHooks {}
+
+/// Runs `task` until it reaches Shutdown (or `max_cycles`). The loop allocates nothing.
+pub fn run<T: Task, K: Ticker, H: CycleHooks>(
+    task: &mut T,
+    ticker: &mut K,
+    hooks: &mut H,
+    telemetry: &mut Producer<Record>,
+    params: &mut Consumer<T::Params>,
+    stop: &AtomicBool,
+    health: &Health,
+    max_cycles: Option<u64>,
+) {
+    let mut n = 0u64;
+    loop {
+        let tick = ticker.wait();
+        if stop.load(Ordering::Relaxed) {
+            task.request_stop();
+        }
+        while let Some(p) = params.pop() {
+            task.set_params(p);
+        }
+        hooks.before(tick.wake_ns);
+        let mut rec = Record {
+            cycle: tick.cycle,
+            deadline_ns: tick.deadline_ns,
+            wake_ns: tick.wake_ns,
+            skipped: tick.skipped,
+            ..Default::default()
+        };
+        task.cycle(&tick, &mut rec);
+        hooks.after(tick.wake_ns);
+        rec.end_ns = ticker.now_ns();
+        telemetry.push(rec);
+        health.cycles.fetch_add(1, Ordering::Relaxed);
+        health.overruns.store(ticker.overruns(), Ordering::Relaxed);
+        health.state.store(task.state() as u8, Ordering::Relaxed);
+        health.last_wake_ns.store(tick.wake_ns, Ordering::Relaxed);
+        n += 1;
+        if task.state() == State::Shutdown || max_cycles.is_some_and(|m| n >= m) {
+            return;
+        }
+    }
+}

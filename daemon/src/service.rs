@@ -1,0 +1,405 @@
+//! The daemon process: configuration, real-time set-up, the task threads, signals, reloads,
+//! systemd, and the run summary.
+//!
+//! Threads: one real-time thread per plant task (SCHED_FIFO, pinned, pre-faulted, its own
+//! iceoryx2 node and ports), one trace writer, and this supervisor, which handles signals
+//! (signal-hook flags: SIGTERM/SIGINT stop, SIGHUP reloads), systemd notifications and logging.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
+
+use rtcd_hal::ipc::{clean_dead_nodes, live_node_exists, IpcNode};
+use rtcd_hal::services::{Channel, Plant};
+use rtcd_hal::wire::{ActuatorCommand, ActuatorReport, ConveyorSensors};
+use serde::Serialize;
+
+use crate::config::{Config, EXIT_CONFIG, EXIT_NOPERM, EXIT_UNAVAILABLE};
+use crate::lifecycle::State;
+use crate::ring::{ring, Consumer, Producer};
+use crate::rt::setup::{lock_memory, setup_current_thread, RtReport};
+use crate::rt::ticker::RealTicker;
+use crate::scheduler::{self, Health, NoHooks};
+use crate::systemd;
+use crate::tasks::conveyor::{ConveyorParams, ConveyorTask, SIGNAL_NAMES};
+use crate::telemetry::summary::{PlantSummary, SummaryBuilder};
+use crate::telemetry::writer::{trace_path, TraceWriter};
+use crate::telemetry::Record;
+
+/// The role name of the daemon's iceoryx2 node.
+pub const ROLE: &str = "daemon";
+
+/// sysexits.h EX_CANTCREAT: the trace folder cannot be written.
+pub const EXIT_CANTCREAT: i32 = 73;
+
+/// What `summary.json` holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    pub instance: String,
+    pub wall_s: f64,
+    pub rt: Vec<(String, Option<String>)>,
+    pub plants: Vec<PlantSummary>,
+    pub trace_records_written: u64,
+    pub trace_records_dropped: u64,
+    pub stale_nodes_cleaned: u64,
+    pub reloads_applied: u64,
+    pub reloads_refused: u64,
+    /// From the stop request to the end of the task, ms.
+    pub stop_to_exit_ms: Option<f64>,
+}
+
+/// Runs the daemon until SIGTERM/SIGINT. Returns the process exit code.
+pub fn run(config_path: &Path) -> i32 {
+    let cfg = match Config::load(config_path) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("rtcd: {e}");
+            return EXIT_CONFIG;
+        }
+    };
+    match run_with(cfg, config_path) {
+        Ok(()) => 0,
+        Err((code, msg)) => {
+            tracing::error!("{msg}");
+            eprintln!("rtcd: {msg}");
+            code
+        }
+    }
+}
+
+type Failure = (i32, String);
+
+fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
+    let started = Instant::now();
+    // Signals first, so a SIGTERM during start-up is not lost.
+    let stop = Arc::new(AtomicBool::new(false));
+    let reload = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, stop.clone()).map_err(|e| {
+            (
+                1,
+                format!("cannot install the handler of signal {sig}: {e}"),
+            )
+        })?;
+    }
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone())
+        .map_err(|e| (1, format!("cannot install the SIGHUP handler: {e}")))?;
+
+    let mut rt = RtReport::default();
+    if cfg.rt.mlockall {
+        lock_memory(&mut rt);
+    }
+
+    // Start-up hygiene: the resources of killed processes, and a second daemon.
+    let (cleaned, failed) = clean_dead_nodes().map_err(|e| (EXIT_UNAVAILABLE, e))?;
+    if cleaned > 0 || failed > 0 {
+        tracing::warn!(
+            "cleaned the stale iceoryx2 resources of {cleaned} dead process(es){}",
+            if failed > 0 {
+                format!(", {failed} could not be cleaned (permissions)")
+            } else {
+                String::new()
+            }
+        );
+    }
+    if live_node_exists(&cfg.instance, ROLE).map_err(|e| (EXIT_UNAVAILABLE, e))? {
+        return Err((
+            EXIT_UNAVAILABLE,
+            format!(
+                "another rtcd daemon of instance '{}' is running; stop it first or give this one another `instance`",
+                cfg.instance
+            ),
+        ));
+    }
+
+    let trace_dir = PathBuf::from(&cfg.telemetry.trace_dir);
+    std::fs::create_dir_all(&trace_dir).map_err(|e| {
+        (
+            EXIT_CANTCREAT,
+            format!(
+                "telemetry.trace_dir {}: cannot create: {e}",
+                trace_dir.display()
+            ),
+        )
+    })?;
+
+    if !cfg.conveyor.enabled {
+        return Err((
+            EXIT_CONFIG,
+            "no plant is enabled (conveyor.enabled = false)".into(),
+        ));
+    }
+    let params = ConveyorParams::from_config(&cfg.conveyor);
+    let (telemetry, consumer) = ring::<Record>(cfg.telemetry.ring_records as usize);
+    let (mut params_tx, params_rx) = ring::<ConveyorParams>(4);
+    let task_stop = Arc::new(AtomicBool::new(false));
+    let health = Arc::new(Health::default());
+
+    // The trace writer.
+    let writer_done = Arc::new(AtomicBool::new(false));
+    let writer = {
+        let w = TraceWriter {
+            consumer,
+            builder: SummaryBuilder::new(
+                Plant::Conveyor.as_str(),
+                params.period_ns,
+                cfg.conveyor.control.settle_band_m,
+            ),
+            trace_path: Some(trace_path(&trace_dir, Plant::Conveyor.as_str())),
+            signal_names: SIGNAL_NAMES,
+        };
+        let done = writer_done.clone();
+        std::thread::Builder::new()
+            .name("rtcd-trace".into())
+            .spawn(move || w.run(done))
+            .map_err(|e| (1, format!("cannot start the trace writer: {e}")))?
+    };
+
+    // The conveyor task.
+    let (ready_tx, ready_rx) = mpsc::channel::<Result<RtReport, String>>();
+    let task = {
+        let cfg = cfg.clone();
+        let stop = task_stop.clone();
+        let health = health.clone();
+        std::thread::Builder::new()
+            .name("rtcd-conveyor".into())
+            .spawn(move || {
+                conveyor_thread(cfg, params, ready_tx, telemetry, params_rx, stop, health)
+            })
+            .map_err(|e| (1, format!("cannot start the conveyor task: {e}")))?
+    };
+    let thread_rt = match ready_rx.recv() {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => {
+            let _ = task.join();
+            writer_done.store(true, Ordering::Release);
+            let _ = writer.join();
+            let code = if e.contains("strict") {
+                EXIT_NOPERM
+            } else {
+                EXIT_UNAVAILABLE
+            };
+            return Err((code, e));
+        }
+        Err(_) => return Err((1, "the conveyor task ended during start-up".into())),
+    };
+    rt.outcomes.extend(thread_rt.outcomes);
+    rt.log();
+    if let Err(e) = rt.enforce(cfg.rt.policy) {
+        task_stop.store(true, Ordering::Relaxed);
+        let _ = task.join();
+        writer_done.store(true, Ordering::Release);
+        let _ = writer.join();
+        return Err((EXIT_NOPERM, e));
+    }
+    tracing::info!(
+        "rtcd instance '{}' running: conveyor at {} Hz (config {})",
+        cfg.instance,
+        cfg.conveyor.task.rate_hz,
+        config_path.display()
+    );
+
+    // Supervise.
+    let mut running_cfg = cfg;
+    let mut reloads_applied = 0;
+    let mut reloads_refused = 0;
+    let mut ready_sent = false;
+    let mut stop_at: Option<Instant> = None;
+    let watchdog_every = systemd::watchdog_interval().map(|d| d / 2);
+    let mut last_watchdog = Instant::now();
+    let mut last_status = Instant::now();
+    let mut last_cycles = 0u64;
+    let mut last_overruns = 0u64;
+    let mut last_state = State::Init;
+    let mut init_warned = false;
+    while !task.is_finished() {
+        std::thread::sleep(Duration::from_millis(2));
+        if stop.load(Ordering::Relaxed) && stop_at.is_none() {
+            stop_at = Some(Instant::now());
+            tracing::info!("stop requested: SafeStop, then shutdown");
+            systemd::stopping();
+            task_stop.store(true, Ordering::Relaxed);
+        }
+        if reload.swap(false, Ordering::Relaxed) {
+            match Config::load(config_path) {
+                Ok(new) => {
+                    for note in restart_only_changes(&running_cfg, &new) {
+                        tracing::warn!("reload: {note} changed; it takes effect at the next start");
+                    }
+                    if params_tx.push(ConveyorParams::from_config(&new.conveyor)) {
+                        reloads_applied += 1;
+                        tracing::info!("reload: {} applied", config_path.display());
+                        running_cfg = new;
+                    } else {
+                        reloads_refused += 1;
+                        tracing::warn!(
+                            "reload: refused, the task has not taken the previous one yet"
+                        );
+                    }
+                }
+                Err(e) => {
+                    reloads_refused += 1;
+                    tracing::error!(
+                        "reload refused, the running configuration stays in force: {e}"
+                    );
+                }
+            }
+        }
+        let cycles = health.cycles.load(Ordering::Relaxed);
+        let state = health.state();
+        if cycles > 0 && !ready_sent {
+            ready_sent = true;
+            systemd::ready();
+        }
+        if state != last_state {
+            tracing::info!("conveyor: {} -> {}", last_state.as_str(), state.as_str());
+            last_state = state;
+        }
+        if state == State::Init && !init_warned && cycles > 2000 {
+            init_warned = true;
+            tracing::warn!(
+                "conveyor stays in Init: waiting for sensor samples on '{}' and actuator reports on '{}' (are rtcd-plant and rtcd-actuator running?)",
+                rtcd_hal::services::service_name(&running_cfg.instance, Plant::Conveyor, Channel::Sensors),
+                rtcd_hal::services::service_name(&running_cfg.instance, Plant::Conveyor, Channel::Reports),
+            );
+        }
+        if let Some(every) = watchdog_every {
+            if last_watchdog.elapsed() >= every {
+                let overruns = health.overruns.load(Ordering::Relaxed);
+                let expected = (every.as_secs_f64() * running_cfg.conveyor.task.rate_hz) as u64;
+                if systemd::meets_deadlines(
+                    cycles - last_cycles,
+                    overruns - last_overruns,
+                    expected,
+                ) {
+                    systemd::watchdog();
+                }
+                last_cycles = cycles;
+                last_overruns = overruns;
+                last_watchdog = Instant::now();
+            }
+        }
+        if last_status.elapsed() >= Duration::from_secs(1) {
+            last_status = Instant::now();
+            systemd::status(&format!(
+                "conveyor {} cycles={} overruns={}",
+                state.as_str(),
+                cycles,
+                health.overruns.load(Ordering::Relaxed)
+            ));
+        }
+    }
+    let _ = task.join();
+    let stop_to_exit_ms = stop_at.map(|t| t.elapsed().as_secs_f64() * 1e3);
+    writer_done.store(true, Ordering::Release);
+    let result = writer
+        .join()
+        .map_err(|_| (1, "the trace writer panicked".to_string()))?
+        .map_err(|e| (EXIT_CANTCREAT, e))?;
+    let summary = RunSummary {
+        instance: running_cfg.instance.clone(),
+        wall_s: started.elapsed().as_secs_f64(),
+        rt: rt
+            .outcomes
+            .iter()
+            .map(|o| (o.what.clone(), o.failure.clone()))
+            .collect(),
+        plants: vec![result.summary],
+        trace_records_written: result.records_written,
+        trace_records_dropped: result.records_dropped,
+        stale_nodes_cleaned: cleaned,
+        reloads_applied,
+        reloads_refused,
+        stop_to_exit_ms,
+    };
+    let path = trace_dir.join("summary.json");
+    let json = serde_json::to_string_pretty(&summary).map_err(|e| (1, e.to_string()))?;
+    std::fs::write(&path, json).map_err(|e| {
+        (
+            EXIT_CANTCREAT,
+            format!("{}: cannot write: {e}", path.display()),
+        )
+    })?;
+    tracing::info!(
+        "stopped: {} cycles, {} overruns, trace {} ({} records, {} dropped), summary {}",
+        summary.plants[0].cycles,
+        summary.plants[0].overruns,
+        result
+            .trace_path
+            .map(|p| p.display().to_string())
+            .unwrap_or_default(),
+        summary.trace_records_written,
+        summary.trace_records_dropped,
+        path.display()
+    );
+    Ok(())
+}
+
+/// Keys a reload cannot change in a running daemon.
+fn restart_only_changes(old: &Config, new: &Config) -> Vec<&'static str> {
+    let mut v = Vec::new();
+    if old.instance != new.instance {
+        v.push("instance");
+    }
+    if old.rt != new.rt {
+        v.push("rt");
+    }
+    if old.telemetry != new.telemetry {
+        v.push("telemetry");
+    }
+    let (a, b) = (&old.conveyor.task, &new.conveyor.task);
+    if a.rate_hz != b.rate_hz || a.priority != b.priority || a.cpu != b.cpu {
+        v.push("conveyor.task.rate_hz/priority/cpu");
+    }
+    if old.conveyor.actuator != new.conveyor.actuator || old.conveyor.plant != new.conveyor.plant {
+        v.push("conveyor.actuator/plant (read by the other processes at their start)");
+    }
+    v
+}
+
+#[allow(clippy::too_many_arguments)]
+fn conveyor_thread(
+    cfg: Config,
+    params: ConveyorParams,
+    ready: mpsc::Sender<Result<RtReport, String>>,
+    mut telemetry: Producer<Record>,
+    mut params_rx: Consumer<ConveyorParams>,
+    stop: Arc<AtomicBool>,
+    health: Arc<Health>,
+) {
+    let t = &cfg.conveyor.task;
+    let mut rt = RtReport::default();
+    setup_current_thread(t.priority, t.cpu, cfg.rt.prefault_stack_kib, &mut rt);
+    if let Err(e) = rt.enforce(cfg.rt.policy) {
+        let _ = ready.send(Err(e));
+        return;
+    }
+    let ports = (|| {
+        let node = IpcNode::open(&cfg.instance, ROLE)?;
+        let sensors = node.subscriber::<ConveyorSensors>(Plant::Conveyor, Channel::Sensors)?;
+        let commands = node.publisher::<ActuatorCommand>(Plant::Conveyor, Channel::Commands)?;
+        let reports = node.subscriber::<ActuatorReport>(Plant::Conveyor, Channel::Reports)?;
+        Ok::<_, String>((node, sensors, commands, reports))
+    })();
+    let (_node, sensors, commands, reports) = match ports {
+        Ok(p) => p,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let _ = ready.send(Ok(rt));
+    let mut task = ConveyorTask::new(params, sensors, commands, reports);
+    let mut ticker = RealTicker::new(params.period_ns);
+    scheduler::run(
+        &mut task,
+        &mut ticker,
+        &mut NoHooks,
+        &mut telemetry,
+        &mut params_rx,
+        &stop,
+        &health,
+        None,
+    );
+}

@@ -1,0 +1,403 @@
+//! The conveyor tracking cell's task: the table axis follows each workpiece on the belt.
+//!
+//! Modes: Waiting (the table holds home) -> Tracking (a workpiece passed the start mark: follow it
+//! on the relative sensor for `track_s`) -> Returning (back home on the table encoder) -> Waiting.
+//! The law is PD with belt-speed feed-forward (the H-infinity controller of issue 3 takes its
+//! place where configured). Safety: sensor values finite and in range, the table inside its
+//! travel, the command finite and within the voltage limit; stale sensors, a missing or latched
+//! actuator, or a stop request move the plant to SafeStop.
+
+use rtcd_control::pd::{Pd, PdGains};
+use rtcd_hal::device::{Sink, Source};
+use rtcd_hal::wire::{
+    actuator_state, command_mode, rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors,
+};
+
+use super::Task;
+use crate::config::{ConveyorConfig, ConveyorControl, ConveyorLimits};
+use crate::lifecycle::{self, Observed, Publish, State, Timing};
+use crate::rt::ticker::Tick;
+use crate::safety::{check_range, limit_command, Fault};
+use crate::telemetry::record::SIGNALS;
+use crate::telemetry::summary::conveyor_mode as mode;
+use crate::telemetry::Record;
+
+/// Names of the task's signals in the trace, in the order of `Record::signals`.
+pub const SIGNAL_NAMES: [&str; SIGNALS] = [
+    "e_meas_m",
+    "e_used_m",
+    "u_cmd_v",
+    "table_x_m",
+    "belt_v_m_per_s",
+    "u_applied_v",
+    "saturated",
+    "in_mode_s",
+];
+
+/// Encoder scale factors of the cell (the hardware's, not the law's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Encoders {
+    pub belt_count_m: f64,
+    pub table_count_m: f64,
+}
+
+impl Default for Encoders {
+    fn default() -> Self {
+        let p = rtcd_sim::conveyor::ConveyorParams::default();
+        Self {
+            belt_count_m: p.belt_count_m(),
+            table_count_m: p.table_count_m,
+        }
+    }
+}
+
+/// Everything the cycle needs, copied in (reloadable).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConveyorParams {
+    pub period_ns: u64,
+    pub stale_after_ns: u64,
+    pub actuator_timeout_ns: u64,
+    pub timing: Timing,
+    pub control: ConveyorControl,
+    pub limits: ConveyorLimits,
+    pub encoders: Encoders,
+    /// The servo gain the feed-forward inverts, m/(V s).
+    pub model_gain_m_per_v_s: f64,
+}
+
+impl ConveyorParams {
+    pub fn from_config(c: &ConveyorConfig) -> Self {
+        let period_ns = c.task.period_ns();
+        Self {
+            period_ns,
+            stale_after_ns: period_ns * c.task.stale_after_periods as u64,
+            actuator_timeout_ns: c.task.actuator_timeout_ms as u64 * 1_000_000,
+            timing: Timing {
+                rearm_after_ns: c.task.rearm_after_ms as u64 * 1_000_000,
+                safe_stop_ns: c.task.safe_stop_ms as u64 * 1_000_000,
+            },
+            control: c.control,
+            limits: c.limits,
+            encoders: Encoders::default(),
+            model_gain_m_per_v_s: c.plant.gain_m_per_v_s,
+        }
+    }
+}
+
+/// Samples of the belt encoder kept for its speed estimate.
+const BELT_WINDOW: usize = 64;
+
+pub struct ConveyorTask<S, C, R> {
+    sensors: S,
+    commands: C,
+    reports: R,
+    p: ConveyorParams,
+    pd: Pd,
+    state: State,
+    state_since_ns: u64,
+    healthy_since_ns: Option<u64>,
+    epoch: u32,
+    stop_requested: bool,
+    last: ConveyorSensors,
+    last_rx_ns: u64,
+    sensor_gaps: u64,
+    report: ActuatorReport,
+    report_rx_ns: u64,
+    mode: u8,
+    mode_since_ns: u64,
+    workpieces_seen: Option<u32>,
+    belt: [i64; BELT_WINDOW],
+    belt_len: usize,
+    belt_head: usize,
+    last_table_x_m: Option<f64>,
+}
+
+impl<S, C, R> ConveyorTask<S, C, R>
+where
+    S: Source<ConveyorSensors>,
+    C: Sink<ActuatorCommand>,
+    R: Source<ActuatorReport>,
+{
+    pub fn new(p: ConveyorParams, sensors: S, commands: C, reports: R) -> Self {
+        let dt_s = p.period_ns as f64 * 1e-9;
+        Self {
+            sensors,
+            commands,
+            reports,
+            pd: Pd::new(gains(&p.control), dt_s),
+            p,
+            state: State::Init,
+            state_since_ns: 0,
+            healthy_since_ns: None,
+            epoch: 0,
+            stop_requested: false,
+            last: ConveyorSensors::default(),
+            last_rx_ns: 0,
+            sensor_gaps: 0,
+            report: ActuatorReport::default(),
+            report_rx_ns: 0,
+            mode: mode::RETURNING,
+            mode_since_ns: 0,
+            workpieces_seen: None,
+            belt: [0; BELT_WINDOW],
+            belt_len: 0,
+            belt_head: 0,
+            last_table_x_m: None,
+        }
+    }
+
+    /// The arming epoch of the current (or last) Active period.
+    pub fn epoch(&self) -> u32 {
+        self.epoch
+    }
+
+    fn push_belt(&mut self, counts: i64) {
+        self.belt[self.belt_head] = counts;
+        self.belt_head = (self.belt_head + 1) % BELT_WINDOW;
+        self.belt_len = (self.belt_len + 1).min(BELT_WINDOW);
+    }
+
+    /// Belt speed from the encoder over the window, m/s.
+    fn belt_speed(&self) -> f64 {
+        if self.belt_len < 2 {
+            return 0.0;
+        }
+        let newest = self.belt[(self.belt_head + BELT_WINDOW - 1) % BELT_WINDOW];
+        let oldest = self.belt[(self.belt_head + BELT_WINDOW - self.belt_len) % BELT_WINDOW];
+        let span_s = (self.belt_len - 1) as f64 * self.p.period_ns as f64 * 1e-9;
+        (newest - oldest) as f64 * self.p.encoders.belt_count_m / span_s
+    }
+
+    fn set_mode(&mut self, m: u8, now_ns: u64) {
+        if self.mode != m {
+            self.mode = m;
+            self.mode_since_ns = now_ns;
+            self.pd.reset();
+        }
+    }
+
+    /// The law: returns (error used, command before limits).
+    fn control(&mut self, s: &ConveyorSensors, table_x_m: f64, now_ns: u64) -> (f64, f64) {
+        let c = self.p.control;
+        // A new workpiece at the start mark starts a track from whatever mode.
+        if let Some(seen) = self.workpieces_seen {
+            if s.workpiece_count > seen && self.mode == mode::WAITING {
+                self.set_mode(mode::TRACKING, now_ns);
+            }
+        }
+        self.workpieces_seen = Some(s.workpiece_count);
+        let in_mode_s = now_ns.saturating_sub(self.mode_since_ns) as f64 * 1e-9;
+        match self.mode {
+            mode::TRACKING => {
+                if in_mode_s >= c.track_s {
+                    self.set_mode(mode::RETURNING, now_ns);
+                    return self.control(s, table_x_m, now_ns);
+                }
+                let e = s.rel_e_m;
+                let ff = c.feedforward * self.belt_speed() / self.p.model_gain_m_per_v_s;
+                (e, self.pd.step(e, ff))
+            }
+            _ => {
+                let e = -table_x_m;
+                let v = self
+                    .last_table_x_m
+                    .map(|x| (table_x_m - x) / (self.p.period_ns as f64 * 1e-9))
+                    .unwrap_or(0.0);
+                if self.mode == mode::RETURNING && e.abs() < c.home_tolerance_m && v.abs() < 0.01 {
+                    self.set_mode(mode::WAITING, now_ns);
+                }
+                (e, self.pd.step(e, 0.0))
+            }
+        }
+    }
+
+    /// Safety on the sample: returns the fault, if any.
+    fn check_sensors(&self, s: &ConveyorSensors, table_x_m: f64) -> Fault {
+        let l = &self.p.limits;
+        // A little beyond the nominal range allows for noise at the clip; more is a lie.
+        let r = l.sensor_range_m * 1.05;
+        if let Err(f) = check_range(s.rel_e_m, -r, r, Fault::SensorOutOfRange) {
+            return f;
+        }
+        if let Err(f) = check_range(table_x_m, l.table_min_m, l.table_max_m, Fault::OutOfTravel) {
+            return f;
+        }
+        Fault::None
+    }
+}
+
+fn gains(c: &ConveyorControl) -> PdGains {
+    PdGains {
+        kp: c.kp_v_per_m,
+        kd: c.kd_v_s_per_m,
+        filter_s: c.derivative_filter_s,
+    }
+}
+
+impl<S, C, R> Task for ConveyorTask<S, C, R>
+where
+    S: Source<ConveyorSensors>,
+    C: Sink<ActuatorCommand>,
+    R: Source<ActuatorReport>,
+{
+    type Params = ConveyorParams;
+
+    fn cycle(&mut self, tick: &Tick, rec: &mut Record) {
+        let now = tick.wake_ns;
+        if self.state_since_ns == 0 {
+            self.state_since_ns = now;
+        }
+        // Read.
+        let mut fault = Fault::None;
+        let mut fresh = false;
+        match self.sensors.read_latest() {
+            Ok((Some(s), stats)) => {
+                self.sensor_gaps += stats.gaps;
+                if s.header.seq != self.last.header.seq {
+                    // Advanced (or a restarted plant starting again from 1).
+                    fresh = true;
+                    self.last = s;
+                    self.last_rx_ns = now;
+                } else if s.header.stamp_ns != self.last.header.stamp_ns {
+                    fault = Fault::StuckSequence;
+                }
+            }
+            Ok((None, _)) => {}
+            Err(_) => {}
+        }
+        if let Ok((Some(r), _)) = self.reports.read_latest() {
+            self.report = r;
+            self.report_rx_ns = now;
+        }
+        let s = self.last;
+        let table_x_m = s.table_counts as f64 * self.p.encoders.table_count_m;
+        if fresh {
+            self.push_belt(s.belt_counts);
+            if fault == Fault::None {
+                fault = self.check_sensors(&s, table_x_m);
+            }
+        }
+        // Fresh by the sample's own stamp: a daemon that woke late still finds the plant's recent
+        // samples fresh; a stalled plant's newest sample ages past the limit.
+        let sensors_fresh = self.last_rx_ns != 0
+            && now.saturating_sub(self.last.header.stamp_ns) <= self.p.stale_after_ns;
+
+        // Control (computed in every state so the trace shows what the law wants).
+        let (e_used, u_raw) = if fresh && fault == Fault::None {
+            self.control(&s, table_x_m, now)
+        } else {
+            (s.rel_e_m, 0.0)
+        };
+        if fresh {
+            self.last_table_x_m = Some(table_x_m);
+        }
+
+        // Safety on the command.
+        let u = match limit_command(u_raw, self.p.limits.voltage_limit_v) {
+            Ok(u) => u,
+            Err(f) => {
+                fault = f;
+                0.0
+            }
+        };
+
+        // Lifecycle.
+        let actuators_present = self.report_rx_ns != 0
+            && now.saturating_sub(self.report_rx_ns) <= self.p.actuator_timeout_ns;
+        let actuator_latched =
+            self.report.state == actuator_state::LATCHED && self.report.arm_epoch == self.epoch;
+        let healthy =
+            sensors_fresh && actuators_present && !actuator_latched && fault == Fault::None;
+        if healthy {
+            self.healthy_since_ns.get_or_insert(now);
+        } else {
+            self.healthy_since_ns = None;
+        }
+        let observed = Observed {
+            backend_open: true,
+            sensors_fresh,
+            actuators_present,
+            actuator_latched,
+            fault: fault != Fault::None,
+            stop_requested: self.stop_requested,
+            in_state_ns: now.saturating_sub(self.state_since_ns),
+            healthy_for_ns: self.healthy_since_ns.map_or(0, |t| now.saturating_sub(t)),
+        };
+        let next = lifecycle::next(self.state, &observed, &self.p.timing);
+        if next != self.state {
+            if next == State::Active {
+                // Every entry into Active is a new arming epoch; the table first goes home.
+                self.epoch = self.epoch.wrapping_add(1);
+                self.set_mode(mode::RETURNING, now);
+            }
+            self.state = next;
+            self.state_since_ns = now;
+        }
+
+        // Publish.
+        let publish = self.state.publishes();
+        if publish != Publish::Nothing {
+            let mut cmd = ActuatorCommand {
+                mode: if publish == Publish::Drive {
+                    command_mode::DRIVE
+                } else {
+                    command_mode::SAFE
+                },
+                arm_epoch: self.epoch,
+                n_channels: 1,
+                sensor_seq: s.header.seq,
+                sensor_stamp_ns: s.header.stamp_ns,
+                ..Default::default()
+            };
+            cmd.values[0] = if publish == Publish::Drive { u } else { 0.0 };
+            if let Ok(h) = self.commands.send(cmd) {
+                rec.cmd_seq = h.seq;
+                rec.cmd_stamp_ns = h.stamp_ns;
+            }
+        }
+
+        rec.state = self.state as u8;
+        rec.fault = fault as u8;
+        rec.mode = self.mode;
+        rec.sensor_fresh = fresh;
+        rec.sensor_seq = s.header.seq;
+        rec.sensor_stamp_ns = s.header.stamp_ns;
+        rec.sensor_gaps = self.sensor_gaps;
+        rec.report_stamp_ns = self.report.header.stamp_ns;
+        rec.report_cmd_stamp_ns = self.report.cmd_stamp_ns;
+        rec.report_sensor_stamp_ns = self.report.sensor_stamp_ns;
+        rec.report_state = self.report.state;
+        rec.report_commands_received = self.report.commands_received;
+        rec.report_command_gaps = self.report.command_gaps;
+        rec.arm_epoch = self.epoch;
+        rec.signals = [
+            s.rel_e_m,
+            e_used,
+            if publish == Publish::Drive { u } else { 0.0 },
+            table_x_m,
+            self.belt_speed(),
+            self.report.applied[0],
+            if s.rel_flags & rel_flags::SATURATED != 0
+                || s.rel_e_m.abs() >= self.p.limits.sensor_range_m
+            {
+                1.0
+            } else {
+                0.0
+            },
+            now.saturating_sub(self.mode_since_ns) as f64 * 1e-9,
+        ];
+    }
+
+    fn state(&self) -> State {
+        self.state
+    }
+
+    fn request_stop(&mut self) {
+        self.stop_requested = true;
+    }
+
+    fn set_params(&mut self, p: ConveyorParams) {
+        self.pd.set_gains(gains(&p.control));
+        self.p = p;
+    }
+}

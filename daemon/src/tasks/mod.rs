@@ -1,0 +1,27 @@
+//! The periodic tasks: one a plant, each read -> control -> safety -> publish.
+//!
+//! A task has one time-critical method, [`Task::cycle`], and no-op defaults for the rest. The
+//! runner ([`crate::scheduler`]) owns the ticker, the telemetry ring and the stop flag.
+
+pub mod conveyor;
+
+use crate::lifecycle::State;
+use crate::rt::ticker::Tick;
+use crate::telemetry::Record;
+
+pub trait Task {
+    /// Parameters that can change while running (SIGHUP): plain values, copied in.
+    type Params: Copy + Send + 'static;
+
+    /// One cycle. Must not allocate, lock, log or block outside the ports' calls.
+    fn cycle(&mut self, tick: &Tick, rec: &mut Record);
+
+    /// The lifecycle state after the last cycle.
+    fn state(&self) -> State;
+
+    /// A stop was requested (SIGTERM, SIGINT): go to SafeStop, then Shutdown.
+    fn request_stop(&mut self) {}
+
+    /// New parameters from a reload, applied at the start of the next cycle.
+    fn set_params(&mut self, _p: Self::Params) {}
+}

@@ -1,0 +1,43 @@
+//! The per-cycle record.
+
+/// Plant-specific signals carried per cycle (named per plant by the task).
+pub const SIGNALS: usize = 8;
+
+/// What one cycle of one task leaves behind. Fixed size, `Copy`, no heap.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Record {
+    pub cycle: u64,
+    /// The ticker's deadline and wake-up, and the end of the cycle, ns (CLOCK_MONOTONIC, or
+    /// virtual in lockstep).
+    pub deadline_ns: u64,
+    pub wake_ns: u64,
+    pub end_ns: u64,
+    /// Periods skipped before this cycle (an overrun when > 0).
+    pub skipped: u64,
+    /// [`crate::lifecycle::State`] after this cycle.
+    pub state: u8,
+    /// [`crate::safety::Fault`] found this cycle.
+    pub fault: u8,
+    /// The plant's own operating mode (conveyor: waiting, tracking, returning).
+    pub mode: u8,
+    /// Whether a new sensor sample arrived this cycle.
+    pub sensor_fresh: bool,
+    /// The sensor sample used: sequence and stamp.
+    pub sensor_seq: u64,
+    pub sensor_stamp_ns: u64,
+    /// Sensor samples missing from the sequence so far.
+    pub sensor_gaps: u64,
+    /// The command published this cycle (seq 0: none).
+    pub cmd_seq: u64,
+    pub cmd_stamp_ns: u64,
+    /// The newest actuator report read this cycle (stamp 0: none) and what it refers to.
+    pub report_stamp_ns: u64,
+    pub report_cmd_stamp_ns: u64,
+    pub report_sensor_stamp_ns: u64,
+    pub report_state: u32,
+    /// Commands the actuator says it received, and saw missing, so far.
+    pub report_commands_received: u64,
+    pub report_command_gaps: u64,
+    pub arm_epoch: u32,
+    pub signals: [f64; SIGNALS],
+}

@@ -1,0 +1,91 @@
+//! The cycle path allocates nothing: a counting global allocator watches 10,000 lockstep cycles
+//! of the conveyor task (read -> control -> safety -> publish, the drive and the plant, the
+//! telemetry push, a reload and a stop on the way) after a warm-up, and must see zero.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use rtcd::backend::lockstep::ConveyorLockstep;
+use rtcd::config::Config;
+use rtcd::lifecycle::State;
+use rtcd::tasks::conveyor::ConveyorParams;
+use rtcd::tasks::Task;
+
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    // Only the thread under test counts, so the harness's own threads cannot disturb the figure.
+    static WATCHING: Cell<bool> = const { Cell::new(false) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if WATCHING.with(|w| w.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        if WATCHING.with(|w| w.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if WATCHING.with(|w| w.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn watched<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    let before = ALLOCS.load(Ordering::Relaxed);
+    WATCHING.with(|w| w.set(true));
+    let r = f();
+    WATCHING.with(|w| w.set(false));
+    (r, ALLOCS.load(Ordering::Relaxed) - before)
+}
+
+#[test]
+fn the_counter_sees_an_allocation() {
+    // The instrument itself must be able to fail.
+    let (_, n) = watched(|| std::hint::black_box(vec![1u8; 64]));
+    assert!(n >= 1);
+}
+
+#[test]
+fn ten_thousand_lockstep_cycles_allocate_nothing_after_warm_up() {
+    let cfg = Config::parse(rtcd::config::EXAMPLE).unwrap();
+    let mut ls = ConveyorLockstep::new(&cfg, 1 << 15).unwrap();
+    let mut telemetry = ls.take_telemetry().unwrap();
+    // Warm-up: start-up, Init -> Ready -> Active, the first workpiece.
+    ls.run(1_000);
+    assert_eq!(ls.task.state(), State::Active);
+    let mut reloaded = ConveyorParams::from_config(&cfg.conveyor);
+    reloaded.control.kp_v_per_m *= 1.1;
+    assert!(ls.reload(reloaded));
+    let ((), n) = watched(|| {
+        // 10,000 cycles through tracking, returning and waiting, with a reload applied on the way.
+        ls.run(10_000);
+    });
+    assert_eq!(n, 0, "{n} allocations in 10,000 cycles");
+    let ((), n) = watched(|| {
+        ls.request_stop();
+        ls.run(100);
+    });
+    assert_eq!(n, 0, "{n} allocations in SafeStop and Shutdown");
+    assert_eq!(ls.task.state(), State::Shutdown);
+    let mut records = 0;
+    while telemetry.pop().is_some() {
+        records += 1;
+    }
+    assert_eq!(records, 11_000 + 11);
+    println!("allocations per cycle: 0 over 10,000 cycles");
+}

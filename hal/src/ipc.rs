@@ -1,0 +1,281 @@
+//! The iceoryx2 backend: nodes, publishers and subscribers of rtcd's wire types, each paired with
+//! an event so that a receiver can sleep until a sample arrives.
+//!
+//! Every node is built with `SignalHandlingMode::Disabled`: rtcd handles SIGTERM, SIGINT and
+//! SIGHUP through signal-hook, and iceoryx2's own handlers would replace those. Ports of
+//! `ipc::Service` are not `Send`: each thread that talks opens its own node and ports.
+
+use core::time::Duration;
+
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+use crate::clock::monotonic_ns;
+use crate::device::{GapCounter, PortError, ReadStats, Sink, Source};
+use crate::services::{node_name, service_name, Channel, Plant, MAX_NODES};
+use crate::wire::{Header, Stamped};
+
+/// The iceoryx2 service flavour rtcd uses between processes.
+pub type Ipc = ipc::Service;
+
+/// Quiets iceoryx2's own logging to errors unless IOX2_LOG_LEVEL says otherwise (its "no config
+/// file was loaded" warning would otherwise greet every start).
+pub fn init_logging() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// Removes the resources of dead iceoryx2 nodes (processes killed before they could clean up).
+/// Returns how many dead nodes were cleaned and how many could not be (no permission).
+pub fn clean_dead_nodes() -> Result<(u64, u64), String> {
+    init_logging();
+    let mut cleaned = 0;
+    let mut failed = 0;
+    Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            match view.try_remove_stale_resources() {
+                Ok(()) => cleaned += 1,
+                Err(_) => failed += 1,
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| format!("cannot list iceoryx2 nodes: {e:?}"))?;
+    Ok((cleaned, failed))
+}
+
+/// Whether a live node of this name exists (another process of the same role and instance).
+pub fn live_node_exists(instance: &str, role: &str) -> Result<bool, String> {
+    init_logging();
+    let wanted = node_name(instance, role);
+    let mut found = false;
+    Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = state {
+            if let Some(details) = view.details().as_ref() {
+                if details.name().as_str() == wanted {
+                    found = true;
+                    return CallbackProgression::Stop;
+                }
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| format!("cannot list iceoryx2 nodes: {e:?}"))?;
+    Ok(found)
+}
+
+/// One process role's view of one rtcd instance.
+pub struct IpcNode {
+    node: Node<Ipc>,
+    instance: String,
+}
+
+impl IpcNode {
+    /// Opens a node named after the role (e.g. "daemon", "plant", "actuator-conveyor").
+    pub fn open(instance: &str, role: &str) -> Result<Self, String> {
+        init_logging();
+        let name = node_name(instance, role);
+        let node_name =
+            NodeName::new(&name).map_err(|e| format!("invalid node name '{name}': {e:?}"))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| format!("cannot create iceoryx2 node '{name}': {e:?}"))?;
+        Ok(Self {
+            node,
+            instance: instance.to_string(),
+        })
+    }
+
+    pub fn instance(&self) -> &str {
+        &self.instance
+    }
+
+    fn pubsub<T: Stamped>(
+        &self,
+        plant: Plant,
+        channel: Channel,
+    ) -> Result<
+        (
+            String,
+            iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
+        ),
+        String,
+    > {
+        let name = service_name(&self.instance, plant, channel);
+        let sname =
+            ServiceName::new(&name).map_err(|e| format!("invalid service name '{name}': {e:?}"))?;
+        let service = self
+            .node
+            .service_builder(&sname)
+            .publish_subscribe::<T>()
+            .max_publishers(channel.max_publishers())
+            .max_subscribers(channel.max_subscribers())
+            .subscriber_max_buffer_size(channel.subscriber_buffer())
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| format!("cannot open service '{name}': {e:?}"))?;
+        Ok((name, service))
+    }
+
+    fn event(
+        &self,
+        name: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, String> {
+        let sname =
+            ServiceName::new(name).map_err(|e| format!("invalid service name '{name}': {e:?}"))?;
+        self.node
+            .service_builder(&sname)
+            .event()
+            .max_notifiers(2)
+            .max_listeners(4)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| format!("cannot open event service '{name}': {e:?}"))
+    }
+
+    /// The only publisher of a plant's channel. A second one (a second daemon, plant or actuator
+    /// of the same instance) is refused with a message that says so.
+    pub fn publisher<T: Stamped>(
+        &self,
+        plant: Plant,
+        channel: Channel,
+    ) -> Result<IpcPublisher<T>, String> {
+        let (name, service) = self.pubsub::<T>(plant, channel)?;
+        let publisher = service.publisher_builder().create().map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => format!(
+                "another process already publishes on '{name}': is a second instance '{}' running?",
+                self.instance
+            ),
+            e => format!("cannot publish on '{name}': {e:?}"),
+        })?;
+        let notifier = self
+            .event(&name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| format!("cannot notify on '{name}': {e:?}"))?;
+        Ok(IpcPublisher {
+            publisher,
+            notifier,
+            seq: 0,
+        })
+    }
+
+    pub fn subscriber<T: Stamped>(
+        &self,
+        plant: Plant,
+        channel: Channel,
+    ) -> Result<IpcSubscriber<T>, String> {
+        let (name, service) = self.pubsub::<T>(plant, channel)?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| format!("cannot subscribe to '{name}': {e:?}"))?;
+        let listener = self
+            .event(&name)?
+            .listener_builder()
+            .create()
+            .map_err(|e| format!("cannot listen on '{name}': {e:?}"))?;
+        Ok(IpcSubscriber {
+            subscriber,
+            listener,
+            gaps: GapCounter::default(),
+        })
+    }
+}
+
+/// Publishes one wire type, stamping every sample, and raises the paired event after each send.
+pub struct IpcPublisher<T: Stamped> {
+    publisher: Publisher<Ipc, T, ()>,
+    notifier: Notifier<Ipc>,
+    seq: u64,
+}
+
+impl<T: Stamped> IpcPublisher<T> {
+    /// Samples sent so far (the last sequence number).
+    pub fn sent(&self) -> u64 {
+        self.seq
+    }
+}
+
+impl<T: Stamped> Sink<T> for IpcPublisher<T> {
+    fn send(&mut self, mut value: T) -> Result<Header, PortError> {
+        self.seq += 1;
+        let header = Header {
+            seq: self.seq,
+            stamp_ns: monotonic_ns(),
+        };
+        *value.header_mut() = header;
+        let sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|_| PortError::Send)?;
+        self.notifier.notify().map_err(|_| PortError::Notify)?;
+        Ok(header)
+    }
+}
+
+/// Receives one wire type; counts sequence gaps; can sleep on the paired event.
+pub struct IpcSubscriber<T: Stamped> {
+    subscriber: Subscriber<Ipc, T, ()>,
+    listener: Listener<Ipc>,
+    gaps: GapCounter,
+}
+
+impl<T: Stamped> IpcSubscriber<T> {
+    /// Sleeps until the publisher raises the event or `timeout` passes; true if woken by an event.
+    /// Spurious or stale events are possible: read the port after waking.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, PortError> {
+        self.listener
+            .timed_wait(|_| {}, timeout)
+            .map(|n| n > 0)
+            .map_err(|_| PortError::Receive)
+    }
+
+    /// Consumes pending events without sleeping (so that the next `wait` sleeps).
+    pub fn clear_events(&self) -> Result<(), PortError> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|_| PortError::Receive)
+    }
+
+    /// The oldest pending sample, for readers that must see every one (the actuator).
+    pub fn receive_one(&mut self) -> Result<Option<T>, PortError> {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => {
+                let value: T = *sample;
+                self.gaps.record(value.header().seq);
+                Ok(Some(value))
+            }
+            Ok(None) => Ok(None),
+            Err(_) => Err(PortError::Receive),
+        }
+    }
+
+    pub fn gap_counter(&self) -> &GapCounter {
+        &self.gaps
+    }
+}
+
+impl<T: Stamped> Source<T> for IpcSubscriber<T> {
+    fn read_latest(&mut self) -> Result<(Option<T>, ReadStats), PortError> {
+        let mut latest = None;
+        let mut stats = ReadStats::default();
+        let gaps_before = self.gaps.gaps;
+        while let Some(value) = self.receive_one()? {
+            stats.taken += 1;
+            latest = Some(value);
+        }
+        // Samples taken but not returned are not lost: they were superseded by a newer one.
+        stats.gaps = self.gaps.gaps - gaps_before;
+        Ok((latest, stats))
+    }
+}

@@ -1,0 +1,130 @@
+//! The one place that names rtcd's services and sets their quality of service.
+//!
+//! Names are `rtcd/<instance>/<plant>/<channel>`. The instance (config key `instance`, default
+//! "main") keeps several daemons, or several test runs, apart on one machine. A publish-subscribe
+//! service and an event service may share a name in iceoryx2; rtcd pairs them so that a receiver
+//! can sleep on the event instead of spinning.
+
+use core::fmt;
+
+/// The plants rtcd drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Plant {
+    Conveyor,
+    Srms,
+    Sonar,
+}
+
+impl Plant {
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Plant::Conveyor => "conveyor",
+            Plant::Srms => "srms",
+            Plant::Sonar => "sonar",
+        }
+    }
+}
+
+impl fmt::Display for Plant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// What flows on a service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Channel {
+    /// Plant -> daemon: sensor samples.
+    Sensors,
+    /// Daemon -> actuator: commands.
+    Commands,
+    /// Actuator -> daemon and plant: what was applied.
+    Reports,
+}
+
+impl Channel {
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Channel::Sensors => "sensors",
+            Channel::Commands => "commands",
+            Channel::Reports => "reports",
+        }
+    }
+
+    /// Publishers allowed on the service. One each: a second daemon (or a second plant, or a
+    /// second actuator of the same group) is refused when it tries to publish.
+    pub const fn max_publishers(self) -> usize {
+        1
+    }
+
+    /// Subscribers allowed: the consumer, plus room for measurement tools (rtcd-latency loop).
+    pub const fn max_subscribers(self) -> usize {
+        4
+    }
+
+    /// Samples a subscriber buffers. The readers take the newest sample each cycle; older ones
+    /// still count through the sequence numbers.
+    pub const fn subscriber_buffer(self) -> usize {
+        16
+    }
+}
+
+/// Most nodes on one service: the three processes, tools, and a test harness.
+pub const MAX_NODES: usize = 16;
+
+/// Instance names are restricted so that they are safe in service names and file names.
+pub fn validate_instance(instance: &str) -> Result<(), String> {
+    if instance.is_empty() || instance.len() > 48 {
+        return Err(format!(
+            "instance name '{instance}' must have 1 to 48 characters"
+        ));
+    }
+    if !instance
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(format!(
+            "instance name '{instance}' may hold only ASCII letters, digits, '-' and '_'"
+        ));
+    }
+    Ok(())
+}
+
+/// The service name of one plant's channel in one instance.
+pub fn service_name(instance: &str, plant: Plant, channel: Channel) -> String {
+    format!("rtcd/{instance}/{plant}/{}", channel.as_str())
+}
+
+/// The iceoryx2 node name of a process role, for `Node::list` and diagnostics.
+pub fn node_name(instance: &str, role: &str) -> String {
+    format!("rtcd.{instance}.{role}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_distinct_per_instance_plant_and_channel() {
+        let mut seen = std::collections::HashSet::new();
+        for inst in ["main", "test-1"] {
+            for plant in [Plant::Conveyor, Plant::Srms, Plant::Sonar] {
+                for ch in [Channel::Sensors, Channel::Commands, Channel::Reports] {
+                    assert!(seen.insert(service_name(inst, plant, ch)));
+                }
+            }
+        }
+        assert_eq!(
+            service_name("main", Plant::Conveyor, Channel::Commands),
+            "rtcd/main/conveyor/commands"
+        );
+    }
+
+    #[test]
+    fn instance_names_are_checked() {
+        assert!(validate_instance("bench_2").is_ok());
+        assert!(validate_instance("").is_err());
+        assert!(validate_instance("a/b").unwrap_err().contains("a/b"));
+        assert!(validate_instance(&"x".repeat(49)).is_err());
+    }
+}

@@ -1,0 +1,273 @@
+//! The wire types: what crosses shared memory between rtcd's processes.
+//!
+//! Every message is `#[repr(C)]`, fixed size and self-contained (no heap, no pointers), derives
+//! `ZeroCopySend`, and carries a `type_name` with a version so that binaries built apart agree or
+//! refuse to connect. Every message starts with a [`Header`]: a sequence number per publisher
+//! (gaps count lost samples) and a CLOCK_MONOTONIC stamp in ns taken just before the send.
+//!
+//! Units are SI: metres, seconds, volts, newton metres. Counts are counts.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Most actuator channels one command carries (the SRMS has six joints).
+pub const MAX_CHANNELS: usize = 8;
+
+/// The start of every message.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rtcd.Header.v1")]
+pub struct Header {
+    /// Sequence number of this publisher, starting at 1; 0 means "never sent".
+    pub seq: u64,
+    /// CLOCK_MONOTONIC at the send, in nanoseconds.
+    pub stamp_ns: u64,
+}
+
+/// A message with a [`Header`].
+pub trait Stamped: Copy + core::fmt::Debug + ZeroCopySend + 'static {
+    fn header(&self) -> &Header;
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+macro_rules! stamped {
+    ($($t:ty),*) => {$(
+        impl Stamped for $t {
+            fn header(&self) -> &Header { &self.header }
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+        }
+    )*};
+}
+
+/// Flag bits of [`ConveyorSensors::rel_flags`].
+pub mod rel_flags {
+    /// The relative sensor reports that it is outside its linear range.
+    pub const SATURATED: u32 = 1;
+    /// The sensor has a saturation output at all; without it, [`SATURATED`] is never set and the
+    /// reader has to infer saturation from the value sitting at the range limit.
+    pub const FLAG_AVAILABLE: u32 = 2;
+}
+
+/// One sample of the conveyor tracking cell's sensors.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rtcd.ConveyorSensors.v1")]
+pub struct ConveyorSensors {
+    pub header: Header,
+    /// Belt encoder, counts since power-up.
+    pub belt_counts: i64,
+    /// Table encoder, counts since power-up (zero at the home position).
+    pub table_counts: i64,
+    /// Relative-position sensor: workpiece minus table, metres, clipped to its linear range.
+    pub rel_e_m: f64,
+    /// [`rel_flags`] bits.
+    pub rel_flags: u32,
+    /// Workpieces that have passed the start mark (a photo eye), since power-up.
+    pub workpiece_count: u32,
+    /// Sequence number of the last actuator report the plant integrated.
+    pub applied_report_seq: u64,
+}
+
+/// Modes of an [`ActuatorCommand`].
+pub mod command_mode {
+    /// Apply the safe output (zero torque, zero volts) whatever `values` say.
+    pub const SAFE: u32 = 0;
+    /// Apply `values` (after the actuator's own limits).
+    pub const DRIVE: u32 = 1;
+}
+
+/// A command from the daemon to one actuator group.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rtcd.ActuatorCommand.v1")]
+pub struct ActuatorCommand {
+    pub header: Header,
+    /// [`command_mode`].
+    pub mode: u32,
+    /// The daemon's arming epoch: an actuator that latched resumes only on a command whose epoch is
+    /// newer than the one it latched under.
+    pub arm_epoch: u32,
+    /// How many of `values` are used.
+    pub n_channels: u32,
+    pub _pad: u32,
+    /// Set points in SI units (volts for the conveyor's servo amplifier, N m for the SRMS joints).
+    pub values: [f64; MAX_CHANNELS],
+    /// The sensor sample this command was computed from (sequence and stamp): closed-loop latency
+    /// is measured from it.
+    pub sensor_seq: u64,
+    pub sensor_stamp_ns: u64,
+}
+
+/// What an actuator reports about what it applied.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rtcd.ActuatorReport.v1")]
+pub struct ActuatorReport {
+    pub header: Header,
+    /// [`actuator_state`].
+    pub state: u32,
+    /// The arming epoch the actuator is driving under (or latched under).
+    pub arm_epoch: u32,
+    pub n_channels: u32,
+    pub _pad: u32,
+    /// Outputs applied, SI units, after limits; zeros while latched.
+    pub applied: [f64; MAX_CHANNELS],
+    /// The command these outputs came from (0 while latched).
+    pub cmd_seq: u64,
+    pub cmd_stamp_ns: u64,
+    /// The sensor stamp that command was computed from: the end of the closed-loop path.
+    pub sensor_stamp_ns: u64,
+    /// Commands received, commands missing from the sequence (gaps), commands refused (invalid),
+    /// outputs clamped at a limit, times latched for staleness.
+    pub commands_received: u64,
+    pub command_gaps: u64,
+    pub commands_refused: u64,
+    pub clamps: u64,
+    pub latches: u64,
+}
+
+/// States in [`ActuatorReport::state`].
+pub mod actuator_state {
+    /// Not yet armed since start: safe output.
+    pub const UNARMED: u32 = 0;
+    /// Applying the daemon's commands.
+    pub const DRIVING: u32 = 1;
+    /// No fresh command within the deadline: safe output until re-armed.
+    pub const LATCHED: u32 = 2;
+    /// The daemon commanded the safe output.
+    pub const SAFE_COMMANDED: u32 = 3;
+}
+
+stamped!(ConveyorSensors, ActuatorCommand, ActuatorReport);
+
+/// Why a message was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WireError {
+    /// `n_channels` larger than [`MAX_CHANNELS`] or than the receiver's group.
+    ChannelCount { got: u32, max: u32 },
+    /// A value is NaN or infinite.
+    NonFinite { channel: u32 },
+    /// `mode` is not one of [`command_mode`].
+    UnknownMode { mode: u32 },
+    /// The sequence number is zero (never a sent message).
+    ZeroSequence,
+}
+
+impl core::fmt::Display for WireError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            WireError::ChannelCount { got, max } => {
+                write!(f, "n_channels {got} exceeds the group's {max}")
+            }
+            WireError::NonFinite { channel } => write!(f, "channel {channel} is not finite"),
+            WireError::UnknownMode { mode } => write!(f, "unknown command mode {mode}"),
+            WireError::ZeroSequence => write!(f, "sequence number 0"),
+        }
+    }
+}
+
+impl ActuatorCommand {
+    /// Checks a received command for a group of `group_channels` outputs. Does not allocate.
+    pub fn validate(&self, group_channels: u32) -> Result<(), WireError> {
+        if self.header.seq == 0 {
+            return Err(WireError::ZeroSequence);
+        }
+        let max = group_channels.min(MAX_CHANNELS as u32);
+        if self.n_channels > max {
+            return Err(WireError::ChannelCount {
+                got: self.n_channels,
+                max,
+            });
+        }
+        if self.mode != command_mode::SAFE && self.mode != command_mode::DRIVE {
+            return Err(WireError::UnknownMode { mode: self.mode });
+        }
+        for (i, v) in self.values[..self.n_channels as usize].iter().enumerate() {
+            if !v.is_finite() {
+                return Err(WireError::NonFinite { channel: i as u32 });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl ConveyorSensors {
+    /// Checks a received sample: sequence set and the relative reading finite. Physical range
+    /// checks belong to the daemon's safety layer, which knows the configured limits.
+    pub fn validate(&self) -> Result<(), WireError> {
+        if self.header.seq == 0 {
+            return Err(WireError::ZeroSequence);
+        }
+        if !self.rel_e_m.is_finite() {
+            return Err(WireError::NonFinite { channel: 0 });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use iceoryx2::prelude::ZeroCopySend;
+
+    #[test]
+    fn type_names_are_versioned_and_distinct() {
+        // SAFETY: type_name only returns the string given to the derive.
+        let names = unsafe {
+            [
+                ConveyorSensors::type_name(),
+                ActuatorCommand::type_name(),
+                ActuatorReport::type_name(),
+            ]
+        };
+        for n in names {
+            assert!(n.starts_with("rtcd.") && n.ends_with(".v1"), "{n}");
+        }
+        assert_ne!(names[0], names[1]);
+        assert_ne!(names[1], names[2]);
+    }
+
+    #[test]
+    fn layouts_are_fixed() {
+        // A change here changes the wire: bump the type_name version with it.
+        assert_eq!(core::mem::size_of::<Header>(), 16);
+        assert_eq!(core::mem::size_of::<ConveyorSensors>(), 64);
+        assert_eq!(core::mem::size_of::<ActuatorCommand>(), 112);
+        assert_eq!(core::mem::size_of::<ActuatorReport>(), 176);
+    }
+
+    fn command(values: &[f64]) -> ActuatorCommand {
+        let mut c = ActuatorCommand {
+            header: Header {
+                seq: 1,
+                stamp_ns: 5,
+            },
+            mode: command_mode::DRIVE,
+            n_channels: values.len() as u32,
+            ..Default::default()
+        };
+        c.values[..values.len()].copy_from_slice(values);
+        c
+    }
+
+    #[test]
+    fn command_validation_names_what_is_wrong() {
+        assert_eq!(command(&[1.0]).validate(1), Ok(()));
+        assert_eq!(
+            command(&[1.0, f64::NAN]).validate(2),
+            Err(WireError::NonFinite { channel: 1 })
+        );
+        assert_eq!(
+            command(&[1.0, 2.0]).validate(1),
+            Err(WireError::ChannelCount { got: 2, max: 1 })
+        );
+        let mut c = command(&[0.0]);
+        c.mode = 7;
+        assert_eq!(c.validate(1), Err(WireError::UnknownMode { mode: 7 }));
+        c.header.seq = 0;
+        assert_eq!(c.validate(1), Err(WireError::ZeroSequence));
+        // Values beyond n_channels are not looked at.
+        let mut c = command(&[0.5]);
+        c.values[3] = f64::INFINITY;
+        assert_eq!(c.validate(1), Ok(()));
+    }
+}

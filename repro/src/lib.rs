@@ -1,0 +1,6 @@
+//! rtcd-repro: the papers' experiments reproduced on rtcd's models and control laws.
+//!
+//! Each module runs one plant's experiments and returns plain report structs (printed by
+//! `rtcd-lab`, serialised with `--json`); `plot` draws PNG figures.
+
+pub mod plot;

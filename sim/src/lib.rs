@@ -1,0 +1,7 @@
+//! rtcd-sim: the physics of rtcd's plants.
+//!
+//! Pure code: no threads, no I/O, no clocks. Every model advances by an explicit time step and is
+//! reproducible from a seed, so the daemon can run it in lockstep on a virtual clock and the lab can
+//! run it in Monte Carlo.
+
+pub mod conveyor;

@@ -1,0 +1,216 @@
+//! A harness for rtcd's multi-process tests: find (or build) the binaries, start processes with
+//! their output in files, wait for log lines with a deadline, and never leave a child behind.
+//!
+//! Every wait has a deadline, and a [`Child`] that goes out of scope is killed and reaped
+//! (iceoryx2 sees an unreaped zombie as alive, so reaping matters for dead-node tests).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitStatus, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// The rtcd binary of this build: next to the test executable's `deps` folder, built with
+/// `cargo build -p rtcd` first if it is not there (when only this crate's tests were asked for).
+pub fn rtcd_bin() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let exe = std::env::current_exe().expect("test executable path");
+        let profile_dir = exe
+            .parent()
+            .and_then(|d| d.parent())
+            .expect("target/<profile>");
+        let bin = profile_dir.join("rtcd");
+        if !bin.exists() {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let mut cmd = Command::new(cargo);
+            cmd.args(["build", "-p", "rtcd", "--bin", "rtcd"]);
+            if profile_dir.file_name().is_some_and(|n| n == "release") {
+                cmd.arg("--release");
+            }
+            let st = cmd.status().expect("running cargo build -p rtcd");
+            assert!(st.success(), "cargo build -p rtcd failed");
+        }
+        bin
+    })
+}
+
+/// A scratch folder with a configuration of its own instance.
+pub struct Bench {
+    pub dir: PathBuf,
+    pub config: PathBuf,
+    pub instance: String,
+}
+
+impl Bench {
+    /// `extra` is appended to the repository's example configuration (with its own instance and
+    /// trace folder); keys given in `extra` must not repeat tables the example already opens, so
+    /// pass whole `[table]` sections that the example lacks or use `set`.
+    pub fn new(name: &str) -> Self {
+        let instance = format!("t{}-{name}", std::process::id());
+        let dir = std::env::temp_dir().join(format!("rtcd-test-{instance}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let config = dir.join("rtcd.toml");
+        let b = Self {
+            dir,
+            config,
+            instance,
+        };
+        b.write_config(&[]);
+        b
+    }
+
+    /// Writes the example configuration with this bench's instance and trace folder and the
+    /// given `(table, key, value)` overrides (values in TOML syntax).
+    pub fn write_config(&self, set: &[(&str, &str, &str)]) {
+        let mut table: toml::Table = rtcd::config::EXAMPLE.parse().unwrap();
+        table.insert(
+            "instance".into(),
+            toml::Value::String(self.instance.clone()),
+        );
+        table["telemetry"].as_table_mut().unwrap().insert(
+            "trace_dir".into(),
+            toml::Value::String(self.dir.join("trace").display().to_string()),
+        );
+        for (path, key, value) in set {
+            let mut t = &mut table;
+            for part in path.split('.') {
+                t = t
+                    .entry(part.to_string())
+                    .or_insert_with(|| toml::Value::Table(Default::default()))
+                    .as_table_mut()
+                    .unwrap();
+            }
+            let v: toml::Table = format!("v = {value}").parse().unwrap();
+            t.insert(key.to_string(), v["v"].clone());
+        }
+        std::fs::write(&self.config, toml::to_string(&table).unwrap()).unwrap();
+    }
+
+    /// Starts `rtcd <args..>` with this bench's configuration; output goes to `<name>.log`.
+    pub fn start(&self, name: &str, args: &[&str]) -> Child {
+        let log = self.dir.join(format!("{name}.log"));
+        let f = std::fs::File::create(&log).unwrap();
+        let child = Command::new(rtcd_bin())
+            .args(args)
+            .args(["--config", self.config.to_str().unwrap()])
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(f.try_clone().unwrap())
+            .stderr(f)
+            .spawn()
+            .expect("starting rtcd");
+        Child {
+            child: Some(child),
+            log,
+        }
+    }
+
+    pub fn start_daemon(&self) -> Child {
+        self.start("daemon", &["run"])
+    }
+
+    pub fn start_plant(&self) -> Child {
+        let stats = self.dir.join("plant.json");
+        self.start("plant", &["plant", "--stats", stats.to_str().unwrap()])
+    }
+
+    pub fn start_actuator(&self) -> Child {
+        let stats = self.dir.join("actuator.json");
+        self.start(
+            "actuator",
+            &["actuator", "--stats", stats.to_str().unwrap()],
+        )
+    }
+
+    pub fn json(&self, file: &str) -> serde_json::Value {
+        let p = self.dir.join(file);
+        let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        serde_json::from_str(&text).unwrap()
+    }
+}
+
+impl Drop for Bench {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// A child process that is killed and reaped when dropped.
+pub struct Child {
+    child: Option<std::process::Child>,
+    pub log: PathBuf,
+}
+
+impl Child {
+    pub fn pid(&self) -> i32 {
+        self.child.as_ref().unwrap().id() as i32
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: our own unreaped child.
+        unsafe { libc::kill(self.pid(), sig) };
+    }
+
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Waits until the log contains `needle`; panics with the log after `limit`.
+    pub fn wait_for_log(&mut self, needle: &str, limit: Duration) {
+        let t = Instant::now();
+        loop {
+            if self.log_text().contains(needle) {
+                return;
+            }
+            if let Some(st) = self.try_status() {
+                panic!(
+                    "process exited ({st}) before logging {needle:?}:\n{}",
+                    self.log_text()
+                );
+            }
+            assert!(
+                t.elapsed() < limit,
+                "no {needle:?} within {limit:?}; log:\n{}",
+                self.log_text()
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    pub fn try_status(&mut self) -> Option<ExitStatus> {
+        self.child.as_mut().unwrap().try_wait().ok().flatten()
+    }
+
+    /// Waits for the exit (and reaps); panics after `limit`. Returns the status and the time.
+    pub fn wait_exit(&mut self, limit: Duration) -> (ExitStatus, Duration) {
+        let t = Instant::now();
+        loop {
+            if let Some(st) = self.try_status() {
+                return (st, t.elapsed());
+            }
+            assert!(
+                t.elapsed() < limit,
+                "no exit within {limit:?}; log:\n{}",
+                self.log_text()
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// SIGKILL and reap.
+    pub fn kill(&mut self) {
+        if let Some(c) = self.child.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}

@@ -1,0 +1,170 @@
+//! rtcd as separate processes over real iceoryx2: start-up, stop, freshness, hygiene, reload.
+//! Timing is printed, never asserted (shared virtual machines have millisecond tails); each wait
+//! has a deadline so no test can hang.
+
+use std::time::Duration;
+
+use rtcd_tests::{rtcd_bin, Bench};
+
+const START: Duration = Duration::from_secs(20);
+// The supervisor logs the state it sees; a one-cycle Ready may be skipped over in the log.
+const ACTIVE: &str = "-> Active";
+
+#[test]
+fn sigterm_stops_safely_and_exits_zero() {
+    let b = Bench::new("sigterm");
+    let mut act = b.start_actuator();
+    let mut plant = b.start_plant();
+    let mut d = b.start_daemon();
+    d.wait_for_log(ACTIVE, START);
+    std::thread::sleep(Duration::from_millis(700));
+    d.signal(libc::SIGTERM);
+    let (st, took) = d.wait_exit(Duration::from_secs(5));
+    println!(
+        "daemon exit after SIGTERM: {:.1} ms",
+        took.as_secs_f64() * 1e3
+    );
+    assert_eq!(st.code(), Some(0), "{}", d.log_text());
+    act.signal(libc::SIGTERM);
+    plant.signal(libc::SIGTERM);
+    assert_eq!(act.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    assert_eq!(plant.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    // The last thing the actuator applied is the safe output the daemon commanded.
+    let a = b.json("actuator.json");
+    assert_eq!(a["final_output"].as_f64(), Some(0.0), "{a}");
+    assert_eq!(a["command_gaps"].as_u64(), Some(0), "{a}");
+    let s = b.json("trace/summary.json");
+    let p = &s["plants"][0];
+    assert!(p["safe_commands_sent"].as_u64().unwrap() >= 1, "{p}");
+    assert!(p["commands_sent"].as_u64().unwrap() > 100, "{p}");
+    assert_eq!(s["trace_records_dropped"].as_u64(), Some(0));
+    assert!(b.dir.join("trace/trace-conveyor.csv").exists());
+}
+
+#[test]
+fn a_killed_daemon_leaves_the_actuator_latched_at_its_safe_output() {
+    let b = Bench::new("sigkill");
+    let mut act = b.start_actuator();
+    let _plant = b.start_plant();
+    let mut d = b.start_daemon();
+    d.wait_for_log(ACTIVE, START);
+    std::thread::sleep(Duration::from_millis(300));
+    d.kill();
+    act.wait_for_log("safe output latched", Duration::from_secs(5));
+    act.signal(libc::SIGTERM);
+    act.wait_exit(Duration::from_secs(5));
+    let a = b.json("actuator.json");
+    assert_eq!(a["final_output"].as_f64(), Some(0.0), "{a}");
+    assert!(a["latches"].as_u64().unwrap() >= 1, "{a}");
+}
+
+#[test]
+fn a_restart_after_a_crash_cleans_the_stale_resources_and_runs() {
+    let b = Bench::new("restart");
+    let _act = b.start_actuator();
+    let _plant = b.start_plant();
+    let mut d = b.start_daemon();
+    d.wait_for_log(ACTIVE, START);
+    d.kill(); // SIGKILL and reap: its node is now dead, its shared memory stale.
+    let mut again = b.start("daemon2", &["run"]);
+    again.wait_for_log("cleaned the stale iceoryx2 resources", START);
+    again.wait_for_log(ACTIVE, START);
+    again.signal(libc::SIGTERM);
+    assert_eq!(again.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+}
+
+#[test]
+fn a_second_daemon_on_the_same_services_is_refused() {
+    let b = Bench::new("second");
+    let mut first = b.start_daemon();
+    first.wait_for_log("running: conveyor", START);
+    let mut second = b.start("daemon2", &["run"]);
+    let (st, _) = second.wait_exit(START);
+    assert_eq!(st.code(), Some(69), "{}", second.log_text());
+    let log = second.log_text();
+    assert!(log.contains("another rtcd daemon of instance"), "{log}");
+    assert!(
+        first.try_status().is_none(),
+        "the first daemon must keep running"
+    );
+    first.signal(libc::SIGTERM);
+    assert_eq!(first.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+}
+
+#[test]
+fn without_plant_and_actuator_the_daemon_waits_in_init_and_still_stops() {
+    let b = Bench::new("alone");
+    b.write_config(&[]);
+    let mut d = b.start_daemon();
+    d.wait_for_log("conveyor stays in Init: waiting for sensor samples", START);
+    d.signal(libc::SIGINT);
+    assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    let s = b.json("trace/summary.json");
+    assert_eq!(
+        s["plants"][0]["commands_sent"].as_u64(),
+        Some(0),
+        "no command outside Active"
+    );
+    assert_eq!(s["plants"][0]["safe_commands_sent"].as_u64(), Some(0));
+}
+
+#[test]
+fn sighup_refuses_an_invalid_config_and_applies_a_valid_one() {
+    let b = Bench::new("reload");
+    let mut d = b.start_daemon();
+    d.wait_for_log("running: conveyor", START);
+    std::fs::write(&b.config, "[conveyor.task]\nrate_hz = -5\n").unwrap();
+    d.signal(libc::SIGHUP);
+    d.wait_for_log(
+        "reload refused, the running configuration stays in force",
+        START,
+    );
+    assert!(d.log_text().contains("conveyor.task.rate_hz"));
+    assert!(
+        d.try_status().is_none(),
+        "an invalid reload must not stop the daemon"
+    );
+    b.write_config(&[("conveyor.control", "kp_v_per_m", "500.0")]);
+    d.signal(libc::SIGHUP);
+    d.wait_for_log("applied", START);
+    d.signal(libc::SIGTERM);
+    assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    let s = b.json("trace/summary.json");
+    assert_eq!(s["reloads_applied"].as_u64(), Some(1));
+    assert_eq!(s["reloads_refused"].as_u64(), Some(1));
+}
+
+#[test]
+fn check_config_gives_one_line_and_exit_78_on_invalid_files() {
+    let b = Bench::new("check");
+    let ok = std::process::Command::new(rtcd_bin())
+        .args(["check-config", b.config.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(ok.status.code(), Some(0));
+    for (text, key) in [
+        ("[conveyor.task]\nrate_hz = 0\n", "conveyor.task.rate_hz"),
+        ("unknown_key = 1\n", "unknown_key"),
+        ("[conveyor\n", "line 1"),
+        (
+            "[conveyor.actuator]\nfreshness_periods = 0\n",
+            "freshness_periods",
+        ),
+    ] {
+        std::fs::write(&b.config, text).unwrap();
+        let out = std::process::Command::new(rtcd_bin())
+            .args(["check-config", b.config.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(78), "{text}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(err.contains(key), "{err}");
+    }
+    let missing = std::process::Command::new(rtcd_bin())
+        .args(["run", "--config", "/nonexistent/rtcd.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(missing.status.code(), Some(78));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/rtcd.toml"));
+}

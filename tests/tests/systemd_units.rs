@@ -1,0 +1,108 @@
+//! The systemd units pass `systemd-analyze verify` (skipped, with the reason printed, where
+//! systemd-analyze is not installed). The units' ExecStart paths point at the installed
+//! /usr/local/bin; the test points them at this build's binaries.
+
+use std::path::Path;
+use std::process::Command;
+
+use rtcd_tests::rtcd_bin;
+
+const UNITS: [&str; 3] = [
+    "rtcd.service",
+    "rtcd-plant@.service",
+    "rtcd-actuator@.service",
+];
+
+fn analyze_available() -> bool {
+    Command::new("systemd-analyze")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+fn verify(dir: &Path, units: &[&str]) -> (bool, String) {
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .args(units.iter().map(|u| dir.join(u)))
+        .output()
+        .expect("systemd-analyze");
+    let text =
+        String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
+    // verify exits 0 with warnings on stderr for some problems; any output is a finding.
+    (out.status.success() && text.trim().is_empty(), text)
+}
+
+#[test]
+fn units_pass_systemd_analyze_verify() {
+    if !analyze_available() {
+        println!("skip: systemd-analyze is not installed (apt-get install systemd)");
+        return;
+    }
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../packaging/systemd");
+    let dir = std::env::temp_dir().join(format!("rtcd-units-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bin_dir = rtcd_bin().parent().unwrap();
+    // The tools' binaries are built by `cargo test --workspace`; fall back to rtcd itself.
+    for unit in UNITS {
+        let text = std::fs::read_to_string(src.join(unit)).unwrap();
+        let mut fixed = text.clone();
+        for tool in ["rtcd-plant", "rtcd-actuator", "rtcd"] {
+            let built = bin_dir.join(tool);
+            let target = if built.exists() {
+                built
+            } else {
+                rtcd_bin().to_path_buf()
+            };
+            fixed = fixed.replace(
+                &format!("/usr/local/bin/{tool} "),
+                &format!("{} ", target.display()),
+            );
+        }
+        assert_ne!(fixed, text, "{unit}: no ExecStart path replaced");
+        std::fs::write(dir.join(unit), fixed).unwrap();
+    }
+    let (ok, text) = verify(
+        &dir,
+        &[
+            "rtcd.service",
+            "rtcd-plant@conveyor.service",
+            "rtcd-actuator@conveyor.service",
+        ],
+    );
+    assert!(ok, "systemd-analyze verify found:\n{text}");
+
+    // The check can fail: a unit with an unknown key and a missing binary is reported.
+    std::fs::write(
+        dir.join("broken.service"),
+        "[Service]\nExecStart=/nonexistent/rtcd\nTypo=1\n",
+    )
+    .unwrap();
+    let (ok, text) = verify(&dir, &["broken.service"]);
+    assert!(!ok && text.contains("Typo"), "{text}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_daemon_unit_declares_what_the_service_needs() {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../packaging/systemd/rtcd.service"),
+    )
+    .unwrap();
+    for needed in [
+        "Type=notify",
+        "WatchdogSec=",
+        "RemoveIPC=no",
+        "User=rtcd",
+        "AmbientCapabilities=CAP_SYS_NICE CAP_IPC_LOCK",
+        "LimitRTPRIO=",
+        "LimitMEMLOCK=",
+        "NoNewPrivileges=yes",
+        "ExecReload=/bin/kill -HUP $MAINPID",
+        "RestartPreventExitStatus=78",
+    ] {
+        assert!(
+            text.lines().any(|l| l.starts_with(needed)),
+            "rtcd.service lacks {needed}"
+        );
+    }
+}
