@@ -33,17 +33,31 @@ pub trait CycleHooks {
 pub struct NoHooks;
 impl CycleHooks for NoHooks {}
 
+/// What connects a running task to the rest of the daemon.
+pub struct Links<'a, P: Copy + Send> {
+    /// Per-cycle records to the trace writer.
+    pub telemetry: &'a mut Producer<Record>,
+    /// Reloaded parameters from the supervisor.
+    pub params: &'a mut Consumer<P>,
+    /// Set by the supervisor on SIGTERM/SIGINT.
+    pub stop: &'a AtomicBool,
+    pub health: &'a Health,
+}
+
 /// Runs `task` until it reaches Shutdown (or `max_cycles`). The loop allocates nothing.
 pub fn run<T: Task, K: Ticker, H: CycleHooks>(
     task: &mut T,
     ticker: &mut K,
     hooks: &mut H,
-    telemetry: &mut Producer<Record>,
-    params: &mut Consumer<T::Params>,
-    stop: &AtomicBool,
-    health: &Health,
+    links: Links<'_, T::Params>,
     max_cycles: Option<u64>,
 ) {
+    let Links {
+        telemetry,
+        params,
+        stop,
+        health,
+    } = links;
     let mut n = 0u64;
     loop {
         let tick = ticker.wait();

@@ -396,10 +396,12 @@ fn conveyor_thread(
         &mut task,
         &mut ticker,
         &mut NoHooks,
-        &mut telemetry,
-        &mut params_rx,
-        &stop,
-        &health,
+        scheduler::Links {
+            telemetry: &mut telemetry,
+            params: &mut params_rx,
+            stop: &stop,
+            health: &health,
+        },
         None,
     );
 }

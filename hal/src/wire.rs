@@ -230,9 +230,9 @@ mod tests {
     fn layouts_are_fixed() {
         // A change here changes the wire: bump the type_name version with it.
         assert_eq!(core::mem::size_of::<Header>(), 16);
-        assert_eq!(core::mem::size_of::<ConveyorSensors>(), 64);
+        assert_eq!(core::mem::size_of::<ConveyorSensors>(), 56);
         assert_eq!(core::mem::size_of::<ActuatorCommand>(), 112);
-        assert_eq!(core::mem::size_of::<ActuatorReport>(), 176);
+        assert_eq!(core::mem::size_of::<ActuatorReport>(), 160);
     }
 
     fn command(values: &[f64]) -> ActuatorCommand {

@@ -317,8 +317,8 @@ mod tests {
         }
         let t = 0.5;
         let tr = cell.truth();
-        let x = k * 2.0 * (t - tau * (1.0 - (-t / tau as f64).exp()));
-        let v = k * 2.0 * (1.0 - (-t / tau as f64).exp());
+        let x = k * 2.0 * (t - tau * (1.0 - (-t / tau).exp()));
+        let v = k * 2.0 * (1.0 - (-t / tau).exp());
         assert!((tr.table_x_m - x).abs() < 1e-12, "{} vs {x}", tr.table_x_m);
         assert!((tr.table_v_m_per_s - v).abs() < 1e-12);
     }

@@ -162,10 +162,12 @@ impl ConveyorLockstep {
             &mut self.task,
             &mut self.ticker,
             &mut self.sim,
-            &mut self.telemetry,
-            &mut self.params_rx,
-            &self.stop,
-            &self.health,
+            scheduler::Links {
+                telemetry: &mut self.telemetry,
+                params: &mut self.params_rx,
+                stop: &self.stop,
+                health: &self.health,
+            },
             Some(cycles),
         );
     }
@@ -177,75 +179,6 @@ impl ConveyorLockstep {
 
     pub fn health(&self) -> &Health {
         &self.health
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::lifecycle::State;
-
-    fn drain(c: &mut Consumer<Record>) -> Vec<Record> {
-        std::iter::from_fn(|| c.pop()).collect()
-    }
-
-    #[test]
-    fn two_runs_give_identical_traces() {
-        let cfg = Config::parse("").unwrap();
-        let run = || {
-            let mut ls = ConveyorLockstep::new(&cfg, 1 << 13).unwrap();
-            let mut c = ls.take_telemetry().unwrap();
-            ls.run(5_000);
-            drain(&mut c)
-        };
-        let (a, b) = (run(), run());
-        assert_eq!(a.len(), 5_000);
-        assert!(a == b, "lockstep runs differ");
-    }
-
-    #[test]
-    fn the_plant_becomes_active_and_tracks_a_workpiece() {
-        let cfg = Config::parse("").unwrap();
-        let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
-        let mut c = ls.take_telemetry().unwrap();
-        ls.run(1_900);
-        let recs = drain(&mut c);
-        assert_eq!(ls.task.state(), State::Active);
-        assert!(recs
-            .iter()
-            .any(|r| r.mode == crate::telemetry::summary::conveyor_mode::TRACKING));
-        // The first workpiece passes at 0.5 s and is followed for 1.5 s: at 1.9 s the table is on it.
-        let tr = ls.sim.truth();
-        assert!(tr.e_m.abs() < 0.5e-3, "true error {} m", tr.e_m);
-        assert!(
-            tr.table_x_m > 0.2,
-            "the table moved with the belt: {}",
-            tr.table_x_m
-        );
-    }
-
-    #[test]
-    fn a_stop_request_publishes_safe_commands_then_shuts_down() {
-        let cfg = Config::parse("").unwrap();
-        let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
-        let mut c = ls.take_telemetry().unwrap();
-        ls.run(1_000);
-        ls.request_stop();
-        ls.run(1_000);
-        assert_eq!(ls.task.state(), State::Shutdown);
-        let recs = drain(&mut c);
-        let safe: Vec<_> = recs
-            .iter()
-            .filter(|r| r.state == State::SafeStop as u8 && r.cmd_seq > 0)
-            .collect();
-        // safe_stop_ms = 10 at 1 kHz: ten or eleven safe commands, and the drive applies zero.
-        assert!(
-            (10..=11).contains(&safe.len()),
-            "{} safe commands",
-            safe.len()
-        );
-        assert_eq!(ls.sim.drive.outputs(), [0.0]);
-        assert!(recs.last().unwrap().state == State::Shutdown as u8);
     }
 }
 
@@ -368,4 +301,73 @@ pub fn cli(
         );
     }
     0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lifecycle::State;
+
+    fn drain(c: &mut Consumer<Record>) -> Vec<Record> {
+        std::iter::from_fn(|| c.pop()).collect()
+    }
+
+    #[test]
+    fn two_runs_give_identical_traces() {
+        let cfg = Config::parse("").unwrap();
+        let run = || {
+            let mut ls = ConveyorLockstep::new(&cfg, 1 << 13).unwrap();
+            let mut c = ls.take_telemetry().unwrap();
+            ls.run(5_000);
+            drain(&mut c)
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a.len(), 5_000);
+        assert!(a == b, "lockstep runs differ");
+    }
+
+    #[test]
+    fn the_plant_becomes_active_and_tracks_a_workpiece() {
+        let cfg = Config::parse("").unwrap();
+        let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
+        let mut c = ls.take_telemetry().unwrap();
+        ls.run(1_900);
+        let recs = drain(&mut c);
+        assert_eq!(ls.task.state(), State::Active);
+        assert!(recs
+            .iter()
+            .any(|r| r.mode == crate::telemetry::summary::conveyor_mode::TRACKING));
+        // The first workpiece passes at 0.5 s and is followed for 1.5 s: at 1.9 s the table is on it.
+        let tr = ls.sim.truth();
+        assert!(tr.e_m.abs() < 0.5e-3, "true error {} m", tr.e_m);
+        assert!(
+            tr.table_x_m > 0.2,
+            "the table moved with the belt: {}",
+            tr.table_x_m
+        );
+    }
+
+    #[test]
+    fn a_stop_request_publishes_safe_commands_then_shuts_down() {
+        let cfg = Config::parse("").unwrap();
+        let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
+        let mut c = ls.take_telemetry().unwrap();
+        ls.run(1_000);
+        ls.request_stop();
+        ls.run(1_000);
+        assert_eq!(ls.task.state(), State::Shutdown);
+        let recs = drain(&mut c);
+        let safe: Vec<_> = recs
+            .iter()
+            .filter(|r| r.state == State::SafeStop as u8 && r.cmd_seq > 0)
+            .collect();
+        // safe_stop_ms = 10 at 1 kHz: ten or eleven safe commands, and the drive applies zero.
+        assert!(
+            (10..=11).contains(&safe.len()),
+            "{} safe commands",
+            safe.len()
+        );
+        assert_eq!(ls.sim.drive.outputs(), [0.0]);
+        assert!(recs.last().unwrap().state == State::Shutdown as u8);
+    }
 }

@@ -123,8 +123,6 @@ struct TrackAcc {
     sum_sq_after: f64,
     n_after: u64,
     saturated: u64,
-    /// Samples after the last excursion (restarted at each one).
-    settled_since_ns: u64,
 }
 
 /// Conveyor modes as the task records them.
@@ -156,6 +154,10 @@ impl SummaryBuilder {
             track: None,
             newly_faulted: None,
         }
+    }
+
+    pub fn plant(&self) -> &str {
+        &self.s.plant
     }
 
     /// A fault that began with the record just added (for a one-time log line).
@@ -206,11 +208,9 @@ impl SummaryBuilder {
         if let Some(n) = self.state_cycles.get_mut(r.state as usize) {
             *n += 1;
         }
-        if r.fault != 0 {
-            if r.fault != self.last_fault {
-                self.fault_counts[(r.fault as usize).min(7)] += 1;
-                self.newly_faulted = Some(Fault::from_u8(r.fault));
-            }
+        if r.fault != 0 && r.fault != self.last_fault {
+            self.fault_counts[(r.fault as usize).min(7)] += 1;
+            self.newly_faulted = Some(Fault::from_u8(r.fault));
         }
         self.last_fault = r.fault;
         self.track_conveyor(r);
@@ -228,7 +228,6 @@ impl SummaryBuilder {
                 sum_sq_after: 0.0,
                 n_after: 0,
                 saturated: 0,
-                settled_since_ns: t,
             });
             acc.peak = acc.peak.max(e.abs());
             if saturated {
@@ -238,7 +237,6 @@ impl SummaryBuilder {
                 acc.last_outside_ns = t;
                 acc.sum_sq_after = 0.0;
                 acc.n_after = 0;
-                acc.settled_since_ns = t;
             } else {
                 acc.sum_sq_after += e * e;
                 acc.n_after += 1;
@@ -256,7 +254,6 @@ impl SummaryBuilder {
                 },
                 saturated_cycles: acc.saturated,
             });
-            let _ = acc.settled_since_ns;
         }
     }
 

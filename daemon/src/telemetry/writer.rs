@@ -99,7 +99,7 @@ impl TraceWriter {
                 if let Some(f) = self.builder.take_new_fault() {
                     tracing::warn!(
                         "{}: fault: {} (cycle {}), plant in SafeStop",
-                        self.builder_plant(),
+                        self.builder.plant(),
                         f.as_str(),
                         r.cycle
                     );
@@ -125,10 +125,6 @@ impl TraceWriter {
             trace_path: self.trace_path,
             records_written: written,
         })
-    }
-
-    fn builder_plant(&self) -> &'static str {
-        "task"
     }
 }
 
