@@ -3,4 +3,7 @@
 //! Pure numerical code, apart from I/O and threads, so that every law can be tested alone: the
 //! daemon's tasks call these with measured values and publish what they return.
 
+pub mod beamformer;
+pub mod hinf;
 pub mod pd;
+pub mod predictive;

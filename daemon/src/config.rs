@@ -153,11 +153,47 @@ impl TaskConfig {
     }
 }
 
-/// The table axis's PD law with belt-speed feed-forward, and the tracking cycle.
+/// The conveyor's tracking law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConveyorLaw {
+    /// PD with belt-speed feed-forward.
+    Pd,
+    /// The H-infinity controller synthesised at start-up (mixed sensitivity, Tustin at the rate).
+    Hinf,
+}
+
+/// What the law is fed while the relative sensor is saturated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SaturationMode {
+    /// The raw, clipped reading (the paper's baseline).
+    Raw,
+    /// The predictive estimate from the belt and table encoders (the paper's method).
+    Predictive,
+}
+
+/// The H-infinity design's weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HinfWeights {
+    /// shared/specs/conveyor.md's starting point.
+    Reference,
+    /// The reference with a second low-frequency factor on W1 and W2 = 0.1 (ramp tracking).
+    Tuned,
+}
+
+/// The table axis's tracking law and the tracking cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ConveyorControl {
-    /// Proportional gain on the tracking error, V/m.
+    /// "hinf" or "pd".
+    pub law: ConveyorLaw,
+    /// "predictive" or "raw".
+    pub saturation: SaturationMode,
+    /// "tuned" or "reference".
+    pub hinf_weights: HinfWeights,
+    /// PD: proportional gain on the tracking error, V/m (also the homing law of every law).
     pub kp_v_per_m: f64,
     /// Derivative gain, V s/m.
     pub kd_v_s_per_m: f64,
@@ -176,6 +212,9 @@ pub struct ConveyorControl {
 impl Default for ConveyorControl {
     fn default() -> Self {
         Self {
+            law: ConveyorLaw::Hinf,
+            saturation: SaturationMode::Predictive,
+            hinf_weights: HinfWeights::Tuned,
             kp_v_per_m: 450.0,
             kd_v_s_per_m: 17.0,
             derivative_filter_s: 0.003,

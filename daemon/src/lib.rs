@@ -15,6 +15,7 @@
 //!   and actuator processes; [`demo`]: all of it at once.
 
 pub mod backend;
+pub mod cli;
 pub mod config;
 pub mod cyclictest;
 pub mod demo;

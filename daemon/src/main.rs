@@ -86,6 +86,9 @@ fn main() -> ExitCode {
             return ExitCode::from(if e.use_stderr() { 64 } else { 0 });
         }
     };
+    if !matches!(cli.cmd, Cmd::Run { .. }) {
+        rtcd::cli::default_sigpipe();
+    }
     let code = match cli.cmd {
         Cmd::Run { config } => rtcd::service::run(&config),
         Cmd::Demo {
@@ -105,7 +108,11 @@ fn main() -> ExitCode {
             config,
             trace,
         } => rtcd::backend::lockstep::cli(seconds, json, config.as_deref(), trace.as_deref()),
-        Cmd::CheckConfig { file } => match Config::load(&file) {
+        Cmd::CheckConfig { file } => match Config::load(&file).and_then(|c| {
+            // The H-infinity synthesis is part of the check: a design that fails is an invalid
+            // configuration too.
+            rtcd::tasks::conveyor::ConveyorParams::from_config(&c.conveyor).map(|_| c)
+        }) {
             Ok(_) => {
                 println!("{}: valid", file.display());
                 0

@@ -130,7 +130,7 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
             "no plant is enabled (conveyor.enabled = false)".into(),
         ));
     }
-    let params = ConveyorParams::from_config(&cfg.conveyor);
+    let params = ConveyorParams::from_config(&cfg.conveyor).map_err(|e| (EXIT_CONFIG, e))?;
     let (telemetry, consumer) = ring::<Record>(cfg.telemetry.ring_records as usize);
     let (mut params_tx, params_rx) = ring::<ConveyorParams>(4);
     let task_stop = Arc::new(AtomicBool::new(false));
@@ -222,12 +222,14 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
             task_stop.store(true, Ordering::Relaxed);
         }
         if reload.swap(false, Ordering::Relaxed) {
-            match Config::load(config_path) {
-                Ok(new) => {
+            match Config::load(config_path)
+                .and_then(|new| ConveyorParams::from_config(&new.conveyor).map(|p| (new, p)))
+            {
+                Ok((new, new_params)) => {
                     for note in restart_only_changes(&running_cfg, &new) {
                         tracing::warn!("reload: {note} changed; it takes effect at the next start");
                     }
-                    if params_tx.push(ConveyorParams::from_config(&new.conveyor)) {
+                    if params_tx.push(new_params) {
                         reloads_applied += 1;
                         tracing::info!("reload: {} applied", config_path.display());
                         running_cfg = new;
@@ -389,8 +391,14 @@ fn conveyor_thread(
             return;
         }
     };
+    let mut task = match ConveyorTask::new(params, sensors, commands, reports) {
+        Ok(t) => t,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
     let _ = ready.send(Ok(rt));
-    let mut task = ConveyorTask::new(params, sensors, commands, reports);
     let mut ticker = RealTicker::new(params.period_ns);
     scheduler::run(
         &mut task,

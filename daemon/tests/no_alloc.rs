@@ -66,7 +66,7 @@ fn ten_thousand_lockstep_cycles_allocate_nothing_after_warm_up() {
     // Warm-up: start-up, Init -> Ready -> Active, the first workpiece.
     ls.run(1_000);
     assert_eq!(ls.task.state(), State::Active);
-    let mut reloaded = ConveyorParams::from_config(&cfg.conveyor);
+    let mut reloaded = ConveyorParams::from_config(&cfg.conveyor).unwrap();
     reloaded.control.kp_v_per_m *= 1.1;
     assert!(ls.reload(reloaded));
     let ((), n) = watched(|| {

@@ -3,4 +3,6 @@
 //! Each module runs one plant's experiments and returns plain report structs (printed by
 //! `rtcd-lab`, serialised with `--json`); `plot` draws PNG figures.
 
+pub mod conveyor;
 pub mod plot;
+pub mod sonar;

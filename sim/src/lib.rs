@@ -5,3 +5,4 @@
 //! run it in Monte Carlo.
 
 pub mod conveyor;
+pub mod sonar;

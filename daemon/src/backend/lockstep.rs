@@ -106,7 +106,7 @@ impl ConveyorLockstep {
     /// telemetry kept between drains.
     pub fn new(cfg: &Config, ring_records: usize) -> Result<Self, String> {
         let c = &cfg.conveyor;
-        let p = ConveyorParams::from_config(c);
+        let p = ConveyorParams::from_config(c)?;
         let clock: VirtualClock = Rc::new(Cell::new(0));
         let (sensors_tx, sensors_rx) = mailbox::<ConveyorSensors>(&clock);
         let (commands_tx, commands_rx) = mailbox::<ActuatorCommand>(&clock);
@@ -121,7 +121,7 @@ impl ConveyorLockstep {
         let (telemetry, consumer) = ring::<Record>(ring_records);
         let (params_tx, params_rx) = ring::<ConveyorParams>(4);
         Ok(Self {
-            task: ConveyorTask::new(p, sensors_rx, commands_tx, reports_rx),
+            task: ConveyorTask::new(p, sensors_rx, commands_tx, reports_rx)?,
             sim: ConveyorSim {
                 clock,
                 cell,

@@ -7,14 +7,19 @@
 //! travel, the command finite and within the voltage limit; stale sensors, a missing or latched
 //! actuator, or a stop request move the plant to SafeStop.
 
+use rtcd_control::hinf::conveyor::{design, ConveyorHinfConfig, ConveyorWeights};
+use rtcd_control::hinf::DiscreteController;
 use rtcd_control::pd::{Pd, PdGains};
+use rtcd_control::predictive::{Mode, PredictiveConfig, PredictiveEstimator};
 use rtcd_hal::device::{Sink, Source};
 use rtcd_hal::wire::{
     actuator_state, command_mode, rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors,
 };
 
 use super::Task;
-use crate::config::{ConveyorConfig, ConveyorControl, ConveyorLimits};
+use crate::config::{
+    ConveyorConfig, ConveyorControl, ConveyorLaw, ConveyorLimits, HinfWeights, SaturationMode,
+};
 use crate::lifecycle::{self, Observed, Publish, State, Timing};
 use crate::rt::ticker::Tick;
 use crate::safety::{check_range, limit_command, Fault};
@@ -63,12 +68,54 @@ pub struct ConveyorParams {
     pub encoders: Encoders,
     /// The servo gain the feed-forward inverts, m/(V s).
     pub model_gain_m_per_v_s: f64,
+    /// The H-infinity controller, synthesised from the config (law = "hinf").
+    pub hinf: Option<DiscreteController>,
+    pub predictive: PredictiveConfig,
 }
 
 impl ConveyorParams {
-    pub fn from_config(c: &ConveyorConfig) -> Self {
+    /// Everything the task needs; synthesises the H-infinity controller when configured (a few
+    /// milliseconds, at start-up or on a reload, never on the cycle path).
+    pub fn from_config(c: &ConveyorConfig) -> Result<Self, String> {
         let period_ns = c.task.period_ns();
-        Self {
+        let encoders = Encoders::default();
+        let hinf = match c.control.law {
+            ConveyorLaw::Pd => None,
+            ConveyorLaw::Hinf => {
+                let cfg = ConveyorHinfConfig {
+                    gain_m_per_v_s: c.plant.gain_m_per_v_s,
+                    tau_s: c.plant.tau_s,
+                    voltage_limit_v: c.limits.voltage_limit_v,
+                    weights: match c.control.hinf_weights {
+                        HinfWeights::Reference => ConveyorWeights::reference(),
+                        HinfWeights::Tuned => ConveyorWeights::tuned(),
+                    },
+                    rate_hz: c.task.rate_hz,
+                    ..ConveyorHinfConfig::default()
+                };
+                let d = design(&cfg)
+                    .map_err(|e| format!("conveyor.control: H-infinity synthesis failed: {e}"))?;
+                Some(d.discrete)
+            }
+        };
+        let mode = match c.control.saturation {
+            SaturationMode::Raw => Mode::Raw,
+            SaturationMode::Predictive => Mode::Predictive,
+        };
+        let predictive = PredictiveConfig::new(
+            mode,
+            c.limits.sensor_range_m,
+            rtcd_sim::conveyor::ConveyorParams::default().sensor_resolution_m,
+            c.plant.sensor_has_flag,
+            encoders.belt_count_m,
+            encoders.table_count_m,
+        );
+        predictive
+            .validate()
+            .map_err(|e| format!("conveyor: {e}"))?;
+        Ok(Self {
+            hinf,
+            predictive,
             period_ns,
             stale_after_ns: period_ns * c.task.stale_after_periods as u64,
             actuator_timeout_ns: c.task.actuator_timeout_ms as u64 * 1_000_000,
@@ -78,9 +125,9 @@ impl ConveyorParams {
             },
             control: c.control,
             limits: c.limits,
-            encoders: Encoders::default(),
+            encoders,
             model_gain_m_per_v_s: c.plant.gain_m_per_v_s,
-        }
+        })
     }
 }
 
@@ -93,6 +140,10 @@ pub struct ConveyorTask<S, C, R> {
     reports: R,
     p: ConveyorParams,
     pd: Pd,
+    hinf: Option<DiscreteController>,
+    est: PredictiveEstimator,
+    /// The estimator's output this cycle (the raw reading in "raw" mode).
+    e_est_m: f64,
     state: State,
     state_since_ns: u64,
     healthy_since_ns: Option<u64>,
@@ -118,13 +169,17 @@ where
     C: Sink<ActuatorCommand>,
     R: Source<ActuatorReport>,
 {
-    pub fn new(p: ConveyorParams, sensors: S, commands: C, reports: R) -> Self {
+    /// `p` from [`ConveyorParams::from_config`], whose checks the estimator relies on.
+    pub fn new(p: ConveyorParams, sensors: S, commands: C, reports: R) -> Result<Self, String> {
         let dt_s = p.period_ns as f64 * 1e-9;
-        Self {
+        Ok(Self {
             sensors,
             commands,
             reports,
             pd: Pd::new(gains(&p.control), dt_s),
+            hinf: p.hinf,
+            est: PredictiveEstimator::new(p.predictive)?,
+            e_est_m: 0.0,
             p,
             state: State::Init,
             state_since_ns: 0,
@@ -143,7 +198,7 @@ where
             belt_len: 0,
             belt_head: 0,
             last_table_x_m: None,
-        }
+        })
     }
 
     /// The arming epoch of the current (or last) Active period.
@@ -173,6 +228,12 @@ where
             self.mode = m;
             self.mode_since_ns = now_ns;
             self.pd.reset();
+            if m == mode::TRACKING {
+                self.est.reset_episode();
+                if let Some(h) = self.hinf.as_mut() {
+                    h.reset();
+                }
+            }
         }
     }
 
@@ -193,9 +254,14 @@ where
                     self.set_mode(mode::RETURNING, now_ns);
                     return self.control(s, table_x_m, now_ns);
                 }
-                let e = s.rel_e_m;
-                let ff = c.feedforward * self.belt_speed() / self.p.model_gain_m_per_v_s;
-                (e, self.pd.step(e, ff))
+                let e = self.e_est_m;
+                match self.hinf.as_mut() {
+                    Some(h) => (e, h.step(e)),
+                    None => {
+                        let ff = c.feedforward * self.belt_speed() / self.p.model_gain_m_per_v_s;
+                        (e, self.pd.step(e, ff))
+                    }
+                }
             }
             _ => {
                 let e = -table_x_m;
@@ -250,6 +316,7 @@ where
         // Read.
         let mut fault = Fault::None;
         let mut fresh = false;
+        let prev_stamp_ns = self.last.header.stamp_ns;
         match self.sensors.read_latest() {
             Ok((Some(s), stats)) => {
                 self.sensor_gaps += stats.gaps;
@@ -272,9 +339,24 @@ where
         let s = self.last;
         let table_x_m = s.table_counts as f64 * self.p.encoders.table_count_m;
         if fresh {
+            let dt_s = if prev_stamp_ns > 0 {
+                s.header.stamp_ns.saturating_sub(prev_stamp_ns) as f64 * 1e-9
+            } else {
+                self.p.period_ns as f64 * 1e-9
+            };
             self.push_belt(s.belt_counts);
             if fault == Fault::None {
                 fault = self.check_sensors(&s, table_x_m);
+            }
+            if fault == Fault::None {
+                // Every cycle, so the belt-speed filter has settled before a track starts.
+                self.e_est_m = self.est.update(
+                    s.belt_counts,
+                    s.table_counts,
+                    s.rel_e_m,
+                    s.rel_flags & rel_flags::SATURATED != 0,
+                    dt_s,
+                );
             }
         }
         // Fresh by the sample's own stamp: a daemon that woke late still finds the plant's recent
@@ -398,6 +480,15 @@ where
 
     fn set_params(&mut self, p: ConveyorParams) {
         self.pd.set_gains(gains(&p.control));
+        if p.hinf != self.p.hinf {
+            // A new design starts from rest.
+            self.hinf = p.hinf;
+        }
+        if p.predictive != self.p.predictive {
+            if let Ok(est) = PredictiveEstimator::new(p.predictive) {
+                self.est = est;
+            }
+        }
         self.p = p;
     }
 }

@@ -1,9 +1,11 @@
 //! rtcd-lab: experiments on rtcd's models and control laws, in lockstep, with figures and plots.
 
-use std::path::PathBuf;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use serde::Serialize;
 
 #[derive(Parser)]
 #[command(
@@ -29,9 +31,114 @@ enum Cmd {
         #[arg(long)]
         trace: Option<PathBuf>,
     },
+    /// The conveyor's H-infinity design: generalized plant, gamma and its optimum, the controller
+    /// and its poles, the closed loop on the true plant, the synthesis time.
+    Hinf {
+        /// The task rate the controller is discretised at, Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate_hz: f64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The ultrasonic array: simulate pings into files, locate echoes in them.
+    Sonar {
+        #[command(subcommand)]
+        what: Sonar,
+    },
+    /// Reproduce a paper's figures.
+    Reproduce {
+        #[command(subcommand)]
+        what: Reproduce,
+    },
+}
+
+#[derive(Subcommand)]
+enum Sonar {
+    /// Render the pings of a scene file into DIR as raw ADC frames, with the true reflectors
+    /// (format: the module docs of rtcd_repro::sonar).
+    Simulate {
+        #[arg(long)]
+        scene: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the beam former on the frames in DIR and compare with the true reflectors.
+    Locate {
+        dir: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum Reproduce {
+    /// Conveyor tracking: settling time and peak error against belt speed, baseline and
+    /// predictive, Monte Carlo over the plant's uncertainty, the time-optimal bound, plots.
+    Conveyor {
+        /// Folder for the PNG plots and report.json.
+        #[arg(long, default_value = "lab-out/conveyor")]
+        out: PathBuf,
+        /// Random plants in the +-30 % box (the 4 corners are always run).
+        #[arg(long, default_value_t = 200)]
+        trials: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The beam former: Monte Carlo over bearings and SNR for d = lambda/2, 2 lambda, 4 lambda,
+    /// gross errors, RMSE beside the Cramer-Rao bound, resolution, range accuracy, plots.
+    Sonar {
+        #[arg(long, default_value = "lab-out/sonar")]
+        out: PathBuf,
+        /// Scales the number of Monte Carlo trials (1 = the full run, about a minute and a half).
+        #[arg(long, default_value_t = 1.0)]
+        scale: f64,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Prints a report as text or JSON; errors are one line and exit 1.
+fn emit<T: Serialize + std::fmt::Display>(r: Result<T, String>, json: bool) -> i32 {
+    match r {
+        Ok(r) if json => match serde_json::to_string_pretty(&r) {
+            Ok(s) => {
+                println!("{s}");
+                0
+            }
+            Err(e) => {
+                eprintln!("rtcd-lab: {e}");
+                1
+            }
+        },
+        Ok(r) => {
+            println!("{r}");
+            0
+        }
+        Err(e) => {
+            eprintln!("rtcd-lab: {e}");
+            1
+        }
+    }
+}
+
+/// Progress lines on stderr (also without a terminal: long runs say what they are doing).
+fn progress(json: bool) -> impl FnMut(&str) {
+    let tty = std::io::stderr().is_terminal();
+    move |msg: &str| {
+        if !json || tty {
+            eprintln!("rtcd-lab: {msg}");
+        }
+    }
+}
+
+fn out_dir(dir: &Path) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))
 }
 
 fn main() -> ExitCode {
+    rtcd::cli::default_sigpipe();
     let cli = Cli::parse();
     let code = match cli.cmd {
         Cmd::Lockstep {
@@ -40,6 +147,26 @@ fn main() -> ExitCode {
             config,
             trace,
         } => rtcd::backend::lockstep::cli(seconds, json, config.as_deref(), trace.as_deref()),
+        Cmd::Hinf { rate_hz, json } => emit(rtcd_repro::conveyor::hinf_design(rate_hz), json),
+        Cmd::Sonar { what } => match what {
+            Sonar::Simulate { scene, out, json } => {
+                emit(rtcd_repro::sonar::simulate(&scene, &out), json)
+            }
+            Sonar::Locate { dir, json } => emit(rtcd_repro::sonar::locate(&dir), json),
+        },
+        Cmd::Reproduce { what } => match what {
+            Reproduce::Sonar { out, scale, json } => emit(
+                out_dir(&out)
+                    .and_then(|()| rtcd_repro::sonar::reproduce(&out, scale, &mut progress(json))),
+                json,
+            ),
+            Reproduce::Conveyor { out, trials, json } => emit(
+                out_dir(&out).and_then(|()| {
+                    rtcd_repro::conveyor::reproduce(&out, trials, &mut progress(json))
+                }),
+                json,
+            ),
+        },
     };
     ExitCode::from(code.clamp(0, 255) as u8)
 }

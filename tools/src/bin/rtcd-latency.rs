@@ -46,6 +46,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    rtcd::cli::default_sigpipe();
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Wakeup {
