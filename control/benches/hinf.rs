@@ -13,7 +13,7 @@ fn bench(c: &mut Criterion) {
         ("tuned", ConveyorHinfConfig::tuned()),
     ] {
         let d = design(&cfg).expect("design");
-        let mut k = d.discrete.clone();
+        let mut k = d.discrete;
         let mut i = 0u32;
         c.bench_function(&format!("hinf_step_{name}"), |b| {
             b.iter(|| {

@@ -393,7 +393,7 @@ pub fn run_cycle(
         ..p.clone()
     };
     let mut cell = ConveyorCell::new(p.clone())?;
-    let mut k = controller.clone();
+    let mut k = *controller;
     k.reset();
     let mut est = PredictiveEstimator::new(PredictiveConfig::new(
         mode,
