@@ -5,5 +5,6 @@
 
 pub mod beamformer;
 pub mod hinf;
+pub mod mutip;
 pub mod pd;
 pub mod predictive;

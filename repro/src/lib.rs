@@ -6,3 +6,4 @@
 pub mod conveyor;
 pub mod plot;
 pub mod sonar;
+pub mod srms;

@@ -6,3 +6,4 @@
 
 pub mod conveyor;
 pub mod sonar;
+pub mod srms;

@@ -40,6 +40,11 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// The SRMS arm: natural frequencies and matrices of the model.
+    Srms {
+        #[command(subcommand)]
+        what: Srms,
+    },
     /// The ultrasonic array: simulate pings into files, locate echoes in them.
     Sonar {
         #[command(subcommand)]
@@ -49,6 +54,29 @@ enum Cmd {
     Reproduce {
         #[command(subcommand)]
         what: Reproduce,
+    },
+}
+
+#[derive(Subcommand)]
+enum Srms {
+    /// The twelve elastic natural frequencies, exact linearised and approximate (39), beside
+    /// the paper's Table III.
+    Modes {
+        /// Joint angle of the pose (all joints), rad.
+        #[arg(long, default_value_t = 0.4)]
+        theta: f64,
+        /// Multiplies the payload's mass and inertia.
+        #[arg(long, default_value_t = 1.0)]
+        payload_scale: f64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// M(q) and K at q_e = 0, with the coordinate order.
+    Matrices {
+        #[arg(long, default_value_t = 0.4)]
+        theta: f64,
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -83,6 +111,14 @@ enum Reproduce {
         /// Random plants in the +-30 % box (the 4 corners are always run).
         #[arg(long, default_value_t = 200)]
         trials: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Damaren's Table II and III: every controller case in lockstep, closed-loop eigenvalues,
+    /// the digital controller, plots in the manner of Fig. 3 (about two minutes).
+    Damaren {
+        #[arg(long, default_value = "lab-out/damaren")]
+        out: PathBuf,
         #[arg(long)]
         json: bool,
     },
@@ -148,6 +184,14 @@ fn main() -> ExitCode {
             trace,
         } => rtcd::backend::lockstep::cli(seconds, json, config.as_deref(), trace.as_deref()),
         Cmd::Hinf { rate_hz, json } => emit(rtcd_repro::conveyor::hinf_design(rate_hz), json),
+        Cmd::Srms { what } => match what {
+            Srms::Modes {
+                theta,
+                payload_scale,
+                json,
+            } => emit(rtcd_repro::srms::modes(theta, payload_scale), json),
+            Srms::Matrices { theta, json } => emit(rtcd_repro::srms::matrices(theta), json),
+        },
         Cmd::Sonar { what } => match what {
             Sonar::Simulate { scene, out, json } => {
                 emit(rtcd_repro::sonar::simulate(&scene, &out), json)
@@ -155,6 +199,11 @@ fn main() -> ExitCode {
             Sonar::Locate { dir, json } => emit(rtcd_repro::sonar::locate(&dir), json),
         },
         Cmd::Reproduce { what } => match what {
+            Reproduce::Damaren { out, json } => emit(
+                out_dir(&out)
+                    .and_then(|()| rtcd_repro::srms::reproduce_damaren(&out, &mut progress(json))),
+                json,
+            ),
             Reproduce::Sonar { out, scale, json } => emit(
                 out_dir(&out)
                     .and_then(|()| rtcd_repro::sonar::reproduce(&out, scale, &mut progress(json))),

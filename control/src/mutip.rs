@@ -1,0 +1,454 @@
+//! Damaren's mu-tip controller for a flexible manipulator carrying a massive payload: the
+//! combined feedforward/feedback law (32) of "Approximate Inverse Dynamics and Passive Feedback
+//! for Flexible Manipulators with Large Payloads", with the simplifications of the last paragraph
+//! of its Section V:
+//!
+//! ```text
+//! tau = J_hat_theta^T [M_t v_d' + v_d^(x) M_t v_t] - J_theta^T(theta, 0) [K_d rho~'_mu + K_p rho~_mu]
+//! rho~'_mu = mu rho' + (1 - mu) J_theta(theta, 0) theta' - rho_d'             (35)
+//! rho~_mu  = mu rho  + (1 - mu) F(theta)                 - rho_d              (36)
+//! v_d = P_t(rho_d) rho_d',  v_t = P_t(rho) rho'
+//! K_p = Omega^2 P_t^T M_t P_t,  K_d = 2 zeta Omega P_t^T M_t P_t  at the terminal pose   (34)
+//! ```
+//!
+//! The desired motion is the rigid forward kinematics of the joint trajectory (37). The
+//! feedforward Jacobian is `J_hat_theta(theta, q_e)` from measured elastic coordinates in the
+//! paper's case "1" (full Jacobian) and `J_hat_theta(theta, 0)` in case "2" (approximate);
+//! the designer's payload mass matrix is `M_t` (case "3") or `0.5 M_t` (case "4").
+//!
+//! [`MuTip::new`] precomputes everything; [`MuTip::torque`] allocates nothing.
+//! Units: SI, angles in rad, torques in N m.
+
+// Index loops over fixed-size coordinates read closer to the equations.
+#![allow(clippy::needless_range_loop)]
+
+use rtcd_sim::srms::{p_t, trajectory37, v_cross, Mat6, Pose, Srms, SrmsParams, Vec6, VecQ, NQ};
+
+/// Which Jacobian the law uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JacobianMode {
+    /// "1": `J_theta(theta, q_e)` with the measured elastic coordinates.
+    Full,
+    /// "2": `J_theta(theta, 0)`.
+    Approx,
+}
+
+/// The controller's configuration; `Default` is the paper's FB(2,3) with `beta_t = 1`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MuTipConfig {
+    pub jacobian: JacobianMode,
+    /// Feedback on (FB) or feedforward only (FF).
+    pub feedback: bool,
+    /// Factor on the designer's payload mass matrix: 1 ("3", known) or 0.5 ("4", uncertain).
+    pub designer_payload_factor: f64,
+    /// The plant's payload scale `beta_t` the designer knows of (Table II's sweep).
+    pub beta_t: f64,
+    pub mu: f64,
+    pub omega_rad_s: f64,
+    pub zeta: f64,
+    pub t_final_s: f64,
+    pub theta0_rad: [f64; 6],
+    pub theta_final_rad: [f64; 6],
+}
+
+impl Default for MuTipConfig {
+    fn default() -> Self {
+        MuTipConfig {
+            jacobian: JacobianMode::Approx,
+            feedback: true,
+            designer_payload_factor: 1.0,
+            beta_t: 1.0,
+            mu: 0.99,
+            omega_rad_s: 2.0,
+            zeta: 1.0,
+            t_final_s: 20.0,
+            theta0_rad: [0.0; 6],
+            theta_final_rad: [0.4; 6],
+        }
+    }
+}
+
+impl MuTipConfig {
+    /// FF(1,3): feedforward only, full Jacobian, known payload.
+    pub fn ff13() -> Self {
+        MuTipConfig {
+            jacobian: JacobianMode::Full,
+            feedback: false,
+            ..Default::default()
+        }
+    }
+    /// FF(2,3): feedforward only, approximate Jacobian, known payload.
+    pub fn ff23() -> Self {
+        MuTipConfig {
+            feedback: false,
+            ..Default::default()
+        }
+    }
+    /// FB(2,3) with payload scale `beta_t` (plant and design).
+    pub fn fb23(beta_t: f64) -> Self {
+        MuTipConfig {
+            beta_t,
+            ..Default::default()
+        }
+    }
+    /// FB(2,4): the designer believes `0.5 M_t`.
+    pub fn fb24() -> Self {
+        MuTipConfig {
+            designer_payload_factor: 0.5,
+            ..Default::default()
+        }
+    }
+}
+
+/// What the controller measures: joint angles and rates, end-effector pose and rates
+/// (`[x, y, z, psi1, psi2, psi3]`, 3-2-1 Euler angles), and the elastic coordinates (read only
+/// with [`JacobianMode::Full`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SrmsMeasurement {
+    pub theta_rad: [f64; 6],
+    pub theta_dot_rad_s: [f64; 6],
+    pub rho: Pose,
+    pub rho_dot: Pose,
+    pub q_e: [f64; 12],
+}
+
+/// The mu-tip controller.
+#[derive(Clone, Debug)]
+pub struct MuTip {
+    cfg: MuTipConfig,
+    model: Srms,
+    mt: Mat6,
+    kp: Mat6,
+    kd: Mat6,
+}
+
+fn wrap_angle(a: f64) -> f64 {
+    let two_pi = 2.0 * std::f64::consts::PI;
+    a - two_pi * ((a + std::f64::consts::PI) / two_pi).floor()
+}
+
+impl MuTip {
+    /// Builds the controller for the Table I arm; a one-line error on a bad configuration.
+    pub fn new(cfg: MuTipConfig) -> Result<Self, String> {
+        Self::with_params(cfg, SrmsParams::default())
+    }
+
+    /// Builds the controller with the designer's model `params` (its payload scale is replaced by
+    /// `beta_t * designer_payload_factor`).
+    pub fn with_params(cfg: MuTipConfig, params: SrmsParams) -> Result<Self, String> {
+        let fin = |x: f64| x.is_finite();
+        if !(fin(cfg.mu) && cfg.mu <= 1.0) {
+            return Err(format!("mu must be finite and <= 1, got {}", cfg.mu));
+        }
+        if !(fin(cfg.omega_rad_s) && cfg.omega_rad_s > 0.0 && fin(cfg.zeta) && cfg.zeta > 0.0) {
+            return Err("Omega and zeta must be > 0".into());
+        }
+        if !(fin(cfg.t_final_s) && cfg.t_final_s > 0.0) {
+            return Err(format!("T must be > 0, got {}", cfg.t_final_s));
+        }
+        let scale = cfg.beta_t * cfg.designer_payload_factor;
+        if !(fin(scale) && scale > 0.0) {
+            return Err("beta_t and designer_payload_factor must be > 0".into());
+        }
+        if !cfg
+            .theta0_rad
+            .iter()
+            .chain(cfg.theta_final_rad.iter())
+            .all(|v| v.is_finite())
+        {
+            return Err("trajectory end points must be finite".into());
+        }
+        let params = SrmsParams {
+            payload_scale: scale,
+            ..params
+        };
+        let model = Srms::new(params)?;
+        let mt = params.payload_mass_matrix();
+        let (pose_t, _, _) = model.rigid_kinematics(&cfg.theta_final_rad);
+        let pbar = p_t(&pose_t);
+        let g = pbar.transpose() * mt * pbar;
+        let kp = g * cfg.omega_rad_s.powi(2);
+        let kd = g * (2.0 * cfg.zeta * cfg.omega_rad_s);
+        Ok(MuTip {
+            cfg,
+            model,
+            mt,
+            kp,
+            kd,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MuTipConfig {
+        &self.cfg
+    }
+
+    /// Gains `(K_p, K_d)` of (34).
+    pub fn gains(&self) -> (Mat6, Mat6) {
+        (self.kp, self.kd)
+    }
+
+    /// The designer's payload mass matrix.
+    pub fn payload_mass_matrix(&self) -> Mat6 {
+        self.mt
+    }
+
+    /// Desired joint angles and rates of (37) at `t`.
+    pub fn desired_joints(&self, t: f64) -> ([f64; 6], [f64; 6]) {
+        let mut th = [0.0; 6];
+        let mut thd = [0.0; 6];
+        for i in 0..6 {
+            let (a, b, _) = trajectory37(
+                self.cfg.theta0_rad[i],
+                self.cfg.theta_final_rad[i],
+                self.cfg.t_final_s,
+                t,
+            );
+            th[i] = a;
+            thd[i] = b;
+        }
+        (th, thd)
+    }
+
+    /// Desired end-effector pose and rates `(rho_d, rho_d')` and body-frame velocity `v_d`.
+    pub fn desired(&self, t: f64) -> (Pose, Pose, Vec6) {
+        let (th, thd) = self.desired_joints(t);
+        let mut q = VecQ::zeros();
+        let mut qd = VecQ::zeros();
+        for i in 0..6 {
+            q[i] = th[i];
+            qd[i] = thd[i];
+        }
+        // One velocity pass of the rigid chain (q_e = 0): rho_d, rho_d', and v_d = P_t rho_d'.
+        let (pose, rd) = self.model.ee_state(&q, &qd);
+        let v_d = p_t(&pose) * Vec6::from_column_slice(&rd);
+        (pose, rd, v_d)
+    }
+
+    fn v_d_dot(&self, t: f64) -> Vec6 {
+        let dt = 1e-4;
+        (self.desired(t + dt).2 - self.desired(t - dt).2) / (2.0 * dt)
+    }
+
+    /// The joint torques (N m) of (32) at time `t` (s) for measurement `m`.
+    pub fn torque(&self, t: f64, m: &SrmsMeasurement) -> [f64; 6] {
+        let (rho_d, rho_d_dot, v_d) = self.desired(t);
+        let v_d_dot = self.v_d_dot(t);
+        let rho_dot = Vec6::from_column_slice(&m.rho_dot);
+        let v_t = p_t(&m.rho) * rho_dot;
+        let (f_theta, j0, jh0) = self.model.rigid_kinematics(&m.theta_rad);
+        let (j_fb, jh_ff) = match self.cfg.jacobian {
+            JacobianMode::Approx => (j0, jh0),
+            JacobianMode::Full => {
+                let mut q = VecQ::zeros();
+                q.fixed_rows_mut::<6>(0).copy_from_slice(&m.theta_rad);
+                q.fixed_rows_mut::<12>(6).copy_from_slice(&m.q_e);
+                let (_, jb) = self.model.ee_body_jacobian(&q);
+                let (_, jc, _) = self.model.ee_jacobian(&q);
+                (
+                    jc.fixed_columns::<6>(0).into_owned(),
+                    jb.fixed_columns::<6>(0).into_owned(),
+                )
+            }
+        };
+        let wrench = self.mt * v_d_dot + v_cross(&v_d) * (self.mt * v_t);
+        let mut tau = jh_ff.transpose() * wrench;
+        if self.cfg.feedback {
+            let mu = self.cfg.mu;
+            let thd = Vec6::from_column_slice(&m.theta_dot_rad_s);
+            let jthd = j0 * thd;
+            let mut e = Vec6::zeros();
+            let mut ed = Vec6::zeros();
+            for i in 0..6 {
+                let mut d = mu * m.rho[i] + (1.0 - mu) * f_theta[i] - rho_d[i];
+                if i >= 3 {
+                    d = mu * wrap_angle(m.rho[i] - rho_d[i])
+                        + (1.0 - mu) * wrap_angle(f_theta[i] - rho_d[i]);
+                }
+                e[i] = d;
+                ed[i] = mu * m.rho_dot[i] + (1.0 - mu) * jthd[i] - rho_d_dot[i];
+            }
+            tau -= j_fb.transpose() * (self.kd * ed + self.kp * e);
+        }
+        [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
+    }
+}
+
+impl MuTip {
+    /// The high-gain joint-rate part of the feedback in (32) with (35),
+    /// `-(1 - mu) J_theta^T(theta, 0) K_d J_theta(theta, 0) theta'` (N m): the part that gives the
+    /// closed loop its fast real poles (about -3.2e3 and -3.9e4 rad/s for mu = 0.99). A drive
+    /// loop fast enough for them can run it, and the sampled controller then sends
+    /// `torque - inner_rate_torque` (see [`MuTip::outer_torque`]). Zero without feedback.
+    pub fn inner_rate_torque(&self, theta_rad: &[f64; 6], theta_dot_rad_s: &[f64; 6]) -> [f64; 6] {
+        if !self.cfg.feedback {
+            return [0.0; 6];
+        }
+        let (_, j0, _) = self.model.rigid_kinematics(theta_rad);
+        let thd = Vec6::from_column_slice(theta_dot_rad_s);
+        let tau = -(j0.transpose() * (self.kd * (j0 * thd))) * (1.0 - self.cfg.mu);
+        [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
+    }
+
+    /// `torque - inner_rate_torque`: what a sampled outer loop sends when the drive loop runs
+    /// the joint-rate part.
+    pub fn outer_torque(&self, t: f64, m: &SrmsMeasurement) -> [f64; 6] {
+        let a = self.torque(t, m);
+        let b = self.inner_rate_torque(&m.theta_rad, &m.theta_dot_rad_s);
+        let mut out = [0.0; 6];
+        for i in 0..6 {
+            out[i] = a[i] - b[i];
+        }
+        out
+    }
+}
+
+/// Builds the measurement the controller needs from a plant state `(q, q')` with the plant
+/// model's kinematics (what the sensors would report).
+pub fn measure(plant: &Srms, q: &VecQ, qd: &VecQ) -> SrmsMeasurement {
+    let (rho, rho_dot) = plant.ee_state(q, qd);
+    let mut m = SrmsMeasurement {
+        rho,
+        rho_dot,
+        ..Default::default()
+    };
+    for i in 0..6 {
+        m.theta_rad[i] = q[i];
+        m.theta_dot_rad_s[i] = qd[i];
+    }
+    for i in 0..NQ - 6 {
+        m.q_e[i] = q[6 + i];
+    }
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gains_are_symmetric_positive_definite() {
+        let c = MuTip::new(MuTipConfig::default()).unwrap();
+        let (kp, kd) = c.gains();
+        assert!((kp - kp.transpose()).amax() < 1e-9 * kp.amax());
+        assert!(kp.symmetric_eigenvalues().min() > 0.0);
+        assert!(
+            (kd - kp * (2.0 / 2.0)).amax() < 1e-9 * kd.amax(),
+            "Kd = 2 zeta / Omega Kp"
+        );
+    }
+
+    #[test]
+    fn zero_torque_at_rest_on_target() {
+        // At rest on the terminal pose after T, with no elastic deflection: no torque.
+        let c = MuTip::new(MuTipConfig::default()).unwrap();
+        let plant = Srms::new(SrmsParams::default()).unwrap();
+        let mut q = VecQ::zeros();
+        for i in 0..6 {
+            q[i] = 0.4;
+        }
+        let m = measure(&plant, &q, &VecQ::zeros());
+        let tau = c.torque(25.0, &m);
+        assert!(tau.iter().all(|t| t.abs() < 1e-6), "{tau:?}");
+        // Off target: restoring torque opposes the error (positive work against it).
+        let mut q2 = q;
+        q2[1] += 0.01;
+        let tau2 = c.torque(25.0, &measure(&plant, &q2, &VecQ::zeros()));
+        assert!(tau2[1] < 0.0, "{tau2:?}");
+    }
+
+    #[test]
+    fn feedforward_matches_rigid_payload_dynamics() {
+        // Rigid arm (q_e = 0) following the desired joints exactly: the FF torque equals
+        // J_hat^T (M_t v_d' + v_d x M_t v_d), checked against finite differences of the
+        // payload momentum.
+        let c = MuTip::new(MuTipConfig::ff23()).unwrap();
+        let plant = Srms::new(SrmsParams::default()).unwrap();
+        let t = 7.0;
+        let (th, thd) = c.desired_joints(t);
+        let mut q = VecQ::zeros();
+        let mut qd = VecQ::zeros();
+        for i in 0..6 {
+            q[i] = th[i];
+            qd[i] = thd[i];
+        }
+        let tau = c.torque(t, &measure(&plant, &q, &qd));
+        let (_, _, jh) = plant.rigid_kinematics(&th);
+        let mt = plant.params().payload_mass_matrix();
+        let (_, _, v0) = c.desired(t);
+        let dv = (c.desired(t + 1e-3).2 - c.desired(t - 1e-3).2) / 2e-3;
+        let w = mt * dv + v_cross(&v0) * (mt * v0);
+        let expect = jh.transpose() * w;
+        for i in 0..6 {
+            assert!(
+                (tau[i] - expect[i]).abs() < 1e-4 * expect.amax(),
+                "{tau:?} {expect:?}"
+            );
+        }
+        assert!(expect.amax() > 1.0);
+    }
+
+    #[test]
+    fn inner_plus_outer_is_the_whole_law() {
+        let c = MuTip::new(MuTipConfig::default()).unwrap();
+        let plant = Srms::new(SrmsParams::default()).unwrap();
+        let mut q = VecQ::zeros();
+        let mut qd = VecQ::zeros();
+        for i in 0..NQ {
+            q[i] = 0.1 + 0.01 * i as f64;
+            qd[i] = 0.02 - 0.001 * i as f64;
+        }
+        let m = measure(&plant, &q, &qd);
+        let (a, b, c2) = (
+            c.torque(3.0, &m),
+            c.inner_rate_torque(&m.theta_rad, &m.theta_dot_rad_s),
+            c.outer_torque(3.0, &m),
+        );
+        for i in 0..6 {
+            assert!((a[i] - b[i] - c2[i]).abs() <= 1e-9 * a[i].abs().max(1.0));
+        }
+        assert!(b.iter().any(|v| v.abs() > 1.0), "{b:?}");
+    }
+
+    /// Wall time of one evaluation (run in release: `cargo test --release -p rtcd-control --lib
+    /// mutip::tests::time_torque -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn time_torque() {
+        let c = MuTip::new(MuTipConfig::default()).unwrap();
+        let plant = Srms::new(SrmsParams::default()).unwrap();
+        let mut q = VecQ::zeros();
+        for i in 0..6 {
+            q[i] = 0.2;
+        }
+        let m = measure(&plant, &q, &(q * 0.1));
+        let n = 100_000;
+        let t0 = std::time::Instant::now();
+        let mut acc = 0.0;
+        for k in 0..n {
+            acc += c.torque(1e-4 * k as f64, &m)[0];
+        }
+        let us = t0.elapsed().as_secs_f64() / n as f64 * 1e6;
+        eprintln!("MuTip::torque: {us:.3} us per call ({acc:.3e})");
+    }
+
+    #[test]
+    fn bad_config_rejected() {
+        for cfg in [
+            MuTipConfig {
+                mu: 1.5,
+                ..Default::default()
+            },
+            MuTipConfig {
+                beta_t: 0.0,
+                ..Default::default()
+            },
+            MuTipConfig {
+                t_final_s: f64::NAN,
+                ..Default::default()
+            },
+        ] {
+            assert!(MuTip::new(cfg).is_err());
+        }
+    }
+}
