@@ -297,9 +297,9 @@ fn print_summary(r: &Value) {
     let tracks = c["tracks"].as_array().cloned().unwrap_or_default();
     for (i, t) in tracks.iter().enumerate() {
         println!(
-            "  workpiece {}: settling {} s, peak |e| {} mm (sensor clips at 2 mm), rms e after settling {} um",
+            "  workpiece {}: settling {}, peak |e| {} mm (sensor clips at 2 mm), rms e after settling {} um",
             i + 1,
-            t["settling_s"].as_f64().map_or("never".into(), |s| format!("{s:.3}")),
+            t["settling_s"].as_f64().map_or("never (interrupted or unsettled)".into(), |s| format!("{s:.3} s")),
             t["peak_abs_e_m"].as_f64().map_or("-".into(), |e| format!("{:.3}", e * 1e3)),
             t["rms_e_settled_m"].as_f64().map_or("-".into(), |e| format!("{:.1}", e * 1e6)),
         );
@@ -320,6 +320,13 @@ fn print_summary(r: &Value) {
             us(&p["max_us"])
         );
     };
+    if let Some(causes) = c["safe_stop_causes"].as_array().filter(|a| !a.is_empty()) {
+        let list: Vec<String> = causes
+            .iter()
+            .map(|p| format!("{} x{}", p[0].as_str().unwrap_or("?"), p[1]))
+            .collect();
+        println!("  SafeStops by cause: {}", list.join(", "));
+    }
     row("wake-up latency (daemon)", &c["wakeup_latency"]);
     if let Some(b) = r["baseline"].as_object() {
         let ct = &b["cyclictest"];

@@ -83,7 +83,58 @@ pub struct Observed {
     pub healthy_for_ns: u64,
 }
 
+/// Why a plant left Active, first cause first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum StopCause {
+    #[default]
+    None = 0,
+    Fault = 1,
+    StaleSensors = 2,
+    ActuatorMissing = 3,
+    ActuatorLatched = 4,
+    StopRequested = 5,
+}
+
+impl StopCause {
+    pub const ALL: [StopCause; 5] = [
+        StopCause::Fault,
+        StopCause::StaleSensors,
+        StopCause::ActuatorMissing,
+        StopCause::ActuatorLatched,
+        StopCause::StopRequested,
+    ];
+
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            StopCause::None => "none",
+            StopCause::Fault => "fault",
+            StopCause::StaleSensors => "stale sensors",
+            StopCause::ActuatorMissing => "actuator missing",
+            StopCause::ActuatorLatched => "actuator latched (commands were late)",
+            StopCause::StopRequested => "stop requested",
+        }
+    }
+}
+
 impl Observed {
+    /// The first reason this observation would stop an active plant.
+    pub fn stop_cause(&self) -> StopCause {
+        if self.stop_requested {
+            StopCause::StopRequested
+        } else if self.fault {
+            StopCause::Fault
+        } else if !self.sensors_fresh {
+            StopCause::StaleSensors
+        } else if !self.actuators_present {
+            StopCause::ActuatorMissing
+        } else if self.actuator_latched {
+            StopCause::ActuatorLatched
+        } else {
+            StopCause::None
+        }
+    }
+
     fn healthy(&self) -> bool {
         self.backend_open
             && self.sensors_fresh
@@ -206,9 +257,18 @@ mod tests {
                 ..healthy()
             },
         ];
-        for o in troubles {
-            assert_eq!(next(State::Active, &o, &T), State::SafeStop, "{o:?}");
+        let causes = [
+            StopCause::Fault,
+            StopCause::StaleSensors,
+            StopCause::ActuatorMissing,
+            StopCause::ActuatorLatched,
+            StopCause::StopRequested,
+        ];
+        for (o, cause) in troubles.iter().zip(causes) {
+            assert_eq!(next(State::Active, o, &T), State::SafeStop, "{o:?}");
+            assert_eq!(o.stop_cause(), cause);
         }
+        assert_eq!(healthy().stop_cause(), StopCause::None);
     }
 
     #[test]

@@ -62,10 +62,12 @@ impl Channel {
         4
     }
 
-    /// Samples a subscriber buffers. The readers take the newest sample each cycle; older ones
-    /// still count through the sequence numbers.
+    /// Samples a subscriber buffers: enough for a reader stalled 12 ms at 10 kHz (the machine's
+    /// scheduling tails) to lose nothing. The daemon takes the newest sample each cycle; the
+    /// actuator applies every command in order; anything beyond this is counted through the
+    /// sequence numbers, never hidden.
     pub const fn subscriber_buffer(self) -> usize {
-        16
+        128
     }
 }
 

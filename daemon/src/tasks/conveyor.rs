@@ -406,6 +406,9 @@ where
             healthy_for_ns: self.healthy_since_ns.map_or(0, |t| now.saturating_sub(t)),
         };
         let next = lifecycle::next(self.state, &observed, &self.p.timing);
+        if self.state == State::Active && next == State::SafeStop {
+            rec.stop_cause = observed.stop_cause() as u8;
+        }
         if next != self.state {
             if next == State::Active {
                 // Every entry into Active is a new arming epoch; the table first goes home.

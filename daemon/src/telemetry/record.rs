@@ -20,6 +20,8 @@ pub struct Record {
     pub fault: u8,
     /// The plant's own operating mode (conveyor: waiting, tracking, returning).
     pub mode: u8,
+    /// [`crate::lifecycle::StopCause`] when this cycle moved the plant from Active to SafeStop.
+    pub stop_cause: u8,
     /// Whether a new sensor sample arrived this cycle.
     pub sensor_fresh: bool,
     /// The sensor sample used: sequence and stamp.

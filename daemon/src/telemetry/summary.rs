@@ -4,7 +4,7 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 
 use super::record::Record;
-use crate::lifecycle::State;
+use crate::lifecycle::{State, StopCause};
 use crate::safety::Fault;
 
 /// Percentiles of one latency, microseconds.
@@ -93,6 +93,8 @@ pub struct PlantSummary {
     pub commands_lost: u64,
     pub sensor_gaps: u64,
     pub safe_stops: u64,
+    /// Why the plant left Active, counted by cause.
+    pub safe_stop_causes: Vec<(String, u64)>,
     pub cycles_in_state: Vec<(String, u64)>,
     pub faults: Vec<(String, u64)>,
     pub tracks: Vec<TrackFigures>,
@@ -108,6 +110,7 @@ pub struct SummaryBuilder {
     closed: LatencyHistogram,
     state_cycles: [u64; 5],
     fault_counts: [u64; 8],
+    cause_counts: [u64; 8],
     last_state: u8,
     last_fault: u8,
     last_report_stamp: u64,
@@ -147,6 +150,7 @@ impl SummaryBuilder {
             closed: LatencyHistogram::default(),
             state_cycles: [0; 5],
             fault_counts: [0; 8],
+            cause_counts: [0; 8],
             last_state: State::Init as u8,
             last_fault: 0,
             last_report_stamp: 0,
@@ -203,6 +207,9 @@ impl SummaryBuilder {
         s.sensor_gaps = s.sensor_gaps.max(r.sensor_gaps);
         if r.state == State::SafeStop as u8 && self.last_state != State::SafeStop as u8 {
             s.safe_stops += 1;
+        }
+        if r.stop_cause != 0 {
+            self.cause_counts[(r.stop_cause as usize).min(7)] += 1;
         }
         self.last_state = r.state;
         if let Some(n) = self.state_cycles.get_mut(r.state as usize) {
@@ -275,6 +282,11 @@ impl SummaryBuilder {
                 State::from_u8(i).map(|st| (st.as_str().to_string(), self.state_cycles[i as usize]))
             })
             .collect();
+        s.safe_stop_causes = StopCause::ALL
+            .iter()
+            .map(|c| (c.as_str().to_string(), self.cause_counts[*c as usize]))
+            .filter(|(_, n)| *n > 0)
+            .collect();
         s.faults = Fault::ALL
             .iter()
             .map(|f| (f.as_str().to_string(), self.fault_counts[*f as usize]))
@@ -334,10 +346,15 @@ mod tests {
             r.fault = Fault::NonFiniteSensor as u8;
             b.add(&r);
         }
+        let mut r = rec(3, conveyor_mode::WAITING, 0.0);
+        r.state = State::SafeStop as u8;
+        r.stop_cause = StopCause::StaleSensors as u8;
+        b.add(&r);
         assert_eq!(b.take_new_fault(), Some(Fault::NonFiniteSensor));
         assert_eq!(b.take_new_fault(), None);
         let s = b.finish();
         assert_eq!((s.overruns, s.skipped_periods, s.safe_stops), (1, 3, 1));
         assert_eq!(s.faults, vec![("non-finite sensor value".to_string(), 1)]);
+        assert_eq!(s.safe_stop_causes, vec![("stale sensors".to_string(), 1)]);
     }
 }

@@ -27,7 +27,8 @@ pub fn header(signal_names: &[&str; SIGNALS]) -> String {
     let mut h = String::from(
         "cycle,deadline_ns,wake_ns,end_ns,skipped,state,fault,mode,sensor_fresh,sensor_seq,\
 sensor_stamp_ns,sensor_gaps,cmd_seq,cmd_stamp_ns,report_stamp_ns,report_cmd_stamp_ns,\
-report_sensor_stamp_ns,report_state,report_commands_received,report_command_gaps,arm_epoch",
+report_sensor_stamp_ns,report_state,report_commands_received,report_command_gaps,arm_epoch,\
+stop_cause",
     );
     for n in signal_names {
         h.push(',');
@@ -39,7 +40,7 @@ report_sensor_stamp_ns,report_state,report_commands_received,report_command_gaps
 pub fn write_row(out: &mut impl Write, r: &Record) -> std::io::Result<()> {
     write!(
         out,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         r.cycle,
         r.deadline_ns,
         r.wake_ns,
@@ -60,7 +61,8 @@ pub fn write_row(out: &mut impl Write, r: &Record) -> std::io::Result<()> {
         r.report_state,
         r.report_commands_received,
         r.report_command_gaps,
-        r.arm_epoch
+        r.arm_epoch,
+        r.stop_cause
     )?;
     for v in r.signals {
         write!(out, ",{v:e}")?;
