@@ -37,36 +37,13 @@ enum Cmd {
         dir: Option<PathBuf>,
     },
     /// Run the conveyor task in lockstep against the simulated cell on a virtual clock.
-    Lockstep {
-        #[arg(long, default_value_t = 10.0)]
-        seconds: f64,
-        #[arg(long)]
-        json: bool,
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Write the trace (trace-conveyor.csv) into this folder.
-        #[arg(long)]
-        trace: Option<PathBuf>,
-    },
+    Lockstep(rtcd::cli::LockstepArgs),
     /// Check a configuration file: exit 0 if valid, 78 with a one-line reason if not.
     CheckConfig { file: PathBuf },
     /// The simulated conveyor cell (what rtcd-plant runs).
-    Plant {
-        #[arg(long, default_value = DEFAULT_PATH)]
-        config: PathBuf,
-        /// Write closing figures here as JSON.
-        #[arg(long)]
-        stats: Option<PathBuf>,
-    },
+    Plant(rtcd::cli::PlantArgs),
     /// The actuator process of a plant (what rtcd-actuator runs).
-    Actuator {
-        #[arg(long, default_value = DEFAULT_PATH)]
-        config: PathBuf,
-        #[arg(long, default_value = "conveyor")]
-        plant: String,
-        #[arg(long)]
-        stats: Option<PathBuf>,
-    },
+    Actuator(rtcd::cli::ActuatorArgs),
 }
 
 fn main() -> ExitCode {
@@ -102,12 +79,7 @@ fn main() -> ExitCode {
             config,
             run_dir: dir,
         }),
-        Cmd::Lockstep {
-            seconds,
-            json,
-            config,
-            trace,
-        } => rtcd::backend::lockstep::cli(seconds, json, config.as_deref(), trace.as_deref()),
+        Cmd::Lockstep(a) => a.run(),
         Cmd::CheckConfig { file } => match Config::load(&file).and_then(|c| {
             // The H-infinity synthesis is part of the check: a design that fails is an invalid
             // configuration too.
@@ -122,12 +94,8 @@ fn main() -> ExitCode {
                 EXIT_CONFIG
             }
         },
-        Cmd::Plant { config, stats } => rtcd::procs::plant::run(&config, stats.as_deref()),
-        Cmd::Actuator {
-            config,
-            plant,
-            stats,
-        } => rtcd::procs::actuator::run(&config, &plant, stats.as_deref()),
+        Cmd::Plant(a) => a.run(),
+        Cmd::Actuator(a) => a.run(),
     };
-    ExitCode::from(code.clamp(0, 255) as u8)
+    rtcd::cli::exit_code(code)
 }

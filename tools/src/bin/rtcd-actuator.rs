@@ -1,7 +1,6 @@
 //! rtcd-actuator: an actuator group as a process: freshness, limits, latch, reports.
 
 use clap::Parser;
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -11,16 +10,10 @@ use std::process::ExitCode;
     about = "rtcd's actuator process: applies fresh commands within limits, latches the safe output when they stop"
 )]
 struct Cli {
-    #[arg(long, default_value = rtcd::config::DEFAULT_PATH)]
-    config: PathBuf,
-    /// The plant whose actuator group this is.
-    #[arg(long, default_value = "conveyor")]
-    plant: String,
-    #[arg(long)]
-    stats: Option<PathBuf>,
+    #[command(flatten)]
+    args: rtcd::cli::ActuatorArgs,
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    ExitCode::from(rtcd::procs::actuator::run(&cli.config, &cli.plant, cli.stats.as_deref()) as u8)
+    rtcd::cli::exit_code(Cli::parse().args.run())
 }

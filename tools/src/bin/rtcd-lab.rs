@@ -21,16 +21,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// The daemon's conveyor task in lockstep against the simulated cell (same code as real time).
-    Lockstep {
-        #[arg(long, default_value_t = 10.0)]
-        seconds: f64,
-        #[arg(long)]
-        json: bool,
-        #[arg(long)]
-        config: Option<PathBuf>,
-        #[arg(long)]
-        trace: Option<PathBuf>,
-    },
+    Lockstep(rtcd::cli::LockstepArgs),
     /// The conveyor's H-infinity design: generalized plant, gamma and its optimum, the controller
     /// and its poles, the closed loop on the true plant, the synthesis time.
     Hinf {
@@ -177,12 +168,7 @@ fn main() -> ExitCode {
     rtcd::cli::default_sigpipe();
     let cli = Cli::parse();
     let code = match cli.cmd {
-        Cmd::Lockstep {
-            seconds,
-            json,
-            config,
-            trace,
-        } => rtcd::backend::lockstep::cli(seconds, json, config.as_deref(), trace.as_deref()),
+        Cmd::Lockstep(a) => a.run(),
         Cmd::Hinf { rate_hz, json } => emit(rtcd_repro::conveyor::hinf_design(rate_hz), json),
         Cmd::Srms { what } => match what {
             Srms::Modes {
@@ -217,5 +203,5 @@ fn main() -> ExitCode {
             ),
         },
     };
-    ExitCode::from(code.clamp(0, 255) as u8)
+    rtcd::cli::exit_code(code)
 }

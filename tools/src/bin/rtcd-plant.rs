@@ -1,7 +1,6 @@
 //! rtcd-plant: the simulated conveyor cell as a process (simulated hardware for the daemon).
 
 use clap::Parser;
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -11,14 +10,10 @@ use std::process::ExitCode;
     about = "rtcd's simulated plant: publishes sensor samples, integrates what the actuators applied"
 )]
 struct Cli {
-    #[arg(long, default_value = rtcd::config::DEFAULT_PATH)]
-    config: PathBuf,
-    /// Write closing figures here as JSON.
-    #[arg(long)]
-    stats: Option<PathBuf>,
+    #[command(flatten)]
+    args: rtcd::cli::PlantArgs,
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    ExitCode::from(rtcd::procs::plant::run(&cli.config, cli.stats.as_deref()) as u8)
+    rtcd::cli::exit_code(Cli::parse().args.run())
 }
