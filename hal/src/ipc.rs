@@ -43,8 +43,17 @@ pub fn clean_dead_nodes() -> Result<(u64, u64), String> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| format!("cannot list iceoryx2 nodes: {e:?}"))?;
+    .map_err(|e| list_error(&e))?;
     Ok((cleaned, failed))
+}
+
+fn list_error(e: &iceoryx2::node::NodeListFailure) -> String {
+    match e {
+        iceoryx2::node::NodeListFailure::InsufficientPermissions => {
+            "cannot list iceoryx2 nodes: insufficient permissions (iceoryx2's folder, /tmp/iceoryx2 by default, belongs to another user: run as that user or set up iceoryx2 for several users)".to_string()
+        }
+        e => format!("cannot list iceoryx2 nodes: {e:?}"),
+    }
 }
 
 /// Whether a live node of this name exists (another process of the same role and instance).
@@ -63,7 +72,7 @@ pub fn live_node_exists(instance: &str, role: &str) -> Result<bool, String> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| format!("cannot list iceoryx2 nodes: {e:?}"))?;
+    .map_err(|e| list_error(&e))?;
     Ok(found)
 }
 

@@ -57,8 +57,50 @@ impl RtReport {
     }
 }
 
+/// Below this RLIMIT_MEMLOCK an unprivileged process does not lock: with MCL_FUTURE every later
+/// mapping counts against the limit, and iceoryx2's segments, the threads' stacks and the trace
+/// writer's buffers would start failing once it is reached.
+const MIN_MEMLOCK_BYTES: u64 = 256 << 20;
+
+/// Why mlockall must not be tried by this user under this RLIMIT_MEMLOCK (None: go ahead).
+pub fn memlock_refusal(euid: u32, limit_bytes: Option<u64>) -> Option<String> {
+    match limit_bytes {
+        Some(l) if euid != 0 && l < MIN_MEMLOCK_BYTES => Some(format!(
+            "RLIMIT_MEMLOCK is {} KiB: locking all future memory would make later allocations fail (set LimitMEMLOCK=infinity or grant CAP_IPC_LOCK)",
+            l / 1024
+        )),
+        _ => None,
+    }
+}
+
 /// mlockall(MCL_CURRENT | MCL_FUTURE) for the whole process: no page fault on the cycle path.
+/// Refused (and reported) when RLIMIT_MEMLOCK is too small for it to be safe.
 pub fn lock_memory(report: &mut RtReport) {
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct we pass; geteuid has no preconditions.
+    let (rc, euid) = unsafe {
+        (
+            libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut lim),
+            libc::geteuid(),
+        )
+    };
+    if rc == 0
+        && euid != 0
+        && lim.rlim_cur != libc::RLIM_INFINITY
+        && (lim.rlim_cur as u64) < MIN_MEMLOCK_BYTES
+    {
+        report.push(
+            "mlockall(MCL_CURRENT|MCL_FUTURE)".into(),
+            Err(format!(
+                "RLIMIT_MEMLOCK is {} KiB: locking all future memory would make later allocations fail (set LimitMEMLOCK=infinity or grant CAP_IPC_LOCK)",
+                lim.rlim_cur / 1024
+            )),
+        );
+        return;
+    }
     // SAFETY: mlockall has no memory-safety preconditions.
     let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
     let result = if rc == 0 {
@@ -154,6 +196,19 @@ mod tests {
         assert!(r.enforce(RtPolicy::Warn).is_ok());
         let e = r.enforce(RtPolicy::Strict).unwrap_err();
         assert!(e.contains("SCHED_FIFO") && e.contains("EPERM"), "{e}");
+    }
+
+    #[test]
+    fn mlockall_is_not_tried_under_a_small_memlock_limit() {
+        let why = memlock_refusal(1000, Some(8 << 20)).unwrap();
+        assert!(
+            why.contains("8192 KiB") && why.contains("LimitMEMLOCK"),
+            "{why}"
+        );
+        assert_eq!(memlock_refusal(1000, None), None);
+        assert_eq!(memlock_refusal(1000, Some(1 << 30)), None);
+        // root (CAP_IPC_LOCK) is not bound by the limit.
+        assert_eq!(memlock_refusal(0, Some(8 << 20)), None);
     }
 
     #[test]
