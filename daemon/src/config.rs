@@ -34,6 +34,87 @@ pub struct Config {
     pub telemetry: TelemetryConfig,
     #[serde(default)]
     pub conveyor: ConveyorConfig,
+    #[serde(default)]
+    pub sonar: SonarConfig,
+}
+
+/// The ultrasonic array's task (and the simulated array rtcd-plant renders).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SonarConfig {
+    pub enabled: bool,
+    /// Pings per second (the task's rate).
+    pub ping_rate_hz: f64,
+    /// SCHED_FIFO priority: below the servo tasks'.
+    pub priority: u8,
+    pub cpu: Option<usize>,
+    /// The simulated scene's fixed reflectors.
+    pub reflectors: Vec<ReflectorConfig>,
+    /// A TOML file of further reflectors (`[[reflectors]]` tables) that rtcd-plant re-reads at
+    /// every ping: put a reflector into the protective zone, or take it out, while running.
+    pub intruder_file: Option<String>,
+    pub seed: u64,
+}
+
+impl Default for SonarConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            ping_rate_hz: 25.0,
+            priority: 40,
+            cpu: None,
+            reflectors: vec![ReflectorConfig {
+                range_m: 3.5,
+                bearing_deg: -40.0,
+                strength: 150.0,
+            }],
+            intruder_file: None,
+            seed: 1,
+        }
+    }
+}
+
+/// One point reflector of the sonar scene.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReflectorConfig {
+    pub range_m: f64,
+    pub bearing_deg: f64,
+    pub strength: f64,
+}
+
+/// The zone the sonar guards for the conveyor: an echo inside it brings the table to a
+/// controlled stop; motion resumes once the zone has been clear for `clear_ms`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProtectiveZone {
+    /// Guard the conveyor with the sonar's detections (needs [sonar] enabled).
+    pub enabled: bool,
+    pub range_min_m: f64,
+    pub range_max_m: f64,
+    pub bearing_min_deg: f64,
+    pub bearing_max_deg: f64,
+    pub clear_ms: u32,
+    /// No detections message for this long counts as an occupied zone (a silent guard is no
+    /// guard).
+    pub sonar_timeout_ms: u32,
+    /// Braking gain of the controlled stop, V per (m/s) of table speed.
+    pub brake_v_s_per_m: f64,
+}
+
+impl Default for ProtectiveZone {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            range_min_m: 0.5,
+            range_max_m: 2.0,
+            bearing_min_deg: -20.0,
+            bearing_max_deg: 20.0,
+            clear_ms: 1000,
+            sonar_timeout_ms: 500,
+            brake_v_s_per_m: 60.0,
+        }
+    }
 }
 
 fn default_instance() -> String {
@@ -98,6 +179,7 @@ pub struct ConveyorConfig {
     pub limits: ConveyorLimits,
     pub actuator: ActuatorConfig,
     pub plant: ConveyorPlantConfig,
+    pub protective_zone: ProtectiveZone,
 }
 
 impl Default for ConveyorConfig {
@@ -109,6 +191,7 @@ impl Default for ConveyorConfig {
             limits: ConveyorLimits::default(),
             actuator: ActuatorConfig::default(),
             plant: ConveyorPlantConfig::default(),
+            protective_zone: ProtectiveZone::default(),
         }
     }
 }
@@ -407,6 +490,12 @@ impl Config {
         )?;
         Ok(())
     }
+}
+
+pub fn validate_reflector(key: &str, r: &ReflectorConfig) -> Result<(), String> {
+    finite_in(&format!("{key}.range_m"), r.range_m, 0.05, 20.0)?;
+    finite_in(&format!("{key}.bearing_deg"), r.bearing_deg, -89.0, 89.0)?;
+    finite_in(&format!("{key}.strength"), r.strength, 0.0, 1e6)
 }
 
 fn validate_task(key: &str, t: &TaskConfig) -> Result<(), String> {

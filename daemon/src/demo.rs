@@ -351,6 +351,22 @@ fn print_summary(r: &Value) {
         &c["command_to_actuator"],
     );
     row("sensor stamp -> actuator applied", &c["closed_loop"]);
+    let so = &r["daemon"]["sonar"];
+    if so.is_object() {
+        println!(
+            "sonar: {} pings located ({} frames missed, {} errors), {} echoes; {} protective stops",
+            so["pings_processed"],
+            so["frame_gaps"],
+            so["errors"],
+            so["detections"],
+            c["protective_stops"]
+        );
+        row("beam former per ping", &so["processing"]);
+        row(
+            "ping stamp -> detections published",
+            &so["frame_to_detections"],
+        );
+    }
     println!(
         "commands: sent {}, received {}, lost {}; sensor gaps {}; trace records {} written, {} dropped",
         r["commands"]["sent"], r["commands"]["received"], r["commands"]["lost"],

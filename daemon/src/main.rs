@@ -83,7 +83,7 @@ fn main() -> ExitCode {
         Cmd::CheckConfig { file } => match Config::load(&file).and_then(|c| {
             // The H-infinity synthesis is part of the check: a design that fails is an invalid
             // configuration too.
-            rtcd::tasks::conveyor::ConveyorParams::from_config(&c.conveyor).map(|_| c)
+            rtcd::tasks::conveyor::ConveyorParams::from_config(&c).map(|_| c)
         }) {
             Ok(_) => {
                 println!("{}: valid", file.display());

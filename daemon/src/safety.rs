@@ -111,3 +111,129 @@ mod tests {
         assert_eq!(Fault::from_u8(200), Fault::None);
     }
 }
+
+/// The protective stop: decides from the sonar's detections whether the guarded plant must
+/// stop, and when it may move again. Pure and allocation-free.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ZoneGuard {
+    zone: crate::config::ProtectiveZone,
+    last_msg_ns: Option<u64>,
+    last_intrusion_ns: Option<u64>,
+    started_ns: Option<u64>,
+}
+
+impl ZoneGuard {
+    pub fn new(zone: crate::config::ProtectiveZone) -> Self {
+        Self {
+            zone,
+            last_msg_ns: None,
+            last_intrusion_ns: None,
+            started_ns: None,
+        }
+    }
+
+    pub fn set_zone(&mut self, zone: crate::config::ProtectiveZone) {
+        self.zone = zone;
+    }
+
+    /// Whether a detection lies inside the zone.
+    pub fn inside(&self, d: &rtcd_hal::wire::SonarDetection) -> bool {
+        let z = &self.zone;
+        let b = d.bearing_rad.to_degrees();
+        d.range_m.is_finite()
+            && b.is_finite()
+            && d.range_m >= z.range_min_m
+            && d.range_m <= z.range_max_m
+            && b >= z.bearing_min_deg
+            && b <= z.bearing_max_deg
+    }
+
+    /// Feeds this cycle's detections (if a message arrived) and says whether the plant must be
+    /// stopped now: an echo in the zone within the last `clear_ms`, or no message for
+    /// `sonar_timeout_ms`.
+    pub fn must_stop(
+        &mut self,
+        now_ns: u64,
+        msg: Option<&rtcd_hal::wire::SonarDetections>,
+    ) -> bool {
+        if !self.zone.enabled {
+            return false;
+        }
+        let started = *self.started_ns.get_or_insert(now_ns);
+        if let Some(m) = msg {
+            self.last_msg_ns = Some(now_ns);
+            if m.as_slice().iter().any(|d| self.inside(d)) {
+                self.last_intrusion_ns = Some(now_ns);
+            }
+        }
+        let timeout_ns = self.zone.sonar_timeout_ms as u64 * 1_000_000;
+        let silent = now_ns.saturating_sub(self.last_msg_ns.unwrap_or(started)) > timeout_ns;
+        let recent = self
+            .last_intrusion_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) < self.zone.clear_ms as u64 * 1_000_000);
+        silent || recent
+    }
+}
+
+#[cfg(test)]
+mod zone_tests {
+    use super::*;
+    use crate::config::ProtectiveZone;
+    use rtcd_hal::wire::{SonarDetection, SonarDetections};
+
+    fn msg(range_m: f64, bearing_deg: f64) -> SonarDetections {
+        let mut m = SonarDetections {
+            n: 1,
+            ..Default::default()
+        };
+        m.items[0] = SonarDetection {
+            range_m,
+            bearing_rad: bearing_deg.to_radians(),
+            ..Default::default()
+        };
+        m
+    }
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn an_echo_in_the_zone_stops_and_clear_time_resumes() {
+        let mut g = ZoneGuard::new(ProtectiveZone::default());
+        assert!(!g.must_stop(0, Some(&msg(3.0, 0.0))), "outside by range");
+        assert!(
+            !g.must_stop(40 * MS, Some(&msg(1.0, 45.0))),
+            "outside by bearing"
+        );
+        assert!(g.must_stop(80 * MS, Some(&msg(1.0, 5.0))), "inside");
+        assert!(
+            g.must_stop(500 * MS, Some(&SonarDetections::default())),
+            "clear for 420 ms only"
+        );
+        assert!(g.must_stop(1079 * MS, Some(&SonarDetections::default())));
+        assert!(
+            !g.must_stop(1081 * MS, Some(&SonarDetections::default())),
+            "clear for 1 s"
+        );
+    }
+
+    #[test]
+    fn a_silent_sonar_counts_as_an_occupied_zone() {
+        let mut g = ZoneGuard::new(ProtectiveZone::default());
+        assert!(!g.must_stop(0, None));
+        assert!(!g.must_stop(499 * MS, None));
+        assert!(g.must_stop(501 * MS, None));
+        assert!(!g.must_stop(502 * MS, Some(&SonarDetections::default())));
+        // Non-finite detections are never "outside": they are ignored as no evidence of a clear
+        // zone only through the timeout, not treated as inside either.
+        assert!(!g.must_stop(503 * MS, Some(&msg(f64::NAN, 0.0))));
+    }
+
+    #[test]
+    fn a_disabled_zone_never_stops() {
+        let mut g = ZoneGuard::new(ProtectiveZone {
+            enabled: false,
+            ..Default::default()
+        });
+        assert!(!g.must_stop(10_000 * MS, Some(&msg(1.0, 0.0))));
+    }
+}

@@ -14,6 +14,8 @@ pub struct Health {
     pub cycles: AtomicU64,
     pub overruns: AtomicU64,
     pub state: AtomicU8,
+    /// The plant's own mode after the last cycle (conveyor: waiting, tracking, ...).
+    pub mode: AtomicU8,
     pub last_wake_ns: AtomicU64,
 }
 
@@ -78,6 +80,7 @@ pub fn run<T: Task, K: Ticker, H: CycleHooks>(
         task.cycle(&tick, &mut rec);
         hooks.after(tick.wake_ns);
         rec.end_ns = ticker.now_ns();
+        health.mode.store(rec.mode, Ordering::Relaxed);
         telemetry.push(rec);
         health.cycles.fetch_add(1, Ordering::Relaxed);
         health.overruns.store(ticker.overruns(), Ordering::Relaxed);

@@ -10,9 +10,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
+use rtcd_hal::device::Sink;
 use rtcd_hal::ipc::{clean_dead_nodes, live_node_exists, IpcNode};
 use rtcd_hal::services::{Channel, Plant};
-use rtcd_hal::wire::{ActuatorCommand, ActuatorReport, ConveyorSensors};
+use rtcd_hal::wire::{
+    ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections, SonarFrame,
+};
 use serde::Serialize;
 
 use crate::config::{Config, EXIT_CONFIG, EXIT_NOPERM, EXIT_UNAVAILABLE};
@@ -23,7 +26,10 @@ use crate::rt::ticker::RealTicker;
 use crate::scheduler::{self, Health, NoHooks};
 use crate::systemd;
 use crate::tasks::conveyor::{ConveyorParams, ConveyorTask, SIGNAL_NAMES};
-use crate::telemetry::summary::{PlantSummary, SummaryBuilder};
+use crate::tasks::sonar::Locator;
+use crate::telemetry::summary::{
+    conveyor_mode, LatencyHistogram, Percentiles, PlantSummary, SummaryBuilder,
+};
 use crate::telemetry::writer::{trace_path, TraceWriter};
 use crate::telemetry::Record;
 
@@ -47,6 +53,21 @@ pub struct RunSummary {
     pub reloads_refused: u64,
     /// From the stop request to the end of the task, ms.
     pub stop_to_exit_ms: Option<f64>,
+    pub sonar: Option<SonarSummary>,
+}
+
+/// The sonar task's figures.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SonarSummary {
+    pub pings_processed: u64,
+    /// Frames missing from the sequence (the task fell behind the array).
+    pub frame_gaps: u64,
+    pub detections: u64,
+    pub errors: u64,
+    /// Beam former time per ping.
+    pub processing: Percentiles,
+    /// Frame stamp -> detections published.
+    pub frame_to_detections: Percentiles,
 }
 
 /// Runs the daemon until SIGTERM/SIGINT. Returns the process exit code.
@@ -130,7 +151,7 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
             "no plant is enabled (conveyor.enabled = false)".into(),
         ));
     }
-    let params = ConveyorParams::from_config(&cfg.conveyor).map_err(|e| (EXIT_CONFIG, e))?;
+    let params = ConveyorParams::from_config(&cfg).map_err(|e| (EXIT_CONFIG, e))?;
     let (telemetry, consumer) = ring::<Record>(cfg.telemetry.ring_records as usize);
     let (mut params_tx, params_rx) = ring::<ConveyorParams>(4);
     let task_stop = Arc::new(AtomicBool::new(false));
@@ -168,6 +189,31 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
                 conveyor_thread(cfg, params, ready_tx, telemetry, params_rx, stop, health)
             })
             .map_err(|e| (1, format!("cannot start the conveyor task: {e}")))?
+    };
+    let sonar = if cfg.sonar.enabled {
+        let (tx, rx) = mpsc::channel::<Result<RtReport, String>>();
+        let c = cfg.clone();
+        let stop = task_stop.clone();
+        let handle = std::thread::Builder::new()
+            .name("rtcd-sonar".into())
+            .spawn(move || sonar_thread(c, tx, stop))
+            .map_err(|e| (1, format!("cannot start the sonar task: {e}")))?;
+        match rx.recv() {
+            Ok(Ok(r)) => {
+                rt.outcomes.extend(r.outcomes);
+                Some(handle)
+            }
+            Ok(Err(e)) => {
+                task_stop.store(true, Ordering::Relaxed);
+                let _ = task.join();
+                writer_done.store(true, Ordering::Release);
+                let _ = writer.join();
+                return Err((EXIT_UNAVAILABLE, e));
+            }
+            Err(_) => return Err((1, "the sonar task ended during start-up".into())),
+        }
+    } else {
+        None
     };
     let thread_rt = match ready_rx.recv() {
         Ok(Ok(r)) => r,
@@ -212,6 +258,7 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
     let mut last_cycles = 0u64;
     let mut last_overruns = 0u64;
     let mut last_state = State::Init;
+    let mut last_mode = 0u8;
     let mut init_warned = false;
     while !task.is_finished() {
         std::thread::sleep(Duration::from_millis(2));
@@ -223,7 +270,7 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
         }
         if reload.swap(false, Ordering::Relaxed) {
             match Config::load(config_path)
-                .and_then(|new| ConveyorParams::from_config(&new.conveyor).map(|p| (new, p)))
+                .and_then(|new| ConveyorParams::from_config(&new).map(|p| (new, p)))
             {
                 Ok((new, new_params)) => {
                     for note in restart_only_changes(&running_cfg, &new) {
@@ -258,6 +305,16 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
             tracing::info!("conveyor: {} -> {}", last_state.as_str(), state.as_str());
             last_state = state;
         }
+        let mode = health.mode.load(Ordering::Relaxed);
+        if (mode == conveyor_mode::PROTECTIVE_STOP) != (last_mode == conveyor_mode::PROTECTIVE_STOP)
+        {
+            if mode == conveyor_mode::PROTECTIVE_STOP {
+                tracing::warn!("conveyor: protective stop: an echo in the protective zone (or the sonar is silent)");
+            } else {
+                tracing::info!("conveyor: protective zone clear, motion resumes");
+            }
+        }
+        last_mode = mode;
         if state == State::Init && !init_warned && cycles > 2000 {
             init_warned = true;
             tracing::warn!(
@@ -293,6 +350,8 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
         }
     }
     let _ = task.join();
+    task_stop.store(true, Ordering::Relaxed);
+    let sonar_summary = sonar.and_then(|h| h.join().ok());
     let stop_to_exit_ms = stop_at.map(|t| t.elapsed().as_secs_f64() * 1e3);
     writer_done.store(true, Ordering::Release);
     let result = writer
@@ -314,6 +373,7 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
         reloads_applied,
         reloads_refused,
         stop_to_exit_ms,
+        sonar: sonar_summary,
     };
     let path = trace_dir.join("summary.json");
     let json = serde_json::to_string_pretty(&summary).map_err(|e| (1, e.to_string()))?;
@@ -382,16 +442,17 @@ fn conveyor_thread(
         let sensors = node.subscriber::<ConveyorSensors>(Plant::Conveyor, Channel::Sensors)?;
         let commands = node.publisher::<ActuatorCommand>(Plant::Conveyor, Channel::Commands)?;
         let reports = node.subscriber::<ActuatorReport>(Plant::Conveyor, Channel::Reports)?;
-        Ok::<_, String>((node, sensors, commands, reports))
+        let detections = node.subscriber::<SonarDetections>(Plant::Sonar, Channel::Detections)?;
+        Ok::<_, String>((node, sensors, commands, reports, detections))
     })();
-    let (_node, sensors, commands, reports) = match ports {
+    let (_node, sensors, commands, reports, detections) = match ports {
         Ok(p) => p,
         Err(e) => {
             let _ = ready.send(Err(e));
             return;
         }
     };
-    let mut task = match ConveyorTask::new(params, sensors, commands, reports) {
+    let mut task = match ConveyorTask::guarded(params, sensors, commands, reports, detections) {
         Ok(t) => t,
         Err(e) => {
             let _ = ready.send(Err(e));
@@ -412,4 +473,65 @@ fn conveyor_thread(
         },
         None,
     );
+}
+
+/// The sonar task: wakes on each frame's event, locates the echoes in place in shared memory,
+/// publishes them. Below the servo tasks' priority.
+fn sonar_thread(
+    cfg: Config,
+    ready: mpsc::Sender<Result<RtReport, String>>,
+    stop: Arc<AtomicBool>,
+) -> SonarSummary {
+    let mut rt = RtReport::default();
+    setup_current_thread(
+        cfg.sonar.priority,
+        cfg.sonar.cpu,
+        cfg.rt.prefault_stack_kib,
+        &mut rt,
+    );
+    let setup = (|| {
+        let node = IpcNode::open(&cfg.instance, "daemon-sonar")?;
+        let frames = node.subscriber::<SonarFrame>(Plant::Sonar, Channel::Frames)?;
+        let detections = node.publisher::<SonarDetections>(Plant::Sonar, Channel::Detections)?;
+        Ok::<_, String>((node, frames, detections, Locator::new()?))
+    })();
+    let (_node, mut frames, mut detections, mut locator) = match setup {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return SonarSummary::default();
+        }
+    };
+    let _ = ready.send(Ok(rt));
+    let mut summary = SonarSummary::default();
+    let mut processing = LatencyHistogram::default();
+    let mut latency = LatencyHistogram::default();
+    let mut msg = SonarDetections::default();
+    while !stop.load(Ordering::Relaxed) {
+        let _ = frames.wait(Duration::from_millis(50));
+        let t0 = rtcd_hal::clock::monotonic_ns();
+        let located = frames.with_latest(|f| {
+            let n = (f.channels as usize * f.samples_per_channel as usize).min(f.samples.len());
+            locator.locate(f.ping, f.header.stamp_ns, &f.samples[..n], &mut msg)
+        });
+        match located {
+            Ok(Some(Ok(()))) => {
+                let t1 = rtcd_hal::clock::monotonic_ns();
+                processing.record_ns(t1 - t0);
+                summary.pings_processed += 1;
+                summary.detections += msg.n as u64;
+                if detections.send(msg).is_ok() {
+                    latency.record_ns(
+                        rtcd_hal::clock::monotonic_ns().saturating_sub(msg.frame_stamp_ns),
+                    );
+                }
+            }
+            Ok(Some(Err(_))) | Err(_) => summary.errors += 1,
+            Ok(None) => {}
+        }
+    }
+    summary.frame_gaps = frames.gap_counter().gaps;
+    summary.processing = processing.percentiles();
+    summary.frame_to_detections = latency.percentiles();
+    summary
 }

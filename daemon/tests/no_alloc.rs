@@ -1,6 +1,8 @@
 //! The cycle path allocates nothing: a counting global allocator watches 10,000 lockstep cycles
 //! of the conveyor task (read -> control -> safety -> publish, the drive and the plant, the
-//! telemetry push, a reload and a stop on the way) after a warm-up, and must see zero.
+//! telemetry push, a reload and a stop on the way) after a warm-up, and must see zero. The
+//! example configuration has the sonar on, so the window also holds 250 pings rendered by the
+//! simulated array and located by the sonar task's beam former, with the protective-zone check.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -61,12 +63,13 @@ fn the_counter_sees_an_allocation() {
 #[test]
 fn ten_thousand_lockstep_cycles_allocate_nothing_after_warm_up() {
     let cfg = Config::parse(rtcd::config::EXAMPLE).unwrap();
+    assert!(cfg.sonar.enabled, "the window is meant to include the sonar");
     let mut ls = ConveyorLockstep::new(&cfg, 1 << 15).unwrap();
     let mut telemetry = ls.take_telemetry().unwrap();
     // Warm-up: start-up, Init -> Ready -> Active, the first workpiece.
     ls.run(1_000);
     assert_eq!(ls.task.state(), State::Active);
-    let mut reloaded = ConveyorParams::from_config(&cfg.conveyor).unwrap();
+    let mut reloaded = ConveyorParams::from_config(&cfg).unwrap();
     reloaded.control.kp_v_per_m *= 1.1;
     assert!(ls.reload(reloaded));
     let ((), n) = watched(|| {

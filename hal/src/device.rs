@@ -51,6 +51,17 @@ pub trait Sink<T: Stamped> {
     fn send(&mut self, value: T) -> Result<crate::wire::Header, PortError>;
 }
 
+/// A source that never delivers: a port that is not configured (the sonar of a plant without
+/// one).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Absent;
+
+impl<T: Stamped> Source<T> for Absent {
+    fn read_latest(&mut self) -> Result<(Option<T>, ReadStats), PortError> {
+        Ok((None, ReadStats::default()))
+    }
+}
+
 /// Counts sequence gaps of one stream. Does not allocate.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct GapCounter {

@@ -17,7 +17,7 @@ use iceoryx2::prelude::*;
 use crate::clock::monotonic_ns;
 use crate::device::{GapCounter, PortError, ReadStats, Sink, Source};
 use crate::services::{node_name, service_name, Channel, Plant, MAX_NODES};
-use crate::wire::{Header, Stamped};
+use crate::wire::{Header, Stamped, ZeroValid};
 
 /// The iceoryx2 service flavour rtcd uses between processes.
 pub type Ipc = ipc::Service;
@@ -213,6 +213,33 @@ impl<T: Stamped> IpcPublisher<T> {
     }
 }
 
+impl<T: Stamped + ZeroValid> IpcPublisher<T> {
+    /// Loans a sample from shared memory, zeroes it, lets `fill` write it in place, stamps and
+    /// sends it: for payloads too large to build on the stack (a sonar frame). Nothing is copied.
+    pub fn send_in_place(&mut self, fill: impl FnOnce(&mut T)) -> Result<Header, PortError> {
+        let mut sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
+        let slot = sample.payload_mut().as_mut_ptr();
+        // SAFETY: the slot is a loaned, exclusively owned payload of size_of::<T>(); all-zero
+        // bytes are a valid T (ZeroValid), so after write_bytes it is initialised.
+        let value = unsafe {
+            core::ptr::write_bytes(slot, 0, 1);
+            &mut *slot
+        };
+        fill(value);
+        self.seq += 1;
+        let header = Header {
+            seq: self.seq,
+            stamp_ns: monotonic_ns(),
+        };
+        *value.header_mut() = header;
+        // SAFETY: initialised above.
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|_| PortError::Send)?;
+        self.notifier.notify().map_err(|_| PortError::Notify)?;
+        Ok(header)
+    }
+}
+
 impl<T: Stamped> Sink<T> for IpcPublisher<T> {
     fn send(&mut self, mut value: T) -> Result<Header, PortError> {
         self.seq += 1;
@@ -267,6 +294,23 @@ impl<T: Stamped> IpcSubscriber<T> {
             Ok(None) => Ok(None),
             Err(_) => Err(PortError::Receive),
         }
+    }
+
+    /// Drops all but the newest pending sample and hands that one to `f` in place (shared
+    /// memory, no copy); the samples skipped count as superseded, gaps as gaps.
+    pub fn with_latest<R>(&mut self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, PortError> {
+        let mut latest = None;
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    self.gaps.record(Stamped::header(&*sample).seq);
+                    latest = Some(sample);
+                }
+                Ok(None) => break,
+                Err(_) => return Err(PortError::Receive),
+            }
+        }
+        Ok(latest.map(|s| f(&*s)))
     }
 
     pub fn gap_counter(&self) -> &GapCounter {

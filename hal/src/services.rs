@@ -40,6 +40,10 @@ pub enum Channel {
     Commands,
     /// Actuator -> daemon and plant: what was applied.
     Reports,
+    /// Sonar ADC -> daemon: whole pings.
+    Frames,
+    /// Daemon's sonar task -> the guarded tasks: echoes.
+    Detections,
 }
 
 impl Channel {
@@ -48,6 +52,8 @@ impl Channel {
             Channel::Sensors => "sensors",
             Channel::Commands => "commands",
             Channel::Reports => "reports",
+            Channel::Frames => "frames",
+            Channel::Detections => "detections",
         }
     }
 
@@ -67,7 +73,11 @@ impl Channel {
     /// actuator applies every command in order; anything beyond this is counted through the
     /// sequence numbers, never hidden.
     pub const fn subscriber_buffer(self) -> usize {
-        128
+        match self {
+            // Half a megabyte a frame: the newest two pings are what a beam former wants.
+            Channel::Frames => 2,
+            _ => 128,
+        }
     }
 }
 
@@ -111,7 +121,13 @@ mod tests {
         let mut seen = std::collections::HashSet::new();
         for inst in ["main", "test-1"] {
             for plant in [Plant::Conveyor, Plant::Srms, Plant::Sonar] {
-                for ch in [Channel::Sensors, Channel::Commands, Channel::Reports] {
+                for ch in [
+                    Channel::Sensors,
+                    Channel::Commands,
+                    Channel::Reports,
+                    Channel::Frames,
+                    Channel::Detections,
+                ] {
                     assert!(seen.insert(service_name(inst, plant, ch)));
                 }
             }

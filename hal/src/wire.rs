@@ -137,7 +137,81 @@ pub mod actuator_state {
     pub const SAFE_COMMANDED: u32 = 3;
 }
 
-stamped!(ConveyorSensors, ActuatorCommand, ActuatorReport);
+/// Samples a sonar frame holds: 16 channels of one 5 m ping at 500 kHz (channel-major).
+pub const SONAR_CHANNELS: usize = 16;
+pub const SONAR_SAMPLES_PER_CHANNEL: usize = 14_600;
+pub const SONAR_FRAME_SAMPLES: usize = SONAR_CHANNELS * SONAR_SAMPLES_PER_CHANNEL;
+
+/// One ping of the ultrasonic array as its ADC delivers it: every channel's samples, signed
+/// 12-bit codes in i16, channel-major. About 467 KB: loaned from shared memory, rendered in place,
+/// read in place, never copied on the way.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("rtcd.SonarFrame.v1")]
+pub struct SonarFrame {
+    pub header: Header,
+    /// Ping number since the array started.
+    pub ping: u64,
+    pub channels: u32,
+    pub samples_per_channel: u32,
+    pub samples: [i16; SONAR_FRAME_SAMPLES],
+}
+
+/// Most echoes one ping reports.
+pub const MAX_DETECTIONS: usize = 16;
+
+/// One echo the beam former found.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rtcd.SonarDetection.v1")]
+pub struct SonarDetection {
+    pub range_m: f64,
+    /// From broadside, positive towards the last element.
+    pub bearing_rad: f64,
+    pub strength: f64,
+    pub snr_db: f64,
+    /// Cramer-Rao standard deviation of the bearing: the quality figure.
+    pub bearing_std_rad: f64,
+}
+
+/// The echoes of one ping.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rtcd.SonarDetections.v1")]
+pub struct SonarDetections {
+    pub header: Header,
+    pub ping: u64,
+    /// The frame's own stamp (the ping's time).
+    pub frame_stamp_ns: u64,
+    pub n: u32,
+    /// More echoes than fit.
+    pub overflowed: u32,
+    pub items: [SonarDetection; MAX_DETECTIONS],
+}
+
+impl SonarDetections {
+    pub fn as_slice(&self) -> &[SonarDetection] {
+        &self.items[..(self.n as usize).min(MAX_DETECTIONS)]
+    }
+}
+
+/// A message for which all-zero bytes are a valid value, so that a loaned sample can be zeroed
+/// and written in place.
+///
+/// # Safety
+/// Implement only for `#[repr(C)]` types made of integers, floats and arrays of them.
+pub unsafe trait ZeroValid {}
+
+// SAFETY: integers and integer arrays only.
+unsafe impl ZeroValid for SonarFrame {}
+
+stamped!(
+    ConveyorSensors,
+    ActuatorCommand,
+    ActuatorReport,
+    SonarFrame,
+    SonarDetections
+);
 
 /// Why a message was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -233,6 +307,14 @@ mod tests {
         assert_eq!(core::mem::size_of::<ConveyorSensors>(), 56);
         assert_eq!(core::mem::size_of::<ActuatorCommand>(), 112);
         assert_eq!(core::mem::size_of::<ActuatorReport>(), 160);
+        assert_eq!(
+            core::mem::size_of::<SonarFrame>(),
+            32 + 2 * SONAR_FRAME_SAMPLES
+        );
+        assert_eq!(
+            core::mem::size_of::<SonarDetections>(),
+            40 + 40 * MAX_DETECTIONS
+        );
     }
 
     fn command(values: &[f64]) -> ActuatorCommand {

@@ -168,3 +168,50 @@ fn check_config_gives_one_line_and_exit_78_on_invalid_files() {
     assert_eq!(missing.status.code(), Some(78));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/rtcd.toml"));
 }
+
+#[test]
+fn a_reflector_in_the_protective_zone_stops_the_conveyor_and_its_removal_resumes_it() {
+    let b = Bench::new("zone");
+    let intruders = b.dir.join("intruders.toml");
+    b.write_config(&[
+        ("sonar", "enabled", "true"),
+        (
+            "sonar",
+            "intruder_file",
+            &format!("{:?}", intruders.display().to_string()),
+        ),
+    ]);
+    let _act = b.start_actuator();
+    let mut plant = b.start_plant();
+    let mut d = b.start_daemon();
+    d.wait_for_log(ACTIVE, START);
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        !d.log_text().contains("protective stop"),
+        "{}",
+        d.log_text()
+    );
+    std::fs::write(
+        &intruders,
+        "[[reflectors]]\nrange_m = 1.0\nbearing_deg = 3.0\nstrength = 200.0\n",
+    )
+    .unwrap();
+    d.wait_for_log("protective stop", START);
+    std::fs::remove_file(&intruders).unwrap();
+    d.wait_for_log("protective zone clear, motion resumes", START);
+    d.signal(libc::SIGTERM);
+    assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    plant.signal(libc::SIGTERM);
+    plant.wait_exit(Duration::from_secs(5));
+    let s = b.json("trace/summary.json");
+    let sonar = &s["sonar"];
+    assert!(sonar["pings_processed"].as_u64().unwrap() > 10, "{sonar}");
+    assert!(
+        s["plants"][0]["protective_stops"].as_u64().unwrap() >= 1,
+        "{}",
+        s["plants"][0]
+    );
+    let p = b.json("plant.json");
+    assert!(p["sonar_frames"].as_u64().unwrap() > 10, "{p}");
+    assert_eq!(p["sonar_errors"].as_u64(), Some(0), "{p}");
+}

@@ -10,8 +10,11 @@ use std::rc::Rc;
 use std::sync::atomic::AtomicBool;
 
 use rtcd_hal::device::Sink;
-use rtcd_hal::wire::{rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors};
+use rtcd_hal::wire::{
+    rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections,
+};
 use rtcd_sim::conveyor::{ConveyorCell, ConveyorTruth};
+use rtcd_sim::sonar::Reflector;
 
 use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use crate::config::Config;
@@ -33,11 +36,30 @@ pub struct ConveyorSim {
     commands_rx: MailReceiver<ActuatorCommand>,
     reports_tx: MailSender<ActuatorReport>,
     report_seq: u64,
+    sonar: Option<SonarLockstep>,
+}
+
+/// The array and the sonar task in lockstep: a ping every `every` cycles, rendered and located.
+pub struct SonarLockstep {
+    array: crate::tasks::sonar::SimulatedArray,
+    locator: crate::tasks::sonar::Locator,
+    frame: Vec<i16>,
+    every: u64,
+    cycle: u64,
+    ping: u64,
+    tx: MailSender<SonarDetections>,
 }
 
 impl ConveyorSim {
     pub fn truth(&self) -> ConveyorTruth {
         self.cell.truth()
+    }
+
+    /// Reflectors added to the sonar's fixed scene from the next ping on (an intruder).
+    pub fn set_intruders(&mut self, intruders: &[Reflector]) {
+        if let Some(s) = self.sonar.as_mut() {
+            s.array.set_intruders(intruders);
+        }
     }
 }
 
@@ -65,6 +87,22 @@ pub fn conveyor_sample(cell: &mut ConveyorCell, applied_report_seq: u64) -> Conv
 impl CycleHooks for ConveyorSim {
     fn before(&mut self, now_ns: u64) {
         self.clock.set(now_ns);
+        if let Some(so) = self.sonar.as_mut() {
+            if so.cycle % so.every == 0 {
+                if so.array.render(so.ping, &mut so.frame).is_ok() {
+                    let mut msg = SonarDetections::default();
+                    if so
+                        .locator
+                        .locate(so.ping, now_ns, &so.frame, &mut msg)
+                        .is_ok()
+                    {
+                        let _ = so.tx.send(msg);
+                    }
+                }
+                so.ping += 1;
+            }
+            so.cycle += 1;
+        }
         let s = conveyor_sample(&mut self.cell, self.report_seq);
         let _ = self.sensors_tx.send(s);
     }
@@ -86,6 +124,7 @@ type LockstepTask = ConveyorTask<
     MailReceiver<ConveyorSensors>,
     MailSender<ActuatorCommand>,
     MailReceiver<ActuatorReport>,
+    MailReceiver<SonarDetections>,
 >;
 
 /// A conveyor task in lockstep, driven cycle by cycle.
@@ -106,11 +145,27 @@ impl ConveyorLockstep {
     /// telemetry kept between drains.
     pub fn new(cfg: &Config, ring_records: usize) -> Result<Self, String> {
         let c = &cfg.conveyor;
-        let p = ConveyorParams::from_config(c)?;
+        let p = ConveyorParams::from_config(cfg)?;
         let clock: VirtualClock = Rc::new(Cell::new(0));
         let (sensors_tx, sensors_rx) = mailbox::<ConveyorSensors>(&clock);
         let (commands_tx, commands_rx) = mailbox::<ActuatorCommand>(&clock);
         let (reports_tx, reports_rx) = mailbox::<ActuatorReport>(&clock);
+        let (detections_tx, detections_rx) = mailbox::<SonarDetections>(&clock);
+        let sonar = if cfg.sonar.enabled {
+            let array = crate::tasks::sonar::SimulatedArray::new(&cfg.sonar)?;
+            let frame = vec![0i16; array.frame_len()];
+            Some(SonarLockstep {
+                array,
+                locator: crate::tasks::sonar::Locator::new()?,
+                frame,
+                every: ((1e9 / cfg.sonar.ping_rate_hz) as u64 / p.period_ns).max(1),
+                cycle: 0,
+                ping: 0,
+                tx: detections_tx,
+            })
+        } else {
+            None
+        };
         let cell =
             ConveyorCell::new(c.plant.params()).map_err(|e| format!("conveyor.plant: {e}"))?;
         let drive = Drive::new(DriveParams {
@@ -121,7 +176,7 @@ impl ConveyorLockstep {
         let (telemetry, consumer) = ring::<Record>(ring_records);
         let (params_tx, params_rx) = ring::<ConveyorParams>(4);
         Ok(Self {
-            task: ConveyorTask::new(p, sensors_rx, commands_tx, reports_rx)?,
+            task: ConveyorTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx)?,
             sim: ConveyorSim {
                 clock,
                 cell,
@@ -131,6 +186,7 @@ impl ConveyorLockstep {
                 commands_rx,
                 reports_tx,
                 report_seq: 0,
+                sonar,
             },
             ticker: VirtualTicker::new(p.period_ns, 0),
             telemetry,
@@ -369,5 +425,62 @@ mod tests {
         );
         assert_eq!(ls.sim.drive.outputs(), [0.0]);
         assert!(recs.last().unwrap().state == State::Shutdown as u8);
+    }
+
+    #[test]
+    fn an_echo_in_the_zone_stops_the_table_and_a_clear_zone_resumes_it() {
+        use crate::telemetry::summary::conveyor_mode;
+        let cfg = Config::parse("[sonar]\nenabled = true\n").unwrap();
+        let mut ls = ConveyorLockstep::new(&cfg, 1 << 15).unwrap();
+        let mut c = ls.take_telemetry().unwrap();
+        // Tracking the first workpiece (0.5 s) at 0.2 m/s.
+        ls.run(900);
+        let before = drain(&mut c);
+        assert!(before
+            .iter()
+            .all(|r| r.mode != conveyor_mode::PROTECTIVE_STOP));
+        assert_eq!(before.last().unwrap().mode, conveyor_mode::TRACKING);
+        let x0 = ls.sim.truth().table_x_m;
+        // Somebody steps into the zone, 1 m in front of the array.
+        ls.sim.set_intruders(&[Reflector {
+            range_m: 1.0,
+            bearing_rad: 0.05,
+            strength: 200.0,
+        }]);
+        ls.run(400);
+        let during = drain(&mut c);
+        let first = during
+            .iter()
+            .position(|r| r.mode == conveyor_mode::PROTECTIVE_STOP)
+            .expect("the protective stop must engage");
+        // Within two pings (80 ms) of the intruder.
+        assert!(first <= 80, "engaged after {first} cycles");
+        let tr = ls.sim.truth();
+        assert!(
+            tr.table_v_m_per_s.abs() < 1e-3,
+            "table still moving at {} m/s",
+            tr.table_v_m_per_s
+        );
+        assert!(tr.table_x_m - x0 < 0.05, "the stop is controlled and short");
+        assert_eq!(
+            ls.task.state(),
+            State::Active,
+            "a protective stop is not a fault"
+        );
+        // The zone clears; after clear_ms (1 s) motion resumes (home first).
+        ls.sim.set_intruders(&[]);
+        ls.run(900);
+        let held = drain(&mut c);
+        assert!(
+            held.iter()
+                .all(|r| r.mode == conveyor_mode::PROTECTIVE_STOP),
+            "resumed too early"
+        );
+        ls.run(300);
+        let after = drain(&mut c);
+        assert!(
+            after.iter().any(|r| r.mode == conveyor_mode::RETURNING),
+            "motion must resume"
+        );
     }
 }

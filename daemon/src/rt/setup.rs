@@ -87,18 +87,9 @@ pub fn lock_memory(report: &mut RtReport) {
             libc::geteuid(),
         )
     };
-    if rc == 0
-        && euid != 0
-        && lim.rlim_cur != libc::RLIM_INFINITY
-        && (lim.rlim_cur as u64) < MIN_MEMLOCK_BYTES
-    {
-        report.push(
-            "mlockall(MCL_CURRENT|MCL_FUTURE)".into(),
-            Err(format!(
-                "RLIMIT_MEMLOCK is {} KiB: locking all future memory would make later allocations fail (set LimitMEMLOCK=infinity or grant CAP_IPC_LOCK)",
-                lim.rlim_cur / 1024
-            )),
-        );
+    let limit = (lim.rlim_cur != libc::RLIM_INFINITY).then_some(lim.rlim_cur);
+    if let Some(why) = (rc == 0).then(|| memlock_refusal(euid, limit)).flatten() {
+        report.push("mlockall(MCL_CURRENT|MCL_FUTURE)".into(), Err(why));
         return;
     }
     // SAFETY: mlockall has no memory-safety preconditions.

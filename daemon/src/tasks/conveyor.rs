@@ -11,18 +11,20 @@ use rtcd_control::hinf::conveyor::{design, ConveyorHinfConfig, ConveyorWeights};
 use rtcd_control::hinf::DiscreteController;
 use rtcd_control::pd::{Pd, PdGains};
 use rtcd_control::predictive::{Mode, PredictiveConfig, PredictiveEstimator};
-use rtcd_hal::device::{Sink, Source};
+use rtcd_hal::device::{Absent, Sink, Source};
 use rtcd_hal::wire::{
     actuator_state, command_mode, rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors,
+    SonarDetections,
 };
 
 use super::Task;
 use crate::config::{
-    ConveyorConfig, ConveyorControl, ConveyorLaw, ConveyorLimits, HinfWeights, SaturationMode,
+    Config, ConveyorControl, ConveyorLaw, ConveyorLimits, HinfWeights, ProtectiveZone,
+    SaturationMode,
 };
 use crate::lifecycle::{self, Observed, Publish, State, Timing};
 use crate::rt::ticker::Tick;
-use crate::safety::{check_range, limit_command, Fault};
+use crate::safety::{check_range, limit_command, Fault, ZoneGuard};
 use crate::telemetry::record::SIGNALS;
 use crate::telemetry::summary::conveyor_mode as mode;
 use crate::telemetry::Record;
@@ -71,12 +73,15 @@ pub struct ConveyorParams {
     /// The H-infinity controller, synthesised from the config (law = "hinf").
     pub hinf: Option<DiscreteController>,
     pub predictive: PredictiveConfig,
+    /// The sonar-guarded zone (enabled only when the sonar is).
+    pub zone: ProtectiveZone,
 }
 
 impl ConveyorParams {
     /// Everything the task needs; synthesises the H-infinity controller when configured (a few
     /// milliseconds, at start-up or on a reload, never on the cycle path).
-    pub fn from_config(c: &ConveyorConfig) -> Result<Self, String> {
+    pub fn from_config(cfg: &Config) -> Result<Self, String> {
+        let c = &cfg.conveyor;
         let period_ns = c.task.period_ns();
         let encoders = Encoders::default();
         let hinf = match c.control.law {
@@ -116,6 +121,10 @@ impl ConveyorParams {
         Ok(Self {
             hinf,
             predictive,
+            zone: ProtectiveZone {
+                enabled: c.protective_zone.enabled && cfg.sonar.enabled,
+                ..c.protective_zone
+            },
             period_ns,
             stale_after_ns: period_ns * c.task.stale_after_periods as u64,
             actuator_timeout_ns: c.task.actuator_timeout_ms as u64 * 1_000_000,
@@ -134,10 +143,12 @@ impl ConveyorParams {
 /// Samples of the belt encoder kept for its speed estimate.
 const BELT_WINDOW: usize = 64;
 
-pub struct ConveyorTask<S, C, R> {
+pub struct ConveyorTask<S, C, R, D = Absent> {
     sensors: S,
     commands: C,
     reports: R,
+    detections: D,
+    guard: ZoneGuard,
     p: ConveyorParams,
     pd: Pd,
     hinf: Option<DiscreteController>,
@@ -163,7 +174,7 @@ pub struct ConveyorTask<S, C, R> {
     last_table_x_m: Option<f64>,
 }
 
-impl<S, C, R> ConveyorTask<S, C, R>
+impl<S, C, R> ConveyorTask<S, C, R, Absent>
 where
     S: Source<ConveyorSensors>,
     C: Sink<ActuatorCommand>,
@@ -171,11 +182,32 @@ where
 {
     /// `p` from [`ConveyorParams::from_config`], whose checks the estimator relies on.
     pub fn new(p: ConveyorParams, sensors: S, commands: C, reports: R) -> Result<Self, String> {
+        ConveyorTask::guarded(p, sensors, commands, reports, Absent)
+    }
+}
+
+impl<S, C, R, D> ConveyorTask<S, C, R, D>
+where
+    S: Source<ConveyorSensors>,
+    C: Sink<ActuatorCommand>,
+    R: Source<ActuatorReport>,
+    D: Source<SonarDetections>,
+{
+    /// A task whose table stops under control while the sonar sees an echo in the zone.
+    pub fn guarded(
+        p: ConveyorParams,
+        sensors: S,
+        commands: C,
+        reports: R,
+        detections: D,
+    ) -> Result<Self, String> {
         let dt_s = p.period_ns as f64 * 1e-9;
         Ok(Self {
             sensors,
             commands,
             reports,
+            detections,
+            guard: ZoneGuard::new(p.zone),
             pd: Pd::new(gains(&p.control), dt_s),
             hinf: p.hinf,
             est: PredictiveEstimator::new(p.predictive)?,
@@ -238,8 +270,27 @@ where
     }
 
     /// The law: returns (error used, command before limits).
-    fn control(&mut self, s: &ConveyorSensors, table_x_m: f64, now_ns: u64) -> (f64, f64) {
+    fn control(
+        &mut self,
+        s: &ConveyorSensors,
+        table_x_m: f64,
+        now_ns: u64,
+        zone_occupied: bool,
+    ) -> (f64, f64) {
         let c = self.p.control;
+        let v_t = self
+            .last_table_x_m
+            .map(|x| (table_x_m - x) / (self.p.period_ns as f64 * 1e-9))
+            .unwrap_or(0.0);
+        // The protective stop overrides every mode: brake to rest, hold there.
+        if zone_occupied {
+            self.set_mode(mode::PROTECTIVE_STOP, now_ns);
+            return (0.0, -self.p.zone.brake_v_s_per_m * v_t);
+        }
+        if self.mode == mode::PROTECTIVE_STOP {
+            // Clear long enough: go home, then wait for the next workpiece.
+            self.set_mode(mode::RETURNING, now_ns);
+        }
         // A new workpiece at the start mark starts a track from whatever mode.
         if let Some(seen) = self.workpieces_seen {
             if s.workpiece_count > seen && self.mode == mode::WAITING {
@@ -252,7 +303,7 @@ where
             mode::TRACKING => {
                 if in_mode_s >= c.track_s {
                     self.set_mode(mode::RETURNING, now_ns);
-                    return self.control(s, table_x_m, now_ns);
+                    return self.control(s, table_x_m, now_ns, false);
                 }
                 let e = self.e_est_m;
                 match self.hinf.as_mut() {
@@ -300,11 +351,12 @@ fn gains(c: &ConveyorControl) -> PdGains {
     }
 }
 
-impl<S, C, R> Task for ConveyorTask<S, C, R>
+impl<S, C, R, D> Task for ConveyorTask<S, C, R, D>
 where
     S: Source<ConveyorSensors>,
     C: Sink<ActuatorCommand>,
     R: Source<ActuatorReport>,
+    D: Source<SonarDetections>,
 {
     type Params = ConveyorParams;
 
@@ -364,9 +416,16 @@ where
         let sensors_fresh = self.last_rx_ns != 0
             && now.saturating_sub(self.last.header.stamp_ns) <= self.p.stale_after_ns;
 
+        // The sonar's verdict on the protective zone.
+        let detections = match self.detections.read_latest() {
+            Ok((m, _)) => m,
+            Err(_) => None,
+        };
+        let zone_occupied = self.guard.must_stop(now, detections.as_ref());
+
         // Control (computed in every state so the trace shows what the law wants).
         let (e_used, u_raw) = if fresh && fault == Fault::None {
-            self.control(&s, table_x_m, now)
+            self.control(&s, table_x_m, now, zone_occupied)
         } else {
             (s.rel_e_m, 0.0)
         };
@@ -483,6 +542,7 @@ where
 
     fn set_params(&mut self, p: ConveyorParams) {
         self.pd.set_gains(gains(&p.control));
+        self.guard.set_zone(p.zone);
         if p.hinf != self.p.hinf {
             // A new design starts from rest.
             self.hinf = p.hinf;

@@ -4,6 +4,7 @@
 //! runner ([`crate::scheduler`]) owns the ticker, the telemetry ring and the stop flag.
 
 pub mod conveyor;
+pub mod sonar;
 
 use crate::lifecycle::State;
 use crate::rt::ticker::Tick;

@@ -93,6 +93,8 @@ pub struct PlantSummary {
     pub commands_lost: u64,
     pub sensor_gaps: u64,
     pub safe_stops: u64,
+    /// Controlled stops for an occupied protective zone.
+    pub protective_stops: u64,
     /// Why the plant left Active, counted by cause.
     pub safe_stop_causes: Vec<(String, u64)>,
     pub cycles_in_state: Vec<(String, u64)>,
@@ -112,6 +114,7 @@ pub struct SummaryBuilder {
     fault_counts: [u64; 8],
     cause_counts: [u64; 8],
     last_state: u8,
+    last_mode: u8,
     last_fault: u8,
     last_report_stamp: u64,
     settle_band_m: f64,
@@ -133,6 +136,8 @@ pub mod conveyor_mode {
     pub const WAITING: u8 = 0;
     pub const TRACKING: u8 = 1;
     pub const RETURNING: u8 = 2;
+    /// Stopped under control: an echo in the protective zone (or a silent sonar).
+    pub const PROTECTIVE_STOP: u8 = 3;
 }
 
 impl SummaryBuilder {
@@ -152,6 +157,7 @@ impl SummaryBuilder {
             fault_counts: [0; 8],
             cause_counts: [0; 8],
             last_state: State::Init as u8,
+            last_mode: 0,
             last_fault: 0,
             last_report_stamp: 0,
             settle_band_m,
@@ -208,6 +214,10 @@ impl SummaryBuilder {
         if r.state == State::SafeStop as u8 && self.last_state != State::SafeStop as u8 {
             s.safe_stops += 1;
         }
+        if r.mode == conveyor_mode::PROTECTIVE_STOP && self.last_mode != r.mode {
+            s.protective_stops += 1;
+        }
+        self.last_mode = r.mode;
         if r.stop_cause != 0 {
             self.cause_counts[(r.stop_cause as usize).min(7)] += 1;
         }
