@@ -63,7 +63,10 @@ fn the_counter_sees_an_allocation() {
 #[test]
 fn ten_thousand_lockstep_cycles_allocate_nothing_after_warm_up() {
     let cfg = Config::parse(rtcd::config::EXAMPLE).unwrap();
-    assert!(cfg.sonar.enabled, "the window is meant to include the sonar");
+    assert!(
+        cfg.sonar.enabled,
+        "the window is meant to include the sonar"
+    );
     let mut ls = ConveyorLockstep::new(&cfg, 1 << 15).unwrap();
     let mut telemetry = ls.take_telemetry().unwrap();
     // Warm-up: start-up, Init -> Ready -> Active, the first workpiece.
