@@ -140,9 +140,6 @@ impl ConveyorParams {
     }
 }
 
-/// Samples of the belt encoder kept for its speed estimate.
-const BELT_WINDOW: usize = 64;
-
 pub struct ConveyorTask<S, C, R, D = Absent> {
     sensors: S,
     commands: C,
@@ -168,9 +165,6 @@ pub struct ConveyorTask<S, C, R, D = Absent> {
     mode: u8,
     mode_since_ns: u64,
     workpieces_seen: Option<u32>,
-    belt: [i64; BELT_WINDOW],
-    belt_len: usize,
-    belt_head: usize,
     last_table_x_m: Option<f64>,
 }
 
@@ -226,9 +220,6 @@ where
             mode: mode::RETURNING,
             mode_since_ns: 0,
             workpieces_seen: None,
-            belt: [0; BELT_WINDOW],
-            belt_len: 0,
-            belt_head: 0,
             last_table_x_m: None,
         })
     }
@@ -238,21 +229,10 @@ where
         self.epoch
     }
 
-    fn push_belt(&mut self, counts: i64) {
-        self.belt[self.belt_head] = counts;
-        self.belt_head = (self.belt_head + 1) % BELT_WINDOW;
-        self.belt_len = (self.belt_len + 1).min(BELT_WINDOW);
-    }
-
-    /// Belt speed from the encoder over the window, m/s.
+    /// Belt speed from the belt encoder, m/s (the predictive estimator's filtered estimate: one
+    /// estimate serves the feed-forward, the prediction and the trace).
     fn belt_speed(&self) -> f64 {
-        if self.belt_len < 2 {
-            return 0.0;
-        }
-        let newest = self.belt[(self.belt_head + BELT_WINDOW - 1) % BELT_WINDOW];
-        let oldest = self.belt[(self.belt_head + BELT_WINDOW - self.belt_len) % BELT_WINDOW];
-        let span_s = (self.belt_len - 1) as f64 * self.p.period_ns as f64 * 1e-9;
-        (newest - oldest) as f64 * self.p.encoders.belt_count_m / span_s
+        self.est.belt_speed_m_per_s()
     }
 
     fn set_mode(&mut self, m: u8, now_ns: u64) {
@@ -396,7 +376,6 @@ where
             } else {
                 self.p.period_ns as f64 * 1e-9
             };
-            self.push_belt(s.belt_counts);
             if fault == Fault::None {
                 fault = self.check_sensors(&s, table_x_m);
             }
