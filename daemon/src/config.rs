@@ -395,6 +395,29 @@ impl ConveyorPlantConfig {
     }
 }
 
+/// A configuration text as a TOML table with its `instance` and `telemetry.trace_dir` replaced:
+/// how the demo and the test benches run the example beside an installed daemon without meeting
+/// it. The caller may change more keys before checking the result with [`Config::parse`].
+pub fn retarget(text: &str, instance: &str, trace_dir: &Path) -> Result<toml::Table, String> {
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| one_line_toml_error(&e, text))?;
+    table.insert("instance".into(), toml::Value::String(instance.to_string()));
+    let tele = table
+        .entry("telemetry")
+        .or_insert_with(|| toml::Value::Table(Default::default()));
+    match tele.as_table_mut() {
+        Some(t) => {
+            t.insert(
+                "trace_dir".into(),
+                toml::Value::String(trace_dir.display().to_string()),
+            );
+            Ok(table)
+        }
+        None => Err("telemetry: must be a table".into()),
+    }
+}
+
 impl Config {
     /// Parses and checks a TOML text. The error is one line: the key and the reason.
     pub fn parse(text: &str) -> Result<Self, String> {

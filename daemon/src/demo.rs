@@ -78,22 +78,11 @@ fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(String, Config), Stri
         Some(p) => std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
         None => EXAMPLE.to_string(),
     };
-    let mut table: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| e.message().to_string())?;
-    table.insert(
-        "instance".into(),
-        toml::Value::String(format!("demo-{}", std::process::id())),
-    );
-    let tele = table
-        .entry("telemetry")
-        .or_insert_with(|| toml::Value::Table(Default::default()));
-    if let Some(t) = tele.as_table_mut() {
-        t.insert(
-            "trace_dir".into(),
-            toml::Value::String(dir.join("trace").display().to_string()),
-        );
-    }
+    let table = crate::config::retarget(
+        &text,
+        &format!("demo-{}", std::process::id()),
+        &dir.join("trace"),
+    )?;
     let out = toml::to_string(&table).map_err(|e| e.to_string())?;
     let cfg = Config::parse(&out)?;
     Ok((out, cfg))

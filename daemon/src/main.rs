@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use rtcd::config::{Config, DEFAULT_PATH, EXIT_CONFIG};
+use rtcd::config::{DEFAULT_PATH, EXIT_CONFIG};
 
 #[derive(Parser)]
 #[command(name = "rtcd", version, about = "rtcd: a real-time control daemon")]
@@ -80,11 +80,7 @@ fn main() -> ExitCode {
             run_dir: dir,
         }),
         Cmd::Lockstep(a) => a.run(),
-        Cmd::CheckConfig { file } => match Config::load(&file).and_then(|c| {
-            // The H-infinity synthesis is part of the check: a design that fails is an invalid
-            // configuration too.
-            rtcd::tasks::conveyor::ConveyorParams::from_config(&c).map(|_| c)
-        }) {
+        Cmd::CheckConfig { file } => match rtcd::service::load_checked(&file) {
             Ok(_) => {
                 println!("{}: valid", file.display());
                 0

@@ -25,12 +25,10 @@ use crate::rt::setup::{lock_memory, setup_current_thread, RtReport};
 use crate::rt::ticker::RealTicker;
 use crate::scheduler::{self, Health, NoHooks};
 use crate::systemd;
-use crate::tasks::conveyor::{ConveyorParams, ConveyorTask, SIGNAL_NAMES};
+use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
 use crate::tasks::sonar::Locator;
-use crate::telemetry::summary::{
-    conveyor_mode, LatencyHistogram, Percentiles, PlantSummary, SummaryBuilder,
-};
-use crate::telemetry::writer::{trace_path, TraceWriter};
+use crate::telemetry::summary::{conveyor_mode, LatencyHistogram, Percentiles, PlantSummary};
+use crate::telemetry::writer::TraceWriter;
 use crate::telemetry::Record;
 
 /// The role name of the daemon's iceoryx2 node.
@@ -70,16 +68,25 @@ pub struct SonarSummary {
     pub frame_to_detections: Percentiles,
 }
 
+/// Reads and checks a configuration the whole way: the file's keys and values, and what is
+/// derived from them (the H-infinity synthesis). Start-up, SIGHUP and `check-config` all use it.
+pub fn load_checked(path: &Path) -> Result<(Config, ConveyorParams), String> {
+    let cfg = Config::load(path)?;
+    let params =
+        ConveyorParams::from_config(&cfg).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((cfg, params))
+}
+
 /// Runs the daemon until SIGTERM/SIGINT. Returns the process exit code.
 pub fn run(config_path: &Path) -> i32 {
-    let cfg = match Config::load(config_path) {
+    let (cfg, params) = match load_checked(config_path) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("rtcd: {e}");
             return EXIT_CONFIG;
         }
     };
-    match run_with(cfg, config_path) {
+    match run_with(cfg, params, config_path) {
         Ok(()) => 0,
         Err((code, msg)) => {
             tracing::error!("{msg}");
@@ -91,7 +98,7 @@ pub fn run(config_path: &Path) -> i32 {
 
 type Failure = (i32, String);
 
-fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
+fn run_with(cfg: Config, params: ConveyorParams, config_path: &Path) -> Result<(), Failure> {
     let started = Instant::now();
     // Signals first, so a SIGTERM during start-up is not lost.
     let stop = Arc::new(AtomicBool::new(false));
@@ -151,7 +158,6 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
             "no plant is enabled (conveyor.enabled = false)".into(),
         ));
     }
-    let params = ConveyorParams::from_config(&cfg).map_err(|e| (EXIT_CONFIG, e))?;
     let (telemetry, consumer) = ring::<Record>(cfg.telemetry.ring_records as usize);
     let (mut params_tx, params_rx) = ring::<ConveyorParams>(4);
     let task_stop = Arc::new(AtomicBool::new(false));
@@ -160,16 +166,7 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
     // The trace writer.
     let writer_done = Arc::new(AtomicBool::new(false));
     let writer = {
-        let w = TraceWriter {
-            consumer,
-            builder: SummaryBuilder::new(
-                Plant::Conveyor.as_str(),
-                params.period_ns,
-                cfg.conveyor.control.settle_band_m,
-            ),
-            trace_path: Some(trace_path(&trace_dir, Plant::Conveyor.as_str())),
-            signal_names: SIGNAL_NAMES,
-        };
+        let w = TraceWriter::conveyor(consumer, &cfg, Some(&trace_dir));
         let done = writer_done.clone();
         std::thread::Builder::new()
             .name("rtcd-trace".into())
@@ -178,7 +175,7 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
     };
 
     // The conveyor task.
-    let (ready_tx, ready_rx) = mpsc::channel::<Result<RtReport, String>>();
+    let (ready_tx, ready_rx) = mpsc::channel::<Result<RtReport, Failure>>();
     let task = {
         let cfg = cfg.clone();
         let stop = task_stop.clone();
@@ -191,7 +188,7 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
             .map_err(|e| (1, format!("cannot start the conveyor task: {e}")))?
     };
     let sonar = if cfg.sonar.enabled {
-        let (tx, rx) = mpsc::channel::<Result<RtReport, String>>();
+        let (tx, rx) = mpsc::channel::<Result<RtReport, Failure>>();
         let c = cfg.clone();
         let stop = task_stop.clone();
         let handle = std::thread::Builder::new()
@@ -203,12 +200,8 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
                 rt.outcomes.extend(r.outcomes);
                 Some(handle)
             }
-            Ok(Err(e)) => {
-                task_stop.store(true, Ordering::Relaxed);
-                let _ = task.join();
-                writer_done.store(true, Ordering::Release);
-                let _ = writer.join();
-                return Err((EXIT_UNAVAILABLE, e));
+            Ok(Err(failure)) => {
+                return Err(abandon(&task_stop, task, &writer_done, writer, failure))
             }
             Err(_) => return Err((1, "the sonar task ended during start-up".into())),
         }
@@ -217,27 +210,19 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
     };
     let thread_rt = match ready_rx.recv() {
         Ok(Ok(r)) => r,
-        Ok(Err(e)) => {
-            let _ = task.join();
-            writer_done.store(true, Ordering::Release);
-            let _ = writer.join();
-            let code = if e.contains("strict") {
-                EXIT_NOPERM
-            } else {
-                EXIT_UNAVAILABLE
-            };
-            return Err((code, e));
-        }
+        Ok(Err(failure)) => return Err(abandon(&task_stop, task, &writer_done, writer, failure)),
         Err(_) => return Err((1, "the conveyor task ended during start-up".into())),
     };
     rt.outcomes.extend(thread_rt.outcomes);
     rt.log();
     if let Err(e) = rt.enforce(cfg.rt.policy) {
-        task_stop.store(true, Ordering::Relaxed);
-        let _ = task.join();
-        writer_done.store(true, Ordering::Release);
-        let _ = writer.join();
-        return Err((EXIT_NOPERM, e));
+        return Err(abandon(
+            &task_stop,
+            task,
+            &writer_done,
+            writer,
+            (EXIT_NOPERM, e),
+        ));
     }
     tracing::info!(
         "rtcd instance '{}' running: conveyor at {} Hz (config {})",
@@ -269,9 +254,7 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
             task_stop.store(true, Ordering::Relaxed);
         }
         if reload.swap(false, Ordering::Relaxed) {
-            match Config::load(config_path)
-                .and_then(|new| ConveyorParams::from_config(&new).map(|p| (new, p)))
-            {
+            match load_checked(config_path) {
                 Ok((new, new_params)) => {
                     for note in restart_only_changes(&running_cfg, &new) {
                         tracing::warn!("reload: {note} changed; it takes effect at the next start");
@@ -398,6 +381,22 @@ fn run_with(cfg: Config, config_path: &Path) -> Result<(), Failure> {
     Ok(())
 }
 
+/// A start-up that failed after the task and the writer were started: stops and joins both (the
+/// sonar thread follows the same stop flag), and hands the failure on.
+fn abandon<W>(
+    task_stop: &AtomicBool,
+    task: std::thread::JoinHandle<()>,
+    writer_done: &AtomicBool,
+    writer: std::thread::JoinHandle<W>,
+    failure: Failure,
+) -> Failure {
+    task_stop.store(true, Ordering::Relaxed);
+    let _ = task.join();
+    writer_done.store(true, Ordering::Release);
+    let _ = writer.join();
+    failure
+}
+
 /// Keys a reload cannot change in a running daemon.
 fn restart_only_changes(old: &Config, new: &Config) -> Vec<&'static str> {
     let mut v = Vec::new();
@@ -424,7 +423,7 @@ fn restart_only_changes(old: &Config, new: &Config) -> Vec<&'static str> {
 fn conveyor_thread(
     cfg: Config,
     params: ConveyorParams,
-    ready: mpsc::Sender<Result<RtReport, String>>,
+    ready: mpsc::Sender<Result<RtReport, Failure>>,
     mut telemetry: Producer<Record>,
     mut params_rx: Consumer<ConveyorParams>,
     stop: Arc<AtomicBool>,
@@ -434,7 +433,7 @@ fn conveyor_thread(
     let mut rt = RtReport::default();
     setup_current_thread(t.priority, t.cpu, cfg.rt.prefault_stack_kib, &mut rt);
     if let Err(e) = rt.enforce(cfg.rt.policy) {
-        let _ = ready.send(Err(e));
+        let _ = ready.send(Err((EXIT_NOPERM, e)));
         return;
     }
     let ports = (|| {
@@ -448,14 +447,14 @@ fn conveyor_thread(
     let (_node, sensors, commands, reports, detections) = match ports {
         Ok(p) => p,
         Err(e) => {
-            let _ = ready.send(Err(e));
+            let _ = ready.send(Err((EXIT_UNAVAILABLE, e)));
             return;
         }
     };
     let mut task = match ConveyorTask::guarded(params, sensors, commands, reports, detections) {
         Ok(t) => t,
         Err(e) => {
-            let _ = ready.send(Err(e));
+            let _ = ready.send(Err((EXIT_CONFIG, e)));
             return;
         }
     };
@@ -479,7 +478,7 @@ fn conveyor_thread(
 /// publishes them. Below the servo tasks' priority.
 fn sonar_thread(
     cfg: Config,
-    ready: mpsc::Sender<Result<RtReport, String>>,
+    ready: mpsc::Sender<Result<RtReport, Failure>>,
     stop: Arc<AtomicBool>,
 ) -> SonarSummary {
     let mut rt = RtReport::default();
@@ -498,7 +497,7 @@ fn sonar_thread(
     let (_node, mut frames, mut detections, mut locator) = match setup {
         Ok(s) => s,
         Err(e) => {
-            let _ = ready.send(Err(e));
+            let _ = ready.send(Err((EXIT_UNAVAILABLE, e)));
             return SonarSummary::default();
         }
     };

@@ -63,15 +63,12 @@ impl Bench {
     /// Writes the example configuration with this bench's instance and trace folder and the
     /// given `(table, key, value)` overrides (values in TOML syntax).
     pub fn write_config(&self, set: &[(&str, &str, &str)]) {
-        let mut table: toml::Table = rtcd::config::EXAMPLE.parse().unwrap();
-        table.insert(
-            "instance".into(),
-            toml::Value::String(self.instance.clone()),
-        );
-        table["telemetry"].as_table_mut().unwrap().insert(
-            "trace_dir".into(),
-            toml::Value::String(self.dir.join("trace").display().to_string()),
-        );
+        let mut table = rtcd::config::retarget(
+            rtcd::config::EXAMPLE,
+            &self.instance,
+            &self.dir.join("trace"),
+        )
+        .unwrap();
         for (path, key, value) in set {
             let mut t = &mut table;
             for part in path.split('.') {

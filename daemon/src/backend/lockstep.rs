@@ -246,9 +246,7 @@ pub fn cli(
     trace_dir: Option<&std::path::Path>,
 ) -> i32 {
     use crate::config::EXIT_CONFIG;
-    use crate::tasks::conveyor::SIGNAL_NAMES;
-    use crate::telemetry::summary::SummaryBuilder;
-    use crate::telemetry::writer::{trace_path, TraceWriter};
+    use crate::telemetry::writer::TraceWriter;
     use std::sync::Arc;
 
     let cfg = match config {
@@ -286,12 +284,7 @@ pub fn cli(
         .expect("fresh lockstep has its consumer");
     let done = Arc::new(AtomicBool::new(false));
     let writer = {
-        let w = TraceWriter {
-            consumer,
-            builder: SummaryBuilder::new("conveyor", period_ns, cfg.conveyor.control.settle_band_m),
-            trace_path: trace_dir.map(|d| trace_path(d, "conveyor")),
-            signal_names: SIGNAL_NAMES,
-        };
+        let w = TraceWriter::conveyor(consumer, &cfg, trace_dir);
         let done = done.clone();
         std::thread::spawn(move || w.run(done))
     };
@@ -350,10 +343,10 @@ pub fn cli(
         println!(
             "  trace records dropped: {}{}",
             result.records_dropped,
-            trace_dir.map_or(String::new(), |d| format!(
-                ", trace in {}",
-                trace_path(d, "conveyor").display()
-            ))
+            result
+                .trace_path
+                .as_ref()
+                .map_or(String::new(), |p| format!(", trace in {}", p.display()))
         );
     }
     0

@@ -79,6 +79,26 @@ pub struct TraceWriter {
 }
 
 impl TraceWriter {
+    /// The writer of the conveyor task's trace (`trace_dir/trace-conveyor.csv` when a folder is
+    /// given), as the daemon and the lockstep run both use it.
+    pub fn conveyor(
+        consumer: Consumer<Record>,
+        cfg: &crate::config::Config,
+        trace_dir: Option<&Path>,
+    ) -> Self {
+        let plant = rtcd_hal::services::Plant::Conveyor.as_str();
+        Self {
+            consumer,
+            builder: SummaryBuilder::new(
+                plant,
+                cfg.conveyor.task.period_ns(),
+                cfg.conveyor.control.settle_band_m,
+            ),
+            trace_path: trace_dir.map(|d| trace_path(d, plant)),
+            signal_names: crate::tasks::conveyor::SIGNAL_NAMES,
+        }
+    }
+
     pub fn run(mut self, done: Arc<AtomicBool>) -> Result<WriterResult, String> {
         let mut out = match &self.trace_path {
             Some(p) => {
