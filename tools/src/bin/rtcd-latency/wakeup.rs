@@ -1,72 +1,50 @@
-//! rtcd-latency: how late the machine wakes a real-time thread, measured the way cyclictest does
-//! (and, with --vs-cyclictest, beside cyclictest in the same run).
+//! `rtcd-latency wakeup`: how late the machine wakes a real-time thread, measured the way
+//! cyclictest does (and, with --vs-cyclictest, beside cyclictest in the same run).
 
 use std::process::ExitCode;
 use std::time::Duration;
 
-use clap::{Parser, Subcommand};
+use clap::Args;
 use rtcd::cyclictest;
 use rtcd::rt::setup::{lock_memory, setup_current_thread, RtReport};
 use rtcd::rt::ticker::{RealTicker, Ticker};
 use rtcd::telemetry::summary::LatencyHistogram;
 use rtcd_hal::clock::monotonic_ns;
 
-#[derive(Parser)]
-#[command(name = "rtcd-latency", version, about = "rtcd's latency measurements")]
-struct Cli {
-    #[command(subcommand)]
-    cmd: Cmd,
+#[derive(Args)]
+pub struct WakeupArgs {
+    /// Interval, us.
+    #[arg(short, long, default_value_t = 1000)]
+    interval: u64,
+    /// SCHED_FIFO priority.
+    #[arg(short, long, default_value_t = 80)]
+    priority: u8,
+    /// CPU to pin to.
+    #[arg(short, long)]
+    affinity: Option<usize>,
+    /// Duration, s.
+    #[arg(short = 'D', long, default_value_t = 10)]
+    duration: u64,
+    /// Also print cyclictest's -h style histogram with this many us buckets.
+    #[arg(short = 'H', long)]
+    histogram: Option<u64>,
+    /// Run cyclictest on another CPU at the same time and print both with their ratio.
+    #[arg(long)]
+    vs_cyclictest: bool,
+    #[arg(long)]
+    json: bool,
 }
 
-#[derive(Subcommand)]
-enum Cmd {
-    /// Wake-up latency of a SCHED_FIFO thread on absolute clock_nanosleep (cyclictest's method).
-    Wakeup {
-        /// Interval, us.
-        #[arg(short, long, default_value_t = 1000)]
-        interval: u64,
-        /// SCHED_FIFO priority.
-        #[arg(short, long, default_value_t = 80)]
-        priority: u8,
-        /// CPU to pin to.
-        #[arg(short, long)]
-        affinity: Option<usize>,
-        /// Duration, s.
-        #[arg(short = 'D', long, default_value_t = 10)]
-        duration: u64,
-        /// Also print cyclictest's -h style histogram with this many us buckets.
-        #[arg(short = 'H', long)]
-        histogram: Option<u64>,
-        /// Run cyclictest on another CPU at the same time and print both with their ratio.
-        #[arg(long)]
-        vs_cyclictest: bool,
-        #[arg(long)]
-        json: bool,
-    },
-}
-
-fn main() -> ExitCode {
-    rtcd::cli::default_sigpipe();
-    let cli = Cli::parse();
-    match cli.cmd {
-        Cmd::Wakeup {
-            interval,
-            priority,
-            affinity,
-            duration,
-            histogram,
-            vs_cyclictest,
-            json,
-        } => wakeup(
-            interval,
-            priority,
-            affinity,
-            duration,
-            histogram,
-            vs_cyclictest,
-            json,
-        ),
-    }
+pub fn run(a: WakeupArgs) -> ExitCode {
+    wakeup(
+        a.interval,
+        a.priority,
+        a.affinity,
+        a.duration,
+        a.histogram,
+        a.vs_cyclictest,
+        a.json,
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
