@@ -78,7 +78,7 @@ pub mod command_mode {
 /// A command from the daemon to one actuator group.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("rtcd.ActuatorCommand.v1")]
+#[type_name("rtcd.ActuatorCommand.v2")]
 pub struct ActuatorCommand {
     pub header: Header,
     /// [`command_mode`].
@@ -95,6 +95,11 @@ pub struct ActuatorCommand {
     /// is measured from it.
     pub sensor_seq: u64,
     pub sensor_stamp_ns: u64,
+    /// The daemon cycle that computed this command: its deadline and the ticker's wake-up
+    /// (CLOCK_MONOTONIC ns), so that a tool attached to the running daemon can read its wake-up
+    /// latency (wake - deadline) and its compute time (header stamp - wake) off the wire.
+    pub cycle_deadline_ns: u64,
+    pub cycle_wake_ns: u64,
 }
 
 /// What an actuator reports about what it applied.
@@ -294,7 +299,11 @@ mod tests {
             ]
         };
         for n in names {
-            assert!(n.starts_with("rtcd.") && n.ends_with(".v1"), "{n}");
+            let version = n.rsplit_once(".v").map(|(_, v)| v);
+            assert!(
+                n.starts_with("rtcd.") && version.is_some_and(|v| v.parse::<u32>().is_ok()),
+                "{n}"
+            );
         }
         assert_ne!(names[0], names[1]);
         assert_ne!(names[1], names[2]);
@@ -305,7 +314,7 @@ mod tests {
         // A change here changes the wire: bump the type_name version with it.
         assert_eq!(core::mem::size_of::<Header>(), 16);
         assert_eq!(core::mem::size_of::<ConveyorSensors>(), 56);
-        assert_eq!(core::mem::size_of::<ActuatorCommand>(), 112);
+        assert_eq!(core::mem::size_of::<ActuatorCommand>(), 128);
         assert_eq!(core::mem::size_of::<ActuatorReport>(), 160);
         assert_eq!(
             core::mem::size_of::<SonarFrame>(),

@@ -470,6 +470,8 @@ where
                 n_channels: 1,
                 sensor_seq: s.header.seq,
                 sensor_stamp_ns: s.header.stamp_ns,
+                cycle_deadline_ns: tick.deadline_ns,
+                cycle_wake_ns: tick.wake_ns,
                 ..Default::default()
             };
             cmd.values[0] = if publish == Publish::Drive { u } else { 0.0 };

@@ -54,6 +54,12 @@ impl LatencyHistogram {
     pub fn histogram(&self) -> &Histogram<u64> {
         &self.0
     }
+
+    /// Samples above `threshold_ns`: the outliers, counted rather than clipped.
+    pub fn count_above_ns(&self, threshold_ns: u64) -> u64 {
+        self.0
+            .count_between(threshold_ns.saturating_add(1), u64::MAX)
+    }
 }
 
 /// One tracked workpiece of the conveyor.

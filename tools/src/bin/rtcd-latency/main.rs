@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod closed_loop;
 mod wakeup;
 
 #[derive(Parser)]
@@ -17,11 +18,14 @@ struct Cli {
 enum Cmd {
     /// Wake-up latency of a SCHED_FIFO thread on absolute clock_nanosleep (cyclictest's method).
     Wakeup(wakeup::WakeupArgs),
+    /// Closed-loop latency of a running daemon, per plant, from the stamps on its messages.
+    Loop(closed_loop::LoopArgs),
 }
 
 fn main() -> ExitCode {
     rtcd::cli::default_sigpipe();
     match Cli::parse().cmd {
         Cmd::Wakeup(a) => wakeup::run(a),
+        Cmd::Loop(a) => closed_loop::run(a),
     }
 }
