@@ -27,6 +27,7 @@ use crate::scheduler::{self, Health, NoHooks};
 use crate::systemd;
 use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
 use crate::tasks::sonar::Locator;
+use crate::telemetry::sonar_trace::{self, SonarRecord};
 use crate::telemetry::summary::{conveyor_mode, LatencyHistogram, Percentiles, PlantSummary};
 use crate::telemetry::writer::TraceWriter;
 use crate::telemetry::Record;
@@ -62,6 +63,8 @@ pub struct SonarSummary {
     pub frame_gaps: u64,
     pub detections: u64,
     pub errors: u64,
+    /// Pings the trace ring dropped because its writer fell behind.
+    pub trace_pings_dropped: u64,
     /// Beam former time per ping.
     pub processing: Percentiles,
     /// Frame stamp -> detections published.
@@ -70,6 +73,9 @@ pub struct SonarSummary {
 
 /// Reads and checks a configuration the whole way: the file's keys and values, and what is
 /// derived from them (the H-infinity synthesis). Start-up, SIGHUP and `check-config` all use it.
+/// Pings the sonar trace ring holds: 10 s at 25 Hz.
+const SONAR_TRACE_PINGS: usize = 256;
+
 pub fn load_checked(path: &Path) -> Result<(Config, ConveyorParams), String> {
     let cfg = Config::load(path)?;
     let params =
@@ -191,9 +197,10 @@ fn run_with(cfg: Config, params: ConveyorParams, config_path: &Path) -> Result<(
         let (tx, rx) = mpsc::channel::<Result<RtReport, Failure>>();
         let c = cfg.clone();
         let stop = task_stop.clone();
+        let sonar_dir = trace_dir.clone();
         let handle = std::thread::Builder::new()
             .name("rtcd-sonar".into())
-            .spawn(move || sonar_thread(c, tx, stop))
+            .spawn(move || sonar_thread(c, tx, stop, sonar_trace::path(&sonar_dir)))
             .map_err(|e| (1, format!("cannot start the sonar task: {e}")))?;
         match rx.recv() {
             Ok(Ok(r)) => {
@@ -480,7 +487,28 @@ fn sonar_thread(
     cfg: Config,
     ready: mpsc::Sender<Result<RtReport, Failure>>,
     stop: Arc<AtomicBool>,
+    trace_path: PathBuf,
 ) -> SonarSummary {
+    // The detections go to their trace through a ring and a writer thread of their own, started
+    // before this thread takes its real-time priority (threads inherit it).
+    let (mut records, consumer) = ring::<SonarRecord>(SONAR_TRACE_PINGS);
+    let writer_done = Arc::new(AtomicBool::new(false));
+    let writer = {
+        let done = writer_done.clone();
+        std::thread::Builder::new()
+            .name("rtcd-sonar-trace".into())
+            .spawn(move || sonar_trace::run(consumer, &trace_path, done))
+    };
+    let writer = match writer {
+        Ok(w) => w,
+        Err(e) => {
+            let _ = ready.send(Err((
+                1,
+                format!("cannot start the sonar trace writer: {e}"),
+            )));
+            return SonarSummary::default();
+        }
+    };
     let mut rt = RtReport::default();
     setup_current_thread(
         cfg.sonar.priority,
@@ -497,6 +525,8 @@ fn sonar_thread(
     let (_node, mut frames, mut detections, mut locator) = match setup {
         Ok(s) => s,
         Err(e) => {
+            writer_done.store(true, Ordering::Release);
+            let _ = writer.join();
             let _ = ready.send(Err((EXIT_UNAVAILABLE, e)));
             return SonarSummary::default();
         }
@@ -519,15 +549,29 @@ fn sonar_thread(
                 processing.record_ns(t1 - t0);
                 summary.pings_processed += 1;
                 summary.detections += msg.n as u64;
-                if detections.send(msg).is_ok() {
+                if let Ok(h) = detections.send(msg) {
                     latency.record_ns(
                         rtcd_hal::clock::monotonic_ns().saturating_sub(msg.frame_stamp_ns),
                     );
+                    msg.header = h;
+                    records.push(SonarRecord {
+                        detections: msg,
+                        processing_ns: t1 - t0,
+                    });
                 }
             }
             Ok(Some(Err(_))) | Err(_) => summary.errors += 1,
             Ok(None) => {}
         }
+    }
+    writer_done.store(true, Ordering::Release);
+    match writer.join() {
+        Ok(Ok((_, dropped))) => summary.trace_pings_dropped = dropped,
+        Ok(Err(e)) => {
+            tracing::warn!("sonar trace: {e}");
+            summary.errors += 1;
+        }
+        Err(_) => tracing::warn!("the sonar trace writer panicked"),
     }
     summary.frame_gaps = frames.gap_counter().gaps;
     summary.processing = processing.percentiles();

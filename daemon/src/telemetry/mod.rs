@@ -7,6 +7,7 @@
 //! dependency; the trace is written off the cycle path, so its cost does not touch the loop.
 
 pub mod record;
+pub mod sonar_trace;
 pub mod summary;
 pub mod writer;
 
