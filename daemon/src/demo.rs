@@ -248,7 +248,9 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
         && plant_code == Some(0)
         && lost == 0
         && sent == received;
+    let run_report = render_report(&dir.join("trace"), &dir.join("report"));
     let report = json!({
+        "run_report": run_report,
         "seconds": opts.seconds,
         "run_dir": dir.display().to_string(),
         "exit_codes": {"daemon": daemon_code, "actuator": act_code, "plant": plant_code},
@@ -269,6 +271,20 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
         print_summary(&report);
     }
     Ok(clean)
+}
+
+/// The run report (HTML and PNG plots of the trace), or why there is none.
+#[cfg(feature = "report")]
+fn render_report(trace: &Path, out: &Path) -> Value {
+    match rtcd_report::render(trace, Some(out)) {
+        Ok(r) => json!({"index": r.index.display().to_string(), "images": r.images.len()}),
+        Err(e) => json!({"error": e}),
+    }
+}
+
+#[cfg(not(feature = "report"))]
+fn render_report(_trace: &Path, _out: &Path) -> Value {
+    json!({"error": "built without the `report` feature: run `rtcd-lab report` on the trace folder"})
 }
 
 fn us(v: &Value) -> String {
@@ -371,6 +387,14 @@ fn print_summary(r: &Value) {
         "trace: {}/trace/trace-conveyor.csv",
         r["run_dir"].as_str().unwrap_or("")
     );
+    match (
+        r["run_report"]["index"].as_str(),
+        r["run_report"]["error"].as_str(),
+    ) {
+        (Some(index), _) => println!("report: {index}"),
+        (None, Some(e)) => println!("report: none: {e}"),
+        (None, None) => {}
+    }
     println!(
         "{}",
         if r["clean"].as_bool() == Some(true) {

@@ -41,6 +41,14 @@ enum Cmd {
         #[command(subcommand)]
         what: Sonar,
     },
+    /// The run report of a trace folder (or one trace file): an HTML page with PNG plots.
+    Report {
+        /// The daemon's trace folder (telemetry.trace_dir) or one trace-<plant>.csv.
+        trace: PathBuf,
+        /// Where index.html and the images go (default: the trace folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Reproduce a paper's figures.
     Reproduce {
         #[command(subcommand)]
@@ -169,6 +177,16 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let code = match cli.cmd {
         Cmd::Lockstep(a) => a.run(),
+        Cmd::Report { trace, out } => match rtcd_report::render(&trace, out.as_deref()) {
+            Ok(r) => {
+                println!("{} ({} images)", r.index.display(), r.images.len());
+                0
+            }
+            Err(e) => {
+                eprintln!("rtcd-lab report: {e}");
+                66
+            }
+        },
         Cmd::Hinf { rate_hz, json } => emit(rtcd_repro::conveyor::hinf_design(rate_hz), json),
         Cmd::Srms { what } => match what {
             Srms::Modes {

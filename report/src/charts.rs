@@ -1,0 +1,355 @@
+//! The report's chart kinds, each one PNG: time-series envelopes with shaded intervals, log-log
+//! latency histograms, and a polar scatter of sonar echoes.
+
+use std::path::Path;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::font::ensure_font;
+use crate::trace::LogHistogram;
+
+/// Pixels of every chart.
+pub const SIZE: (u32, u32) = (1200, 480);
+
+/// Line colours, in order of the series.
+pub const COLOURS: [RGBColor; 6] = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+
+fn err(e: impl std::fmt::Display) -> String {
+    format!("plot: {e}")
+}
+
+fn canvas(path: &Path, size: (u32, u32)) -> Result<DrawingArea<BitMapBackend<'_>, Shift>, String> {
+    ensure_font()?;
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    Ok(root)
+}
+
+/// One line of a time-series chart: its label and its (t, min, max) envelope.
+pub struct Series<'a> {
+    pub label: String,
+    pub points: &'a [(f64, f64, f64)],
+}
+
+/// One panel of a time-series chart: its y axis and its lines.
+pub struct Panel<'a> {
+    pub y_desc: String,
+    pub series: Vec<Series<'a>>,
+}
+
+/// Time series as min/max envelopes (one line when a point holds one sample), one panel above
+/// the other on a shared time axis, with intervals shaded behind them (the conveyor sensor's
+/// saturation).
+pub fn time_series(
+    path: &Path,
+    title: &str,
+    panels: &[Panel<'_>],
+    shaded: &[(f64, f64)],
+    shaded_label: &str,
+) -> Result<(), String> {
+    let height = 120 + 300 * panels.len().max(1) as u32;
+    let root = canvas(path, (SIZE.0, height))?;
+    let root = root.titled(title, ("sans-serif", 22)).map_err(err)?;
+    let (mut t0, mut t1) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in panels
+        .iter()
+        .flat_map(|p| p.series.iter())
+        .flat_map(|s| s.points.iter())
+    {
+        t0 = t0.min(p.0);
+        t1 = t1.max(p.0);
+    }
+    if !t0.is_finite() {
+        (t0, t1) = (0.0, 1.0);
+    }
+    if t1 <= t0 {
+        t1 = t0 + 1.0;
+    }
+    let areas = root.split_evenly((panels.len().max(1), 1));
+    for (panel, area) in panels.iter().zip(areas.iter()) {
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for p in panel.series.iter().flat_map(|s| s.points.iter()) {
+            lo = lo.min(p.1);
+            hi = hi.max(p.2);
+        }
+        if !lo.is_finite() {
+            (lo, hi) = (-1.0, 1.0);
+        }
+        let pad = ((hi - lo) * 0.05).max(1e-9);
+        let (lo, hi) = (lo - pad, hi + pad);
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(t0..t1, lo..hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc(panel.y_desc.as_str())
+            .draw()
+            .map_err(err)?;
+        if !shaded.is_empty() {
+            let fill = RGBColor(255, 190, 120).mix(0.5).filled();
+            let min_w = (t1 - t0) * 5e-4;
+            chart
+                .draw_series(
+                    shaded
+                        .iter()
+                        .map(|&(a, b)| Rectangle::new([(a, lo), (b.max(a + min_w), hi)], fill)),
+                )
+                .map_err(err)?
+                .label(shaded_label)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill));
+        }
+        for (i, s) in panel.series.iter().enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            if s.points.iter().any(|p| p.1 != p.2) {
+                // The envelope: a vertical stroke from min to max at each point.
+                chart
+                    .draw_series(
+                        s.points
+                            .iter()
+                            .map(|p| PathElement::new(vec![(p.0, p.1), (p.0, p.2)], c.mix(0.5))),
+                    )
+                    .map_err(err)?;
+            }
+            chart
+                .draw_series(LineSeries::new(
+                    s.points.iter().map(|p| (p.0, 0.5 * (p.1 + p.2))),
+                    c.stroke_width(1),
+                ))
+                .map_err(err)?
+                .label(s.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(err)?;
+    }
+    root.present().map_err(err)
+}
+
+/// Latency histograms on log-log axes, overlaid, each labelled with its p50/p99/max.
+pub fn log_histograms(
+    path: &Path,
+    title: &str,
+    hists: &[(String, &LogHistogram)],
+) -> Result<(), String> {
+    let root = canvas(path, SIZE)?;
+    let mut x0 = f64::INFINITY;
+    let mut x1: f64 = 0.0;
+    let mut ymax: u64 = 1;
+    for (_, h) in hists {
+        if let Some((a, b)) = h.range_us() {
+            x0 = x0.min(a);
+            x1 = x1.max(b);
+        }
+        ymax = ymax.max(h.counts.iter().copied().max().unwrap_or(0));
+    }
+    if !x0.is_finite() {
+        (x0, x1) = (1.0, 1000.0);
+    }
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            (x0 * 0.8..x1 * 1.25).log_scale(),
+            (FLOOR..ymax as f64 * 2.0).log_scale(),
+        )
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("latency (us, log)")
+        .y_desc("samples per bin (log)")
+        .draw()
+        .map_err(err)?;
+    for (i, (label, h)) in hists.iter().enumerate() {
+        let c = COLOURS[i % COLOURS.len()];
+        // A step outline, so overlaid histograms stay readable.
+        chart
+            .draw_series(LineSeries::new(outline(&h.counts), c.stroke_width(2)))
+            .map_err(err)?
+            .label(legend(label, h))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+/// The floor of a log-count axis: empty bins sit on it.
+const FLOOR: f64 = 0.7;
+
+/// A histogram's step outline: down to the floor only across empty bins.
+fn outline(counts: &[u64]) -> Vec<(f64, f64)> {
+    let mut pts = Vec::new();
+    let mut open = false;
+    for (k, &n) in counts.iter().enumerate() {
+        let (a, b) = LogHistogram::edges_us(k);
+        if n == 0 {
+            if open {
+                pts.push((a, FLOOR));
+                open = false;
+            }
+            continue;
+        }
+        if !open {
+            pts.push((a, FLOOR));
+        }
+        pts.push((a, n as f64));
+        pts.push((b, n as f64));
+        open = true;
+    }
+    if let Some(&(x, _)) = pts.last().filter(|_| open) {
+        pts.push((x, FLOOR));
+    }
+    pts
+}
+
+fn legend(label: &str, h: &LogHistogram) -> String {
+    format!(
+        "{label}: n {}, p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+        h.total,
+        h.quantile_us(0.5),
+        h.quantile_us(0.99),
+        h.max_us
+    )
+}
+
+/// Echoes seen from above: range rings and bearing spokes, broadside up, each echo a dot
+/// coloured by its SNR.
+pub fn polar(
+    path: &Path,
+    title: &str,
+    echoes: &[(f64, f64, f64)],
+    max_range_m: f64,
+) -> Result<(), String> {
+    let root = canvas(path, (1000, 580))?;
+    let r = max_range_m.max(0.5);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(-r * 1.05..r * 1.05, -0.05 * r..r * 1.05)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("across (m)")
+        .y_desc("along broadside (m)")
+        .draw()
+        .map_err(err)?;
+    let grid = BLACK.mix(0.25);
+    let step = nice_step(r / 5.0);
+    let mut ring = step;
+    while ring <= r * 1.0001 {
+        let arc: Vec<(f64, f64)> = (0..=180)
+            .map(|i| {
+                let b = (i as f64 - 90.0).to_radians();
+                (ring * b.sin(), ring * b.cos())
+            })
+            .collect();
+        chart.draw_series(LineSeries::new(arc, grid)).map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                format!("{ring:.1} m"),
+                (ring * 0.03, ring),
+                ("sans-serif", 13),
+            )))
+            .map_err(err)?;
+        ring += step;
+    }
+    for deg in [-90.0f64, -60.0, -30.0, 0.0, 30.0, 60.0, 90.0] {
+        let b = deg.to_radians();
+        chart
+            .draw_series(LineSeries::new(
+                vec![(0.0, 0.0), (r * b.sin(), r * b.cos())],
+                grid,
+            ))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                format!("{deg:+.0}°"),
+                (1.02 * r * b.sin(), 1.02 * r * b.cos()),
+                ("sans-serif", 13),
+            )))
+            .map_err(err)?;
+    }
+    let (smin, smax) = echoes
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
+            (a.min(e.2), b.max(e.2))
+        });
+    let span = (smax - smin).max(1e-9);
+    chart
+        .draw_series(echoes.iter().map(|&(range, bearing, snr)| {
+            let w = ((snr - smin) / span).clamp(0.0, 1.0);
+            let c = RGBColor((255.0 * w) as u8, 40, (255.0 * (1.0 - w)) as u8);
+            Circle::new(
+                (range * bearing.sin(), range * bearing.cos()),
+                3,
+                c.filled(),
+            )
+        }))
+        .map_err(err)?;
+    if echoes.is_empty() {
+        chart
+            .draw_series(std::iter::once(Text::new(
+                "no echoes in this trace",
+                (-r * 0.3, r * 0.5),
+                ("sans-serif", 20),
+            )))
+            .map_err(err)?;
+    } else {
+        chart
+            .draw_series(std::iter::once(Text::new(
+                format!(
+                    "{} echoes; colour: SNR {smin:.0} dB (blue) to {smax:.0} dB (red)",
+                    echoes.len()
+                ),
+                (-r, -0.03 * r),
+                ("sans-serif", 14),
+            )))
+            .map_err(err)?;
+    }
+    root.present().map_err(err)
+}
+
+/// 1, 2 or 5 times a power of ten, at least `x`.
+fn nice_step(x: f64) -> f64 {
+    let p = 10f64.powf(x.max(1e-9).log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * p)
+        .find(|s| *s >= x)
+        .unwrap_or(10.0 * p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::nice_step;
+
+    #[test]
+    fn steps_are_round() {
+        assert_eq!(nice_step(0.9), 1.0);
+        assert_eq!(nice_step(1.1), 2.0);
+        assert_eq!(nice_step(3.0), 5.0);
+        assert!((nice_step(0.07) - 0.1).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,111 @@
+//! rtcd-report: a run's trace folder turned into a page a person looks at.
+//!
+//! [`render`] reads `trace-<plant>.csv` of every servo plant (the daemon's per-cycle rows),
+//! `trace-sonar.csv` (the echoes of each ping) and `summary.json`, and writes `index.html` with
+//! PNG charts: each plant's tracking errors (the conveyor's e(t) over its sensor's saturation),
+//! wake-up, compute and IPC latency histograms on log scales, overruns over time, and the sonar's
+//! echoes on a polar plot. The traces are streamed once; a long run costs no more memory than a
+//! short one.
+
+pub mod charts;
+pub mod font;
+pub mod html;
+pub mod servo;
+pub mod sonar;
+pub mod trace;
+
+use std::path::{Path, PathBuf};
+
+/// What [`render`] wrote.
+#[derive(Debug, Clone)]
+pub struct Rendered {
+    pub index: PathBuf,
+    pub images: Vec<PathBuf>,
+}
+
+/// One figure of the page.
+#[derive(Debug, Clone)]
+pub struct Figure {
+    pub file: String,
+    pub caption: String,
+}
+
+/// A section of the page: a heading, a few lines of figures, and its charts.
+#[derive(Debug, Clone, Default)]
+pub struct Section {
+    pub heading: String,
+    pub facts: Vec<String>,
+    pub figures: Vec<Figure>,
+}
+
+/// Renders the report of `trace` (a trace folder, or one trace CSV) into `out` (default: the
+/// trace's folder). One-line errors name the file that is wrong.
+pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, String> {
+    let (dir, files) = trace_files(trace)?;
+    let out = out.map_or_else(|| dir.clone(), Path::to_path_buf);
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
+    // cyclictest's histogram from the same run (rtcd demo leaves it beside the trace folder).
+    let baseline = [
+        dir.join("cyclictest.txt"),
+        dir.join("..").join("cyclictest.txt"),
+    ]
+    .iter()
+    .find_map(|p| std::fs::read_to_string(p).ok())
+    .and_then(|t| trace::LogHistogram::from_cyclictest(&t));
+    let mut sections = Vec::new();
+    for f in &files {
+        let name = f.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        let plant = name
+            .strip_prefix("trace-")
+            .and_then(|n| n.strip_suffix(".csv"))
+            .unwrap_or(name);
+        if plant == "sonar" {
+            sections.push(sonar::section(f, &out)?);
+        } else {
+            sections.push(servo::section(plant, f, &out, baseline.as_ref())?);
+        }
+    }
+    let summary_path = dir.join("summary.json");
+    let summary = match std::fs::read_to_string(&summary_path) {
+        Ok(text) => Some(
+            serde_json::from_str::<serde_json::Value>(&text)
+                .map_err(|e| format!("{}: not JSON: {e}", summary_path.display()))?,
+        ),
+        Err(_) => None,
+    };
+    let index = out.join("index.html");
+    let page = html::page(&dir, summary.as_ref(), &sections);
+    std::fs::write(&index, page).map_err(|e| format!("{}: {e}", index.display()))?;
+    let images = sections
+        .iter()
+        .flat_map(|s| s.figures.iter().map(|f| out.join(&f.file)))
+        .collect();
+    Ok(Rendered { index, images })
+}
+
+/// The trace folder and its trace files (servo plants first, sonar last), or one file.
+fn trace_files(trace: &Path) -> Result<(PathBuf, Vec<PathBuf>), String> {
+    if trace.is_file() {
+        let dir = trace
+            .parent()
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        return Ok((dir, vec![trace.to_path_buf()]));
+    }
+    let rd = std::fs::read_dir(trace).map_err(|e| format!("{}: {e}", trace.display()))?;
+    let mut files: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("trace-") && n.ends_with(".csv"))
+        })
+        .collect();
+    files.sort_by_key(|p| (p.ends_with("trace-sonar.csv"), p.clone()));
+    if files.is_empty() {
+        return Err(format!(
+            "{}: no trace-<plant>.csv here (give the daemon's telemetry.trace_dir, or a trace file)",
+            trace.display()
+        ));
+    }
+    Ok((trace.to_path_buf(), files))
+}
