@@ -160,7 +160,9 @@ impl ZoneGuard {
             return false;
         }
         let started = *self.started_ns.get_or_insert(now_ns);
-        if let Some(m) = msg {
+        // Detections that do not validate count as no message: a sonar that only lies goes
+        // silent, and the timeout stops the plant.
+        if let Some(m) = msg.filter(|m| m.validate().is_ok()) {
             self.last_msg_ns = Some(now_ns);
             if m.as_slice().iter().any(|d| self.inside(d)) {
                 self.last_intrusion_ns = Some(now_ns);
@@ -182,15 +184,19 @@ mod zone_tests {
     use rtcd_hal::wire::{SonarDetection, SonarDetections};
 
     fn msg(range_m: f64, bearing_deg: f64) -> SonarDetections {
-        let mut m = SonarDetections {
-            n: 1,
-            ..Default::default()
-        };
+        let mut m = SonarDetections { n: 1, ..empty() };
         m.items[0] = SonarDetection {
             range_m,
             bearing_rad: bearing_deg.to_radians(),
             ..Default::default()
         };
+        m
+    }
+
+    /// A valid message without echoes (sequence numbers start at 1).
+    fn empty() -> SonarDetections {
+        let mut m = SonarDetections::default();
+        m.header.seq = 1;
         m
     }
 
@@ -206,14 +212,11 @@ mod zone_tests {
         );
         assert!(g.must_stop(80 * MS, Some(&msg(1.0, 5.0))), "inside");
         assert!(
-            g.must_stop(500 * MS, Some(&SonarDetections::default())),
+            g.must_stop(500 * MS, Some(&empty())),
             "clear for 420 ms only"
         );
-        assert!(g.must_stop(1079 * MS, Some(&SonarDetections::default())));
-        assert!(
-            !g.must_stop(1081 * MS, Some(&SonarDetections::default())),
-            "clear for 1 s"
-        );
+        assert!(g.must_stop(1079 * MS, Some(&empty())));
+        assert!(!g.must_stop(1081 * MS, Some(&empty())), "clear for 1 s");
     }
 
     #[test]
@@ -222,10 +225,17 @@ mod zone_tests {
         assert!(!g.must_stop(0, None));
         assert!(!g.must_stop(499 * MS, None));
         assert!(g.must_stop(501 * MS, None));
-        assert!(!g.must_stop(502 * MS, Some(&SonarDetections::default())));
-        // Non-finite detections are never "outside": they are ignored as no evidence of a clear
-        // zone only through the timeout, not treated as inside either.
+        assert!(!g.must_stop(502 * MS, Some(&empty())));
+        // Non-finite detections fail validation: the message counts as none, so a sonar that
+        // only lies goes silent and the timeout stops the plant.
         assert!(!g.must_stop(503 * MS, Some(&msg(f64::NAN, 0.0))));
+        assert!(!g.must_stop(900 * MS, Some(&msg(f64::NAN, 0.0))));
+        assert!(g.must_stop(1003 * MS, Some(&msg(f64::NAN, 0.0))));
+        assert!(
+            g.must_stop(1004 * MS, Some(&SonarDetections::default())),
+            "seq 0"
+        );
+        assert!(!g.must_stop(1005 * MS, Some(&empty())));
     }
 
     #[test]

@@ -540,6 +540,10 @@ fn sonar_thread(
         let _ = frames.wait(Duration::from_millis(50));
         let t0 = rtcd_hal::clock::monotonic_ns();
         let located = frames.with_latest(|f| {
+            // A frame whose shape does not fit its buffer is counted as an error, not located.
+            if f.validate().is_err() {
+                return Err(String::new());
+            }
             let n = (f.channels as usize * f.samples_per_channel as usize).min(f.samples.len());
             locator.locate(f.ping, f.header.stamp_ns, &f.samples[..n], &mut msg)
         });

@@ -8,7 +8,9 @@
 //!   implemented by the iceoryx2 backend and by the in-process simulated backend alike.
 //! - [`ipc`]: the iceoryx2 backend.
 //! - [`clock`]: CLOCK_MONOTONIC in nanoseconds.
+//! - [`bytes`]: messages from raw bytes, for the fuzz targets and property tests.
 
+pub mod bytes;
 pub mod clock;
 pub mod device;
 pub mod ipc;

@@ -229,6 +229,10 @@ pub enum WireError {
     UnknownMode { mode: u32 },
     /// The sequence number is zero (never a sent message).
     ZeroSequence,
+    /// A count (detections, channels or samples of a frame) beyond what the message holds.
+    Count { got: u64, max: u64 },
+    /// A detection's range is negative or its bearing outside +-90 degrees.
+    OutOfRange { item: u32 },
 }
 
 impl core::fmt::Display for WireError {
@@ -240,6 +244,13 @@ impl core::fmt::Display for WireError {
             WireError::NonFinite { channel } => write!(f, "channel {channel} is not finite"),
             WireError::UnknownMode { mode } => write!(f, "unknown command mode {mode}"),
             WireError::ZeroSequence => write!(f, "sequence number 0"),
+            WireError::Count { got, max } => write!(f, "count {got} exceeds the message's {max}"),
+            WireError::OutOfRange { item } => {
+                write!(
+                    f,
+                    "detection {item} outside range >= 0, bearing +-90 degrees"
+                )
+            }
         }
     }
 }
@@ -278,6 +289,84 @@ impl ConveyorSensors {
         }
         if !self.rel_e_m.is_finite() {
             return Err(WireError::NonFinite { channel: 0 });
+        }
+        Ok(())
+    }
+}
+
+impl ActuatorReport {
+    /// Checks a received report for a group of `group_channels` outputs. Does not allocate.
+    pub fn validate(&self, group_channels: u32) -> Result<(), WireError> {
+        if self.header.seq == 0 {
+            return Err(WireError::ZeroSequence);
+        }
+        let max = group_channels.min(MAX_CHANNELS as u32);
+        if self.n_channels > max {
+            return Err(WireError::ChannelCount {
+                got: self.n_channels,
+                max,
+            });
+        }
+        for (i, v) in self.applied[..self.n_channels as usize].iter().enumerate() {
+            if !v.is_finite() {
+                return Err(WireError::NonFinite { channel: i as u32 });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl SonarDetections {
+    /// Checks received detections: the count fits, every echo is finite with a range of at
+    /// least 0 and a bearing within +-90 degrees of broadside. Does not allocate.
+    pub fn validate(&self) -> Result<(), WireError> {
+        if self.header.seq == 0 {
+            return Err(WireError::ZeroSequence);
+        }
+        if self.n as usize > MAX_DETECTIONS {
+            return Err(WireError::Count {
+                got: self.n as u64,
+                max: MAX_DETECTIONS as u64,
+            });
+        }
+        for (i, d) in self.as_slice().iter().enumerate() {
+            let fields = [
+                d.range_m,
+                d.bearing_rad,
+                d.strength,
+                d.snr_db,
+                d.bearing_std_rad,
+            ];
+            if fields.iter().any(|v| !v.is_finite()) {
+                return Err(WireError::NonFinite { channel: i as u32 });
+            }
+            if d.range_m < 0.0 || d.bearing_rad.abs() > core::f64::consts::FRAC_PI_2 {
+                return Err(WireError::OutOfRange { item: i as u32 });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl SonarFrame {
+    /// Checks a received frame's shape against its buffer (the samples themselves are ADC codes:
+    /// any value is one). Does not allocate.
+    pub fn validate(&self) -> Result<(), WireError> {
+        if self.header.seq == 0 {
+            return Err(WireError::ZeroSequence);
+        }
+        if self.channels as usize > SONAR_CHANNELS {
+            return Err(WireError::Count {
+                got: self.channels as u64,
+                max: SONAR_CHANNELS as u64,
+            });
+        }
+        let n = self.channels as u64 * self.samples_per_channel as u64;
+        if n > SONAR_FRAME_SAMPLES as u64 {
+            return Err(WireError::Count {
+                got: n,
+                max: SONAR_FRAME_SAMPLES as u64,
+            });
         }
         Ok(())
     }

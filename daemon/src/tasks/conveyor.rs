@@ -30,6 +30,9 @@ use crate::telemetry::summary::conveyor_mode as mode;
 use crate::telemetry::Record;
 
 /// Names of the task's signals in the trace, in the order of `Record::signals`.
+/// Outputs of the conveyor's actuator group: the table's servo amplifier.
+const CHANNELS: u32 = 1;
+
 pub const SIGNAL_NAMES: [&str; SIGNALS] = [
     "e_meas_m",
     "e_used_m",
@@ -364,9 +367,13 @@ where
             Ok((None, _)) => {}
             Err(_) => {}
         }
+        // A report that does not validate is not the actuator's word: it is ignored, and an
+        // actuator that only sends such reports goes missing after actuator_timeout_ms.
         if let Ok((Some(r), _)) = self.reports.read_latest() {
-            self.report = r;
-            self.report_rx_ns = now;
+            if r.validate(CHANNELS).is_ok() {
+                self.report = r;
+                self.report_rx_ns = now;
+            }
         }
         let s = self.last;
         let table_x_m = s.table_counts as f64 * self.p.encoders.table_count_m;
@@ -467,7 +474,7 @@ where
                     command_mode::SAFE
                 },
                 arm_epoch: self.epoch,
-                n_channels: 1,
+                n_channels: CHANNELS,
                 sensor_seq: s.header.seq,
                 sensor_stamp_ns: s.header.stamp_ns,
                 cycle_deadline_ns: tick.deadline_ns,
