@@ -16,6 +16,8 @@ pub struct DemoOptions {
     pub json: bool,
     pub config: Option<PathBuf>,
     pub run_dir: Option<PathBuf>,
+    /// The rtcd binary that runs the processes (`rtcd run|plant|actuator`); None: this one.
+    pub rtcd_exe: Option<PathBuf>,
 }
 
 struct Proc {
@@ -64,6 +66,16 @@ impl Proc {
         }
     }
 
+    /// Resident memory now, KiB (VmRSS of /proc/<pid>/status); None once it has exited.
+    fn rss_kib(&self) -> Option<u64> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+    }
+
     fn log_tail(&self) -> String {
         let text = std::fs::read_to_string(&self.log).unwrap_or_default();
         let lines: Vec<&str> = text.lines().collect();
@@ -89,9 +101,17 @@ fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(String, Config), Stri
 }
 
 pub fn run(opts: &DemoOptions) -> i32 {
-    match run_inner(opts) {
-        Ok(ok) => {
-            if ok {
+    match collect(opts) {
+        Ok(report) => {
+            if opts.json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&report).unwrap_or_default()
+                );
+            } else {
+                print_summary(&report);
+            }
+            if report["clean"].as_bool() == Some(true) {
                 0
             } else {
                 1
@@ -104,7 +124,14 @@ pub fn run(opts: &DemoOptions) -> i32 {
     }
 }
 
-fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
+/// When the first resident-memory sample is taken: after start-up has touched what it will
+/// (mlockall, the rings, the first trace buffers), so that start -> end shows growth only.
+fn rss_warmup_s(seconds: f64) -> f64 {
+    (seconds * 0.1).clamp(0.5, 5.0)
+}
+
+/// Runs the demo and returns its report (what `--json` prints).
+pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
     if !(opts.seconds.is_finite() && opts.seconds > 0.0 && opts.seconds <= 86_400.0) {
         return Err(format!(
             "--seconds {}: must be above 0 and at most 86400",
@@ -119,7 +146,10 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
     let (text, cfg) = demo_config(opts.config.as_deref(), &dir)?;
     let cfg_path = dir.join("rtcd.toml");
     std::fs::write(&cfg_path, text).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
-    let exe = std::env::current_exe().map_err(|e| format!("cannot find my own binary: {e}"))?;
+    let exe = match &opts.rtcd_exe {
+        Some(p) => p.clone(),
+        None => std::env::current_exe().map_err(|e| format!("cannot find my own binary: {e}"))?,
+    };
     let cfgs = cfg_path.display().to_string();
     let actuator_stats = dir.join("actuator.json");
     let plant_stats = dir.join("plant.json");
@@ -179,8 +209,22 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
     let start = Instant::now();
     let tty = std::io::stderr().is_terminal() && !opts.json;
     let mut early_exit = None;
+    let mut rss_start: Option<Vec<Option<u64>>> = None;
+    let mut last_line = Instant::now();
     while start.elapsed().as_secs_f64() < opts.seconds {
         std::thread::sleep(Duration::from_millis(100));
+        if rss_start.is_none() && start.elapsed().as_secs_f64() >= rss_warmup_s(opts.seconds) {
+            rss_start = Some(procs.iter().map(Proc::rss_kib).collect());
+        }
+        // Off a terminal (a long soak under a supervisor), a progress line every minute.
+        if !tty && !opts.json && last_line.elapsed() >= Duration::from_secs(60) {
+            last_line = Instant::now();
+            eprintln!(
+                "rtcd demo: {:.0} / {} s",
+                start.elapsed().as_secs_f64(),
+                opts.seconds
+            );
+        }
         for p in procs.iter_mut() {
             if let Ok(Some(st)) = p.child.try_wait() {
                 early_exit = Some(format!("{} exited early ({st}):\n{}", p.name, p.log_tail()));
@@ -201,6 +245,19 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
     if tty {
         eprintln!();
     }
+
+    let rss_end: Vec<Option<u64>> = procs.iter().map(Proc::rss_kib).collect();
+    let rss: serde_json::Map<String, Value> = procs
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let start = rss_start.as_ref().and_then(|v| v[i]);
+            (
+                p.name.to_string(),
+                json!({"start_kib": start, "end_kib": rss_end[i]}),
+            )
+        })
+        .collect();
 
     // Stop: the daemon first (its SafeStop sends the safe commands), then the hardware.
     let (daemon_code, daemon_exit) = procs[2].stop(Duration::from_secs(5));
@@ -251,6 +308,8 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
     let run_report = render_report(&dir.join("trace"), &dir.join("report"));
     let report = json!({
         "run_report": run_report,
+        "rss": rss,
+        "rss_warmup_s": rss_warmup_s(opts.seconds),
         "seconds": opts.seconds,
         "run_dir": dir.display().to_string(),
         "exit_codes": {"daemon": daemon_code, "actuator": act_code, "plant": plant_code},
@@ -262,15 +321,7 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
         "baseline": versus,
         "clean": clean,
     });
-    if opts.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
-        );
-    } else {
-        print_summary(&report);
-    }
-    Ok(clean)
+    Ok(report)
 }
 
 /// The run report (HTML and PNG plots of the trace), or why there is none.
@@ -291,7 +342,8 @@ fn us(v: &Value) -> String {
     v.as_f64().map_or("-".into(), |x| format!("{x:.1}"))
 }
 
-fn print_summary(r: &Value) {
+/// Prints a demo report for a person.
+pub fn print_summary(r: &Value) {
     let c = &r["daemon"]["plants"][0];
     println!(
         "rtcd demo summary ({} s, files in {})",
@@ -377,6 +429,20 @@ fn print_summary(r: &Value) {
         r["commands"]["sent"], r["commands"]["received"], r["commands"]["lost"],
         c["sensor_gaps"], r["daemon"]["trace_records_written"], r["daemon"]["trace_records_dropped"]
     );
+    if let Some(rss) = r["rss"].as_object() {
+        let parts: Vec<String> = rss
+            .iter()
+            .map(|(name, v)| {
+                let kib = |k: &str| v[k].as_u64().map_or("-".into(), |x| x.to_string());
+                format!("{name} {} -> {}", kib("start_kib"), kib("end_kib"))
+            })
+            .collect();
+        println!(
+            "resident memory, KiB, from {:.1} s to the end: {}",
+            r["rss_warmup_s"].as_f64().unwrap_or(0.0),
+            parts.join(", ")
+        );
+    }
     println!(
         "stop: daemon exited {} in {:.1} ms; actuator output at the end {} V",
         r["exit_codes"]["daemon"],

@@ -27,6 +27,7 @@ pub mod rt;
 pub mod safety;
 pub mod scheduler;
 pub mod service;
+pub mod soak;
 pub mod systemd;
 pub mod tasks;
 pub mod telemetry;

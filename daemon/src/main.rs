@@ -78,6 +78,7 @@ fn main() -> ExitCode {
             json,
             config,
             run_dir: dir,
+            rtcd_exe: None,
         }),
         Cmd::Lockstep(a) => a.run(),
         Cmd::CheckConfig { file } => match rtcd::service::load_checked(&file) {

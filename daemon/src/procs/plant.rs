@@ -100,6 +100,11 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
             };
         }
     }
+    // Reports still queued when the stop came were delivered, not lost: take them into the count.
+    if let Ok((_, read)) = reports.read_latest() {
+        stats.reports_received += read.taken as u64;
+        stats.report_gaps += read.gaps;
+    }
     stats.overruns = ticker.overruns();
     stats.final_table_x_m = cell.truth().table_x_m;
     stats.final_true_e_m = cell.truth().e_m;

@@ -49,6 +49,21 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The demo's processes at their configured rate for a long run (any length), then the
+    /// sequence gaps, overruns, lost trace records and resident memory at start and end.
+    Soak {
+        /// How long: 90s, 10m, 1h, 1h30m (at most 24 h).
+        #[arg(long, default_value = "1h")]
+        duration: String,
+        /// A configuration to start from (default: the repository's config/rtcd.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Where the logs, traces and the report go (default: a new folder in the temp dir).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Reproduce a paper's figures.
     Reproduce {
         #[command(subcommand)]
@@ -172,6 +187,73 @@ fn out_dir(dir: &Path) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))
 }
 
+fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: bool) -> i32 {
+    let seconds = match rtcd::soak::parse_duration_s(duration) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("rtcd-lab soak: {e}");
+            return 64;
+        }
+    };
+    // The processes are the rtcd binary's subcommands: the one built beside this tool.
+    let rtcd_exe = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.join("rtcd")))
+        .filter(|p| p.exists());
+    let Some(rtcd_exe) = rtcd_exe else {
+        eprintln!("rtcd-lab soak: no rtcd binary beside rtcd-lab (cargo build --release -p rtcd)");
+        return 69;
+    };
+    let opts = rtcd::demo::DemoOptions {
+        seconds,
+        json,
+        config,
+        run_dir: dir,
+        rtcd_exe: Some(rtcd_exe),
+    };
+    let report = match rtcd::demo::collect(&opts) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("rtcd-lab soak: {e}");
+            return 1;
+        }
+    };
+    let v = rtcd::soak::verdict(&report);
+    if json {
+        let out = serde_json::json!({"verdict": v, "passed": v.passed(), "run": report});
+        println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    } else {
+        rtcd::demo::print_summary(&report);
+        println!(
+            "soak {:.0} s: {} cycles, {} overruns; gaps counted: commands {}, sensors {}, reports {}, sonar frames {}; unaccounted commands {}; trace records dropped {}, missing {}",
+            v.seconds, v.cycles, v.overruns, v.command_gaps, v.sensor_gaps, v.report_gaps,
+            v.sonar_frame_gaps, v.unaccounted_commands, v.trace_records_dropped, v.trace_records_missing
+        );
+        let growth: Vec<String> = v
+            .rss_growth_kib
+            .iter()
+            .map(|(n, g)| format!("{n} {g:+} KiB"))
+            .collect();
+        println!(
+            "resident memory growth (limit {} KiB): {}",
+            rtcd::soak::RSS_GROWTH_LIMIT_KIB,
+            growth.join(", ")
+        );
+        if v.passed() {
+            println!("soak passed");
+        } else {
+            for f in &v.failures {
+                println!("soak FAILED: {f}");
+            }
+        }
+    }
+    if v.passed() {
+        0
+    } else {
+        1
+    }
+}
+
 fn main() -> ExitCode {
     rtcd::cli::default_sigpipe();
     let cli = Cli::parse();
@@ -187,6 +269,12 @@ fn main() -> ExitCode {
                 66
             }
         },
+        Cmd::Soak {
+            duration,
+            config,
+            dir,
+            json,
+        } => soak(&duration, config, dir, json),
         Cmd::Hinf { rate_hz, json } => emit(rtcd_repro::conveyor::hinf_design(rate_hz), json),
         Cmd::Srms { what } => match what {
             Srms::Modes {

@@ -1,0 +1,197 @@
+//! The soak run's verdict: the demo's processes for as long as asked, then whether anything
+//! went missing without being counted, whether the trace lost records, and whether any
+//! process's resident memory grew.
+
+use serde::Serialize;
+use serde_json::Value;
+
+/// Resident memory may grow by at most this from the end of warm-up to the end, KiB.
+pub const RSS_GROWTH_LIMIT_KIB: i64 = 1024;
+
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Verdict {
+    pub seconds: f64,
+    pub cycles: u64,
+    pub overruns: u64,
+    /// Commands the daemon sent that the actuator neither received nor counted as a gap.
+    pub unaccounted_commands: i64,
+    /// Gaps counted from sequence numbers (accounted: each one is known).
+    pub command_gaps: u64,
+    pub sensor_gaps: u64,
+    pub report_gaps: u64,
+    pub sonar_frame_gaps: u64,
+    pub trace_records_dropped: u64,
+    /// Cycles the daemon ran that are not in the trace (neither written nor counted dropped).
+    pub trace_records_missing: i64,
+    /// (process, growth KiB) from the end of warm-up to the end of the run.
+    pub rss_growth_kib: Vec<(String, i64)>,
+    pub clean_stop: bool,
+    pub failures: Vec<String>,
+}
+
+impl Verdict {
+    pub fn passed(&self) -> bool {
+        self.failures.is_empty()
+    }
+}
+
+/// Judges a demo report (what `rtcd demo --json` prints).
+pub fn verdict(r: &Value) -> Verdict {
+    let u = |v: &Value| v.as_u64().unwrap_or(0);
+    let c = &r["daemon"]["plants"][0];
+    let mut v = Verdict {
+        seconds: r["seconds"].as_f64().unwrap_or(0.0),
+        cycles: u(&c["cycles"]),
+        overruns: u(&c["overruns"]),
+        command_gaps: u(&r["actuator"]["command_gaps"]),
+        sensor_gaps: u(&c["sensor_gaps"]),
+        report_gaps: u(&r["plant"]["report_gaps"]),
+        sonar_frame_gaps: u(&r["daemon"]["sonar"]["frame_gaps"]),
+        trace_records_dropped: u(&r["daemon"]["trace_records_dropped"]),
+        clean_stop: r["clean"].as_bool() == Some(true),
+        ..Default::default()
+    };
+    v.unaccounted_commands = u(&r["commands"]["sent"]) as i64
+        - u(&r["actuator"]["commands_received"]) as i64
+        - v.command_gaps as i64;
+    v.trace_records_missing = v.cycles as i64
+        - u(&r["daemon"]["trace_records_written"]) as i64
+        - v.trace_records_dropped as i64;
+    if let Some(rss) = r["rss"].as_object() {
+        for (name, m) in rss {
+            match (m["start_kib"].as_i64(), m["end_kib"].as_i64()) {
+                (Some(a), Some(b)) => v.rss_growth_kib.push((name.clone(), b - a)),
+                _ => v.failures.push(format!(
+                    "{name}: resident memory not sampled at start and end"
+                )),
+            }
+        }
+    } else {
+        v.failures
+            .push("no resident memory samples in the report".into());
+    }
+    if v.cycles == 0 {
+        v.failures.push("the daemon ran no cycle".into());
+    }
+    if v.unaccounted_commands != 0 {
+        v.failures.push(format!(
+            "{} commands neither received nor counted as gaps",
+            v.unaccounted_commands
+        ));
+    }
+    if v.trace_records_dropped > 0 {
+        v.failures
+            .push(format!("{} trace records dropped", v.trace_records_dropped));
+    }
+    if v.trace_records_missing != 0 {
+        v.failures.push(format!(
+            "{} cycles neither in the trace nor counted as dropped",
+            v.trace_records_missing
+        ));
+    }
+    for (name, g) in &v.rss_growth_kib {
+        if *g > RSS_GROWTH_LIMIT_KIB {
+            v.failures.push(format!(
+                "{name}: resident memory grew {g} KiB (limit {RSS_GROWTH_LIMIT_KIB})"
+            ));
+        }
+    }
+    if !v.clean_stop {
+        v.failures
+            .push("the run did not end clean (exit codes or command counts)".into());
+    }
+    v
+}
+
+/// "90", "90s", "10m", "1h", "1h30m": a duration in seconds, or a one-line error.
+pub fn parse_duration_s(text: &str) -> Result<f64, String> {
+    let bad = || format!("duration '{text}': use e.g. 90s, 10m, 1h or 1h30m");
+    let t = text.trim();
+    if t.is_empty() {
+        return Err(bad());
+    }
+    if let Ok(s) = t.parse::<f64>() {
+        return if s.is_finite() && s > 0.0 {
+            Ok(s)
+        } else {
+            Err(bad())
+        };
+    }
+    let mut total = 0.0;
+    let mut num = String::new();
+    for ch in t.chars() {
+        if ch.is_ascii_digit() || ch == '.' {
+            num.push(ch);
+            continue;
+        }
+        let unit = match ch {
+            'h' => 3600.0,
+            'm' => 60.0,
+            's' => 1.0,
+            _ => return Err(bad()),
+        };
+        let n: f64 = num.parse().map_err(|_| bad())?;
+        total += n * unit;
+        num.clear();
+    }
+    if !num.is_empty() || !(total.is_finite() && total > 0.0) {
+        return Err(bad());
+    }
+    Ok(total)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn report() -> Value {
+        json!({
+            "seconds": 60.0,
+            "clean": true,
+            "commands": {"sent": 1000},
+            "actuator": {"commands_received": 998, "command_gaps": 2},
+            "plant": {"report_gaps": 0},
+            "daemon": {
+                "trace_records_written": 1001, "trace_records_dropped": 0,
+                "sonar": {"frame_gaps": 0},
+                "plants": [{"cycles": 1001, "overruns": 3, "sensor_gaps": 0}]
+            },
+            "rss": {"daemon": {"start_kib": 20000, "end_kib": 20100},
+                    "plant": {"start_kib": 9000, "end_kib": 9000}}
+        })
+    }
+
+    #[test]
+    fn counted_gaps_pass_and_uncounted_losses_fail() {
+        let v = verdict(&report());
+        assert!(v.passed(), "{:?}", v.failures);
+        assert_eq!(v.command_gaps, 2);
+        assert_eq!(
+            v.rss_growth_kib,
+            vec![("daemon".into(), 100), ("plant".into(), 0)]
+        );
+
+        let mut r = report();
+        r["actuator"]["commands_received"] = json!(990);
+        r["daemon"]["trace_records_written"] = json!(1000);
+        r["rss"]["plant"]["end_kib"] = json!(11000);
+        let v = verdict(&r);
+        assert_eq!(v.unaccounted_commands, 8);
+        assert_eq!(v.trace_records_missing, 1);
+        assert_eq!(v.failures.len(), 3, "{:?}", v.failures);
+        assert!(v.failures[2].contains("plant") && v.failures[2].contains("2000 KiB"));
+    }
+
+    #[test]
+    fn durations_parse_with_units_and_refuse_nonsense() {
+        assert_eq!(parse_duration_s("90").unwrap(), 90.0);
+        assert_eq!(parse_duration_s("1h").unwrap(), 3600.0);
+        assert_eq!(parse_duration_s("1h30m").unwrap(), 5400.0);
+        assert_eq!(parse_duration_s("2.5m").unwrap(), 150.0);
+        for bad in ["", "h", "10x", "-5", "1h30", "0s", "nan"] {
+            let e = parse_duration_s(bad).unwrap_err();
+            assert!(e.contains("duration") && !e.contains('\n'), "{bad}: {e}");
+        }
+    }
+}
