@@ -134,7 +134,7 @@ pub fn parse_duration_s(text: &str) -> Result<f64, String> {
         total += n * unit;
         num.clear();
     }
-    if !num.is_empty() || !(total.is_finite() && total > 0.0) {
+    if !(num.is_empty() && total.is_finite() && total > 0.0) {
         return Err(bad());
     }
     Ok(total)
