@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod ipc;
 mod wakeup;
 
 #[derive(Parser)]
@@ -17,11 +18,19 @@ struct Cli {
 enum Cmd {
     /// Wake-up latency of a SCHED_FIFO thread on absolute clock_nanosleep (cyclictest's method).
     Wakeup(wakeup::WakeupArgs),
+    /// One-way and round-trip latency between two processes over rtcd's iceoryx2 services,
+    /// bare iceoryx2 and a Unix domain socket, busy-polling and event wake-up.
+    Ipc(ipc::IpcArgs),
+    /// The echo side of `ipc` (started by it).
+    #[command(hide = true)]
+    IpcPeer(ipc::peer::PeerArgs),
 }
 
 fn main() -> ExitCode {
     rtcd::cli::default_sigpipe();
     match Cli::parse().cmd {
         Cmd::Wakeup(a) => wakeup::run(a),
+        Cmd::Ipc(a) => ipc::run(a),
+        Cmd::IpcPeer(a) => ipc::peer::run(a),
     }
 }

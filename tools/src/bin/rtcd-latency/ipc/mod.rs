@@ -1,0 +1,593 @@
+//! `rtcd-latency ipc`: one-way and round-trip latency between two processes over rtcd's own
+//! iceoryx2 types and services, over bare iceoryx2 with the same types and QoS, and over a Unix
+//! domain socket carrying the same bytes, in the same run, busy-polling and woken by events.
+//!
+//! Method: the measuring process (this one, pinned to the first CPU) sends a ping, the peer
+//! (this executable again, `ipc-peer`, pinned to the second CPU) answers each ping with an echo
+//! of the same type that names the ping's sequence number. Round trip: the ping's stamp to the
+//! moment the echo is in. One-way: the echo's stamp, taken by the peer just before its send, to
+//! that same moment (CLOCK_MONOTONIC is one clock for the whole machine). Every sample is
+//! recorded (hdrhistogram, values saturated at 100 s, never dropped) after a stated warm-up;
+//! lost samples are counted from the sequence numbers on both sides.
+
+mod link;
+mod payload;
+pub mod peer;
+mod report;
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Args;
+use rtcd::rt::setup::RtReport;
+use rtcd::rt::setup::{lock_memory, pin_to_cpu, prefault_stack, setup_current_thread, Outcome};
+use rtcd::rt::ticker::{RealTicker, Ticker};
+use rtcd::telemetry::summary::LatencyHistogram;
+use rtcd_hal::wire::SonarFrame;
+
+use link::{socket_pair, BareLink, Link, Mode, RtcdLink, Transport, UdsLink};
+use payload::{size_info, with_payload, Payload, SizeInfo, PROBE_MIN_BYTES, SIZES};
+use peer::Peer;
+use report::{match_echo, EchoMatch, RunResult};
+
+/// The sizes measured unless --sizes says otherwise: 64 B, the actuator command, 1 KiB,
+/// 64 KiB, the sonar frame, 1 MiB.
+pub const DEFAULT_SIZES: &str = "64,112,1024,65536,467232,1048576";
+
+/// How long the measuring side waits for one echo before it counts a timeout.
+const ECHO_TIMEOUT: Duration = Duration::from_secs(1);
+/// Timeouts in a row after which the run is abandoned.
+const MAX_TIMEOUTS_IN_A_ROW: u32 = 3;
+/// How long a peer may take to open its ports and say so.
+const PEER_START_TIMEOUT: Duration = Duration::from_secs(10);
+
+#[derive(Args, Debug)]
+pub struct IpcArgs {
+    /// Payload sizes in bytes, comma-separated, from the compiled-in list (64, 112 =
+    /// ActuatorCommand, 256, 1024, 4096, 16384, 65536, 262144, 467232 = SonarFrame, 524288,
+    /// 1048576).
+    #[arg(long, default_value = DEFAULT_SIZES)]
+    sizes: String,
+    /// Round trips recorded per transport, size and mode.
+    #[arg(long, default_value_t = 5000)]
+    samples: u64,
+    /// Round trips before those that are not recorded (counted for losses all the same).
+    #[arg(long, default_value_t = 100)]
+    warmup: u64,
+    /// Pings per second; 0 sends the next ping as soon as the echo is in.
+    #[arg(long, default_value_t = 10000.0)]
+    rate_hz: f64,
+    /// poll, event or both.
+    #[arg(long, default_value = "both")]
+    mode: String,
+    /// The measuring process's CPU and the echo process's, e.g. 0,1 (default 0,1).
+    #[arg(long)]
+    cpus: Option<String>,
+    /// rtcd, bare, uds, comma-separated, or all.
+    #[arg(long, default_value = "all")]
+    transport: String,
+    /// SCHED_FIFO priority of both processes; 0 leaves them SCHED_OTHER.
+    #[arg(long, default_value_t = 80)]
+    priority: u8,
+    #[arg(long)]
+    json: bool,
+}
+
+/// The validated arguments.
+#[derive(Debug, Clone, PartialEq)]
+struct Plan {
+    sizes: Vec<SizeInfo>,
+    modes: Vec<Mode>,
+    transports: Vec<Transport>,
+    cpus: Option<(usize, usize)>,
+    samples: u64,
+    warmup: u64,
+    /// 0: back to back.
+    period_ns: u64,
+    rate_hz: f64,
+    priority: u8,
+}
+
+/// Parses a comma-separated size list against the compiled-in sizes.
+fn parse_sizes(s: &str) -> Result<Vec<SizeInfo>, String> {
+    let supported = || {
+        SIZES
+            .iter()
+            .map(|s| s.bytes.to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut out: Vec<SizeInfo> = Vec::new();
+    for item in s.split(',').map(str::trim) {
+        let bytes: usize = item
+            .parse()
+            .map_err(|_| format!("--sizes: '{item}' is not a number of bytes"))?;
+        if bytes < PROBE_MIN_BYTES {
+            return Err(format!(
+                "--sizes: {bytes} B is below the {PROBE_MIN_BYTES} B every message needs (16 B header, 8 B echo sequence)"
+            ));
+        }
+        let info = size_info(bytes).ok_or_else(|| {
+            format!(
+                "--sizes: {bytes} B is not compiled in (rtcd's ports are typed); one of {}",
+                supported()
+            )
+        })?;
+        if !out.contains(&info) {
+            out.push(info);
+        }
+    }
+    Ok(out)
+}
+
+/// Parses a comma-separated list of names, or `all_word` for all of them.
+fn parse_names<T: Copy + PartialEq>(
+    s: &str,
+    flag: &str,
+    all_word: &str,
+    all: &[T],
+    parse: fn(&str) -> Option<T>,
+    names: &str,
+) -> Result<Vec<T>, String> {
+    if s.trim() == all_word {
+        return Ok(all.to_vec());
+    }
+    let mut out = Vec::new();
+    for item in s.split(',').map(str::trim) {
+        let v = parse(item).ok_or_else(|| format!("{flag}: unknown '{item}' ({names})"))?;
+        if !out.contains(&v) {
+            out.push(v);
+        }
+    }
+    Ok(out)
+}
+
+fn parse_cpus(s: &str, ncpu: usize) -> Result<(usize, usize), String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [a, b] = parts.as_slice() else {
+        return Err(format!("--cpus: expected two CPUs A,B, got '{s}'"));
+    };
+    let cpu = |x: &str| -> Result<usize, String> {
+        let c: usize = x
+            .parse()
+            .map_err(|_| format!("--cpus: '{x}' is not a CPU number"))?;
+        if c >= ncpu {
+            return Err(format!(
+                "--cpus: CPU {c} is out of range (this machine has CPUs 0-{})",
+                ncpu - 1
+            ));
+        }
+        Ok(c)
+    };
+    Ok((cpu(a)?, cpu(b)?))
+}
+
+fn plan(a: &IpcArgs, ncpu: usize) -> Result<Plan, String> {
+    let sizes = parse_sizes(&a.sizes)?;
+    let modes = parse_names(
+        &a.mode,
+        "--mode",
+        "both",
+        &[Mode::Poll, Mode::Event],
+        Mode::parse,
+        "poll, event, both",
+    )?;
+    let transports = parse_names(
+        &a.transport,
+        "--transport",
+        "all",
+        &Transport::ALL,
+        Transport::parse,
+        "rtcd, bare, uds, all",
+    )?;
+    let cpus = match &a.cpus {
+        Some(s) => Some(parse_cpus(s, ncpu)?),
+        None if ncpu >= 2 => Some((0, 1)),
+        None => None,
+    };
+    let shared = match cpus {
+        Some((x, y)) => x == y,
+        None => true,
+    };
+    if shared && modes.contains(&Mode::Poll) {
+        return Err(
+            "busy-polling needs the two processes on two different CPUs (--cpus A,B), or use --mode event"
+                .into(),
+        );
+    }
+    if a.samples == 0 {
+        return Err("--samples must be at least 1".into());
+    }
+    if !(a.rate_hz >= 0.0 && a.rate_hz.is_finite()) {
+        return Err(format!(
+            "--rate-hz: {} is not a rate (0 for back to back)",
+            a.rate_hz
+        ));
+    }
+    if a.priority > 99 {
+        return Err(format!(
+            "--priority: {} is beyond SCHED_FIFO's 1-99 (0: none)",
+            a.priority
+        ));
+    }
+    Ok(Plan {
+        sizes,
+        modes,
+        transports,
+        cpus,
+        samples: a.samples,
+        warmup: a.warmup,
+        period_ns: if a.rate_hz > 0.0 {
+            (1e9 / a.rate_hz).round().max(1.0) as u64
+        } else {
+            0
+        },
+        rate_hz: a.rate_hz,
+        priority: a.priority,
+    })
+}
+
+/// SCHED_FIFO at `priority` (none for 0) and the CPU, for the calling thread.
+pub(crate) fn setup_thread(priority: u8, cpu: Option<usize>, rt: &mut RtReport) {
+    if priority > 0 {
+        setup_current_thread(priority, cpu, 256, rt);
+    } else {
+        if let Some(c) = cpu {
+            rt.outcomes.push(Outcome {
+                what: format!("affinity to CPU {c}"),
+                failure: pin_to_cpu(c).err(),
+            });
+        }
+        prefault_stack(256 * 1024);
+    }
+}
+
+pub fn run(a: IpcArgs) -> ExitCode {
+    let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let plan = match plan(&a, ncpu) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("rtcd-latency: ipc: {e}");
+            return ExitCode::from(64);
+        }
+    };
+    let p = plan.clone();
+    let joined = std::thread::Builder::new()
+        .name("ipc-measure".into())
+        .spawn(move || measure(&p))
+        .map(|h| h.join());
+    let (runs, rt) = match joined {
+        Ok(Ok(r)) => r,
+        _ => {
+            eprintln!("rtcd-latency: ipc: the measuring thread failed");
+            return ExitCode::from(70);
+        }
+    };
+    let failed: Vec<String> = rt
+        .outcomes
+        .iter()
+        .filter_map(|o| o.failure.as_ref().map(|f| format!("{}: {f}", o.what)))
+        .collect();
+    let runs = match runs {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("rtcd-latency: ipc: {e}");
+            return ExitCode::from(70);
+        }
+    };
+    let mut ratios = Vec::new();
+    for s in &plan.sizes {
+        for m in &plan.modes {
+            ratios.push(report::group_ratios(&runs, s.bytes, m.as_str()));
+        }
+    }
+    let flat = report::flatness(&runs, core::mem::size_of::<SonarFrame>());
+    let targets = report::targets(&ratios, &flat);
+    let mut peer_failed: Vec<String> = runs
+        .iter()
+        .flat_map(|r| r.peer_rt_failures.iter().map(|f| format!("peer: {f}")))
+        .collect();
+    peer_failed.sort();
+    peer_failed.dedup();
+    if a.json {
+        let v = serde_json::json!({
+            "samples": plan.samples,
+            "warmup": plan.warmup,
+            "rate_hz": plan.rate_hz,
+            "cpus": plan.cpus.map(|(x, y)| [x, y]),
+            "priority": plan.priority,
+            "runs": runs,
+            "ratios": ratios,
+            "flatness": flat,
+            "targets": targets,
+            "rt_failures": failed,
+            "peer_rt_failures": peer_failed,
+        });
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+        return ExitCode::SUCCESS;
+    }
+    for f in failed.iter().chain(&peer_failed) {
+        eprintln!("rtcd-latency: warning: {f}");
+    }
+    let cpus = plan
+        .cpus
+        .map_or("unpinned".to_string(), |(x, y)| format!("CPUs {x} -> {y}"));
+    let sched = if plan.priority > 0 {
+        format!("SCHED_FIFO {}", plan.priority)
+    } else {
+        "SCHED_OTHER".into()
+    };
+    let rate = if plan.period_ns > 0 {
+        format!("{} Hz", plan.rate_hz)
+    } else {
+        "back to back".into()
+    };
+    println!(
+        "rtcd-latency ipc: {} round trips per row after {} warm-up, {rate}, {cpus}, {sched}",
+        plan.samples, plan.warmup
+    );
+    println!("one-way: peer's stamp before its send -> the echo is in; RTT: ping stamp -> echo in");
+    for s in &plan.sizes {
+        for m in &plan.modes {
+            let group: Vec<&RunResult> = runs
+                .iter()
+                .filter(|r| r.bytes == s.bytes && r.mode == m.as_str())
+                .collect();
+            let g = report::group_ratios(&runs, s.bytes, m.as_str());
+            let how = match m {
+                Mode::Poll => "busy-poll",
+                Mode::Event => "event wake-up",
+            };
+            println!();
+            println!("{} B {}, {how}", s.bytes, s.kind);
+            print!("{}", report::table(&group, &g));
+        }
+    }
+    println!();
+    for t in &targets {
+        println!("target: {t}");
+    }
+    if plan
+        .sizes
+        .iter()
+        .any(|s| s.bytes > payload::IN_PLACE_ABOVE_BYTES)
+        && plan.transports.contains(&Transport::Rtcd)
+    {
+        println!(
+            "note: above {} B rtcd sends with send_in_place, which zeroes the whole payload before it stamps: not in the one-way figure, in the RTT (the peer zeroes its echo)",
+            payload::IN_PLACE_ABOVE_BYTES
+        );
+    }
+    ExitCode::SUCCESS
+}
+
+type Measured = (Result<Vec<RunResult>, String>, RtReport);
+
+fn measure(plan: &Plan) -> Measured {
+    let mut rt = RtReport::default();
+    lock_memory(&mut rt);
+    setup_thread(plan.priority, plan.cpus.map(|c| c.0), &mut rt);
+    let mut runs = Vec::new();
+    let mut n = 0;
+    for s in &plan.sizes {
+        for &m in &plan.modes {
+            for &t in &plan.transports {
+                n += 1;
+                let tag = format!("latency-{}-{n}", std::process::id());
+                let r = with_payload!(
+                    s.bytes,
+                    Err(format!("unsupported size {} B", s.bytes)),
+                    run_one(plan, t, m, &tag)
+                );
+                match r {
+                    Ok(r) => {
+                        eprintln!(
+                            "rtcd-latency: ipc {:>7} B {:<5} {:<4}: one-way p50 {:8.2} us  p99 {:8.2} us  RTT p50 {:8.2} us  lost {}",
+                            s.bytes,
+                            m.as_str(),
+                            t.as_str(),
+                            r.one_way.p50_us,
+                            r.one_way.p99_us,
+                            r.rtt.p50_us,
+                            r.lost + r.unanswered
+                        );
+                        runs.push(r);
+                    }
+                    Err(e) => {
+                        let e = format!("{} {} B {}: {e}", t.as_str(), s.bytes, m.as_str());
+                        return (Err(e), rt);
+                    }
+                }
+            }
+        }
+    }
+    (Ok(runs), rt)
+}
+
+fn run_one<T: Payload>(plan: &Plan, t: Transport, m: Mode, tag: &str) -> Result<RunResult, String> {
+    let total = plan.warmup + plan.samples;
+    let mut args: Vec<String> = [
+        "--transport",
+        t.as_str(),
+        "--size",
+        &T::BYTES.to_string(),
+        "--mode",
+        m.as_str(),
+        "--tag",
+        tag,
+        "--priority",
+        &plan.priority.to_string(),
+        "--total",
+        &total.to_string(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    if let Some((_, b)) = plan.cpus {
+        args.push("--cpu".into());
+        args.push(b.to_string());
+    }
+    // Our ports exist before the peer starts, so its ports connect to them at once.
+    match t {
+        Transport::Rtcd => {
+            let link = RtcdLink::<T>::open(tag, true, m)?;
+            ping_pong::<T>(link, Peer::spawn(&args, None)?, plan, t, m)
+        }
+        Transport::Bare => {
+            let link = BareLink::<T>::open(tag, true, m)?;
+            ping_pong::<T>(link, Peer::spawn(&args, None)?, plan, t, m)
+        }
+        Transport::Uds => {
+            let (mine, theirs) = socket_pair()?;
+            let peer = Peer::spawn(&args, Some(&theirs))?;
+            drop(theirs);
+            let link = UdsLink::new(mine, T::BYTES, m, ECHO_TIMEOUT)?;
+            ping_pong::<T>(link, peer, plan, t, m)
+        }
+    }
+}
+
+fn ping_pong<T: Payload>(
+    mut link: impl Link,
+    mut peer: Peer,
+    plan: &Plan,
+    t: Transport,
+    m: Mode,
+) -> Result<RunResult, String> {
+    let ready = peer.line(PEER_START_TIMEOUT)?;
+    if ready != "ready" {
+        return Err(format!("the peer said '{ready}' instead of 'ready'"));
+    }
+    let total = plan.warmup + plan.samples;
+    let mut one_way = LatencyHistogram::default();
+    let mut rtt = LatencyHistogram::default();
+    let mut ticker = (plan.period_ns > 0).then(|| RealTicker::new(plan.period_ns));
+    let (mut timeouts, mut stale, mut in_a_row) = (0u64, 0u64, 0u32);
+    for i in 0..total {
+        if let Some(tk) = ticker.as_mut() {
+            tk.wait();
+        }
+        let ping = link.send(0)?;
+        let deadline = ping.stamp_ns + ECHO_TIMEOUT.as_nanos() as u64;
+        loop {
+            let Some(echo) = link.recv(deadline)? else {
+                timeouts += 1;
+                in_a_row += 1;
+                peer.check_alive()?;
+                if in_a_row >= MAX_TIMEOUTS_IN_A_ROW {
+                    return Err(format!(
+                        "no echo for {in_a_row} pings in a row ({} s each)",
+                        ECHO_TIMEOUT.as_secs()
+                    ));
+                }
+                break;
+            };
+            match match_echo(ping.seq, echo.echo_of) {
+                EchoMatch::Current => {
+                    in_a_row = 0;
+                    if i >= plan.warmup {
+                        one_way.record_ns(echo.recv_ns.saturating_sub(echo.stamp_ns));
+                        rtt.record_ns(echo.recv_ns.saturating_sub(ping.stamp_ns));
+                    }
+                    break;
+                }
+                EchoMatch::Stale => stale += 1,
+                EchoMatch::Future => {
+                    return Err(format!(
+                        "an echo of ping {} came while ping {} was the newest",
+                        echo.echo_of, ping.seq
+                    ))
+                }
+            }
+        }
+    }
+    let stats = peer.finish(Duration::from_secs(5))?;
+    let lost_echoes = link.gaps();
+    Ok(RunResult {
+        transport: t.as_str(),
+        bytes: T::BYTES,
+        kind: T::KIND,
+        mode: m.as_str(),
+        one_way: one_way.percentiles(),
+        rtt: rtt.percentiles(),
+        sent: total,
+        warmup: plan.warmup,
+        lost_pings: stats.ping_gaps,
+        lost_echoes,
+        lost: report::lost(stats.ping_gaps, lost_echoes),
+        unanswered: total.saturating_sub(stats.received + stats.ping_gaps),
+        timeouts,
+        stale,
+        peer_rt_failures: stats.rt_failures,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(f: impl FnOnce(&mut IpcArgs)) -> IpcArgs {
+        let mut a = IpcArgs {
+            sizes: DEFAULT_SIZES.into(),
+            samples: 10,
+            warmup: 0,
+            rate_hz: 0.0,
+            mode: "both".into(),
+            cpus: None,
+            transport: "all".into(),
+            priority: 80,
+            json: false,
+        };
+        f(&mut a);
+        a
+    }
+
+    #[test]
+    fn size_lists_parse_against_the_compiled_in_sizes() {
+        let s = parse_sizes(DEFAULT_SIZES).unwrap();
+        let bytes: Vec<usize> = s.iter().map(|s| s.bytes).collect();
+        assert_eq!(bytes, vec![64, 112, 1024, 65536, 467232, 1048576]);
+        assert_eq!(s[1].kind, "ActuatorCommand");
+        assert_eq!(s[4].bytes, core::mem::size_of::<SonarFrame>());
+        assert_eq!(s[4].kind, "SonarFrame");
+        assert_eq!(parse_sizes(" 64, 64 ,112").unwrap().len(), 2);
+        assert!(parse_sizes("8").unwrap_err().contains("below the 24 B"));
+        let e = parse_sizes("64,100").unwrap_err();
+        assert!(
+            e.contains("100 B is not compiled in") && e.contains("467232"),
+            "{e}"
+        );
+        assert!(parse_sizes("64,x").unwrap_err().contains("'x'"));
+        assert!(parse_sizes("").is_err());
+    }
+
+    #[test]
+    fn arguments_are_checked_with_one_line_errors() {
+        let p = plan(&args(|_| {}), 2).unwrap();
+        assert_eq!(p.cpus, Some((0, 1)));
+        assert_eq!(p.modes, vec![Mode::Poll, Mode::Event]);
+        assert_eq!(p.transports.len(), 3);
+        assert_eq!(p.period_ns, 0);
+        let p = plan(&args(|a| a.rate_hz = 10_000.0), 2).unwrap();
+        assert_eq!(p.period_ns, 100_000);
+        let p = plan(&args(|a| a.transport = "uds,rtcd".into()), 2).unwrap();
+        assert_eq!(p.transports, vec![Transport::Uds, Transport::Rtcd]);
+        let err = |f: fn(&mut IpcArgs), ncpu| plan(&args(f), ncpu).unwrap_err();
+        assert!(err(|a| a.transport = "tcp".into(), 2).contains("unknown 'tcp'"));
+        assert!(err(|a| a.mode = "spin".into(), 2).contains("--mode: unknown 'spin'"));
+        assert!(err(|a| a.cpus = Some("0,2".into()), 2).contains("CPU 2 is out of range"));
+        assert!(err(|a| a.cpus = Some("0".into()), 2).contains("two CPUs"));
+        assert!(err(|a| a.cpus = Some("1,1".into()), 2).contains("two different CPUs"));
+        assert!(err(|_| {}, 1).contains("two different CPUs"));
+        assert!(plan(&args(|a| a.mode = "event".into()), 1).is_ok());
+        assert!(err(|a| a.samples = 0, 2).contains("--samples"));
+        assert!(err(|a| a.rate_hz = -1.0, 2).contains("--rate-hz"));
+        assert!(err(|a| a.priority = 120, 2).contains("--priority"));
+        for e in [
+            err(|a| a.sizes = "3".into(), 2),
+            err(|a| a.transport = "x".into(), 2),
+        ] {
+            assert!(!e.contains('\n'), "{e}");
+        }
+    }
+}
