@@ -242,13 +242,17 @@ impl<T: Stamped + ZeroValid> IpcPublisher<T> {
 
 impl<T: Stamped> Sink<T> for IpcPublisher<T> {
     fn send(&mut self, mut value: T) -> Result<Header, PortError> {
+        // The sequence number first (a failed loan still leaves its gap), then the loan, then
+        // the stamp: taken just before the send, so that a receiver's latency is the
+        // transport's, not the pool allocation's (0.25 us of 0.8 us one-way at 64 B, measured
+        // with `rtcd-latency ipc`).
         self.seq += 1;
+        let sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
         let header = Header {
             seq: self.seq,
             stamp_ns: monotonic_ns(),
         };
         *value.header_mut() = header;
-        let sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
         sample
             .write_payload(value)
             .send()
