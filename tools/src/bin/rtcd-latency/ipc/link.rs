@@ -102,7 +102,7 @@ fn spin(
             return Ok(Some(m));
         }
         n = n.wrapping_add(1);
-        if n % 256 == 0 && monotonic_ns() >= deadline_ns {
+        if n.is_multiple_of(256) && monotonic_ns() >= deadline_ns {
             return Ok(None);
         }
     }
@@ -472,7 +472,7 @@ impl Link for UdsLink {
             got += n;
             if n == 0 {
                 tries = tries.wrapping_add(1);
-                let check = self.mode == Mode::Event || tries % 256 == 0;
+                let check = self.mode == Mode::Event || tries.is_multiple_of(256);
                 if check && monotonic_ns() >= deadline_ns {
                     if got == 0 {
                         return Ok(None);

@@ -188,6 +188,17 @@ fn rtcd_receive_copy<T: Payload>(s: &mut IpcSubscriber<T>) -> Result<Option<Msg>
     Ok(s.receive_one()?.map(|v| msg(&v, monotonic_ns())))
 }
 
+// The commands go rtcd's command way, the frames its frame way; and every message starts with
+// its Header (the bare path writes it through a pointer to the slot's start).
+const _: () = assert!(!<ActuatorCommand as Payload>::IN_PLACE);
+const _: () = assert!(<SonarFrame as Payload>::IN_PLACE);
+const _: () = assert!(!<Probe<4072> as Payload>::IN_PLACE && <Probe<16360> as Payload>::IN_PLACE);
+const _: () = assert!(
+    core::mem::offset_of!(ActuatorCommand, header) == 0
+        && core::mem::offset_of!(SonarFrame, header) == 0
+        && core::mem::offset_of!(Probe<40>, header) == 0
+);
+
 /// One size the tool can measure.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SizeInfo {
@@ -273,10 +284,6 @@ mod tests {
             size_info(core::mem::size_of::<SonarFrame>()).unwrap().kind,
             "SonarFrame"
         );
-        assert!(!<ActuatorCommand as Payload>::IN_PLACE);
-        assert!(<SonarFrame as Payload>::IN_PLACE);
-        assert!(!<Probe<4072> as Payload>::IN_PLACE);
-        assert!(<Probe<16360> as Payload>::IN_PLACE);
     }
 
     #[test]
