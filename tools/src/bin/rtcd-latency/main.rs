@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod closed_loop;
+mod ipc;
 mod wakeup;
 
 #[derive(Parser)]
@@ -20,6 +21,12 @@ enum Cmd {
     Wakeup(wakeup::WakeupArgs),
     /// Closed-loop latency of a running daemon, per plant, from the stamps on its messages.
     Loop(closed_loop::LoopArgs),
+    /// One-way and round-trip latency between two processes over rtcd's iceoryx2 services,
+    /// bare iceoryx2 and a Unix domain socket, busy-polling and event wake-up.
+    Ipc(ipc::IpcArgs),
+    /// The echo side of `ipc` (started by it).
+    #[command(hide = true)]
+    IpcPeer(ipc::peer::PeerArgs),
 }
 
 fn main() -> ExitCode {
@@ -27,5 +34,7 @@ fn main() -> ExitCode {
     match Cli::parse().cmd {
         Cmd::Wakeup(a) => wakeup::run(a),
         Cmd::Loop(a) => closed_loop::run(a),
+        Cmd::Ipc(a) => ipc::run(a),
+        Cmd::IpcPeer(a) => ipc::peer::run(a),
     }
 }
