@@ -56,6 +56,29 @@ fn list_error(e: &iceoryx2::node::NodeListFailure) -> String {
     }
 }
 
+/// Why this process cannot use iceoryx2's folder (root path), if that is the reason: its shared
+/// memory and folders are the creating user's alone (mode 0600/0750 in iceoryx2 0.10), so a
+/// process of another user is refused — on purpose. None when the folder is usable or absent.
+pub fn no_access_to_root() -> Option<String> {
+    use std::os::unix::fs::MetadataExt;
+    let root = Config::global_config()
+        .global
+        .root_path()
+        .as_str()
+        .to_string();
+    let meta = std::fs::metadata(&root).ok()?;
+    let c = std::ffi::CString::new(root.clone()).ok()?;
+    // SAFETY: access(2) reads a NUL-terminated path and has no memory effects.
+    let ok = unsafe { libc::access(c.as_ptr(), libc::R_OK | libc::W_OK | libc::X_OK) } == 0;
+    (!ok).then(|| {
+        format!(
+            "no access to iceoryx2's folder {root} (owner uid {}, mode {:o}): rtcd's shared memory is its user's alone; run every rtcd process as that user (README, \"Least privilege\")",
+            meta.uid(),
+            meta.mode() & 0o7777
+        )
+    })
+}
+
 /// Whether a live node of this name exists (another process of the same role and instance).
 pub fn live_node_exists(instance: &str, role: &str) -> Result<bool, String> {
     init_logging();
@@ -93,7 +116,10 @@ impl IpcNode {
             .name(&node_name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| format!("cannot create iceoryx2 node '{name}': {e:?}"))?;
+            .map_err(|e| match no_access_to_root() {
+                Some(why) => format!("cannot create iceoryx2 node '{name}': {why}"),
+                None => format!("cannot create iceoryx2 node '{name}': {e:?}"),
+            })?;
         Ok(Self {
             node,
             instance: instance.to_string(),

@@ -106,3 +106,55 @@ fn the_daemon_unit_declares_what_the_service_needs() {
         );
     }
 }
+
+/// The exposure `systemd-analyze security` gives a unit (0 = locked down, 10 = exposed).
+fn exposure(unit: &Path) -> Result<f64, String> {
+    let out = Command::new("systemd-analyze")
+        .args(["security", "--offline=true", "--no-pager"])
+        .arg(unit)
+        .output()
+        .map_err(|e| e.to_string())?;
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    text.lines()
+        .find_map(|l| l.split("Overall exposure level for ").nth(1))
+        .and_then(|rest| rest.split(": ").nth(1))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .ok_or_else(|| {
+            format!(
+                "no exposure level in:\n{text}{}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        })
+}
+
+/// The units' hardening keeps `systemd-analyze security` at "OK" (at most 2.0 of 10); removing
+/// it would show here.
+#[test]
+fn the_units_hardening_keeps_their_exposure_low() {
+    if !analyze_available() {
+        println!("skip: systemd-analyze is not installed (apt-get install systemd)");
+        return;
+    }
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../packaging/systemd");
+    for unit in UNITS {
+        let e = match exposure(&src.join(unit)) {
+            Ok(e) => e,
+            Err(e) if e.contains("--offline") || e.contains("unrecognized") => {
+                println!("skip: this systemd-analyze has no offline security check: {e}");
+                return;
+            }
+            Err(e) => panic!("{unit}: {e}"),
+        };
+        println!("{unit}: exposure {e}");
+        assert!(e <= 2.0, "{unit}: exposure {e} above 2.0");
+    }
+    // The check can fail: a unit without hardening is exposed.
+    let dir = std::env::temp_dir().join(format!("rtcd-exposure-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bare = dir.join("bare.service");
+    std::fs::write(&bare, "[Service]\nExecStart=/bin/true\n").unwrap();
+    let e = exposure(&bare).unwrap();
+    assert!(e > 5.0, "an unhardened unit scored {e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
