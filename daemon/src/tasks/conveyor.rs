@@ -456,8 +456,10 @@ where
         }
         if next != self.state {
             if next == State::Active {
-                // Every entry into Active is a new arming epoch; the table first goes home.
-                self.epoch = self.epoch.wrapping_add(1);
+                // Every entry into Active is a new arming epoch, newer than any the actuator
+                // reports (a daemon restarted after a crash starts from 0, while the actuator
+                // latched under its predecessor's epoch); the table first goes home.
+                self.epoch = self.epoch.max(self.report.arm_epoch).wrapping_add(1);
                 self.set_mode(mode::RETURNING, now);
             }
             self.state = next;
