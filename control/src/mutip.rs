@@ -112,8 +112,17 @@ pub struct SrmsMeasurement {
     pub q_e: [f64; 12],
 }
 
-/// The mu-tip controller.
-#[derive(Clone, Debug)]
+/// The desired motion at one instant: `rho_d`, `rho_d'`, `v_d = P_t(rho_d) rho_d'` and `v_d'`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Reference {
+    pub rho_d: Pose,
+    pub rho_d_dot: Pose,
+    pub v_d: Vec6,
+    pub v_d_dot: Vec6,
+}
+
+/// The mu-tip controller. `Copy`, so a reloaded design travels through a ring by value.
+#[derive(Clone, Copy, Debug)]
 pub struct MuTip {
     cfg: MuTipConfig,
     model: Srms,
@@ -122,7 +131,8 @@ pub struct MuTip {
     kd: Mat6,
 }
 
-fn wrap_angle(a: f64) -> f64 {
+/// An angle wrapped into [-pi, pi) (rad).
+pub fn wrap_angle(a: f64) -> f64 {
     let two_pi = 2.0 * std::f64::consts::PI;
     a - two_pi * ((a + std::f64::consts::PI) / two_pi).floor()
 }
@@ -183,6 +193,11 @@ impl MuTip {
         &self.cfg
     }
 
+    /// Starts the trajectory (37) from `theta0_rad` (where the arm is when it is armed).
+    pub fn set_start(&mut self, theta0_rad: [f64; 6]) {
+        self.cfg.theta0_rad = theta0_rad;
+    }
+
     /// Gains `(K_p, K_d)` of (34).
     pub fn gains(&self) -> (Mat6, Mat6) {
         (self.kp, self.kd)
@@ -230,10 +245,38 @@ impl MuTip {
         (self.desired(t + dt).2 - self.desired(t - dt).2) / (2.0 * dt)
     }
 
+    /// The desired motion of (37) on a time-scaled clock: the trajectory's time is `s` (s), and
+    /// it advances at `rate = ds/dt` (1: as planned, 0: paused) changing at `rate_dot` (1/s).
+    /// `rho_d' = rate drho_d/ds`, `v_d' = rate^2 dv_d/ds + rate_dot v_d(s)`: a reference slowed
+    /// to a stop this way decelerates smoothly and never jumps.
+    pub fn reference(&self, s: f64, rate: f64, rate_dot: f64) -> Reference {
+        let (rho_d, rd, v) = self.desired(s);
+        let dv = self.v_d_dot(s);
+        let mut rho_d_dot = rd;
+        for r in rho_d_dot.iter_mut() {
+            *r *= rate;
+        }
+        Reference {
+            rho_d,
+            rho_d_dot,
+            v_d: v * rate,
+            v_d_dot: dv * (rate * rate) + v * rate_dot,
+        }
+    }
+
     /// The joint torques (N m) of (32) at time `t` (s) for measurement `m`.
     pub fn torque(&self, t: f64, m: &SrmsMeasurement) -> [f64; 6] {
-        let (rho_d, rho_d_dot, v_d) = self.desired(t);
-        let v_d_dot = self.v_d_dot(t);
+        self.torque_to(&self.reference(t, 1.0, 0.0), m)
+    }
+
+    /// The joint torques (N m) of (32) towards the reference `r` for measurement `m`.
+    pub fn torque_to(&self, r: &Reference, m: &SrmsMeasurement) -> [f64; 6] {
+        let Reference {
+            rho_d,
+            rho_d_dot,
+            v_d,
+            v_d_dot,
+        } = *r;
         let rho_dot = Vec6::from_column_slice(&m.rho_dot);
         let v_t = p_t(&m.rho) * rho_dot;
         let (f_theta, j0, jh0) = self.model.rigid_kinematics(&m.theta_rad);
@@ -293,13 +336,102 @@ impl MuTip {
     /// `torque - inner_rate_torque`: what a sampled outer loop sends when the drive loop runs
     /// the joint-rate part.
     pub fn outer_torque(&self, t: f64, m: &SrmsMeasurement) -> [f64; 6] {
-        let a = self.torque(t, m);
+        self.outer_torque_to(&self.reference(t, 1.0, 0.0), m)
+    }
+
+    /// As [`MuTip::outer_torque`] towards the reference `r`.
+    pub fn outer_torque_to(&self, r: &Reference, m: &SrmsMeasurement) -> [f64; 6] {
+        let a = self.torque_to(r, m);
         let b = self.inner_rate_torque(&m.theta_rad, &m.theta_dot_rad_s);
         let mut out = [0.0; 6];
         for i in 0..6 {
             out[i] = a[i] - b[i];
         }
         out
+    }
+}
+
+/// The tracking measures (38): `E_t` and `E_b` are the L2 norms over the manoeuvre of the
+/// translational and rotational errors of the end-effector pose (and of its rates), each
+/// normalised by the L2 norm of the desired signal; plus the L2 norm of the joint torques.
+/// Accumulated sample by sample with quadrature weights, allocation-free: the lab's Table II and
+/// the daemon's runs use this one definition.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TrackingErrors {
+    /// Integrals of |e_t|^2, |e_b|^2, |e_t'|^2, |e_b'|^2.
+    err: [f64; 4],
+    /// The same of the desired signal.
+    des: [f64; 4],
+    tau_sq: f64,
+    duration_s: f64,
+    samples: u64,
+}
+
+/// What [`TrackingErrors`] reports: (38)'s ratios (NaN before any sample), `||tau||_2` in kN m s^0.5
+/// as Table II prints it (kN m), and how much was integrated.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct TrackingFigures {
+    pub e_t_pos: f64,
+    pub e_b_pos: f64,
+    pub e_t_rate: f64,
+    pub e_b_rate: f64,
+    pub tau_norm_knm: f64,
+    pub duration_s: f64,
+    pub samples: u64,
+}
+
+impl TrackingErrors {
+    /// Adds one sample of weight `w_s` (s): measured pose and rates `rho`, `rho_dot`, desired
+    /// `rho_d`, `rho_d_dot` (Euler-angle errors wrapped), joint torques `tau` (N m).
+    pub fn add(
+        &mut self,
+        w_s: f64,
+        rho: &Pose,
+        rho_dot: &Pose,
+        rho_d: &Pose,
+        rho_d_dot: &Pose,
+        tau: &[f64; 6],
+    ) {
+        let sq3 = |a: [f64; 3]| a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+        let mut e = [0.0; 6];
+        let mut ed = [0.0; 6];
+        for i in 0..6 {
+            e[i] = if i < 3 {
+                rho[i] - rho_d[i]
+            } else {
+                wrap_angle(rho[i] - rho_d[i])
+            };
+            ed[i] = rho_dot[i] - rho_d_dot[i];
+        }
+        let parts = |v: &[f64; 6]| ([v[0], v[1], v[2]], [v[3], v[4], v[5]]);
+        let (et, eb) = parts(&e);
+        let (edt, edb) = parts(&ed);
+        let (dt, db) = parts(rho_d);
+        let (ddt, ddb) = parts(rho_d_dot);
+        self.err[0] += w_s * sq3(et);
+        self.err[1] += w_s * sq3(eb);
+        self.err[2] += w_s * sq3(edt);
+        self.err[3] += w_s * sq3(edb);
+        self.des[0] += w_s * sq3(dt);
+        self.des[1] += w_s * sq3(db);
+        self.des[2] += w_s * sq3(ddt);
+        self.des[3] += w_s * sq3(ddb);
+        self.tau_sq += w_s * tau.iter().map(|x| x * x).sum::<f64>();
+        self.duration_s += w_s;
+        self.samples += 1;
+    }
+
+    pub fn figures(&self) -> TrackingFigures {
+        let ratio = |a: f64, b: f64| if b > 0.0 { (a / b).sqrt() } else { f64::NAN };
+        TrackingFigures {
+            e_t_pos: ratio(self.err[0], self.des[0]),
+            e_b_pos: ratio(self.err[1], self.des[1]),
+            e_t_rate: ratio(self.err[2], self.des[2]),
+            e_b_rate: ratio(self.err[3], self.des[3]),
+            tau_norm_knm: self.tau_sq.sqrt() / 1000.0,
+            duration_s: self.duration_s,
+            samples: self.samples,
+        }
     }
 }
 

@@ -67,6 +67,30 @@ pub struct ConveyorSensors {
     pub applied_report_seq: u64,
 }
 
+/// One sample of the SRMS arm's sensors: what the mu-tip controller's simplified errors (35)-(36)
+/// read (joint angles and rates, the end-effector pose and its rates), plus the booms' elastic
+/// coordinates (read only by the full-Jacobian cases FF(1,3)).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rtcd.SrmsSensors.v1")]
+pub struct SrmsSensors {
+    pub header: Header,
+    /// Joint angles theta_1..theta_6, rad.
+    pub theta_rad: [f64; 6],
+    /// Joint rates, rad/s.
+    pub theta_dot_rad_s: [f64; 6],
+    /// End-effector pose rho = [x, y, z] m in the base frame, then 3-2-1 Euler angles
+    /// [psi1, psi2, psi3] rad.
+    pub ee_pose_m_rad: [f64; 6],
+    /// Its time derivative: m/s, then rad/s.
+    pub ee_rate_m_s_rad_s: [f64; 6],
+    /// Elastic coordinates of link 2 then link 3, six each: in-plane bending 1, 2 (m),
+    /// out-of-plane bending 1, 2 (m), stretch (m), torsion (rad).
+    pub elastic_m_rad: [f64; 12],
+    /// Sequence number of the last actuator report the plant integrated.
+    pub applied_report_seq: u64,
+}
+
 /// Modes of an [`ActuatorCommand`].
 pub mod command_mode {
     /// Apply the safe output (zero torque, zero volts) whatever `values` say.
@@ -207,6 +231,7 @@ unsafe impl ZeroValid for SonarFrame {}
 
 stamped!(
     ConveyorSensors,
+    SrmsSensors,
     ActuatorCommand,
     ActuatorReport,
     SonarFrame,
@@ -278,10 +303,54 @@ impl ConveyorSensors {
     }
 }
 
+impl SrmsSensors {
+    /// Checks a received sample: sequence set and every value finite (channel = the value's
+    /// index in the order theta, theta_dot, pose, rates, elastic). Range checks belong to the
+    /// daemon's safety layer.
+    pub fn validate(&self) -> Result<(), WireError> {
+        if self.header.seq == 0 {
+            return Err(WireError::ZeroSequence);
+        }
+        let all = self
+            .theta_rad
+            .iter()
+            .chain(&self.theta_dot_rad_s)
+            .chain(&self.ee_pose_m_rad)
+            .chain(&self.ee_rate_m_s_rad_s)
+            .chain(&self.elastic_m_rad);
+        for (i, v) in all.enumerate() {
+            if !v.is_finite() {
+                return Err(WireError::NonFinite { channel: i as u32 });
+            }
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use iceoryx2::prelude::ZeroCopySend;
+
+    #[test]
+    fn srms_samples_refuse_non_finite_values_and_name_the_channel() {
+        let mut s = SrmsSensors {
+            header: Header {
+                seq: 3,
+                stamp_ns: 1,
+            },
+            ..Default::default()
+        };
+        assert_eq!(s.validate(), Ok(()));
+        s.ee_pose_m_rad[2] = f64::NAN;
+        assert_eq!(s.validate(), Err(WireError::NonFinite { channel: 14 }));
+        s.ee_pose_m_rad[2] = 0.0;
+        s.elastic_m_rad[11] = f64::INFINITY;
+        assert_eq!(s.validate(), Err(WireError::NonFinite { channel: 35 }));
+        s.elastic_m_rad[11] = 0.0;
+        s.header.seq = 0;
+        assert_eq!(s.validate(), Err(WireError::ZeroSequence));
+    }
 
     #[test]
     fn type_names_are_versioned_and_distinct() {
@@ -291,6 +360,7 @@ mod tests {
                 ConveyorSensors::type_name(),
                 ActuatorCommand::type_name(),
                 ActuatorReport::type_name(),
+                SrmsSensors::type_name(),
             ]
         };
         for n in names {
@@ -298,6 +368,7 @@ mod tests {
         }
         assert_ne!(names[0], names[1]);
         assert_ne!(names[1], names[2]);
+        assert_ne!(names[0], names[3]);
     }
 
     #[test]
@@ -307,6 +378,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<ConveyorSensors>(), 56);
         assert_eq!(core::mem::size_of::<ActuatorCommand>(), 112);
         assert_eq!(core::mem::size_of::<ActuatorReport>(), 160);
+        assert_eq!(core::mem::size_of::<SrmsSensors>(), 16 + 8 * 36 + 8);
         assert_eq!(
             core::mem::size_of::<SonarFrame>(),
             32 + 2 * SONAR_FRAME_SAMPLES

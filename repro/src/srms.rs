@@ -27,7 +27,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use nalgebra::DMatrix;
-use rtcd_control::mutip::{measure, MuTip, MuTipConfig};
+use rtcd_control::mutip::{measure, MuTip, MuTipConfig, TrackingErrors};
 use rtcd_sim::srms::{
     trajectory37, Mat6, MatQ, MidpointWorkspace, Srms, SrmsParams, VecQ, COORD_NAMES, NQ, N_ELASTIC,
 };
@@ -433,11 +433,6 @@ struct History {
     rate_err_norm: Vec<[f64; 6]>,
 }
 
-fn wrap(a: f64) -> f64 {
-    let tp = 2.0 * std::f64::consts::PI;
-    a - tp * ((a + std::f64::consts::PI) / tp).floor()
-}
-
 /// Runs one Table II case on the full nonlinear model. `plant_scale` multiplies the plant's
 /// payload; the controller is `cfg`.
 pub fn run_case(
@@ -459,22 +454,15 @@ pub fn run_case(
     }
     let n = (cfg.t_final_s / h_s).round() as usize;
     let torque_of = |t: f64, q: &VecQ, qd: &VecQ| ctrl.torque(t, &measure(&plant, q, qd));
-    // Normalisations: L2 norms of rho_d and rho_d' and max |rho_d'| per coordinate.
-    let mut sums = [0.0f64; 8];
+    // Max |rho_d'| per coordinate, to normalise the plotted rate errors.
     let mut rd_max = [0.0f64; 6];
     for k in 0..=n {
-        let (rd, rdd, _) = ctrl.desired(k as f64 * h_s);
-        let w = if k == 0 || k == n { 0.5 } else { 1.0 } * h_s;
+        let (_, rdd, _) = ctrl.desired(k as f64 * h_s);
         for i in 0..6 {
             rd_max[i] = rd_max[i].max(rdd[i].abs());
         }
-        sums[0] += w * (rd[0] * rd[0] + rd[1] * rd[1] + rd[2] * rd[2]);
-        sums[1] += w * (rd[3] * rd[3] + rd[4] * rd[4] + rd[5] * rd[5]);
-        sums[2] += w * (rdd[0] * rdd[0] + rdd[1] * rdd[1] + rdd[2] * rdd[2]);
-        sums[3] += w * (rdd[3] * rdd[3] + rdd[4] * rdd[4] + rdd[5] * rdd[5]);
     }
-    let mut err = [0.0f64; 4];
-    let mut tau_sq = 0.0;
+    let mut acc = TrackingErrors::default();
     let mut hist = History::default();
     let decimate = ((0.02 / h_s).round() as usize).max(1);
     let mut ws = MidpointWorkspace::default();
@@ -499,39 +487,25 @@ pub fn run_case(
                   q: &VecQ,
                   qd: &VecQ,
                   tau: &[f64; 6],
-                  err: &mut [f64; 4],
-                  tau_sq: &mut f64,
+                  acc: &mut TrackingErrors,
                   hist: &mut History| {
         let t = k as f64 * h_s;
+        // Trapezoidal weights over [0, T].
         let w = if k == 0 || k == n { 0.5 } else { 1.0 } * h_s;
         let (rho, rho_dot) = plant.ee_state(q, qd);
         let (rd, rdd, _) = ctrl.desired(t);
-        let mut e = [0.0; 6];
-        let mut ed = [0.0; 6];
-        for i in 0..6 {
-            e[i] = if i < 3 {
-                rho[i] - rd[i]
-            } else {
-                wrap(rho[i] - rd[i])
-            };
-            ed[i] = rho_dot[i] - rdd[i];
-        }
-        err[0] += w * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
-        err[1] += w * (e[3] * e[3] + e[4] * e[4] + e[5] * e[5]);
-        err[2] += w * (ed[0] * ed[0] + ed[1] * ed[1] + ed[2] * ed[2]);
-        err[3] += w * (ed[3] * ed[3] + ed[4] * ed[4] + ed[5] * ed[5]);
-        *tau_sq += w * tau.iter().map(|x| x * x).sum::<f64>();
+        acc.add(w, &rho, &rho_dot, &rd, &rdd, tau);
         if k.is_multiple_of(decimate) {
             hist.t.push(t);
             let mut r = [0.0; 6];
             for i in 0..6 {
-                r[i] = ed[i] / rd_max[i].max(1e-12);
+                r[i] = (rho_dot[i] - rdd[i]) / rd_max[i].max(1e-12);
             }
             hist.rate_err_norm.push(r);
         }
     };
     let tau0 = torque_of(0.0, &q, &qd);
-    record(0, &q, &qd, &tau0, &mut err, &mut tau_sq, &mut hist);
+    record(0, &q, &qd, &tau0, &mut acc, &mut hist);
     for k in 0..n {
         let t = k as f64 * h_s;
         let res = match timing {
@@ -603,9 +577,9 @@ pub fn run_case(
                 tau
             }
         };
-        record(k + 1, &q, &qd, &tau_rec, &mut err, &mut tau_sq, &mut hist);
+        record(k + 1, &q, &qd, &tau_rec, &mut acc, &mut hist);
     }
-    let ratio = |a: f64, b: f64| if b > 0.0 { (a / b).sqrt() } else { f64::NAN };
+    let fig = acc.figures();
     let paper = PAPER_TABLE2
         .iter()
         .find(|(c, b, _)| *c == name && (*b - cfg.beta_t).abs() < 1e-12)
@@ -615,31 +589,11 @@ pub fn run_case(
         controller: name.to_string(),
         beta_t: cfg.beta_t,
         timing,
-        e_t_pos: if stable {
-            ratio(err[0], sums[0])
-        } else {
-            f64::NAN
-        },
-        e_b_pos: if stable {
-            ratio(err[1], sums[1])
-        } else {
-            f64::NAN
-        },
-        e_t_rate: if stable {
-            ratio(err[2], sums[2])
-        } else {
-            f64::NAN
-        },
-        e_b_rate: if stable {
-            ratio(err[3], sums[3])
-        } else {
-            f64::NAN
-        },
-        tau_norm_knm: if stable {
-            tau_sq.sqrt() / 1000.0
-        } else {
-            f64::NAN
-        },
+        e_t_pos: if stable { fig.e_t_pos } else { f64::NAN },
+        e_b_pos: if stable { fig.e_b_pos } else { f64::NAN },
+        e_t_rate: if stable { fig.e_t_rate } else { f64::NAN },
+        e_b_rate: if stable { fig.e_b_rate } else { f64::NAN },
+        tau_norm_knm: if stable { fig.tau_norm_knm } else { f64::NAN },
         paper,
         stable,
         max_elastic: max_el,

@@ -473,7 +473,7 @@ struct BoomData {
 }
 
 /// The SRMS model. Construct once with [`Srms::new`]; every method afterwards is heap-free.
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 pub struct Srms {
     params: SrmsParams,
     booms: [BoomData; 2],
