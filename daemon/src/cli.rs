@@ -8,15 +8,18 @@ use crate::config::DEFAULT_PATH;
 /// `rtcd lockstep` and `rtcd-lab lockstep`.
 #[derive(Debug, clap::Args)]
 pub struct LockstepArgs {
-    /// Virtual time to run, s.
-    #[arg(long, default_value_t = 10.0)]
-    pub seconds: f64,
+    /// Virtual time to run, s (default: 10 s of the conveyor; the SRMS manoeuvre and 2 s more).
+    #[arg(long)]
+    pub seconds: Option<f64>,
+    /// Only this plant: "conveyor" or "srms" (default: the conveyor, then the SRMS if enabled).
+    #[arg(long)]
+    pub plant: Option<String>,
     #[arg(long)]
     pub json: bool,
     /// The configuration (default: the repository's config/rtcd.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Write the trace (trace-conveyor.csv) into this folder.
+    /// Write the traces (trace-conveyor.csv, trace-srms.csv) into this folder.
     #[arg(long)]
     pub trace: Option<PathBuf>,
 }
@@ -28,6 +31,7 @@ impl LockstepArgs {
             self.json,
             self.config.as_deref(),
             self.trace.as_deref(),
+            self.plant.as_deref(),
         )
     }
 }

@@ -36,6 +36,179 @@ pub struct Config {
     pub conveyor: ConveyorConfig,
     #[serde(default)]
     pub sonar: SonarConfig,
+    #[serde(default)]
+    pub srms: SrmsConfig,
+}
+
+/// The SRMS arm's task: Damaren's mu-tip controller on the flexible 6-joint arm with its payload.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SrmsConfig {
+    pub enabled: bool,
+    pub task: TaskConfig,
+    pub control: SrmsControl,
+    pub limits: SrmsLimits,
+    pub actuator: SrmsActuatorConfig,
+    pub plant: SrmsPlantConfig,
+    /// The sonar-guarded zone of the arm (`brake_v_s_per_m` is the conveyor's and not read
+    /// here: the arm's stop takes `srms.control.stop_ramp_s`).
+    pub protective_zone: ProtectiveZone,
+}
+
+impl Default for SrmsConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            task: TaskConfig::default(),
+            control: SrmsControl::default(),
+            limits: SrmsLimits::default(),
+            actuator: SrmsActuatorConfig::default(),
+            plant: SrmsPlantConfig::default(),
+            protective_zone: ProtectiveZone::default(),
+        }
+    }
+}
+
+/// Table II's controller cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SrmsController {
+    /// FB(2,3): feedback and feedforward, approximate Jacobian, known payload (the paper's).
+    Fb23,
+    /// FB(2,4): as FB(2,3) with the designer believing half the payload.
+    Fb24,
+    /// FF(1,3): feedforward only, full Jacobian (reads the elastic coordinates).
+    Ff13,
+    /// FF(2,3): feedforward only, approximate Jacobian.
+    Ff23,
+}
+
+/// The mu-tip law and the manoeuvre.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SrmsControl {
+    /// "fb23", "fb24", "ff13" or "ff23".
+    pub controller: SrmsController,
+    /// The payload scale the designer knows of (Table II's beta_t; set `srms.plant.payload_scale`
+    /// alike to run its sweep).
+    pub beta_t: f64,
+    pub mu: f64,
+    /// Omega and zeta of the gains (34).
+    pub omega_rad_s: f64,
+    pub zeta: f64,
+    /// Duration of the manoeuvre (37), s.
+    pub t_final_s: f64,
+    /// Where the manoeuvre ends, rad (it starts where the arm is when first armed).
+    pub theta_final_rad: [f64; 6],
+    /// The protective stop slows the trajectory's clock to a halt over this time, and a resume
+    /// brings it back to speed over the same, s.
+    pub stop_ramp_s: f64,
+}
+
+impl Default for SrmsControl {
+    fn default() -> Self {
+        let m = rtcd_control::mutip::MuTipConfig::default();
+        Self {
+            controller: SrmsController::Fb23,
+            beta_t: m.beta_t,
+            mu: m.mu,
+            omega_rad_s: m.omega_rad_s,
+            zeta: m.zeta,
+            t_final_s: m.t_final_s,
+            theta_final_rad: m.theta_final_rad,
+            stop_ramp_s: 1.0,
+        }
+    }
+}
+
+impl SrmsControl {
+    /// The controller's configuration (the start is set when the arm is armed).
+    pub fn mutip(&self) -> rtcd_control::mutip::MuTipConfig {
+        use rtcd_control::mutip::MuTipConfig;
+        let base = match self.controller {
+            SrmsController::Fb23 => MuTipConfig::default(),
+            SrmsController::Fb24 => MuTipConfig::fb24(),
+            SrmsController::Ff13 => MuTipConfig::ff13(),
+            SrmsController::Ff23 => MuTipConfig::ff23(),
+        };
+        MuTipConfig {
+            beta_t: self.beta_t,
+            mu: self.mu,
+            omega_rad_s: self.omega_rad_s,
+            zeta: self.zeta,
+            t_final_s: self.t_final_s,
+            theta_final_rad: self.theta_final_rad,
+            ..base
+        }
+    }
+}
+
+/// The arm's safety limits.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SrmsLimits {
+    /// Largest joint torque the daemon commands, each joint, N m.
+    pub torque_limit_nm: f64,
+    /// |theta| beyond this is out of travel, rad.
+    pub joint_limit_rad: f64,
+    /// |theta'| beyond this is a fault, rad/s.
+    pub joint_rate_limit_rad_s: f64,
+    /// |elastic coordinate| beyond this is a fault (m, or rad for torsion).
+    pub elastic_limit: f64,
+}
+
+impl Default for SrmsLimits {
+    fn default() -> Self {
+        Self {
+            torque_limit_nm: 1_000_000.0,
+            joint_limit_rad: std::f64::consts::PI,
+            joint_rate_limit_rad_s: 5.0,
+            elastic_limit: 1.0,
+        }
+    }
+}
+
+/// The SRMS joint drives (rtcd-actuator --plant srms).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SrmsActuatorConfig {
+    /// No fresh command within this many of the task's periods: latch 0 N m.
+    pub freshness_periods: u32,
+    /// The drives' own torque limit, each joint, N m (applied after the daemon's).
+    pub torque_limit_nm: f64,
+    pub busy_poll: bool,
+}
+
+impl Default for SrmsActuatorConfig {
+    fn default() -> Self {
+        Self {
+            freshness_periods: 3,
+            torque_limit_nm: 1_200_000.0,
+            busy_poll: false,
+        }
+    }
+}
+
+/// The simulated arm of rtcd-plant and of the lockstep backend.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SrmsPlantConfig {
+    /// The payload's mass and inertia times this (Table II's beta_t on the plant side).
+    pub payload_scale: f64,
+    /// Joint angles at power-up, rad (at rest, booms undeflected).
+    pub theta_initial_rad: [f64; 6],
+    /// Implicit-midpoint steps per task period.
+    pub substeps: u32,
+}
+
+impl Default for SrmsPlantConfig {
+    fn default() -> Self {
+        Self {
+            payload_scale: 1.0,
+            theta_initial_rad: [0.0; 6],
+            substeps: 1,
+        }
+    }
 }
 
 /// The ultrasonic array's task (and the simulated array rtcd-plant renders).
@@ -511,8 +684,107 @@ impl Config {
             0.0,
             2.0,
         )?;
+        validate_zone("conveyor.protective_zone", &c.protective_zone)?;
+        self.validate_srms()
+    }
+
+    fn validate_srms(&self) -> Result<(), String> {
+        let s = &self.srms;
+        validate_task("srms.task", &s.task)?;
+        let c = &s.control;
+        finite_in("srms.control.beta_t", c.beta_t, 1e-4, 100.0)?;
+        finite_in("srms.control.mu", c.mu, 0.0, 1.0)?;
+        finite_in("srms.control.omega_rad_s", c.omega_rad_s, 1e-3, 100.0)?;
+        finite_in("srms.control.zeta", c.zeta, 1e-3, 10.0)?;
+        finite_in("srms.control.t_final_s", c.t_final_s, 0.1, 3600.0)?;
+        finite_in("srms.control.stop_ramp_s", c.stop_ramp_s, 0.01, 60.0)?;
+        for (i, v) in c.theta_final_rad.iter().enumerate() {
+            finite_in(&format!("srms.control.theta_final_rad[{i}]"), *v, -3.0, 3.0)?;
+        }
+        let l = &s.limits;
+        finite_in("srms.limits.torque_limit_nm", l.torque_limit_nm, 1.0, 1e8)?;
+        finite_in("srms.limits.joint_limit_rad", l.joint_limit_rad, 0.01, 10.0)?;
+        finite_in(
+            "srms.limits.joint_rate_limit_rad_s",
+            l.joint_rate_limit_rad_s,
+            1e-3,
+            100.0,
+        )?;
+        finite_in("srms.limits.elastic_limit", l.elastic_limit, 1e-6, 10.0)?;
+        for (i, v) in c.theta_final_rad.iter().enumerate() {
+            if v.abs() > l.joint_limit_rad {
+                return Err(format!(
+                    "srms.control.theta_final_rad[{i}]: {v} is beyond srms.limits.joint_limit_rad {}",
+                    l.joint_limit_rad
+                ));
+            }
+        }
+        let a = &s.actuator;
+        if !(1..=1000).contains(&a.freshness_periods) {
+            return Err(format!(
+                "srms.actuator.freshness_periods: {} is outside 1..=1000",
+                a.freshness_periods
+            ));
+        }
+        finite_in("srms.actuator.torque_limit_nm", a.torque_limit_nm, 1.0, 1e8)?;
+        let p = &s.plant;
+        finite_in("srms.plant.payload_scale", p.payload_scale, 1e-4, 100.0)?;
+        for (i, v) in p.theta_initial_rad.iter().enumerate() {
+            finite_in(&format!("srms.plant.theta_initial_rad[{i}]"), *v, -3.0, 3.0)?;
+        }
+        if !(1..=100).contains(&p.substeps) {
+            return Err(format!(
+                "srms.plant.substeps: {} is outside 1..=100",
+                p.substeps
+            ));
+        }
+        validate_zone("srms.protective_zone", &s.protective_zone)?;
+        if s.protective_zone.brake_v_s_per_m != ProtectiveZone::default().brake_v_s_per_m {
+            return Err(
+                "srms.protective_zone.brake_v_s_per_m: the conveyor's braking gain; the arm's stop is set by srms.control.stop_ramp_s"
+                    .into(),
+            );
+        }
         Ok(())
     }
+}
+
+fn validate_zone(key: &str, z: &ProtectiveZone) -> Result<(), String> {
+    finite_in(&format!("{key}.range_min_m"), z.range_min_m, 0.0, 20.0)?;
+    finite_in(&format!("{key}.range_max_m"), z.range_max_m, 0.0, 20.0)?;
+    if z.range_min_m >= z.range_max_m {
+        return Err(format!(
+            "{key}.range_min_m: {} must be below range_max_m {}",
+            z.range_min_m, z.range_max_m
+        ));
+    }
+    finite_in(
+        &format!("{key}.bearing_min_deg"),
+        z.bearing_min_deg,
+        -90.0,
+        90.0,
+    )?;
+    finite_in(
+        &format!("{key}.bearing_max_deg"),
+        z.bearing_max_deg,
+        -90.0,
+        90.0,
+    )?;
+    if z.bearing_min_deg >= z.bearing_max_deg {
+        return Err(format!(
+            "{key}.bearing_min_deg: {} must be below bearing_max_deg {}",
+            z.bearing_min_deg, z.bearing_max_deg
+        ));
+    }
+    if z.sonar_timeout_ms == 0 {
+        return Err(format!("{key}.sonar_timeout_ms: must be above 0"));
+    }
+    finite_in(
+        &format!("{key}.brake_v_s_per_m"),
+        z.brake_v_s_per_m,
+        0.0,
+        1e5,
+    )
 }
 
 pub fn validate_reflector(key: &str, r: &ReflectorConfig) -> Result<(), String> {
@@ -634,6 +906,27 @@ mod tests {
         assert!(e.contains("conveyor.plant.tau_s"), "{e}");
         let e = err("[rt]\npolicy = \"maybe\"\n");
         assert!(e.contains("maybe") || e.contains("variant"), "{e}");
+    }
+
+    #[test]
+    fn srms_keys_are_checked_by_name() {
+        let cfg = Config::parse("[srms]\nenabled = true\n[srms.control]\ncontroller = \"ff13\"\n")
+            .unwrap();
+        assert!(cfg.srms.enabled);
+        assert!(!cfg.srms.control.mutip().feedback);
+        assert!(err("[srms.control]\nmu = 1.5\n").contains("srms.control.mu"));
+        assert!(err("[srms.control]\ncontroller = \"pid\"\n").contains("pid"));
+        assert!(err("[srms.control]\ntheta_final_rad = [0.4, 0.4]\n").contains("line 2"));
+        assert!(
+            err("[srms.control]\ntheta_final_rad = [0.4, 0.4, 0.4, 0.4, 0.4, 3.5]\n")
+                .contains("theta_final_rad[5]")
+        );
+        assert!(err("[srms.plant]\nsubsteps = 0\n").contains("srms.plant.substeps"));
+        assert!(err("[srms.limits]\ntorque_limit_nm = -1.0\n").contains("torque_limit_nm"));
+        assert!(err("[srms.protective_zone]\nbrake_v_s_per_m = 5.0\n").contains("stop_ramp_s"));
+        assert!(err("[srms.protective_zone]\nrange_min_m = 3.0\n")
+            .contains("srms.protective_zone.range_min_m"));
+        assert!(err("[srms.actuator]\nbogus = 1\n").contains("bogus"));
     }
 
     #[test]

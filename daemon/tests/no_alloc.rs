@@ -93,3 +93,48 @@ fn ten_thousand_lockstep_cycles_allocate_nothing_after_warm_up() {
     assert_eq!(records, 11_000 + 11);
     println!("allocations per cycle: 0 over 10,000 cycles");
 }
+
+#[test]
+fn srms_lockstep_cycles_allocate_nothing_after_warm_up() {
+    use rtcd::backend::srms::SrmsLockstep;
+    use rtcd::tasks::srms::{mode, SrmsTaskParams};
+    use rtcd_sim::sonar::Reflector;
+    let cfg = Config::parse(&format!(
+        "{}\n[srms]\nenabled = true\n",
+        rtcd::config::EXAMPLE
+    ))
+    .unwrap();
+    assert!(cfg.sonar.enabled && cfg.srms.protective_zone.enabled);
+    let mut ls = SrmsLockstep::new(&cfg, 1 << 13).unwrap();
+    let mut telemetry = ls.take_telemetry().unwrap();
+    ls.run(100);
+    assert_eq!(ls.task.state(), State::Active);
+    let mut reloaded = SrmsTaskParams::from_config(&cfg).unwrap();
+    reloaded.limits.torque_limit_nm *= 0.9;
+    assert!(ls.reload(reloaded));
+    // The manoeuvre (mu-tip law, limits, the implicit-midpoint arm and its drives' rate loop,
+    // pings located every 40 cycles) with a reload on the way.
+    let ((), n) = watched(|| ls.run(1_000));
+    assert_eq!(n, 0, "{n} allocations in 1,000 SRMS cycles");
+    while telemetry.pop().is_some() {}
+    // The protective stop and the resume.
+    ls.sim.set_intruders(&[Reflector {
+        range_m: 1.0,
+        bearing_rad: 0.0,
+        strength: 200.0,
+    }]);
+    let ((), n) = watched(|| ls.run(500));
+    assert_eq!(n, 0, "{n} allocations in the protective stop");
+    assert_eq!(ls.task.mode(), mode::PROTECTIVE_STOP);
+    while telemetry.pop().is_some() {}
+    ls.sim.set_intruders(&[]);
+    let ((), n) = watched(|| {
+        ls.run(1_500);
+        ls.request_stop();
+        ls.run(50);
+    });
+    assert_eq!(n, 0, "{n} allocations in the resume, SafeStop and Shutdown");
+    assert_eq!(ls.task.state(), State::Shutdown);
+    assert_eq!(ls.sim.step_errors, 0);
+    println!("SRMS allocations per cycle: 0 over 3,050 cycles");
+}

@@ -859,7 +859,10 @@ impl Srms {
         if !(h_s.is_finite() && h_s > 0.0) {
             return Err(format!("step must be > 0, got {h_s}"));
         }
+        // Failures inside are static messages: a step that recovers by splitting allocates
+        // nothing (the plant process steps in real time).
         self.step_split(ws, t, h_s, q, qd, &mut torque, 0)
+            .map_err(|e| e.to_string())
     }
 
     /// A step, split into two halves (recursively, at most 4 levels) where Newton fails.
@@ -873,7 +876,7 @@ impl Srms {
         qd: &mut VecQ,
         torque: &mut F,
         depth: usize,
-    ) -> Result<usize, String>
+    ) -> Result<usize, &'static str>
     where
         F: FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
     {
@@ -900,7 +903,7 @@ impl Srms {
         q: &mut VecQ,
         qd: &mut VecQ,
         mut torque: F,
-    ) -> Result<usize, String>
+    ) -> Result<usize, &'static str>
     where
         F: FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
     {
@@ -993,7 +996,7 @@ impl Srms {
             }
         }
         ws.lu = None;
-        Err("implicit midpoint: Newton iteration did not converge".into())
+        Err("implicit midpoint: Newton iteration did not converge")
     }
 
     /// Rigid kinematics (`q_e = 0`): end-effector pose `F(theta)`, Cartesian Jacobian

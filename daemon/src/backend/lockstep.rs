@@ -58,7 +58,7 @@ impl ConveyorSim {
     /// Reflectors added to the sonar's fixed scene from the next ping on (an intruder).
     pub fn set_intruders(&mut self, intruders: &[Reflector]) {
         if let Some(s) = self.sonar.as_mut() {
-            s.array.set_intruders(intruders);
+            s.set_intruders(intruders);
         }
     }
 }
@@ -84,24 +84,59 @@ pub fn conveyor_sample(cell: &mut ConveyorCell, applied_report_seq: u64) -> Conv
     }
 }
 
+impl SonarLockstep {
+    /// The array and the beam former of `cfg.sonar` (None when it is disabled), pinging every
+    /// `1 / ping_rate_hz` of a task with period `period_ns`, detections into `tx`.
+    pub fn new(
+        cfg: &Config,
+        period_ns: u64,
+        tx: MailSender<SonarDetections>,
+    ) -> Result<Option<Self>, String> {
+        if !cfg.sonar.enabled {
+            return Ok(None);
+        }
+        let array = crate::tasks::sonar::SimulatedArray::new(&cfg.sonar)?;
+        let frame = vec![0i16; array.frame_len()];
+        Ok(Some(SonarLockstep {
+            array,
+            locator: crate::tasks::sonar::Locator::new()?,
+            frame,
+            every: ((1e9 / cfg.sonar.ping_rate_hz) as u64 / period_ns).max(1),
+            cycle: 0,
+            ping: 0,
+            tx,
+        }))
+    }
+
+    /// One cycle at `now_ns`: a ping rendered, located and published when one is due.
+    pub fn tick(&mut self, now_ns: u64) {
+        if self.cycle % self.every == 0 {
+            if self.array.render(self.ping, &mut self.frame).is_ok() {
+                let mut msg = SonarDetections::default();
+                if self
+                    .locator
+                    .locate(self.ping, now_ns, &self.frame, &mut msg)
+                    .is_ok()
+                {
+                    let _ = self.tx.send(msg);
+                }
+            }
+            self.ping += 1;
+        }
+        self.cycle += 1;
+    }
+
+    /// Reflectors added to the fixed scene from the next ping on.
+    pub fn set_intruders(&mut self, intruders: &[Reflector]) {
+        self.array.set_intruders(intruders);
+    }
+}
+
 impl CycleHooks for ConveyorSim {
     fn before(&mut self, now_ns: u64) {
         self.clock.set(now_ns);
         if let Some(so) = self.sonar.as_mut() {
-            if so.cycle % so.every == 0 {
-                if so.array.render(so.ping, &mut so.frame).is_ok() {
-                    let mut msg = SonarDetections::default();
-                    if so
-                        .locator
-                        .locate(so.ping, now_ns, &so.frame, &mut msg)
-                        .is_ok()
-                    {
-                        let _ = so.tx.send(msg);
-                    }
-                }
-                so.ping += 1;
-            }
-            so.cycle += 1;
+            so.tick(now_ns);
         }
         let s = conveyor_sample(&mut self.cell, self.report_seq);
         let _ = self.sensors_tx.send(s);
@@ -151,21 +186,7 @@ impl ConveyorLockstep {
         let (commands_tx, commands_rx) = mailbox::<ActuatorCommand>(&clock);
         let (reports_tx, reports_rx) = mailbox::<ActuatorReport>(&clock);
         let (detections_tx, detections_rx) = mailbox::<SonarDetections>(&clock);
-        let sonar = if cfg.sonar.enabled {
-            let array = crate::tasks::sonar::SimulatedArray::new(&cfg.sonar)?;
-            let frame = vec![0i16; array.frame_len()];
-            Some(SonarLockstep {
-                array,
-                locator: crate::tasks::sonar::Locator::new()?,
-                frame,
-                every: ((1e9 / cfg.sonar.ping_rate_hz) as u64 / p.period_ns).max(1),
-                cycle: 0,
-                ping: 0,
-                tx: detections_tx,
-            })
-        } else {
-            None
-        };
+        let sonar = SonarLockstep::new(cfg, p.period_ns, detections_tx)?;
         let cell =
             ConveyorCell::new(c.plant.params()).map_err(|e| format!("conveyor.plant: {e}"))?;
         let drive = Drive::new(DriveParams {
@@ -238,16 +259,17 @@ impl ConveyorLockstep {
     }
 }
 
-/// `rtcd lockstep`: runs `seconds` of virtual time, prints the summary and the speed.
+/// `rtcd lockstep`: runs `seconds` of virtual time of each plant asked for (`plant`: "conveyor"
+/// or "srms"; none: the conveyor, then the SRMS when it is enabled), prints each summary and the
+/// speed. Without `seconds`: 10 s of the conveyor, the whole SRMS manoeuvre and 2 s of holding.
 pub fn cli(
-    seconds: f64,
+    seconds: Option<f64>,
     json: bool,
     config: Option<&std::path::Path>,
     trace_dir: Option<&std::path::Path>,
+    plant: Option<&str>,
 ) -> i32 {
     use crate::config::EXIT_CONFIG;
-    use crate::telemetry::writer::TraceWriter;
-    use std::sync::Arc;
 
     let cfg = match config {
         Some(p) => Config::load(p),
@@ -260,9 +282,11 @@ pub fn cli(
             return EXIT_CONFIG;
         }
     };
-    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 1e6) {
-        eprintln!("rtcd lockstep: --seconds {seconds}: must be above 0 and at most 1e6");
-        return EXIT_CONFIG;
+    if let Some(seconds) = seconds {
+        if !(seconds.is_finite() && seconds > 0.0 && seconds <= 1e6) {
+            eprintln!("rtcd lockstep: --seconds {seconds}: must be above 0 and at most 1e6");
+            return EXIT_CONFIG;
+        }
     }
     if let Some(d) = trace_dir {
         if let Err(e) = std::fs::create_dir_all(d) {
@@ -270,6 +294,38 @@ pub fn cli(
             return 73;
         }
     }
+    let (conveyor, srms) = match plant {
+        None => (true, cfg.srms.enabled),
+        Some("conveyor") => (true, false),
+        Some("srms") => (false, true),
+        Some(other) => {
+            eprintln!("rtcd lockstep: --plant {other}: must be 'conveyor' or 'srms'");
+            return EXIT_CONFIG;
+        }
+    };
+    if conveyor {
+        let code = conveyor_cli(&cfg, seconds.unwrap_or(10.0), json, trace_dir);
+        if code != 0 {
+            return code;
+        }
+    }
+    if srms {
+        let s = seconds.unwrap_or(cfg.srms.control.t_final_s + 2.0);
+        return super::srms::cli(&cfg, s, json, trace_dir);
+    }
+    0
+}
+
+fn conveyor_cli(
+    cfg: &Config,
+    seconds: f64,
+    json: bool,
+    trace_dir: Option<&std::path::Path>,
+) -> i32 {
+    use crate::config::EXIT_CONFIG;
+    use crate::telemetry::writer::TraceWriter;
+    use std::sync::Arc;
+    let cfg = cfg.clone();
     let mut ls = match ConveyorLockstep::new(&cfg, 1 << 16) {
         Ok(l) => l,
         Err(e) => {

@@ -6,3 +6,4 @@
 
 pub mod inproc;
 pub mod lockstep;
+pub mod srms;

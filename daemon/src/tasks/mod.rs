@@ -5,6 +5,7 @@
 
 pub mod conveyor;
 pub mod sonar;
+pub mod srms;
 
 use crate::lifecycle::State;
 use crate::rt::ticker::Tick;

@@ -119,6 +119,8 @@ pub struct SummaryBuilder {
     last_report_stamp: u64,
     settle_band_m: f64,
     track: Option<TrackAcc>,
+    /// Workpiece tracks are the conveyor's.
+    conveyor_tracks: bool,
     newly_faulted: Option<Fault>,
 }
 
@@ -138,6 +140,21 @@ pub mod conveyor_mode {
     pub const RETURNING: u8 = 2;
     /// Stopped under control: an echo in the protective zone (or a silent sonar).
     pub const PROTECTIVE_STOP: u8 = 3;
+}
+
+/// SRMS modes as the task records them.
+pub mod srms_mode {
+    /// Not yet armed: the manoeuvre has not started.
+    pub const WAITING: u8 = 0;
+    /// Following the trajectory (37).
+    pub const MANOEUVRE: u8 = 1;
+    /// After T: holding the final pose.
+    pub const HOLDING: u8 = 2;
+    /// The trajectory's clock slowing to a halt, or halted, for an occupied protective zone (or a
+    /// silent sonar): the arm decelerates and holds its pose. Same code as the conveyor's.
+    pub const PROTECTIVE_STOP: u8 = super::conveyor_mode::PROTECTIVE_STOP;
+    /// The clock ramping back to speed after a protective stop or a re-arm.
+    pub const RESUMING: u8 = 4;
 }
 
 impl SummaryBuilder {
@@ -162,6 +179,7 @@ impl SummaryBuilder {
             last_report_stamp: 0,
             settle_band_m,
             track: None,
+            conveyor_tracks: plant == rtcd_hal::services::Plant::Conveyor.as_str(),
             newly_faulted: None,
         }
     }
@@ -234,6 +252,9 @@ impl SummaryBuilder {
     }
 
     fn track_conveyor(&mut self, r: &Record) {
+        if !self.conveyor_tracks {
+            return;
+        }
         if r.mode == conveyor_mode::TRACKING && r.state == State::Active as u8 {
             let e = r.signals[0];
             let saturated = r.signals[6] != 0.0;

@@ -99,6 +99,21 @@ impl TraceWriter {
         }
     }
 
+    /// The writer of the SRMS task's trace (`trace_dir/trace-srms.csv`).
+    pub fn srms(
+        consumer: Consumer<Record>,
+        cfg: &crate::config::Config,
+        trace_dir: Option<&Path>,
+    ) -> Self {
+        let plant = rtcd_hal::services::Plant::Srms.as_str();
+        Self {
+            consumer,
+            builder: SummaryBuilder::new(plant, cfg.srms.task.period_ns(), 0.0),
+            trace_path: trace_dir.map(|d| trace_path(d, plant)),
+            signal_names: crate::tasks::srms::SIGNAL_NAMES,
+        }
+    }
+
     pub fn run(mut self, done: Arc<AtomicBool>) -> Result<WriterResult, String> {
         let mut out = match &self.trace_path {
             Some(p) => {

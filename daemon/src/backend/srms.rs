@@ -1,0 +1,637 @@
+//! The simulated SRMS arm (what rtcd-plant runs) and the SRMS task in lockstep against it.
+//!
+//! [`SimulatedArm`] integrates the full nonlinear model (1) by the implicit midpoint rule, one
+//! or more steps a task period. The joint drives are modelled with it: each applies the torque
+//! its actuator process reports (held over the period) plus its own fast joint-rate loop, the
+//! part `-(1 - mu) J^T K_d J theta'` of the mu-tip law that a 1 kHz sampled loop cannot run (see
+//! [`crate::tasks::srms`]). That loop is evaluated inside the integrator, as an analogue or
+//! drive-firmware velocity loop acts continuously; it runs only while the actuator reports
+//! DRIVING (its safe output is 0 N m, loop included).
+//!
+//! Lockstep, each cycle at virtual time t_k: the arm's sample at t_k goes to the task; the task
+//! runs read -> control -> safety -> publish; the drive logic takes the command and reports; the
+//! arm integrates [t_k, t_k+1] with what the drives applied one cycle earlier. That is the
+//! timing of the real-time processes (the plant integrates a period with the report it read
+//! after its previous sample), and of the lab's "sampled, held, one cycle late" experiment.
+
+use std::cell::Cell;
+use std::rc::Rc;
+use std::sync::atomic::AtomicBool;
+
+use rtcd_control::mutip::{MuTip, TrackingFigures};
+use rtcd_hal::device::Sink;
+use rtcd_hal::wire::{
+    actuator_state, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors,
+};
+use rtcd_sim::sonar::Reflector;
+use rtcd_sim::srms::{MidpointWorkspace, Srms, SrmsParams, VecQ, N_ELASTIC};
+
+use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
+use super::lockstep::SonarLockstep;
+use crate::config::Config;
+use crate::drive::{Drive, DriveParams};
+use crate::ring::{ring, Consumer, Producer};
+use crate::rt::ticker::VirtualTicker;
+use crate::scheduler::{self, CycleHooks, Health};
+use crate::tasks::srms::{build_law, SrmsTask, SrmsTaskParams, JOINTS};
+use crate::tasks::Task;
+use crate::telemetry::Record;
+
+/// The arm, its state and the drives' rate loop. Stepping allocates nothing (an integrator
+/// failure's message aside).
+pub struct SimulatedArm {
+    model: Srms,
+    drive_loop: MuTip,
+    q: VecQ,
+    qd: VecQ,
+    ws: MidpointWorkspace,
+    t_s: f64,
+    h_s: f64,
+    substeps: u32,
+}
+
+impl SimulatedArm {
+    /// The arm of `cfg.srms.plant`, at rest at its initial joint angles, stepping `period_s`.
+    pub fn new(cfg: &Config) -> Result<Self, String> {
+        let p = &cfg.srms.plant;
+        let model = Srms::new(SrmsParams::with_payload_scale(p.payload_scale))
+            .map_err(|e| format!("srms.plant: {e}"))?;
+        let mut q = VecQ::zeros();
+        for (i, th) in p.theta_initial_rad.iter().enumerate() {
+            q[i] = *th;
+        }
+        let period_s = cfg.srms.task.period_ns() as f64 * 1e-9;
+        Ok(Self {
+            model,
+            drive_loop: build_law(cfg)?,
+            q,
+            qd: VecQ::zeros(),
+            ws: MidpointWorkspace::default(),
+            t_s: 0.0,
+            h_s: period_s / p.substeps as f64,
+            substeps: p.substeps,
+        })
+    }
+
+    /// The sensors' sample now (exact: the simulated sensors have no noise).
+    pub fn sample(&self, applied_report_seq: u64) -> SrmsSensors {
+        let (rho, rho_dot) = self.model.ee_state(&self.q, &self.qd);
+        let mut s = SrmsSensors {
+            ee_pose_m_rad: rho,
+            ee_rate_m_s_rad_s: rho_dot,
+            applied_report_seq,
+            ..Default::default()
+        };
+        for i in 0..JOINTS {
+            s.theta_rad[i] = self.q[i];
+            s.theta_dot_rad_s[i] = self.qd[i];
+        }
+        for i in 0..N_ELASTIC {
+            s.elastic_m_rad[i] = self.q[JOINTS + i];
+        }
+        s
+    }
+
+    /// Integrates `periods` task periods with the drives applying `outer_nm` held and, when
+    /// `driving`, their rate loop; otherwise 0 N m. A one-line error if the integrator fails
+    /// (the state is then not to be trusted).
+    pub fn step(
+        &mut self,
+        outer_nm: &[f64; JOINTS],
+        driving: bool,
+        periods: u64,
+    ) -> Result<(), String> {
+        let outer = if driving { *outer_nm } else { [0.0; JOINTS] };
+        let drive_loop = &self.drive_loop;
+        for _ in 0..periods * self.substeps as u64 {
+            self.model.step_midpoint(
+                &mut self.ws,
+                self.t_s,
+                self.h_s,
+                &mut self.q,
+                &mut self.qd,
+                |_, q, qd| {
+                    let mut tau = outer;
+                    if driving {
+                        let mut th = [0.0; JOINTS];
+                        let mut thd = [0.0; JOINTS];
+                        for i in 0..JOINTS {
+                            th[i] = q[i];
+                            thd[i] = qd[i];
+                        }
+                        let inner = drive_loop.inner_rate_torque(&th, &thd);
+                        for i in 0..JOINTS {
+                            tau[i] += inner[i];
+                        }
+                    }
+                    tau
+                },
+            )?;
+            self.t_s += self.h_s;
+        }
+        Ok(())
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+
+    /// Model evaluations so far (the integrator's cost).
+    pub fn model_evals(&self) -> u64 {
+        self.ws.evals
+    }
+
+    /// Largest |elastic coordinate| now.
+    pub fn elastic_max(&self) -> f64 {
+        self.q.rows(JOINTS, N_ELASTIC).amax()
+    }
+
+    /// Largest |joint rate| now, rad/s.
+    pub fn joint_rate_max(&self) -> f64 {
+        self.qd.rows(0, JOINTS).amax()
+    }
+}
+
+/// The simulated side in lockstep: the arm and the drives.
+pub struct SrmsSim {
+    clock: VirtualClock,
+    pub arm: SimulatedArm,
+    pub drive: Drive,
+    sensors_tx: MailSender<SrmsSensors>,
+    commands_rx: MailReceiver<ActuatorCommand>,
+    reports_tx: MailSender<ActuatorReport>,
+    report_seq: u64,
+    /// What the drives applied last cycle (applied over this cycle's period).
+    held: [f64; JOINTS],
+    held_driving: bool,
+    sonar: Option<SonarLockstep>,
+    /// Integrator failures.
+    pub step_errors: u64,
+    /// A plant that stopped publishing (fault injection).
+    pub mute_sensors: bool,
+}
+
+impl SrmsSim {
+    /// Reflectors added to the sonar's fixed scene from the next ping on (an intruder).
+    pub fn set_intruders(&mut self, intruders: &[Reflector]) {
+        if let Some(s) = self.sonar.as_mut() {
+            s.set_intruders(intruders);
+        }
+    }
+}
+
+impl CycleHooks for SrmsSim {
+    fn before(&mut self, now_ns: u64) {
+        self.clock.set(now_ns);
+        if let Some(so) = self.sonar.as_mut() {
+            so.tick(now_ns);
+        }
+        if !self.mute_sensors {
+            let _ = self.sensors_tx.send(self.arm.sample(self.report_seq));
+        }
+    }
+
+    fn after(&mut self, now_ns: u64) {
+        while let Some(cmd) = self.commands_rx.receive_one() {
+            self.drive.on_command(&cmd, now_ns);
+        }
+        self.drive.check_freshness(now_ns);
+        let report = self.drive.report();
+        if let Ok(h) = self.reports_tx.send(report) {
+            self.report_seq = h.seq;
+        }
+        if self.arm.step(&self.held, self.held_driving, 1).is_err() {
+            self.step_errors += 1;
+        }
+        self.held.copy_from_slice(&report.applied[..JOINTS]);
+        self.held_driving = report.state == actuator_state::DRIVING;
+    }
+}
+
+type LockstepTask = SrmsTask<
+    MailReceiver<SrmsSensors>,
+    MailSender<ActuatorCommand>,
+    MailReceiver<ActuatorReport>,
+    MailReceiver<SonarDetections>,
+>;
+
+/// The SRMS task in lockstep, driven cycle by cycle.
+pub struct SrmsLockstep {
+    pub task: LockstepTask,
+    pub sim: SrmsSim,
+    ticker: VirtualTicker,
+    telemetry: Producer<Record>,
+    consumer: Option<Consumer<Record>>,
+    params_rx: Consumer<SrmsTaskParams>,
+    params_tx: Producer<SrmsTaskParams>,
+    stop: AtomicBool,
+    health: Health,
+}
+
+impl SrmsLockstep {
+    pub fn new(cfg: &Config, ring_records: usize) -> Result<Self, String> {
+        let p = SrmsTaskParams::from_config(cfg)?;
+        let clock: VirtualClock = Rc::new(Cell::new(0));
+        let (sensors_tx, sensors_rx) = mailbox::<SrmsSensors>(&clock);
+        let (commands_tx, commands_rx) = mailbox::<ActuatorCommand>(&clock);
+        let (reports_tx, reports_rx) = mailbox::<ActuatorReport>(&clock);
+        let (detections_tx, detections_rx) = mailbox::<SonarDetections>(&clock);
+        let sonar = SonarLockstep::new(cfg, p.period_ns, detections_tx)?;
+        let a = &cfg.srms.actuator;
+        let drive = Drive::new(DriveParams {
+            channels: JOINTS as u32,
+            output_limit: a.torque_limit_nm,
+            deadline_ns: p.period_ns * a.freshness_periods as u64,
+        });
+        let (telemetry, consumer) = ring::<Record>(ring_records);
+        let (params_tx, params_rx) = ring::<SrmsTaskParams>(4);
+        Ok(Self {
+            task: SrmsTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx),
+            sim: SrmsSim {
+                clock,
+                arm: SimulatedArm::new(cfg)?,
+                drive,
+                sensors_tx,
+                commands_rx,
+                reports_tx,
+                report_seq: 0,
+                held: [0.0; JOINTS],
+                held_driving: false,
+                sonar,
+                step_errors: 0,
+                mute_sensors: false,
+            },
+            ticker: VirtualTicker::new(p.period_ns, 0),
+            telemetry,
+            consumer: Some(consumer),
+            params_rx,
+            params_tx,
+            stop: AtomicBool::new(false),
+            health: Health::default(),
+        })
+    }
+
+    /// The reading end of the telemetry ring (once).
+    pub fn take_telemetry(&mut self) -> Option<Consumer<Record>> {
+        self.consumer.take()
+    }
+
+    /// Queues new parameters for the next cycle (as a SIGHUP reload would).
+    pub fn reload(&mut self, p: SrmsTaskParams) -> bool {
+        self.params_tx.push(p)
+    }
+
+    pub fn request_stop(&mut self) {
+        self.task.request_stop();
+    }
+
+    /// Runs `cycles` cycles, or fewer if the task shuts down. Allocation-free.
+    pub fn run(&mut self, cycles: u64) {
+        scheduler::run(
+            &mut self.task,
+            &mut self.ticker,
+            &mut self.sim,
+            scheduler::Links {
+                telemetry: &mut self.telemetry,
+                params: &mut self.params_rx,
+                stop: &self.stop,
+                health: &self.health,
+            },
+            Some(cycles),
+        );
+    }
+
+    pub fn telemetry_pending(&self) -> usize {
+        self.telemetry.pending()
+    }
+
+    pub fn health(&self) -> &Health {
+        &self.health
+    }
+
+    /// The manoeuvre's tracking measures (38) so far.
+    pub fn tracking(&self) -> TrackingFigures {
+        self.task.tracking()
+    }
+}
+
+/// The SRMS figures of one run, as `rtcd lockstep`, the daemon's summary and the demo print
+/// them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct SrmsRunFigures {
+    /// (38) over the part of the manoeuvre that was run.
+    pub tracking: TrackingFigures,
+    /// How far along (37) the reference got, s (T when the manoeuvre was completed).
+    pub trajectory_s: f64,
+    pub t_final_s: f64,
+}
+
+impl SrmsRunFigures {
+    pub fn line(&self) -> String {
+        let t = &self.tracking;
+        format!(
+            "E_t rho {:.2e}  E_b rho {:.2e}  E_t rho' {:.2e}  E_b rho' {:.2e}  ||tau_cmd||_2 {:.1} kN m  (manoeuvre {:.1} of {:.1} s)",
+            t.e_t_pos,
+            t.e_b_pos,
+            t.e_t_rate,
+            t.e_b_rate,
+            t.tau_norm_knm,
+            self.trajectory_s.min(self.t_final_s),
+            self.t_final_s
+        )
+    }
+}
+
+/// Runs the SRMS task in lockstep for `seconds` of virtual time with `cfg` (trace-less) and
+/// returns its figures, the wall time and the integrator failures: what `rtcd lockstep` prints
+/// and what the demo compares its real-time run with.
+pub fn run_for(cfg: &Config, seconds: f64) -> Result<(SrmsRunFigures, f64, u64), String> {
+    let mut ls = SrmsLockstep::new(cfg, 1 << 12)?;
+    let mut telemetry = ls.take_telemetry().ok_or("no telemetry")?;
+    let cycles = (seconds * 1e9 / cfg.srms.task.period_ns() as f64).round() as u64;
+    let t0 = std::time::Instant::now();
+    let mut left = cycles;
+    while left > 0 {
+        let n = left.min(2048);
+        ls.run(n);
+        left -= n;
+        while telemetry.pop().is_some() {}
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    Ok((figures(&ls.task, cfg), wall_s, ls.sim.step_errors))
+}
+
+/// The figures of a task.
+pub fn figures<S, C, R, D>(task: &SrmsTask<S, C, R, D>, cfg: &Config) -> SrmsRunFigures
+where
+    S: rtcd_hal::device::Source<SrmsSensors>,
+    C: Sink<ActuatorCommand>,
+    R: rtcd_hal::device::Source<ActuatorReport>,
+    D: rtcd_hal::device::Source<SonarDetections>,
+{
+    SrmsRunFigures {
+        tracking: task.tracking(),
+        trajectory_s: task.clock().s,
+        t_final_s: cfg.srms.control.t_final_s,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lifecycle::{State, StopCause};
+    use crate::tasks::srms::mode;
+    use rtcd_hal::wire::command_mode;
+
+    fn drain(c: &mut Consumer<Record>) -> Vec<Record> {
+        std::iter::from_fn(|| c.pop()).collect()
+    }
+
+    fn cfg(extra: &str) -> Config {
+        Config::parse(&format!("[srms]\nenabled = true\n{extra}")).unwrap()
+    }
+
+    /// The whole manoeuvre in lockstep, with the peaks (release: `cargo test --release -p rtcd
+    /// --lib backend::srms::tests::whole_manoeuvre -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn whole_manoeuvre() {
+        let cfg = cfg("");
+        let mut ls = SrmsLockstep::new(&cfg, 1 << 16).unwrap();
+        let mut c = ls.take_telemetry().unwrap();
+        let t0 = std::time::Instant::now();
+        let mut peak = [0.0f64; 8];
+        for _ in 0..11 {
+            ls.run(2000);
+            for r in drain(&mut c) {
+                for i in 0..8 {
+                    peak[i] = peak[i].max(r.signals[i].abs());
+                }
+            }
+        }
+        eprintln!(
+            "wall {:.2} s, evals {} ({:.1}/cycle), errors {}",
+            t0.elapsed().as_secs_f64(),
+            ls.sim.arm.model_evals(),
+            ls.sim.arm.model_evals() as f64 / 22000.0,
+            ls.sim.step_errors
+        );
+        eprintln!("peaks {:?}", peak);
+        eprintln!("{}", figures(&ls.task, &cfg).line());
+    }
+
+    #[test]
+    fn two_runs_give_identical_traces() {
+        let cfg = cfg("");
+        let run = || {
+            let mut ls = SrmsLockstep::new(&cfg, 1 << 12).unwrap();
+            let mut c = ls.take_telemetry().unwrap();
+            ls.run(1_500);
+            (drain(&mut c), ls.tracking())
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a.0.len(), 1_500);
+        assert!(a.0 == b.0, "lockstep runs differ");
+        assert_eq!(a.1, b.1);
+        assert!(a.0.iter().any(|r| r.mode == mode::MANOEUVRE));
+    }
+
+    #[test]
+    fn the_arm_follows_the_manoeuvre_and_a_stale_sensor_gives_safe_stop() {
+        let mut ls = SrmsLockstep::new(&cfg(""), 1 << 12).unwrap();
+        let mut c = ls.take_telemetry().unwrap();
+        ls.run(1_000);
+        assert_eq!(ls.task.state(), State::Active);
+        assert_eq!(ls.task.mode(), mode::MANOEUVRE);
+        let recs = drain(&mut c);
+        let last = recs.last().unwrap();
+        // Moving along (37), on the reference within a centimetre, torques commanded.
+        assert!(last.signals[0] > 0.9, "trajectory at {} s", last.signals[0]);
+        assert!(
+            last.signals[2] < 0.01,
+            "position error {} m",
+            last.signals[2]
+        );
+        assert!(last.signals[5] > 1_000.0, "torque {} N m", last.signals[5]);
+        assert!(ls.sim.arm.joint_rate_max() > 1e-3);
+        // The plant stops publishing: SafeStop within the staleness limit (2 periods), 0 N m.
+        ls.sim.mute_sensors = true;
+        ls.run(5);
+        let recs = drain(&mut c);
+        assert_eq!(ls.task.state(), State::SafeStop);
+        let stop = recs.iter().find(|r| r.stop_cause != 0).unwrap();
+        assert_eq!(stop.stop_cause, StopCause::StaleSensors as u8);
+        assert!(
+            recs.last().unwrap().cmd_seq > 0,
+            "safe commands are published"
+        );
+        assert_eq!(ls.sim.drive.outputs(), [0.0; 6]);
+        assert_eq!(ls.sim.drive.state(), actuator_state::SAFE_COMMANDED);
+        let _ = command_mode::SAFE;
+    }
+
+    #[test]
+    fn an_intruder_stops_the_arm_smoothly_and_a_clear_zone_resumes_the_manoeuvre() {
+        let mut ls = SrmsLockstep::new(&cfg(""), 1 << 13).unwrap();
+        let mut c = ls.take_telemetry().unwrap();
+        ls.run(1_200);
+        let before = drain(&mut c);
+        assert!(before.iter().all(|r| r.mode != mode::PROTECTIVE_STOP));
+        let s_in = ls.task.clock().s;
+        ls.sim.set_intruders(&[Reflector {
+            range_m: 1.0,
+            bearing_rad: 0.05,
+            strength: 200.0,
+        }]);
+        // Engages within two pings; the clock slows over stop_ramp_s (1 s) and halts.
+        ls.run(3_500);
+        let during = drain(&mut c);
+        let first = during
+            .iter()
+            .position(|r| r.mode == mode::PROTECTIVE_STOP)
+            .expect("the protective stop must engage");
+        assert!(first <= 80, "engaged after {first} cycles");
+        let stopping = &during[first..];
+        assert!(stopping.iter().all(|r| r.mode == mode::PROTECTIVE_STOP));
+        // The reference decelerates smoothly: the clock's rate never jumps, and the reference
+        // position moves on by about half the ramp (no jump back or forward).
+        let max_step = stopping
+            .windows(2)
+            .map(|w| (w[1].signals[1] - w[0].signals[1]).abs())
+            .fold(0.0, f64::max);
+        assert!(max_step < 2.0e-3, "rate changed by {max_step} in one cycle");
+        let s_stop = ls.task.clock().s;
+        assert!(
+            s_stop - s_in > 0.3 && s_stop - s_in < 0.6,
+            "the reference went on {} s",
+            s_stop - s_in
+        );
+        assert_eq!(ls.task.clock().rate(), 0.0);
+        assert_eq!(
+            ls.task.state(),
+            State::Active,
+            "a protective stop is not a fault"
+        );
+        // The arm is brought to rest and holds its pose: the joint rates (the wrist's
+        // oscillation the 1 kHz loop leaves, excited by the stop) die away, the end effector
+        // stays within 2 cm of the halted reference.
+        let peak = stopping.iter().map(|r| r.signals[4]).fold(0.0, f64::max);
+        let tail = &stopping[stopping.len() - 200..];
+        let rest = tail.iter().map(|r| r.signals[4]).fold(0.0, f64::max);
+        assert!(
+            rest < 6e-3 && rest < peak / 10.0,
+            "joint rates up to {rest} rad/s at the end of the stop (peak {peak})"
+        );
+        assert!(
+            stopping.iter().all(|r| r.signals[2] < 0.02),
+            "the pose is held"
+        );
+        // Clear: held for clear_ms (1 s), then the manoeuvre resumes from where it paused.
+        ls.sim.set_intruders(&[]);
+        ls.run(900);
+        let held = drain(&mut c);
+        assert!(
+            held.iter().all(|r| r.mode == mode::PROTECTIVE_STOP),
+            "resumed too early"
+        );
+        assert_eq!(ls.task.clock().s, s_stop);
+        ls.run(1_500);
+        let after = drain(&mut c);
+        let resumed = after
+            .iter()
+            .position(|r| r.mode == mode::RESUMING)
+            .expect("the manoeuvre must resume");
+        assert!(
+            after[resumed].signals[0] == s_stop,
+            "resumes where it paused"
+        );
+        assert_eq!(after.last().unwrap().mode, mode::MANOEUVRE);
+        assert!(ls.task.clock().s > s_stop + 0.5);
+        assert_eq!(ls.sim.step_errors, 0);
+    }
+}
+
+/// `rtcd lockstep --plant srms`: `seconds` of virtual time, the trace, the figures (38) and the
+/// speed.
+pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path::Path>) -> i32 {
+    use crate::config::EXIT_CONFIG;
+    use crate::telemetry::writer::TraceWriter;
+    use std::sync::Arc;
+    let mut ls = match SrmsLockstep::new(cfg, 1 << 16) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("rtcd lockstep: {e}");
+            return EXIT_CONFIG;
+        }
+    };
+    let cycles = (seconds * 1e9 / cfg.srms.task.period_ns() as f64).round() as u64;
+    let Some(consumer) = ls.take_telemetry() else {
+        return 1;
+    };
+    let done = Arc::new(AtomicBool::new(false));
+    let writer = {
+        let w = TraceWriter::srms(consumer, cfg, trace_dir);
+        let done = done.clone();
+        std::thread::spawn(move || w.run(done))
+    };
+    let t0 = std::time::Instant::now();
+    let mut left = cycles;
+    while left > 0 {
+        let n = left.min(4_096);
+        ls.run(n);
+        left -= n;
+        while ls.telemetry_pending() > 1 << 15 && !writer.is_finished() {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    done.store(true, std::sync::atomic::Ordering::Release);
+    let result = match writer.join() {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => {
+            eprintln!("rtcd lockstep: {e}");
+            return 73;
+        }
+        Err(_) => {
+            eprintln!("rtcd lockstep: the trace writer panicked");
+            return 1;
+        }
+    };
+    let fig = figures(&ls.task, cfg);
+    let evals = ls.sim.arm.model_evals();
+    if json {
+        let out = serde_json::json!({
+            "plant": "srms",
+            "cycles": cycles,
+            "virtual_s": seconds,
+            "wall_s": wall_s,
+            "times_real_time": seconds / wall_s,
+            "model_evals_per_cycle": evals as f64 / cycles.max(1) as f64,
+            "integrator_failures": ls.sim.step_errors,
+            "srms": fig,
+            "trace_records_dropped": result.records_dropped,
+            "summary": result.summary,
+        });
+        println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    } else {
+        println!(
+            "lockstep srms: {cycles} cycles ({seconds} s virtual) in {wall_s:.3} s wall, {:.1}x real time, {:.1} model evaluations a cycle, {} integrator failures",
+            seconds / wall_s,
+            evals as f64 / cycles.max(1) as f64,
+            ls.sim.step_errors
+        );
+        println!("  {}", fig.line());
+        println!(
+            "  protective stops {}, SafeStops {}; trace records dropped: {}{}",
+            result.summary.protective_stops,
+            result.summary.safe_stops,
+            result.records_dropped,
+            result
+                .trace_path
+                .as_ref()
+                .map_or(String::new(), |p| format!(", trace in {}", p.display()))
+        );
+    }
+    0
+}

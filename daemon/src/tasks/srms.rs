@@ -1,0 +1,505 @@
+//! The SRMS arm's task: Damaren's mu-tip controller moves the flexible arm and its 15-tonne
+//! payload through the 20 s manoeuvre (37), then holds the final pose.
+//!
+//! What runs where (the lab's finding, `rtcd-lab reproduce damaren`): the continuous law's
+//! closed loop has real poles near -3.2e3 and -3.8e4 rad/s for mu = 0.99, which a loop sampled at
+//! 1 kHz, held and one cycle late cannot realise (it diverges within 10 ms). The variant that
+//! tracks at 1 kHz runs the joint-rate part `-(1 - mu) J^T K_d J theta'` in the joint drives'
+//! fast rate loop and samples the rest here: this task publishes
+//! [`MuTip::outer_torque_to`], the drives add [`MuTip::inner_rate_torque`] (simulated as part of
+//! the drive in [`crate::backend::srms::SimulatedArm`]).
+//!
+//! Modes ([`mode`]): Waiting (not yet armed) -> Manoeuvre -> Holding (after T, the final pose).
+//! The protective stop ([`ZoneGuard`], `[srms.protective_zone]`): while the zone is intruded or
+//! the sonar is silent, the trajectory's clock slows to a halt over `stop_ramp_s` (the reference
+//! decelerates smoothly, never jumps) and the controller holds the pose it stopped at; once the
+//! zone has been clear for `clear_ms` the clock ramps back to speed (Resuming) and the manoeuvre
+//! continues from where it paused. A re-arm after a SafeStop resumes the same way.
+//!
+//! Safety: sensor values finite, joints within their travel, joint rates and elastic deflections
+//! within their limits, the torques finite and within the limit; stale sensors, a missing or
+//! latched actuator, or a stop request move the plant to SafeStop (0 N m).
+
+use rtcd_control::mutip::{MuTip, Reference, SrmsMeasurement, TrackingErrors, TrackingFigures};
+use rtcd_hal::device::{Absent, Sink, Source};
+use rtcd_hal::wire::{
+    actuator_state, command_mode, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors,
+};
+
+use super::Task;
+use crate::config::{Config, ProtectiveZone, SrmsLimits};
+use crate::lifecycle::{self, Observed, Publish, State, Timing};
+use crate::rt::ticker::Tick;
+use crate::safety::{check_range, limit_command, Fault, ZoneGuard};
+use crate::telemetry::record::SIGNALS;
+pub use crate::telemetry::summary::srms_mode as mode;
+use crate::telemetry::Record;
+
+/// Names of the task's signals in the trace, in the order of `Record::signals`.
+pub const SIGNAL_NAMES: [&str; SIGNALS] = [
+    "traj_s",
+    "traj_rate",
+    "e_pos_m",
+    "e_att_rad",
+    "joint_rate_max_rad_s",
+    "tau_cmd_max_nm",
+    "elastic_max",
+    "tau_applied_max_nm",
+];
+
+/// Joints, and torque channels of a command.
+pub const JOINTS: usize = 6;
+
+/// The configured law (one place: the task, the lockstep backend and the simulated drives build
+/// it here).
+pub fn build_law(cfg: &Config) -> Result<MuTip, String> {
+    let mut law = MuTip::new(cfg.srms.control.mutip()).map_err(|e| format!("srms.control: {e}"))?;
+    law.set_start(cfg.srms.plant.theta_initial_rad);
+    Ok(law)
+}
+
+/// Everything the cycle needs, copied in (reloadable).
+#[derive(Debug, Clone, Copy)]
+pub struct SrmsTaskParams {
+    pub period_ns: u64,
+    pub stale_after_ns: u64,
+    pub actuator_timeout_ns: u64,
+    pub timing: Timing,
+    pub law: MuTip,
+    pub limits: SrmsLimits,
+    pub stop_ramp_s: f64,
+    /// The sonar-guarded zone (enabled only when the sonar is).
+    pub zone: ProtectiveZone,
+}
+
+impl SrmsTaskParams {
+    /// Builds the law (gains (34) at the terminal pose: start-up or reload, never the cycle).
+    pub fn from_config(cfg: &Config) -> Result<Self, String> {
+        let s = &cfg.srms;
+        let period_ns = s.task.period_ns();
+        Ok(Self {
+            period_ns,
+            stale_after_ns: period_ns * s.task.stale_after_periods as u64,
+            actuator_timeout_ns: s.task.actuator_timeout_ms as u64 * 1_000_000,
+            timing: Timing {
+                rearm_after_ns: s.task.rearm_after_ms as u64 * 1_000_000,
+                safe_stop_ns: s.task.safe_stop_ms as u64 * 1_000_000,
+            },
+            law: build_law(cfg)?,
+            limits: s.limits,
+            stop_ramp_s: s.control.stop_ramp_s,
+            zone: ProtectiveZone {
+                enabled: s.protective_zone.enabled && cfg.sonar.enabled,
+                ..s.protective_zone
+            },
+        })
+    }
+}
+
+/// The trajectory's clock: time `s` along (37), advancing at `rate` in [0, 1]. The rate follows
+/// a smooth-step of a phase that moves at 1/`ramp_s` towards 0 (stop) or 1 (go), so the
+/// reference's speed and acceleration are continuous through a stop and a resume.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectoryClock {
+    pub s: f64,
+    phase: f64,
+}
+
+impl TrajectoryClock {
+    fn rate_of(phase: f64) -> f64 {
+        phase * phase * (3.0 - 2.0 * phase)
+    }
+
+    pub fn rate(&self) -> f64 {
+        Self::rate_of(self.phase)
+    }
+
+    /// Advances by `dt_s` towards running (`go`) or halted; returns `(rate, rate_dot)` at the
+    /// start of the step (what the reference of this cycle uses).
+    fn advance(&mut self, dt_s: f64, ramp_s: f64, go: bool) -> (f64, f64) {
+        let dir = if go { 1.0 } else { -1.0 };
+        let moving = (go && self.phase < 1.0) || (!go && self.phase > 0.0);
+        let p = self.phase;
+        let rate = Self::rate_of(p);
+        let rate_dot = if moving {
+            6.0 * p * (1.0 - p) * dir / ramp_s
+        } else {
+            0.0
+        };
+        let next = (p + dir * dt_s / ramp_s).clamp(0.0, 1.0);
+        // The trapezoid of the rate over the step.
+        self.s += 0.5 * (rate + Self::rate_of(next)) * dt_s;
+        self.phase = next;
+        (rate, rate_dot)
+    }
+}
+
+pub struct SrmsTask<S, C, R, D = Absent> {
+    sensors: S,
+    commands: C,
+    reports: R,
+    detections: D,
+    guard: ZoneGuard,
+    p: SrmsTaskParams,
+    state: State,
+    state_since_ns: u64,
+    healthy_since_ns: Option<u64>,
+    epoch: u32,
+    stop_requested: bool,
+    last: SrmsSensors,
+    last_rx_ns: u64,
+    sensor_gaps: u64,
+    report: ActuatorReport,
+    report_rx_ns: u64,
+    mode: u8,
+    mode_since_ns: u64,
+    armed_once: bool,
+    clock: TrajectoryClock,
+    tau_nm: [f64; JOINTS],
+    errors: TrackingErrors,
+}
+
+impl<S, C, R> SrmsTask<S, C, R, Absent>
+where
+    S: Source<SrmsSensors>,
+    C: Sink<ActuatorCommand>,
+    R: Source<ActuatorReport>,
+{
+    pub fn new(p: SrmsTaskParams, sensors: S, commands: C, reports: R) -> Self {
+        SrmsTask::guarded(p, sensors, commands, reports, Absent)
+    }
+}
+
+fn measurement(s: &SrmsSensors) -> SrmsMeasurement {
+    SrmsMeasurement {
+        theta_rad: s.theta_rad,
+        theta_dot_rad_s: s.theta_dot_rad_s,
+        rho: s.ee_pose_m_rad,
+        rho_dot: s.ee_rate_m_s_rad_s,
+        q_e: s.elastic_m_rad,
+    }
+}
+
+fn amax(v: &[f64]) -> f64 {
+    v.iter().fold(0.0f64, |a, x| a.max(x.abs()))
+}
+
+impl<S, C, R, D> SrmsTask<S, C, R, D>
+where
+    S: Source<SrmsSensors>,
+    C: Sink<ActuatorCommand>,
+    R: Source<ActuatorReport>,
+    D: Source<SonarDetections>,
+{
+    /// A task whose arm stops under control while the sonar sees an echo in the zone.
+    pub fn guarded(p: SrmsTaskParams, sensors: S, commands: C, reports: R, detections: D) -> Self {
+        Self {
+            sensors,
+            commands,
+            reports,
+            detections,
+            guard: ZoneGuard::new(p.zone),
+            p,
+            state: State::Init,
+            state_since_ns: 0,
+            healthy_since_ns: None,
+            epoch: 0,
+            stop_requested: false,
+            last: SrmsSensors::default(),
+            last_rx_ns: 0,
+            sensor_gaps: 0,
+            report: ActuatorReport::default(),
+            report_rx_ns: 0,
+            mode: mode::WAITING,
+            mode_since_ns: 0,
+            armed_once: false,
+            clock: TrajectoryClock { s: 0.0, phase: 0.0 },
+            tau_nm: [0.0; JOINTS],
+            errors: TrackingErrors::default(),
+        }
+    }
+
+    pub fn epoch(&self) -> u32 {
+        self.epoch
+    }
+
+    pub fn mode(&self) -> u8 {
+        self.mode
+    }
+
+    /// The trajectory's clock: where along (37) the reference is.
+    pub fn clock(&self) -> TrajectoryClock {
+        self.clock
+    }
+
+    /// The tracking measures (38) so far, over the manoeuvre's part run (t <= T).
+    pub fn tracking(&self) -> TrackingFigures {
+        self.errors.figures()
+    }
+
+    fn set_mode(&mut self, m: u8, now_ns: u64) {
+        if self.mode != m {
+            self.mode = m;
+            self.mode_since_ns = now_ns;
+        }
+    }
+
+    /// Safety on the sample.
+    fn check_sensors(&self, s: &SrmsSensors) -> Fault {
+        if s.validate().is_err() {
+            return Fault::NonFiniteSensor;
+        }
+        let l = &self.p.limits;
+        for &th in &s.theta_rad {
+            if let Err(f) = check_range(
+                th,
+                -l.joint_limit_rad,
+                l.joint_limit_rad,
+                Fault::OutOfTravel,
+            ) {
+                return f;
+            }
+        }
+        let r = l.joint_rate_limit_rad_s;
+        for &w in &s.theta_dot_rad_s {
+            if let Err(f) = check_range(w, -r, r, Fault::SensorOutOfRange) {
+                return f;
+            }
+        }
+        let e = l.elastic_limit;
+        for &q in &s.elastic_m_rad {
+            if let Err(f) = check_range(q, -e, e, Fault::SensorOutOfRange) {
+                return f;
+            }
+        }
+        Fault::None
+    }
+}
+
+impl<S, C, R, D> Task for SrmsTask<S, C, R, D>
+where
+    S: Source<SrmsSensors>,
+    C: Sink<ActuatorCommand>,
+    R: Source<ActuatorReport>,
+    D: Source<SonarDetections>,
+{
+    type Params = SrmsTaskParams;
+
+    fn cycle(&mut self, tick: &Tick, rec: &mut Record) {
+        let now = tick.wake_ns;
+        if self.state_since_ns == 0 {
+            self.state_since_ns = now;
+        }
+        let dt_s = self.p.period_ns as f64 * 1e-9 * (1 + tick.skipped) as f64;
+        // Read.
+        let mut fault = Fault::None;
+        let mut fresh = false;
+        if let Ok((Some(s), stats)) = self.sensors.read_latest() {
+            self.sensor_gaps += stats.gaps;
+            if s.header.seq != self.last.header.seq {
+                fresh = true;
+                self.last = s;
+                self.last_rx_ns = now;
+            } else if s.header.stamp_ns != self.last.header.stamp_ns {
+                fault = Fault::StuckSequence;
+            }
+        }
+        if let Ok((Some(r), _)) = self.reports.read_latest() {
+            self.report = r;
+            self.report_rx_ns = now;
+        }
+        let s = self.last;
+        if fresh && fault == Fault::None {
+            fault = self.check_sensors(&s);
+        }
+        let sensors_fresh = self.last_rx_ns != 0
+            && now.saturating_sub(self.last.header.stamp_ns) <= self.p.stale_after_ns;
+        let m = measurement(&s);
+        if fresh && fault == Fault::None && !self.armed_once {
+            // The manoeuvre starts where the arm is when it is first armed.
+            self.p.law.set_start(s.theta_rad);
+        }
+
+        // The sonar's verdict on the protective zone.
+        let detections = match self.detections.read_latest() {
+            Ok((msg, _)) => msg,
+            Err(_) => None,
+        };
+        let zone_occupied = self.guard.must_stop(now, detections.as_ref());
+
+        // The reference: the trajectory's clock runs only while Active.
+        let s_now = self.clock.s;
+        let (rate, rate_dot) = if self.state == State::Active {
+            let rr = self.clock.advance(dt_s, self.p.stop_ramp_s, !zone_occupied);
+            let t_final = self.p.law.config().t_final_s;
+            let next_mode = if zone_occupied {
+                mode::PROTECTIVE_STOP
+            } else if self.clock.rate() < 1.0 {
+                mode::RESUMING
+            } else if self.clock.s >= t_final {
+                mode::HOLDING
+            } else {
+                mode::MANOEUVRE
+            };
+            self.set_mode(next_mode, now);
+            rr
+        } else {
+            (0.0, 0.0)
+        };
+        let reference: Reference = self.p.law.reference(s_now, rate, rate_dot);
+
+        // Control: a new sample gives a new torque; a missed one holds the last (a zero-order
+        // hold; a sample stale past the limit stops the plant below).
+        if fresh && fault == Fault::None {
+            self.tau_nm = self.p.law.outer_torque_to(&reference, &m);
+        } else if fault != Fault::None {
+            self.tau_nm = [0.0; JOINTS];
+        }
+        // Safety on the command.
+        let mut tau = [0.0; JOINTS];
+        for (out, raw) in tau.iter_mut().zip(self.tau_nm) {
+            match limit_command(raw, self.p.limits.torque_limit_nm) {
+                Ok(v) => *out = v,
+                Err(f) => {
+                    fault = f;
+                }
+            }
+        }
+        if fault == Fault::NonFiniteCommand {
+            tau = [0.0; JOINTS];
+            self.tau_nm = tau;
+        }
+
+        // The manoeuvre's tracking measures (38), over t <= T while the arm is driven.
+        if self.state == State::Active
+            && fresh
+            && fault == Fault::None
+            && s_now <= self.p.law.config().t_final_s
+        {
+            self.errors.add(
+                dt_s,
+                &m.rho,
+                &m.rho_dot,
+                &reference.rho_d,
+                &reference.rho_d_dot,
+                &tau,
+            );
+        }
+
+        // Lifecycle.
+        let actuators_present = self.report_rx_ns != 0
+            && now.saturating_sub(self.report_rx_ns) <= self.p.actuator_timeout_ns;
+        let actuator_latched =
+            self.report.state == actuator_state::LATCHED && self.report.arm_epoch == self.epoch;
+        let healthy =
+            sensors_fresh && actuators_present && !actuator_latched && fault == Fault::None;
+        if healthy {
+            self.healthy_since_ns.get_or_insert(now);
+        } else {
+            self.healthy_since_ns = None;
+        }
+        let observed = Observed {
+            backend_open: true,
+            sensors_fresh,
+            actuators_present,
+            actuator_latched,
+            fault: fault != Fault::None,
+            stop_requested: self.stop_requested,
+            in_state_ns: now.saturating_sub(self.state_since_ns),
+            healthy_for_ns: self.healthy_since_ns.map_or(0, |t| now.saturating_sub(t)),
+        };
+        let next = lifecycle::next(self.state, &observed, &self.p.timing);
+        if self.state == State::Active && next == State::SafeStop {
+            rec.stop_cause = observed.stop_cause() as u8;
+            // The reference waits where it was; a re-arm ramps it back to speed.
+            self.clock.phase = 0.0;
+        }
+        if next != self.state {
+            if next == State::Active {
+                self.epoch = self.epoch.wrapping_add(1);
+                if self.armed_once {
+                    self.set_mode(mode::RESUMING, now);
+                } else {
+                    // The first arming starts the manoeuvre at once: (37) starts at rest.
+                    self.armed_once = true;
+                    self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
+                    self.set_mode(mode::MANOEUVRE, now);
+                }
+            }
+            self.state = next;
+            self.state_since_ns = now;
+        }
+
+        // Publish.
+        let publish = self.state.publishes();
+        let drive = publish == Publish::Drive;
+        if publish != Publish::Nothing {
+            let mut cmd = ActuatorCommand {
+                mode: if drive {
+                    command_mode::DRIVE
+                } else {
+                    command_mode::SAFE
+                },
+                arm_epoch: self.epoch,
+                n_channels: JOINTS as u32,
+                sensor_seq: s.header.seq,
+                sensor_stamp_ns: s.header.stamp_ns,
+                ..Default::default()
+            };
+            if drive {
+                cmd.values[..JOINTS].copy_from_slice(&tau);
+            }
+            if let Ok(h) = self.commands.send(cmd) {
+                rec.cmd_seq = h.seq;
+                rec.cmd_stamp_ns = h.stamp_ns;
+            }
+        }
+
+        let mut e_pos = 0.0;
+        let mut e_att = 0.0;
+        for i in 0..3 {
+            e_pos += (m.rho[i] - reference.rho_d[i]).powi(2);
+            e_att += rtcd_control::mutip::wrap_angle(m.rho[3 + i] - reference.rho_d[3 + i]).powi(2);
+        }
+        rec.state = self.state as u8;
+        rec.fault = fault as u8;
+        rec.mode = self.mode;
+        rec.sensor_fresh = fresh;
+        rec.sensor_seq = s.header.seq;
+        rec.sensor_stamp_ns = s.header.stamp_ns;
+        rec.sensor_gaps = self.sensor_gaps;
+        rec.report_stamp_ns = self.report.header.stamp_ns;
+        rec.report_cmd_stamp_ns = self.report.cmd_stamp_ns;
+        rec.report_sensor_stamp_ns = self.report.sensor_stamp_ns;
+        rec.report_state = self.report.state;
+        rec.report_commands_received = self.report.commands_received;
+        rec.report_command_gaps = self.report.command_gaps;
+        rec.arm_epoch = self.epoch;
+        rec.signals = [
+            s_now,
+            rate,
+            e_pos.sqrt(),
+            e_att.sqrt(),
+            amax(&s.theta_dot_rad_s),
+            if drive { amax(&tau) } else { 0.0 },
+            amax(&s.elastic_m_rad),
+            amax(&self.report.applied[..JOINTS]),
+        ];
+    }
+
+    fn state(&self) -> State {
+        self.state
+    }
+
+    fn request_stop(&mut self) {
+        self.stop_requested = true;
+    }
+
+    fn set_params(&mut self, p: SrmsTaskParams) {
+        // The manoeuvre keeps its start.
+        let start = self.p.law.config().theta0_rad;
+        self.guard.set_zone(p.zone);
+        self.p = p;
+        self.p.law.set_start(start);
+    }
+}
