@@ -59,7 +59,15 @@ impl Default for SrmsConfig {
     fn default() -> Self {
         Self {
             enabled: false,
-            task: TaskConfig::default(),
+            // Below the conveyor's servo task: the arm's simulation is the heavy process on a
+            // bench, and it must not delay the conveyor's loop.
+            // Five periods of staleness: the simulated arm's implicit integrator takes several
+            // milliseconds for an occasional period in the manoeuvre's transient.
+            task: TaskConfig {
+                priority: 70,
+                stale_after_periods: 5,
+                ..TaskConfig::default()
+            },
             control: SrmsControl::default(),
             limits: SrmsLimits::default(),
             actuator: SrmsActuatorConfig::default(),

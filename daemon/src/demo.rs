@@ -12,7 +12,8 @@ use crate::config::{Config, EXAMPLE};
 use crate::cyclictest;
 
 pub struct DemoOptions {
-    pub seconds: f64,
+    /// None: 10 s, or with the SRMS the whole manoeuvre and 3 s more.
+    pub seconds: Option<f64>,
     pub json: bool,
     pub config: Option<PathBuf>,
     pub run_dir: Option<PathBuf>,
@@ -71,18 +72,28 @@ impl Proc {
     }
 }
 
-/// Builds the demo's configuration: the given file (or the repository's example) with its own
-/// instance and trace folder, so that it never meets an installed daemon.
+/// Builds the demo's configuration: the given file (or the repository's example, with the SRMS
+/// arm switched on: the demo shows every plant) with its own instance and trace folder, so that
+/// it never meets an installed daemon.
 fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(String, Config), String> {
     let text = match base {
         Some(p) => std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
         None => EXAMPLE.to_string(),
     };
-    let table = crate::config::retarget(
+    let mut table = crate::config::retarget(
         &text,
         &format!("demo-{}", std::process::id()),
         &dir.join("trace"),
     )?;
+    if base.is_none() {
+        if let Some(t) = table
+            .entry("srms")
+            .or_insert_with(|| toml::Value::Table(Default::default()))
+            .as_table_mut()
+        {
+            t.insert("enabled".into(), toml::Value::Boolean(true));
+        }
+    }
     let out = toml::to_string(&table).map_err(|e| e.to_string())?;
     let cfg = Config::parse(&out)?;
     Ok((out, cfg))
@@ -105,11 +116,10 @@ pub fn run(opts: &DemoOptions) -> i32 {
 }
 
 fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
-    if !(opts.seconds.is_finite() && opts.seconds > 0.0 && opts.seconds <= 86_400.0) {
-        return Err(format!(
-            "--seconds {}: must be above 0 and at most 86400",
-            opts.seconds
-        ));
+    if let Some(s) = opts.seconds {
+        if !(s.is_finite() && s > 0.0 && s <= 86_400.0) {
+            return Err(format!("--seconds {s}: must be above 0 and at most 86400"));
+        }
     }
     let dir = opts
         .run_dir
@@ -117,11 +127,27 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
         .unwrap_or_else(|| std::env::temp_dir().join(format!("rtcd-demo-{}", std::process::id())));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let (text, cfg) = demo_config(opts.config.as_deref(), &dir)?;
+    // The tracking measures (38) are defined over the whole manoeuvre: with the arm, the demo
+    // runs it through (and a little holding) unless told otherwise.
+    let seconds_run = opts.seconds.unwrap_or(if cfg.srms.enabled {
+        cfg.srms.control.t_final_s + 3.0
+    } else {
+        10.0
+    });
+    let opts = &DemoOptions {
+        seconds: Some(seconds_run),
+        json: opts.json,
+        config: opts.config.clone(),
+        run_dir: opts.run_dir.clone(),
+    };
+    let opt_seconds = seconds_run;
     let cfg_path = dir.join("rtcd.toml");
     std::fs::write(&cfg_path, text).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
     let exe = std::env::current_exe().map_err(|e| format!("cannot find my own binary: {e}"))?;
     let cfgs = cfg_path.display().to_string();
     let actuator_stats = dir.join("actuator.json");
+    let srms_actuator_stats = dir.join("actuator-srms.json");
+    let sa_stats = srms_actuator_stats.display().to_string();
     let plant_stats = dir.join("plant.json");
     let a_stats = actuator_stats.display().to_string();
     let p_stats = plant_stats.display().to_string();
@@ -132,9 +158,14 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
         }
     };
     say(&format!(
-        "rtcd demo: conveyor cell at {} Hz for {} s, instance '{}', files in {}",
+        "rtcd demo: conveyor cell at {} Hz{} for {} s, instance '{}', files in {}",
         cfg.conveyor.task.rate_hz,
-        opts.seconds,
+        if cfg.srms.enabled {
+            format!(" and the SRMS arm at {} Hz", cfg.srms.task.rate_hz)
+        } else {
+            String::new()
+        },
+        opt_seconds,
         cfg.instance,
         dir.display()
     ));
@@ -154,6 +185,16 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
             &dir,
         )?,
     ];
+    if cfg.srms.enabled {
+        procs.push(Proc::spawn(
+            "actuator-srms",
+            &exe,
+            &[
+                "actuator", "--config", &cfgs, "--plant", "srms", "--stats", &sa_stats,
+            ],
+            &dir,
+        )?);
+    }
     std::thread::sleep(Duration::from_millis(200));
     procs.push(Proc::spawn(
         "daemon",
@@ -161,8 +202,9 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
         &["run", "--config", &cfgs],
         &dir,
     )?);
+    let daemon_ix = procs.len() - 1;
 
-    let seconds = opts.seconds.ceil() as u64;
+    let seconds = opt_seconds.ceil() as u64;
     let cyclic = if cyclictest::installed() {
         let out = std::fs::File::create(dir.join("cyclictest.txt")).map_err(|e| e.to_string())?;
         let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
@@ -179,7 +221,7 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
     let start = Instant::now();
     let tty = std::io::stderr().is_terminal() && !opts.json;
     let mut early_exit = None;
-    while start.elapsed().as_secs_f64() < opts.seconds {
+    while start.elapsed().as_secs_f64() < opt_seconds {
         std::thread::sleep(Duration::from_millis(100));
         for p in procs.iter_mut() {
             if let Ok(Some(st)) = p.child.try_wait() {
@@ -193,7 +235,7 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
             eprint!(
                 "\r  running {:>5.1} / {} s",
                 start.elapsed().as_secs_f64(),
-                opts.seconds
+                opt_seconds
             );
             let _ = std::io::stderr().flush();
         }
@@ -203,8 +245,13 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
     }
 
     // Stop: the daemon first (its SafeStop sends the safe commands), then the hardware.
-    let (daemon_code, daemon_exit) = procs[2].stop(Duration::from_secs(5));
+    let (daemon_code, daemon_exit) = procs[daemon_ix].stop(Duration::from_secs(5));
     let (act_code, _) = procs[0].stop(Duration::from_secs(2));
+    let srms_act_code = if cfg.srms.enabled {
+        Some(procs[2].stop(Duration::from_secs(2)).0)
+    } else {
+        None
+    };
     let (plant_code, _) = procs[1].stop(Duration::from_secs(2));
     let cyclic_figures = match cyclic {
         Some(mut c) => {
@@ -243,11 +290,50 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
         + conv["safe_commands_sent"].as_u64().unwrap_or(0);
     let received = actuator["commands_received"].as_u64().unwrap_or(0);
     let lost = actuator["command_gaps"].as_u64().unwrap_or(0);
+    // The SRMS: its actuator's counts, and the same manoeuvre in lockstep for comparison.
+    let mut srms_clean = true;
+    let srms = if cfg.srms.enabled {
+        let sa = read(&srms_actuator_stats)?;
+        let sp = daemon["plants"]
+            .as_array()
+            .and_then(|a| a.iter().find(|p| p["plant"] == "srms"))
+            .cloned()
+            .unwrap_or(Value::Null);
+        let s_sent = sp["commands_sent"].as_u64().unwrap_or(0)
+            + sp["safe_commands_sent"].as_u64().unwrap_or(0);
+        let s_received = sa["commands_received"].as_u64().unwrap_or(0);
+        let s_lost = sa["command_gaps"].as_u64().unwrap_or(0);
+        // As far along the trajectory as the real-time run got (the lockstep arms within a
+        // few cycles, as the daemon does).
+        let rt_traj = daemon["srms"]["trajectory_s"].as_f64().unwrap_or(0.0);
+        let t_final = cfg.srms.control.t_final_s;
+        let virtual_s = if rt_traj >= t_final {
+            t_final + 1.0
+        } else {
+            rt_traj.max(0.01) + 0.003
+        };
+        say("rtcd demo: the same manoeuvre in lockstep for comparison ...");
+        let (lock, wall, failures) = crate::backend::srms::run_for(&cfg, virtual_s)?;
+        srms_clean = srms_act_code == Some(Some(0)) && s_lost == 0 && s_sent == s_received;
+        json!({
+            "real_time": daemon["srms"],
+            "lockstep": lock,
+            "lockstep_wall_s": wall,
+            "lockstep_integrator_failures": failures,
+            "task": sp,
+            "actuator": sa,
+            "plant": plant["srms"],
+            "commands": {"sent": s_sent, "received": s_received, "lost": s_lost},
+        })
+    } else {
+        Value::Null
+    };
     let clean = daemon_code == Some(0)
         && act_code == Some(0)
         && plant_code == Some(0)
         && lost == 0
-        && sent == received;
+        && sent == received
+        && srms_clean;
     let report = json!({
         "seconds": opts.seconds,
         "run_dir": dir.display().to_string(),
@@ -258,6 +344,7 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
         "actuator": actuator,
         "plant": plant,
         "baseline": versus,
+        "srms": srms,
         "clean": clean,
     });
     if opts.json {
@@ -269,6 +356,52 @@ fn run_inner(opts: &DemoOptions) -> Result<bool, String> {
         print_summary(&report);
     }
     Ok(clean)
+}
+
+fn fig_line(f: &Value) -> String {
+    let t = &f["tracking"];
+    let e = |k: &str| t[k].as_f64().map_or("-".into(), |v| format!("{v:.2e}"));
+    format!(
+        "E_t rho {}  E_b rho {}  E_t rho' {}  E_b rho' {}  ||tau_cmd||_2 {} kN m  (manoeuvre {} of {} s)",
+        e("e_t_pos"),
+        e("e_b_pos"),
+        e("e_t_rate"),
+        e("e_b_rate"),
+        t["tau_norm_knm"].as_f64().map_or("-".into(), |v| format!("{v:.1}")),
+        f["trajectory_s"]
+            .as_f64()
+            .zip(f["t_final_s"].as_f64())
+            .map_or("-".into(), |(s, t)| format!("{:.1}", s.min(t))),
+        f["t_final_s"].as_f64().map_or("-".into(), |v| format!("{v:.1}")),
+    )
+}
+
+fn print_srms(s: &Value) {
+    if !s.is_object() {
+        return;
+    }
+    println!("SRMS arm (mu-tip FB(2,3) at 1 kHz, joint-rate loop in the drives), tracking (38):");
+    println!("  real time (processes): {}", fig_line(&s["real_time"]));
+    println!(
+        "  lockstep (in process):  {}   [{:.1} s wall]",
+        fig_line(&s["lockstep"]),
+        s["lockstep_wall_s"].as_f64().unwrap_or(0.0)
+    );
+    let t = &s["task"];
+    println!(
+        "  {} cycles, {} overruns, {} SafeStops, {} protective stops; commands sent {}, received {}, lost {}",
+        t["cycles"], t["overruns"], t["safe_stops"], t["protective_stops"],
+        s["commands"]["sent"], s["commands"]["received"], s["commands"]["lost"]
+    );
+    let p = &s["plant"]["step_cost"];
+    println!(
+        "  plant: one period integrated in p50 {} us, p99 {} us ({:.1} model evaluations a period); daemon compute per cycle p50 {} us, p99 {} us",
+        us(&p["p50_us"]),
+        us(&p["p99_us"]),
+        s["plant"]["model_evals_per_period"].as_f64().unwrap_or(0.0),
+        us(&t["compute"]["p50_us"]),
+        us(&t["compute"]["p99_us"])
+    );
 }
 
 fn us(v: &Value) -> String {
@@ -356,6 +489,7 @@ fn print_summary(r: &Value) {
             &so["frame_to_detections"],
         );
     }
+    print_srms(&r["srms"]);
     println!(
         "commands: sent {}, received {}, lost {}; sensor gaps {}; trace records {} written, {} dropped",
         r["commands"]["sent"], r["commands"]["received"], r["commands"]["lost"],

@@ -23,9 +23,9 @@ enum Cmd {
     },
     /// Run plant, actuator and daemon as separate processes on simulated hardware, then summarise.
     Demo {
-        /// How long to run, s.
-        #[arg(long, default_value_t = 10.0)]
-        seconds: f64,
+        /// How long to run, s (default 10 s; with the SRMS arm, its whole manoeuvre and 3 s).
+        #[arg(long)]
+        seconds: Option<f64>,
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
@@ -36,11 +36,11 @@ enum Cmd {
         #[arg(long)]
         dir: Option<PathBuf>,
     },
-    /// Run the conveyor task in lockstep against the simulated cell on a virtual clock.
+    /// Run the conveyor (and SRMS) task in lockstep against the simulated plant on a virtual clock.
     Lockstep(rtcd::cli::LockstepArgs),
     /// Check a configuration file: exit 0 if valid, 78 with a one-line reason if not.
     CheckConfig { file: PathBuf },
-    /// The simulated conveyor cell (what rtcd-plant runs).
+    /// The simulated hardware: the conveyor cell, the sonar array, the SRMS arm (what rtcd-plant runs).
     Plant(rtcd::cli::PlantArgs),
     /// The actuator process of a plant (what rtcd-actuator runs).
     Actuator(rtcd::cli::ActuatorArgs),

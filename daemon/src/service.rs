@@ -14,10 +14,11 @@ use rtcd_hal::device::Sink;
 use rtcd_hal::ipc::{clean_dead_nodes, live_node_exists, IpcNode};
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{
-    ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections, SonarFrame,
+    ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections, SonarFrame, SrmsSensors,
 };
 use serde::Serialize;
 
+use crate::backend::srms::SrmsRunFigures;
 use crate::config::{Config, EXIT_CONFIG, EXIT_NOPERM, EXIT_UNAVAILABLE};
 use crate::lifecycle::State;
 use crate::ring::{ring, Consumer, Producer};
@@ -27,7 +28,10 @@ use crate::scheduler::{self, Health, NoHooks};
 use crate::systemd;
 use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
 use crate::tasks::sonar::Locator;
-use crate::telemetry::summary::{conveyor_mode, LatencyHistogram, Percentiles, PlantSummary};
+use crate::tasks::srms::{SrmsTask, SrmsTaskParams};
+use crate::telemetry::summary::{
+    conveyor_mode, srms_mode, LatencyHistogram, Percentiles, PlantSummary,
+};
 use crate::telemetry::writer::TraceWriter;
 use crate::telemetry::Record;
 
@@ -52,6 +56,8 @@ pub struct RunSummary {
     /// From the stop request to the end of the task, ms.
     pub stop_to_exit_ms: Option<f64>,
     pub sonar: Option<SonarSummary>,
+    /// The SRMS task's tracking figures (38) (with [srms] enabled).
+    pub srms: Option<SrmsRunFigures>,
 }
 
 /// The sonar task's figures.
@@ -70,23 +76,24 @@ pub struct SonarSummary {
 
 /// Reads and checks a configuration the whole way: the file's keys and values, and what is
 /// derived from them (the H-infinity synthesis). Start-up, SIGHUP and `check-config` all use it.
-pub fn load_checked(path: &Path) -> Result<(Config, ConveyorParams), String> {
+pub fn load_checked(path: &Path) -> Result<(Config, ConveyorParams, SrmsTaskParams), String> {
     let cfg = Config::load(path)?;
     let params =
         ConveyorParams::from_config(&cfg).map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok((cfg, params))
+    let srms = SrmsTaskParams::from_config(&cfg).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((cfg, params, srms))
 }
 
 /// Runs the daemon until SIGTERM/SIGINT. Returns the process exit code.
 pub fn run(config_path: &Path) -> i32 {
-    let (cfg, params) = match load_checked(config_path) {
+    let (cfg, params, srms) = match load_checked(config_path) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("rtcd: {e}");
             return EXIT_CONFIG;
         }
     };
-    match run_with(cfg, params, config_path) {
+    match run_with(cfg, params, srms, config_path) {
         Ok(()) => 0,
         Err((code, msg)) => {
             tracing::error!("{msg}");
@@ -98,7 +105,21 @@ pub fn run(config_path: &Path) -> i32 {
 
 type Failure = (i32, String);
 
-fn run_with(cfg: Config, params: ConveyorParams, config_path: &Path) -> Result<(), Failure> {
+/// The SRMS task's thread, its trace writer and what the supervisor watches of it.
+struct SrmsRun {
+    task: std::thread::JoinHandle<Option<SrmsRunFigures>>,
+    writer: std::thread::JoinHandle<Result<crate::telemetry::writer::WriterResult, String>>,
+    writer_done: Arc<AtomicBool>,
+    health: Arc<Health>,
+    params_tx: Producer<SrmsTaskParams>,
+}
+
+fn run_with(
+    cfg: Config,
+    params: ConveyorParams,
+    srms_params: SrmsTaskParams,
+    config_path: &Path,
+) -> Result<(), Failure> {
     let started = Instant::now();
     // Signals first, so a SIGTERM during start-up is not lost.
     let stop = Arc::new(AtomicBool::new(false));
@@ -208,6 +229,47 @@ fn run_with(cfg: Config, params: ConveyorParams, config_path: &Path) -> Result<(
     } else {
         None
     };
+    let srms = if cfg.srms.enabled {
+        let (telemetry, consumer) = ring::<Record>(cfg.telemetry.ring_records as usize);
+        let (params_tx, params_rx) = ring::<SrmsTaskParams>(4);
+        let health = Arc::new(Health::default());
+        let writer_done = Arc::new(AtomicBool::new(false));
+        let srms_writer = {
+            let w = TraceWriter::srms(consumer, &cfg, Some(&trace_dir));
+            let done = writer_done.clone();
+            std::thread::Builder::new()
+                .name("rtcd-trace-srms".into())
+                .spawn(move || w.run(done))
+                .map_err(|e| (1, format!("cannot start the SRMS trace writer: {e}")))?
+        };
+        let (tx, rx) = mpsc::channel::<Result<RtReport, Failure>>();
+        let handle = {
+            let (c, stop, health) = (cfg.clone(), task_stop.clone(), health.clone());
+            std::thread::Builder::new()
+                .name("rtcd-srms".into())
+                .spawn(move || srms_thread(c, srms_params, tx, telemetry, params_rx, stop, health))
+                .map_err(|e| (1, format!("cannot start the SRMS task: {e}")))?
+        };
+        match rx.recv() {
+            Ok(Ok(r)) => rt.outcomes.extend(r.outcomes),
+            Ok(Err(failure)) => {
+                writer_done.store(true, Ordering::Release);
+                let _ = handle.join();
+                let _ = srms_writer.join();
+                return Err(abandon(&task_stop, task, &writer_done, writer, failure));
+            }
+            Err(_) => return Err((1, "the SRMS task ended during start-up".into())),
+        }
+        Some(SrmsRun {
+            task: handle,
+            writer: srms_writer,
+            writer_done,
+            health,
+            params_tx,
+        })
+    } else {
+        None
+    };
     let thread_rt = match ready_rx.recv() {
         Ok(Ok(r)) => r,
         Ok(Err(failure)) => return Err(abandon(&task_stop, task, &writer_done, writer, failure)),
@@ -225,11 +287,19 @@ fn run_with(cfg: Config, params: ConveyorParams, config_path: &Path) -> Result<(
         ));
     }
     tracing::info!(
-        "rtcd instance '{}' running: conveyor at {} Hz (config {})",
+        "rtcd instance '{}' running: conveyor at {} Hz{} (config {})",
         cfg.instance,
         cfg.conveyor.task.rate_hz,
+        if cfg.srms.enabled {
+            format!(", srms at {} Hz", cfg.srms.task.rate_hz)
+        } else {
+            String::new()
+        },
         config_path.display()
     );
+    let mut srms = srms;
+    let mut srms_last_state = State::Init;
+    let mut srms_last_mode = 0u8;
 
     // Supervise.
     let mut running_cfg = cfg;
@@ -255,11 +325,12 @@ fn run_with(cfg: Config, params: ConveyorParams, config_path: &Path) -> Result<(
         }
         if reload.swap(false, Ordering::Relaxed) {
             match load_checked(config_path) {
-                Ok((new, new_params)) => {
+                Ok((new, new_params, new_srms)) => {
                     for note in restart_only_changes(&running_cfg, &new) {
                         tracing::warn!("reload: {note} changed; it takes effect at the next start");
                     }
-                    if params_tx.push(new_params) {
+                    let srms_ok = srms.as_mut().is_none_or(|r| r.params_tx.push(new_srms));
+                    if params_tx.push(new_params) && srms_ok {
                         reloads_applied += 1;
                         tracing::info!("reload: {} applied", config_path.display());
                         running_cfg = new;
@@ -298,6 +369,29 @@ fn run_with(cfg: Config, params: ConveyorParams, config_path: &Path) -> Result<(
             }
         }
         last_mode = mode;
+        if let Some(r) = srms.as_ref() {
+            let st = r.health.state();
+            if st != srms_last_state {
+                tracing::info!("srms: {} -> {}", srms_last_state.as_str(), st.as_str());
+                srms_last_state = st;
+            }
+            let m = r.health.mode.load(Ordering::Relaxed);
+            if m != srms_last_mode {
+                match m {
+                    srms_mode::PROTECTIVE_STOP => tracing::warn!(
+                        "srms: protective stop: the arm decelerates and holds its pose (an echo in the protective zone, or the sonar is silent)"
+                    ),
+                    srms_mode::RESUMING if srms_last_mode == srms_mode::PROTECTIVE_STOP => {
+                        tracing::info!("srms: protective zone clear, the manoeuvre resumes")
+                    }
+                    srms_mode::HOLDING => {
+                        tracing::info!("srms: manoeuvre complete, holding the final pose")
+                    }
+                    _ => {}
+                }
+                srms_last_mode = m;
+            }
+        }
         if state == State::Init && !init_warned && cycles > 2000 {
             init_warned = true;
             tracing::warn!(
@@ -335,6 +429,17 @@ fn run_with(cfg: Config, params: ConveyorParams, config_path: &Path) -> Result<(
     let _ = task.join();
     task_stop.store(true, Ordering::Relaxed);
     let sonar_summary = sonar.and_then(|h| h.join().ok());
+    let mut srms_figures = None;
+    let mut srms_summary = None;
+    if let Some(r) = srms {
+        srms_figures = r.task.join().ok().flatten();
+        r.writer_done.store(true, Ordering::Release);
+        match r.writer.join() {
+            Ok(Ok(w)) => srms_summary = Some(w),
+            Ok(Err(e)) => return Err((EXIT_CANTCREAT, e)),
+            Err(_) => return Err((1, "the SRMS trace writer panicked".into())),
+        }
+    }
     let stop_to_exit_ms = stop_at.map(|t| t.elapsed().as_secs_f64() * 1e3);
     writer_done.store(true, Ordering::Release);
     let result = writer
@@ -349,14 +454,19 @@ fn run_with(cfg: Config, params: ConveyorParams, config_path: &Path) -> Result<(
             .iter()
             .map(|o| (o.what.clone(), o.failure.clone()))
             .collect(),
-        plants: vec![result.summary],
-        trace_records_written: result.records_written,
-        trace_records_dropped: result.records_dropped,
+        plants: std::iter::once(result.summary)
+            .chain(srms_summary.as_ref().map(|w| w.summary.clone()))
+            .collect(),
+        trace_records_written: result.records_written
+            + srms_summary.as_ref().map_or(0, |w| w.records_written),
+        trace_records_dropped: result.records_dropped
+            + srms_summary.as_ref().map_or(0, |w| w.records_dropped),
         stale_nodes_cleaned: cleaned,
         reloads_applied,
         reloads_refused,
         stop_to_exit_ms,
         sonar: sonar_summary,
+        srms: srms_figures,
     };
     let path = trace_dir.join("summary.json");
     let json = serde_json::to_string_pretty(&summary).map_err(|e| (1, e.to_string()))?;
@@ -416,6 +526,17 @@ fn restart_only_changes(old: &Config, new: &Config) -> Vec<&'static str> {
     if old.conveyor.actuator != new.conveyor.actuator || old.conveyor.plant != new.conveyor.plant {
         v.push("conveyor.actuator/plant (read by the other processes at their start)");
     }
+    let (a, b) = (&old.srms, &new.srms);
+    if a.enabled != b.enabled
+        || a.task.rate_hz != b.task.rate_hz
+        || a.task.priority != b.task.priority
+        || a.task.cpu != b.task.cpu
+    {
+        v.push("srms.enabled/task.rate_hz/priority/cpu");
+    }
+    if a.actuator != b.actuator || a.plant != b.plant {
+        v.push("srms.actuator/plant (read by the other processes at their start)");
+    }
     v
 }
 
@@ -472,6 +593,57 @@ fn conveyor_thread(
         },
         None,
     );
+}
+
+/// The SRMS task's thread: like the conveyor's; returns the manoeuvre's figures at the end.
+#[allow(clippy::too_many_arguments)]
+fn srms_thread(
+    cfg: Config,
+    params: SrmsTaskParams,
+    ready: mpsc::Sender<Result<RtReport, Failure>>,
+    mut telemetry: Producer<Record>,
+    mut params_rx: Consumer<SrmsTaskParams>,
+    stop: Arc<AtomicBool>,
+    health: Arc<Health>,
+) -> Option<SrmsRunFigures> {
+    let t = &cfg.srms.task;
+    let mut rt = RtReport::default();
+    setup_current_thread(t.priority, t.cpu, cfg.rt.prefault_stack_kib, &mut rt);
+    if let Err(e) = rt.enforce(cfg.rt.policy) {
+        let _ = ready.send(Err((EXIT_NOPERM, e)));
+        return None;
+    }
+    let ports = (|| {
+        let node = IpcNode::open(&cfg.instance, "daemon-srms")?;
+        let sensors = node.subscriber::<SrmsSensors>(Plant::Srms, Channel::Sensors)?;
+        let commands = node.publisher::<ActuatorCommand>(Plant::Srms, Channel::Commands)?;
+        let reports = node.subscriber::<ActuatorReport>(Plant::Srms, Channel::Reports)?;
+        let detections = node.subscriber::<SonarDetections>(Plant::Sonar, Channel::Detections)?;
+        Ok::<_, String>((node, sensors, commands, reports, detections))
+    })();
+    let (_node, sensors, commands, reports, detections) = match ports {
+        Ok(p) => p,
+        Err(e) => {
+            let _ = ready.send(Err((EXIT_UNAVAILABLE, e)));
+            return None;
+        }
+    };
+    let mut task = SrmsTask::guarded(params, sensors, commands, reports, detections);
+    let _ = ready.send(Ok(rt));
+    let mut ticker = RealTicker::new(params.period_ns);
+    scheduler::run(
+        &mut task,
+        &mut ticker,
+        &mut NoHooks,
+        scheduler::Links {
+            telemetry: &mut telemetry,
+            params: &mut params_rx,
+            stop: &stop,
+            health: &health,
+        },
+        None,
+    );
+    Some(crate::backend::srms::figures(&task, &cfg))
 }
 
 /// The sonar task: wakes on each frame's event, locates the echoes in place in shared memory,

@@ -215,3 +215,90 @@ fn a_reflector_in_the_protective_zone_stops_the_conveyor_and_its_removal_resumes
     assert!(p["sonar_frames"].as_u64().unwrap() > 10, "{p}");
     assert_eq!(p["sonar_errors"].as_u64(), Some(0), "{p}");
 }
+
+#[test]
+fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
+    let b = Bench::new("srms-zone");
+    let intruders = b.dir.join("intruders.toml");
+    b.write_config(&[
+        ("srms", "enabled", "true"),
+        (
+            "sonar",
+            "intruder_file",
+            &format!("{:?}", intruders.display().to_string()),
+        ),
+    ]);
+    let _act = b.start_actuator();
+    let stats = b.dir.join("actuator-srms.json");
+    let mut act_srms = b.start(
+        "actuator-srms",
+        &[
+            "actuator",
+            "--plant",
+            "srms",
+            "--stats",
+            stats.to_str().unwrap(),
+        ],
+    );
+    let mut plant = b.start_plant();
+    let mut d = b.start_daemon();
+    d.wait_for_log("srms: Ready -> Active", START);
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        !d.log_text().contains("srms: protective stop"),
+        "{}",
+        d.log_text()
+    );
+    std::fs::write(
+        &intruders,
+        "[[reflectors]]\nrange_m = 1.0\nbearing_deg = 3.0\nstrength = 200.0\n",
+    )
+    .unwrap();
+    d.wait_for_log("srms: protective stop", START);
+    // Past the ramp (1 s): the reference has halted and the arm holds.
+    std::thread::sleep(Duration::from_millis(1500));
+    std::fs::remove_file(&intruders).unwrap();
+    d.wait_for_log("srms: protective zone clear, the manoeuvre resumes", START);
+    std::thread::sleep(Duration::from_millis(300));
+    d.signal(libc::SIGTERM);
+    assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    act_srms.signal(libc::SIGTERM);
+    assert_eq!(act_srms.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    plant.signal(libc::SIGTERM);
+    plant.wait_exit(Duration::from_secs(10));
+    let s = b.json("trace/summary.json");
+    let p = s["plants"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["plant"] == "srms")
+        .unwrap()
+        .clone();
+    assert!(p["protective_stops"].as_u64().unwrap() >= 1, "{p}");
+    // The trace: the reference's clock halted during the stop and ran again after it.
+    let trace = std::fs::read_to_string(b.dir.join("trace/trace-srms.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = trace
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    let (mode, traj_s, rate) = (7, 22, 23);
+    let stopped: Vec<&Vec<f64>> = rows
+        .iter()
+        .filter(|r| r[mode] == 3.0 && r[rate] == 0.0)
+        .collect();
+    assert!(stopped.len() > 100, "the reference must halt");
+    let s_halt = stopped[0][traj_s];
+    assert!(
+        stopped.iter().all(|r| r[traj_s] == s_halt),
+        "halted means halted"
+    );
+    let s_end = rows.last().unwrap()[traj_s];
+    assert!(s_end > s_halt + 0.1, "resumed: {s_halt} -> {s_end}");
+    let a = b.json("actuator-srms.json");
+    assert_eq!(a["final_output"].as_f64(), Some(0.0), "{a}");
+}

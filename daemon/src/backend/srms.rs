@@ -402,8 +402,18 @@ mod tests {
         let mut c = ls.take_telemetry().unwrap();
         let t0 = std::time::Instant::now();
         let mut peak = [0.0f64; 8];
-        for _ in 0..11 {
-            ls.run(2000);
+        let mut cost = crate::telemetry::summary::LatencyHistogram::default();
+        let mut worst = (0u64, 0usize);
+        for k in 0..11 {
+            for j in 0..2000 {
+                let t = std::time::Instant::now();
+                ls.run(1);
+                let ns = t.elapsed().as_nanos() as u64;
+                cost.record_ns(ns);
+                if ns > worst.0 {
+                    worst = (ns, k * 2000 + j);
+                }
+            }
             for r in drain(&mut c) {
                 for i in 0..8 {
                     peak[i] = peak[i].max(r.signals[i].abs());
@@ -418,6 +428,7 @@ mod tests {
             ls.sim.step_errors
         );
         eprintln!("peaks {:?}", peak);
+        eprintln!("cycle cost {:?}, worst {:?}", cost.percentiles(), worst);
         eprintln!("{}", figures(&ls.task, &cfg).line());
     }
 

@@ -18,6 +18,19 @@ use crate::drive::{Drive, DriveParams};
 use crate::rt::setup::{setup_current_thread, RtReport};
 
 pub const ROLE: &str = "actuator-conveyor";
+pub const ROLE_SRMS: &str = "actuator-srms";
+
+/// One actuator group: the plant's drives and their settings.
+struct Group {
+    plant: Plant,
+    role: &'static str,
+    priority: u8,
+    period_ns: u64,
+    channels: u32,
+    output_limit: f64,
+    freshness_periods: u32,
+    busy_poll: bool,
+}
 
 /// An idle drive (unarmed or latched) still reports this often, so the daemon sees it present.
 const HEARTBEAT_NS: u64 = 10_000_000;
@@ -30,7 +43,7 @@ pub struct ActuatorStats {
     pub clamps: u64,
     pub latches: u64,
     pub reports_published: u64,
-    /// The output when the process ended (the safe output after a clean stop).
+    /// The largest |output| when the process ended (the safe output after a clean stop).
     pub final_output: f64,
 }
 
@@ -42,11 +55,35 @@ pub fn run(config_path: &Path, plant: &str, stats_path: Option<&Path>) -> i32 {
             return EXIT_CONFIG;
         }
     };
-    if plant != Plant::Conveyor.as_str() {
-        eprintln!("rtcd-actuator: --plant {plant}: only 'conveyor' has an actuator group so far");
+    let group = if plant == Plant::Conveyor.as_str() {
+        let c = &cfg.conveyor;
+        Group {
+            plant: Plant::Conveyor,
+            role: ROLE,
+            priority: c.task.priority,
+            period_ns: c.task.period_ns(),
+            channels: 1,
+            output_limit: c.actuator.output_limit,
+            freshness_periods: c.actuator.freshness_periods,
+            busy_poll: c.actuator.busy_poll,
+        }
+    } else if plant == Plant::Srms.as_str() {
+        let s = &cfg.srms;
+        Group {
+            plant: Plant::Srms,
+            role: ROLE_SRMS,
+            priority: s.task.priority,
+            period_ns: s.task.period_ns(),
+            channels: crate::tasks::srms::JOINTS as u32,
+            output_limit: s.actuator.torque_limit_nm,
+            freshness_periods: s.actuator.freshness_periods,
+            busy_poll: s.actuator.busy_poll,
+        }
+    } else {
+        eprintln!("rtcd-actuator: --plant {plant}: must be 'conveyor' or 'srms'");
         return EXIT_CONFIG;
-    }
-    match run_with(&cfg, stats_path) {
+    };
+    match run_with(&cfg, &group, stats_path) {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("rtcd-actuator: {e}");
@@ -55,19 +92,18 @@ pub fn run(config_path: &Path, plant: &str, stats_path: Option<&Path>) -> i32 {
     }
 }
 
-fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
+fn run_with(cfg: &Config, c: &Group, stats_path: Option<&Path>) -> Result<(), String> {
     let stop = super::stop_flag()?;
-    let c = &cfg.conveyor;
     let mut rt = RtReport::default();
     // Above the daemon: a drive is not preempted by the controller it serves.
-    setup_current_thread(c.task.priority.saturating_add(1).min(99), None, 0, &mut rt);
-    let node = IpcNode::open(&cfg.instance, ROLE)?;
-    let mut commands = node.subscriber::<ActuatorCommand>(Plant::Conveyor, Channel::Commands)?;
-    let mut reports = node.publisher::<ActuatorReport>(Plant::Conveyor, Channel::Reports)?;
-    let deadline_ns = c.task.period_ns() * c.actuator.freshness_periods as u64;
+    setup_current_thread(c.priority.saturating_add(1).min(99), None, 0, &mut rt);
+    let node = IpcNode::open(&cfg.instance, c.role)?;
+    let mut commands = node.subscriber::<ActuatorCommand>(c.plant, Channel::Commands)?;
+    let mut reports = node.publisher::<ActuatorReport>(c.plant, Channel::Reports)?;
+    let deadline_ns = c.period_ns * c.freshness_periods as u64;
     let mut drive = Drive::new(DriveParams {
-        channels: 1,
-        output_limit: c.actuator.output_limit,
+        channels: c.channels,
+        output_limit: c.output_limit,
         deadline_ns,
     });
     let mut last_report_ns = 0u64;
@@ -78,7 +114,7 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
             .deadline_at_ns()
             .unwrap_or(u64::MAX)
             .min(last_report_ns + HEARTBEAT_NS);
-        if c.actuator.busy_poll {
+        if c.busy_poll {
             core::hint::spin_loop();
         } else if wake_at > now {
             // Capped so a stop request is seen within 50 ms even if nothing arrives.
@@ -119,7 +155,7 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
         clamps: r.clamps,
         latches: r.latches,
         reports_published: reports.sent(),
-        final_output: drive.outputs()[0],
+        final_output: drive.outputs().iter().fold(0.0, |a: f64, v| a.max(v.abs())),
     };
     super::write_stats(stats_path, &stats)
 }

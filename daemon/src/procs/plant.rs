@@ -1,5 +1,6 @@
-//! rtcd-plant: the simulated conveyor cell as a process. Integrates what the actuator reports
-//! as applied, samples its sensors at the task's rate, publishes them.
+//! rtcd-plant: the simulated hardware as a process: the conveyor cell, the ultrasonic array
+//! ([sonar]) and the SRMS arm ([srms]), each on its own thread. Each integrates what its actuator
+//! reports as applied, samples its sensors at its task's rate, publishes them.
 
 use std::path::Path;
 use std::sync::atomic::Ordering;
@@ -8,16 +9,19 @@ use rtcd_hal::device::{Sink, Source};
 use rtcd_hal::ipc::IpcNode;
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{
-    actuator_state, ActuatorReport, ConveyorSensors, SonarFrame, SONAR_CHANNELS,
+    actuator_state, ActuatorReport, ConveyorSensors, SonarFrame, SrmsSensors, SONAR_CHANNELS,
     SONAR_SAMPLES_PER_CHANNEL,
 };
 use rtcd_sim::conveyor::ConveyorCell;
 use serde::Serialize;
 
 use crate::backend::lockstep::conveyor_sample;
+use crate::backend::srms::SimulatedArm;
 use crate::config::{Config, EXIT_CONFIG, EXIT_UNAVAILABLE};
 use crate::rt::setup::{setup_current_thread, RtReport};
 use crate::rt::ticker::{RealTicker, Ticker};
+use crate::telemetry::summary::{LatencyHistogram, Percentiles};
+use rtcd_hal::clock::monotonic_ns;
 
 pub const ROLE: &str = "plant-conveyor";
 
@@ -32,6 +36,26 @@ pub struct PlantStats {
     /// Sonar frames published (0 without [sonar]).
     pub sonar_frames: u64,
     pub sonar_errors: u64,
+    /// The simulated arm (with [srms] enabled).
+    pub srms: Option<SrmsPlantStats>,
+}
+
+/// The simulated arm's figures.
+#[derive(Debug, Default, Serialize)]
+pub struct SrmsPlantStats {
+    pub samples_published: u64,
+    pub reports_received: u64,
+    pub report_gaps: u64,
+    pub overruns: u64,
+    /// Wall time of one period's integration (the implicit midpoint with the drives' rate loop).
+    pub step_cost: Percentiles,
+    pub model_evals_per_period: f64,
+    /// Integrator failures (the arm's thread stops at the first: its state is not to be trusted).
+    pub integrator_failures: u64,
+    /// Periods skipped beyond the catch-up limit: simulated time fell behind real time by these.
+    pub periods_not_simulated: u64,
+    pub final_theta_rad: [f64; 6],
+    pub simulated_s: f64,
 }
 
 pub fn run(config_path: &Path, stats_path: Option<&Path>) -> i32 {
@@ -62,6 +86,19 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
             .map_err(|e| format!("cannot start the sonar array: {e}"))?;
         rx.recv()
             .map_err(|_| "the sonar array ended during start-up".to_string())??;
+        Some(h)
+    } else {
+        None
+    };
+    let srms = if cfg.srms.enabled {
+        let (cfg, stop) = (cfg.clone(), stop.clone());
+        let (tx, rx) = std::sync::mpsc::channel();
+        let h = std::thread::Builder::new()
+            .name("plant-srms".into())
+            .spawn(move || srms_arm(&cfg, &stop, tx))
+            .map_err(|e| format!("cannot start the SRMS arm: {e}"))?;
+        rx.recv()
+            .map_err(|_| "the SRMS arm ended during start-up".to_string())??;
         Some(h)
     } else {
         None
@@ -108,7 +145,81 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
         stats.sonar_frames = frames;
         stats.sonar_errors = errors;
     }
+    if let Some(h) = srms {
+        stats.srms = h.join().ok();
+    }
     super::write_stats(stats_path, &stats)
+}
+
+/// Most skipped periods one tick of the simulated arm integrates to catch up.
+const MAX_CATCH_UP_PERIODS: u64 = 4;
+
+/// The simulated arm: integrates each period with what the drives report as applied (and their
+/// rate loop, see [`SimulatedArm`]), then publishes the sensors' sample.
+fn srms_arm(
+    cfg: &Config,
+    stop: &std::sync::atomic::AtomicBool,
+    ready: std::sync::mpsc::Sender<Result<(), String>>,
+) -> SrmsPlantStats {
+    let setup = (|| {
+        let arm = SimulatedArm::new(cfg)?;
+        let node = IpcNode::open(&cfg.instance, "plant-srms")?;
+        let sensors = node.publisher::<SrmsSensors>(Plant::Srms, Channel::Sensors)?;
+        let reports = node.subscriber::<ActuatorReport>(Plant::Srms, Channel::Reports)?;
+        Ok::<_, String>((arm, node, sensors, reports))
+    })();
+    let (mut arm, _node, mut sensors, mut reports) = match setup {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return SrmsPlantStats::default();
+        }
+    };
+    let _ = ready.send(Ok(()));
+    let t = &cfg.srms.task;
+    let mut rt = RtReport::default();
+    setup_current_thread(t.priority.saturating_add(2).min(99), None, 0, &mut rt);
+    let mut ticker = RealTicker::new(t.period_ns());
+    let mut stats = SrmsPlantStats::default();
+    let mut cost = LatencyHistogram::default();
+    let mut applied = [0.0; 6];
+    let mut driving = false;
+    let mut report_seq = 0;
+    let mut simulated = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        let tick = ticker.wait();
+        // The sample first, at the tick: its timing does not depend on the integrator's cost.
+        if sensors.send(arm.sample(report_seq)).is_ok() {
+            stats.samples_published += 1;
+        }
+        // What the drives applied (computed from an earlier sample: the daemon has not answered
+        // this one yet), held over the coming period.
+        if let Ok((Some(r), read)) = reports.read_latest() {
+            stats.reports_received += read.taken as u64;
+            stats.report_gaps += read.gaps;
+            report_seq = r.header.seq;
+            driving = r.state == actuator_state::DRIVING;
+            applied.copy_from_slice(&r.applied[..6]);
+        }
+        // Periods the process missed still pass for the physics, up to a few: a simulation
+        // that cannot keep up falls behind real time (counted) rather than spiral.
+        let periods = 1 + tick.skipped.min(MAX_CATCH_UP_PERIODS);
+        stats.periods_not_simulated += tick.skipped - tick.skipped.min(MAX_CATCH_UP_PERIODS);
+        let t0 = monotonic_ns();
+        if let Err(e) = arm.step(&applied, driving, periods) {
+            stats.integrator_failures += 1;
+            eprintln!("rtcd-plant: srms: {e}; the simulated arm stops");
+            break;
+        }
+        cost.record_ns(monotonic_ns().saturating_sub(t0) / periods);
+        simulated += periods;
+    }
+    stats.overruns = ticker.overruns();
+    stats.step_cost = cost.percentiles();
+    stats.model_evals_per_period = arm.model_evals() as f64 / simulated.max(1) as f64;
+    stats.final_theta_rad = arm.sample(0).theta_rad;
+    stats.simulated_s = arm.time_s();
+    stats
 }
 
 /// The simulated ultrasonic array: renders each ping straight into a loaned shared-memory frame
