@@ -873,6 +873,11 @@ mod tests {
         let cfg = Config::parse(EXAMPLE).expect("config/rtcd.toml must be valid");
         assert_eq!(cfg.conveyor.task.rate_hz, 1000.0);
         assert_eq!(cfg.conveyor.actuator.freshness_periods, 3);
+        assert_eq!(
+            cfg.srms,
+            SrmsConfig::default(),
+            "[srms] of the example shows the defaults"
+        );
     }
 
     #[test]

@@ -99,11 +99,13 @@ fn srms_lockstep_cycles_allocate_nothing_after_warm_up() {
     use rtcd::backend::srms::SrmsLockstep;
     use rtcd::tasks::srms::{mode, SrmsTaskParams};
     use rtcd_sim::sonar::Reflector;
-    let cfg = Config::parse(&format!(
-        "{}\n[srms]\nenabled = true\n",
-        rtcd::config::EXAMPLE
-    ))
-    .unwrap();
+    let mut table: toml::Table = rtcd::config::EXAMPLE.parse().unwrap();
+    table["srms"]
+        .as_table_mut()
+        .unwrap()
+        .insert("enabled".into(), toml::Value::Boolean(true));
+    let cfg = Config::parse(&toml::to_string(&table).unwrap()).unwrap();
+    assert!(cfg.srms.enabled);
     assert!(cfg.sonar.enabled && cfg.srms.protective_zone.enabled);
     let mut ls = SrmsLockstep::new(&cfg, 1 << 13).unwrap();
     let mut telemetry = ls.take_telemetry().unwrap();

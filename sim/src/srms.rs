@@ -865,6 +865,22 @@ impl Srms {
             .map_err(|e| e.to_string())
     }
 
+    /// [`Srms::step_midpoint`] with the torque behind a trait object: not generic, so it is
+    /// compiled (and optimised) in this crate whatever the caller's profile (the plant process
+    /// integrates in real time, also in debug builds).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_midpoint_dyn(
+        &self,
+        ws: &mut MidpointWorkspace,
+        t: f64,
+        h_s: f64,
+        q: &mut VecQ,
+        qd: &mut VecQ,
+        torque: &mut dyn FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
+    ) -> Result<usize, String> {
+        self.step_midpoint(ws, t, h_s, q, qd, torque)
+    }
+
     /// A step, split into two halves (recursively, at most 4 levels) where Newton fails.
     #[allow(clippy::too_many_arguments)]
     fn step_split<F>(

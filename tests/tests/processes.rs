@@ -220,8 +220,12 @@ fn a_reflector_in_the_protective_zone_stops_the_conveyor_and_its_removal_resumes
 fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
     let b = Bench::new("srms-zone");
     let intruders = b.dir.join("intruders.toml");
+    // Generous freshness: this test is about the protective stop, and debug builds of four
+    // processes on two cores have millisecond tails.
     b.write_config(&[
         ("srms", "enabled", "true"),
+        ("srms.task", "stale_after_periods", "50"),
+        ("srms.actuator", "freshness_periods", "50"),
         (
             "sonar",
             "intruder_file",
@@ -242,7 +246,15 @@ fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
     );
     let mut plant = b.start_plant();
     let mut d = b.start_daemon();
-    d.wait_for_log("srms: Ready -> Active", START);
+    // The supervisor logs the state it sees: Ready may be skipped over.
+    let t0 = std::time::Instant::now();
+    while !["srms: Init -> Active", "srms: Ready -> Active"]
+        .iter()
+        .any(|n| d.log_text().contains(n))
+    {
+        assert!(t0.elapsed() < START, "srms never Active:\n{}", d.log_text());
+        std::thread::sleep(Duration::from_millis(5));
+    }
     std::thread::sleep(Duration::from_millis(300));
     assert!(
         !d.log_text().contains("srms: protective stop"),
@@ -259,7 +271,8 @@ fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
     std::thread::sleep(Duration::from_millis(1500));
     std::fs::remove_file(&intruders).unwrap();
     d.wait_for_log("srms: protective zone clear, the manoeuvre resumes", START);
-    std::thread::sleep(Duration::from_millis(300));
+    // The clock ramps back to speed over stop_ramp_s (1 s), then runs.
+    std::thread::sleep(Duration::from_millis(1500));
     d.signal(libc::SIGTERM);
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
     act_srms.signal(libc::SIGTERM);
@@ -298,7 +311,7 @@ fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
         "halted means halted"
     );
     let s_end = rows.last().unwrap()[traj_s];
-    assert!(s_end > s_halt + 0.1, "resumed: {s_halt} -> {s_end}");
+    assert!(s_end > s_halt + 0.3, "resumed: {s_halt} -> {s_end}");
     let a = b.json("actuator-srms.json");
     assert_eq!(a["final_output"].as_f64(), Some(0.0), "{a}");
 }

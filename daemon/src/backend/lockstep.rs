@@ -110,7 +110,7 @@ impl SonarLockstep {
 
     /// One cycle at `now_ns`: a ping rendered, located and published when one is due.
     pub fn tick(&mut self, now_ns: u64) {
-        if self.cycle % self.every == 0 {
+        if self.cycle.is_multiple_of(self.every) {
             if self.array.render(self.ping, &mut self.frame).is_ok() {
                 let mut msg = SonarDetections::default();
                 if self

@@ -104,13 +104,13 @@ impl SimulatedArm {
         let outer = if driving { *outer_nm } else { [0.0; JOINTS] };
         let drive_loop = &self.drive_loop;
         for _ in 0..periods * self.substeps as u64 {
-            self.model.step_midpoint(
+            self.model.step_midpoint_dyn(
                 &mut self.ws,
                 self.t_s,
                 self.h_s,
                 &mut self.q,
                 &mut self.qd,
-                |_, q, qd| {
+                &mut |_, q, qd| {
                     let mut tau = outer;
                     if driving {
                         let mut th = [0.0; JOINTS];
@@ -377,6 +377,90 @@ where
     }
 }
 
+/// `rtcd lockstep --plant srms`: `seconds` of virtual time, the trace, the figures (38) and the
+/// speed.
+pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path::Path>) -> i32 {
+    use crate::config::EXIT_CONFIG;
+    use crate::telemetry::writer::TraceWriter;
+    use std::sync::Arc;
+    let mut ls = match SrmsLockstep::new(cfg, 1 << 16) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("rtcd lockstep: {e}");
+            return EXIT_CONFIG;
+        }
+    };
+    let cycles = (seconds * 1e9 / cfg.srms.task.period_ns() as f64).round() as u64;
+    let Some(consumer) = ls.take_telemetry() else {
+        return 1;
+    };
+    let done = Arc::new(AtomicBool::new(false));
+    let writer = {
+        let w = TraceWriter::srms(consumer, cfg, trace_dir);
+        let done = done.clone();
+        std::thread::spawn(move || w.run(done))
+    };
+    let t0 = std::time::Instant::now();
+    let mut left = cycles;
+    while left > 0 {
+        let n = left.min(4_096);
+        ls.run(n);
+        left -= n;
+        while ls.telemetry_pending() > 1 << 15 && !writer.is_finished() {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    done.store(true, std::sync::atomic::Ordering::Release);
+    let result = match writer.join() {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => {
+            eprintln!("rtcd lockstep: {e}");
+            return 73;
+        }
+        Err(_) => {
+            eprintln!("rtcd lockstep: the trace writer panicked");
+            return 1;
+        }
+    };
+    let fig = figures(&ls.task, cfg);
+    let evals = ls.sim.arm.model_evals();
+    if json {
+        let out = serde_json::json!({
+            "plant": "srms",
+            "cycles": cycles,
+            "virtual_s": seconds,
+            "wall_s": wall_s,
+            "times_real_time": seconds / wall_s,
+            "model_evals_per_cycle": evals as f64 / cycles.max(1) as f64,
+            "integrator_failures": ls.sim.step_errors,
+            "srms": fig,
+            "trace_records_dropped": result.records_dropped,
+            "summary": result.summary,
+        });
+        println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    } else {
+        println!(
+            "lockstep srms: {cycles} cycles ({seconds} s virtual) in {wall_s:.3} s wall, {:.1}x real time, {:.1} model evaluations a cycle, {} integrator failures",
+            seconds / wall_s,
+            evals as f64 / cycles.max(1) as f64,
+            ls.sim.step_errors
+        );
+        println!("  {}", fig.line());
+        println!(
+            "  protective stops {}, SafeStops {}; trace records dropped: {}{}",
+            result.summary.protective_stops,
+            result.summary.safe_stops,
+            result.records_dropped,
+            result
+                .trace_path
+                .as_ref()
+                .map_or(String::new(), |p| format!(", trace in {}", p.display()))
+        );
+    }
+    0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -415,8 +499,8 @@ mod tests {
                 }
             }
             for r in drain(&mut c) {
-                for i in 0..8 {
-                    peak[i] = peak[i].max(r.signals[i].abs());
+                for (p, v) in peak.iter_mut().zip(r.signals) {
+                    *p = p.max(v.abs());
                 }
             }
         }
@@ -466,9 +550,11 @@ mod tests {
         );
         assert!(last.signals[5] > 1_000.0, "torque {} N m", last.signals[5]);
         assert!(ls.sim.arm.joint_rate_max() > 1e-3);
-        // The plant stops publishing: SafeStop within the staleness limit (2 periods), 0 N m.
+        // The plant stops publishing: SafeStop within the staleness limit (5 periods), 0 N m.
         ls.sim.mute_sensors = true;
         ls.run(5);
+        assert_eq!(ls.task.state(), State::Active, "not before the limit");
+        ls.run(3);
         let recs = drain(&mut c);
         assert_eq!(ls.task.state(), State::SafeStop);
         let stop = recs.iter().find(|r| r.stop_cause != 0).unwrap();
@@ -561,88 +647,4 @@ mod tests {
         assert!(ls.task.clock().s > s_stop + 0.5);
         assert_eq!(ls.sim.step_errors, 0);
     }
-}
-
-/// `rtcd lockstep --plant srms`: `seconds` of virtual time, the trace, the figures (38) and the
-/// speed.
-pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path::Path>) -> i32 {
-    use crate::config::EXIT_CONFIG;
-    use crate::telemetry::writer::TraceWriter;
-    use std::sync::Arc;
-    let mut ls = match SrmsLockstep::new(cfg, 1 << 16) {
-        Ok(l) => l,
-        Err(e) => {
-            eprintln!("rtcd lockstep: {e}");
-            return EXIT_CONFIG;
-        }
-    };
-    let cycles = (seconds * 1e9 / cfg.srms.task.period_ns() as f64).round() as u64;
-    let Some(consumer) = ls.take_telemetry() else {
-        return 1;
-    };
-    let done = Arc::new(AtomicBool::new(false));
-    let writer = {
-        let w = TraceWriter::srms(consumer, cfg, trace_dir);
-        let done = done.clone();
-        std::thread::spawn(move || w.run(done))
-    };
-    let t0 = std::time::Instant::now();
-    let mut left = cycles;
-    while left > 0 {
-        let n = left.min(4_096);
-        ls.run(n);
-        left -= n;
-        while ls.telemetry_pending() > 1 << 15 && !writer.is_finished() {
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
-    }
-    let wall_s = t0.elapsed().as_secs_f64();
-    done.store(true, std::sync::atomic::Ordering::Release);
-    let result = match writer.join() {
-        Ok(Ok(r)) => r,
-        Ok(Err(e)) => {
-            eprintln!("rtcd lockstep: {e}");
-            return 73;
-        }
-        Err(_) => {
-            eprintln!("rtcd lockstep: the trace writer panicked");
-            return 1;
-        }
-    };
-    let fig = figures(&ls.task, cfg);
-    let evals = ls.sim.arm.model_evals();
-    if json {
-        let out = serde_json::json!({
-            "plant": "srms",
-            "cycles": cycles,
-            "virtual_s": seconds,
-            "wall_s": wall_s,
-            "times_real_time": seconds / wall_s,
-            "model_evals_per_cycle": evals as f64 / cycles.max(1) as f64,
-            "integrator_failures": ls.sim.step_errors,
-            "srms": fig,
-            "trace_records_dropped": result.records_dropped,
-            "summary": result.summary,
-        });
-        println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
-    } else {
-        println!(
-            "lockstep srms: {cycles} cycles ({seconds} s virtual) in {wall_s:.3} s wall, {:.1}x real time, {:.1} model evaluations a cycle, {} integrator failures",
-            seconds / wall_s,
-            evals as f64 / cycles.max(1) as f64,
-            ls.sim.step_errors
-        );
-        println!("  {}", fig.line());
-        println!(
-            "  protective stops {}, SafeStops {}; trace records dropped: {}{}",
-            result.summary.protective_stops,
-            result.summary.safe_stops,
-            result.records_dropped,
-            result
-                .trace_path
-                .as_ref()
-                .map_or(String::new(), |p| format!(", trace in {}", p.display()))
-        );
-    }
-    0
 }
