@@ -3,7 +3,8 @@
 //! to refuse what it must and never panic on whatever bytes arrive.
 
 use crate::wire::{
-    ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections, SonarFrame, ZeroValid,
+    ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections, SonarFrame, SrmsSensors,
+    ZeroValid,
 };
 
 /// A message for which every bit pattern is a valid Rust value (integers and floats only, no
@@ -19,6 +20,8 @@ unsafe impl ZeroValid for ConveyorSensors {}
 unsafe impl ZeroValid for ActuatorCommand {}
 unsafe impl ZeroValid for ActuatorReport {}
 unsafe impl ZeroValid for SonarDetections {}
+unsafe impl ZeroValid for SrmsSensors {}
+unsafe impl AnyBits for SrmsSensors {}
 unsafe impl AnyBits for ConveyorSensors {}
 unsafe impl AnyBits for ActuatorCommand {}
 unsafe impl AnyBits for ActuatorReport {}
@@ -59,7 +62,7 @@ pub fn boxed_from_bytes<T: AnyBits>(bytes: &[u8]) -> Box<T> {
 pub mod promises {
     use crate::wire::{
         command_mode, ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections,
-        SonarFrame, MAX_CHANNELS, MAX_DETECTIONS, SONAR_CHANNELS, SONAR_FRAME_SAMPLES,
+        SonarFrame, SrmsSensors, MAX_CHANNELS, MAX_DETECTIONS, SONAR_CHANNELS, SONAR_FRAME_SAMPLES,
     };
 
     pub fn command(c: &ActuatorCommand, group: u32) -> bool {
@@ -81,6 +84,17 @@ pub mod promises {
 
     pub fn sensors(s: &ConveyorSensors) -> bool {
         s.header.seq != 0 && s.rel_e_m.is_finite()
+    }
+
+    pub fn srms_sensors(s: &SrmsSensors) -> bool {
+        s.header.seq != 0
+            && s.theta_rad
+                .iter()
+                .chain(&s.theta_dot_rad_s)
+                .chain(&s.ee_pose_m_rad)
+                .chain(&s.ee_rate_m_s_rad_s)
+                .chain(&s.elastic_m_rad)
+                .all(|v| v.is_finite())
     }
 
     pub fn detections(d: &SonarDetections) -> bool {
@@ -164,6 +178,28 @@ mod tests {
             let s: ConveyorSensors = from_bytes(&bytes);
             if s.validate().is_ok() {
                 prop_assert!(promises::sensors(&s), "{s:?}");
+            }
+        }
+
+        #[test]
+        fn a_valid_srms_sample_keeps_its_promise(
+            bytes in proptest::collection::vec(any::<u8>(), 0..400),
+            poison in proptest::option::of((0usize..36, prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)])),
+        ) {
+            let mut s: SrmsSensors = from_bytes(&bytes);
+            // Random bytes are mostly finite: poison one value so that both sides are reached.
+            if let Some((i, v)) = poison {
+                let all = s.theta_rad.iter_mut()
+                    .chain(s.theta_dot_rad_s.iter_mut())
+                    .chain(s.ee_pose_m_rad.iter_mut())
+                    .chain(s.ee_rate_m_s_rad_s.iter_mut())
+                    .chain(s.elastic_m_rad.iter_mut());
+                if let Some(slot) = all.into_iter().nth(i) {
+                    *slot = v;
+                }
+            }
+            if s.validate().is_ok() {
+                prop_assert!(promises::srms_sensors(&s), "{s:?}");
             }
         }
 

@@ -473,7 +473,7 @@ struct BoomData {
 }
 
 /// The SRMS model. Construct once with [`Srms::new`]; every method afterwards is heap-free.
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 pub struct Srms {
     params: SrmsParams,
     booms: [BoomData; 2],
@@ -859,7 +859,26 @@ impl Srms {
         if !(h_s.is_finite() && h_s > 0.0) {
             return Err(format!("step must be > 0, got {h_s}"));
         }
+        // Failures inside are static messages: a step that recovers by splitting allocates
+        // nothing (the plant process steps in real time).
         self.step_split(ws, t, h_s, q, qd, &mut torque, 0)
+            .map_err(|e| e.to_string())
+    }
+
+    /// [`Srms::step_midpoint`] with the torque behind a trait object: not generic, so it is
+    /// compiled (and optimised) in this crate whatever the caller's profile (the plant process
+    /// integrates in real time, also in debug builds).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_midpoint_dyn(
+        &self,
+        ws: &mut MidpointWorkspace,
+        t: f64,
+        h_s: f64,
+        q: &mut VecQ,
+        qd: &mut VecQ,
+        torque: &mut dyn FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
+    ) -> Result<usize, String> {
+        self.step_midpoint(ws, t, h_s, q, qd, torque)
     }
 
     /// A step, split into two halves (recursively, at most 4 levels) where Newton fails.
@@ -873,7 +892,7 @@ impl Srms {
         qd: &mut VecQ,
         torque: &mut F,
         depth: usize,
-    ) -> Result<usize, String>
+    ) -> Result<usize, &'static str>
     where
         F: FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
     {
@@ -900,7 +919,7 @@ impl Srms {
         q: &mut VecQ,
         qd: &mut VecQ,
         mut torque: F,
-    ) -> Result<usize, String>
+    ) -> Result<usize, &'static str>
     where
         F: FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
     {
@@ -993,7 +1012,7 @@ impl Srms {
             }
         }
         ws.lu = None;
-        Err("implicit midpoint: Newton iteration did not converge".into())
+        Err("implicit midpoint: Newton iteration did not converge")
     }
 
     /// Rigid kinematics (`q_e = 0`): end-effector pose `F(theta)`, Cartesian Jacobian

@@ -205,7 +205,7 @@ fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: boo
         return 69;
     };
     let opts = rtcd::demo::DemoOptions {
-        seconds,
+        seconds: Some(seconds),
         json,
         config,
         run_dir: dir,
