@@ -168,7 +168,7 @@ impl IpcNode {
         self.node
             .service_builder(&sname)
             .event()
-            .max_notifiers(2)
+            .max_notifiers(4)
             .max_listeners(4)
             .max_nodes(MAX_NODES)
             .open_or_create()
@@ -222,6 +222,37 @@ impl IpcNode {
             listener,
             gaps: GapCounter::default(),
         })
+    }
+}
+
+/// Wakes a process's own [`IpcSubscriber::wait`] on a channel's event, from another thread: so
+/// that a wait can end at a precise deadline. iceoryx2 0.10's timed wait is a socket receive
+/// timeout, which the kernel rounds to its tick (4 ms at HZ 250); a thread on an absolute
+/// clock_nanosleep plus this notifier ends the wait within microseconds of the deadline.
+pub struct IpcWaker {
+    notifier: Notifier<Ipc>,
+}
+
+impl IpcWaker {
+    pub fn wake(&self) -> Result<(), PortError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|_| PortError::Notify)
+    }
+}
+
+impl IpcNode {
+    /// A waker for the subscribers of a plant's channel in this process (it notifies the event
+    /// the channel's publisher notifies; a spurious wake-up is harmless to every reader).
+    pub fn waker(&self, plant: Plant, channel: Channel) -> Result<IpcWaker, String> {
+        let name = service_name(&self.instance, plant, channel);
+        let notifier = self
+            .event(&name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| format!("cannot create a waker on '{name}': {e:?}"))?;
+        Ok(IpcWaker { notifier })
     }
 }
 

@@ -3,7 +3,8 @@
 //! commands stop coming, and reports what it applied.
 
 use std::path::Path;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use rtcd_hal::clock::monotonic_ns;
@@ -106,10 +107,18 @@ fn run_with(cfg: &Config, c: &Group, stats_path: Option<&Path>) -> Result<(), St
         output_limit: c.output_limit,
         deadline_ns,
     });
+    // The freshness deadline is kept by an alarm thread on an absolute clock_nanosleep: the
+    // event wait's own timeout is rounded to the kernel's tick and would latch up to 4 ms late.
+    let alarm_at = Arc::new(AtomicU64::new(u64::MAX));
+    let alarm = spawn_alarm(&cfg.instance, c, alarm_at.clone(), stop.clone())?;
     let mut last_report_ns = 0u64;
     let mut latched_logged = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let now = monotonic_ns();
+        alarm_at.store(
+            drive.deadline_at_ns().unwrap_or(u64::MAX),
+            Ordering::Release,
+        );
         let wake_at = drive
             .deadline_at_ns()
             .unwrap_or(u64::MAX)
@@ -147,6 +156,7 @@ fn run_with(cfg: &Config, c: &Group, stats_path: Option<&Path>) -> Result<(), St
             );
         }
     }
+    let _ = alarm.join();
     let r = drive.report();
     let stats = ActuatorStats {
         commands_received: r.commands_received,
@@ -158,4 +168,62 @@ fn run_with(cfg: &Config, c: &Group, stats_path: Option<&Path>) -> Result<(), St
         final_output: drive.outputs().iter().fold(0.0, |a: f64, v| a.max(v.abs())),
     };
     super::write_stats(stats_path, &stats)
+}
+
+/// The alarm: sleeps to the deadline the loop last published (absolute CLOCK_MONOTONIC) and
+/// wakes the loop's event wait there, once per deadline. Started after the loop's thread took
+/// its real-time priority, so it runs at that priority too. Its iceoryx2 node is its own (ports
+/// do not cross threads).
+fn spawn_alarm(
+    instance: &str,
+    c: &Group,
+    deadline_ns: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+) -> Result<std::thread::JoinHandle<()>, String> {
+    /// Idle (no deadline) it looks again this often, and so sees a stop within this.
+    const IDLE_NS: u64 = 10_000_000;
+    /// After waking the loop for a deadline, it looks again this soon for the next one.
+    const AFTER_WAKE_NS: u64 = 200_000;
+    let (instance, plant, role) = (instance.to_string(), c.plant, format!("{}-alarm", c.role));
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
+    let handle = std::thread::Builder::new()
+        .name("rtcd-actuator-alarm".into())
+        .spawn(move || {
+            let waker = match IpcNode::open(&instance, &role)
+                .and_then(|n| Ok((n.waker(plant, Channel::Commands)?, n)))
+            {
+                Ok((w, node)) => {
+                    let _ = ready_tx.send(Ok(()));
+                    (w, node)
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return;
+                }
+            };
+            let mut woken_for = u64::MAX;
+            while !stop.load(Ordering::Relaxed) {
+                let d = deadline_ns.load(Ordering::Acquire);
+                let now = monotonic_ns();
+                if d != u64::MAX && d <= now && d != woken_for {
+                    let _ = waker.0.wake();
+                    woken_for = d;
+                    continue;
+                }
+                let next = if d == u64::MAX {
+                    now + IDLE_NS
+                } else if d == woken_for {
+                    now + AFTER_WAKE_NS
+                } else {
+                    d.min(now + IDLE_NS)
+                };
+                crate::rt::ticker::sleep_until_ns(next);
+            }
+        })
+        .map_err(|e| format!("cannot start the freshness alarm: {e}"))?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => Ok(handle),
+        Ok(Err(e)) => Err(format!("the freshness alarm: {e}")),
+        Err(_) => Err("the freshness alarm ended during start-up".into()),
+    }
 }
