@@ -448,6 +448,8 @@ where
                 n_channels: JOINTS as u32,
                 sensor_seq: s.header.seq,
                 sensor_stamp_ns: s.header.stamp_ns,
+                cycle_deadline_ns: tick.deadline_ns,
+                cycle_wake_ns: tick.wake_ns,
                 ..Default::default()
             };
             if drive {
