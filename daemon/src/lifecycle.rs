@@ -195,6 +195,104 @@ pub fn next(state: State, o: &Observed, t: &Timing) -> State {
     }
 }
 
+/// What a task saw of its plant this cycle, for [`Supervisor::step`].
+#[derive(Debug, Clone, Copy)]
+pub struct Seen<'a> {
+    pub sensors_fresh: bool,
+    /// The newest valid report of the plant's drives, and when it arrived (0: never).
+    pub report: &'a rtcd_hal::wire::ActuatorReport,
+    pub report_rx_ns: u64,
+    pub actuator_timeout_ns: u64,
+    pub fault: bool,
+    pub stop_requested: bool,
+}
+
+/// One cycle's step: the state before and after, and why Active was left.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Step {
+    pub from: State,
+    pub to: State,
+    /// Set when this step moved the plant from Active to SafeStop.
+    pub stop_cause: Option<StopCause>,
+}
+
+impl Step {
+    /// This step entered Active: a new arming epoch began.
+    pub fn armed(&self) -> bool {
+        self.to == State::Active && self.from != State::Active
+    }
+}
+
+/// One plant's lifecycle as its task keeps it, the same for every plant: the state and since
+/// when, how long everything has been healthy, and the arming epoch. Allocation-free.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Supervisor {
+    state: State,
+    state_since_ns: u64,
+    healthy_since_ns: Option<u64>,
+    epoch: u32,
+}
+
+impl Supervisor {
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    /// The arming epoch of the current (or last) Active period.
+    pub fn epoch(&self) -> u32 {
+        self.epoch
+    }
+
+    /// Observes what the task saw at `now_ns` and moves the state by [`next`]. Every entry into
+    /// Active is a new arming epoch, newer than any the drives report: a daemon restarted after
+    /// a crash starts from 0 while its drives latched under its predecessor's epoch, and a drive
+    /// arms only on a newer one.
+    pub fn step(&mut self, now_ns: u64, seen: &Seen<'_>, timing: &Timing) -> Step {
+        use rtcd_hal::wire::actuator_state;
+        if self.state_since_ns == 0 {
+            self.state_since_ns = now_ns;
+        }
+        let actuators_present = seen.report_rx_ns != 0
+            && now_ns.saturating_sub(seen.report_rx_ns) <= seen.actuator_timeout_ns;
+        let actuator_latched =
+            seen.report.state == actuator_state::LATCHED && seen.report.arm_epoch == self.epoch;
+        let healthy = seen.sensors_fresh && actuators_present && !actuator_latched && !seen.fault;
+        if healthy {
+            self.healthy_since_ns.get_or_insert(now_ns);
+        } else {
+            self.healthy_since_ns = None;
+        }
+        let observed = Observed {
+            backend_open: true,
+            sensors_fresh: seen.sensors_fresh,
+            actuators_present,
+            actuator_latched,
+            fault: seen.fault,
+            stop_requested: seen.stop_requested,
+            in_state_ns: now_ns.saturating_sub(self.state_since_ns),
+            healthy_for_ns: self
+                .healthy_since_ns
+                .map_or(0, |t| now_ns.saturating_sub(t)),
+        };
+        let from = self.state;
+        let to = next(from, &observed, timing);
+        let stop_cause =
+            (from == State::Active && to == State::SafeStop).then(|| observed.stop_cause());
+        if to != from {
+            if to == State::Active {
+                self.epoch = self.epoch.max(seen.report.arm_epoch).wrapping_add(1);
+            }
+            self.state = to;
+            self.state_since_ns = now_ns;
+        }
+        Step {
+            from,
+            to,
+            stop_cause,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -324,5 +422,41 @@ mod tests {
             assert_eq!(State::from_u8(v).unwrap() as u8, v);
         }
         assert_eq!(State::from_u8(9), None);
+    }
+
+    #[test]
+    fn a_new_supervisor_arms_with_an_epoch_newer_than_the_drive_latched_under() {
+        use rtcd_hal::wire::{actuator_state, ActuatorReport};
+        let timing = T;
+        let mut sup = Supervisor::default();
+        // The drive latched under a crashed predecessor's epoch 7.
+        let latched = ActuatorReport {
+            state: actuator_state::LATCHED,
+            arm_epoch: 7,
+            ..Default::default()
+        };
+        let seen = |r| Seen {
+            sensors_fresh: true,
+            report: r,
+            report_rx_ns: 1,
+            actuator_timeout_ns: u64::MAX,
+            fault: false,
+            stop_requested: false,
+        };
+        let mut armed = None;
+        for ms in 1..5_000u64 {
+            let step = sup.step(ms * 1_000_000, &seen(&latched), &timing);
+            if step.armed() {
+                armed = Some(sup.epoch());
+                break;
+            }
+        }
+        assert_eq!(armed, Some(8), "state {:?}", sup.state());
+        // Driving under 8, then latched under 8: the plant leaves Active, and says why.
+        let mut latched8 = latched;
+        latched8.arm_epoch = 8;
+        let step = sup.step(6_000_000_000, &seen(&latched8), &timing);
+        assert_eq!((step.from, step.to), (State::Active, State::SafeStop));
+        assert!(step.stop_cause.is_some());
     }
 }

@@ -13,8 +13,7 @@ use rtcd_control::pd::{Pd, PdGains};
 use rtcd_control::predictive::{Mode, PredictiveConfig, PredictiveEstimator};
 use rtcd_hal::device::{Absent, Sink, Source};
 use rtcd_hal::wire::{
-    actuator_state, command_mode, rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors,
-    SonarDetections,
+    command_mode, rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections,
 };
 
 use super::Task;
@@ -22,7 +21,7 @@ use crate::config::{
     Config, ConveyorControl, ConveyorLaw, ConveyorLimits, HinfWeights, ProtectiveZone,
     SaturationMode,
 };
-use crate::lifecycle::{self, Observed, Publish, State, Timing};
+use crate::lifecycle::{Publish, Seen, State, Supervisor, Timing};
 use crate::rt::ticker::Tick;
 use crate::safety::{check_range, limit_command, Fault, ZoneGuard};
 use crate::telemetry::record::SIGNALS;
@@ -155,10 +154,7 @@ pub struct ConveyorTask<S, C, R, D = Absent> {
     est: PredictiveEstimator,
     /// The estimator's output this cycle (the raw reading in "raw" mode).
     e_est_m: f64,
-    state: State,
-    state_since_ns: u64,
-    healthy_since_ns: Option<u64>,
-    epoch: u32,
+    life: Supervisor,
     stop_requested: bool,
     last: ConveyorSensors,
     last_rx_ns: u64,
@@ -210,10 +206,7 @@ where
             est: PredictiveEstimator::new(p.predictive)?,
             e_est_m: 0.0,
             p,
-            state: State::Init,
-            state_since_ns: 0,
-            healthy_since_ns: None,
-            epoch: 0,
+            life: Supervisor::default(),
             stop_requested: false,
             last: ConveyorSensors::default(),
             last_rx_ns: 0,
@@ -229,7 +222,7 @@ where
 
     /// The arming epoch of the current (or last) Active period.
     pub fn epoch(&self) -> u32 {
-        self.epoch
+        self.life.epoch()
     }
 
     /// Belt speed from the belt encoder, m/s (the predictive estimator's filtered estimate: one
@@ -345,9 +338,6 @@ where
 
     fn cycle(&mut self, tick: &Tick, rec: &mut Record) {
         let now = tick.wake_ns;
-        if self.state_since_ns == 0 {
-            self.state_since_ns = now;
-        }
         // Read.
         let mut fault = Fault::None;
         let mut fresh = false;
@@ -429,45 +419,28 @@ where
         };
 
         // Lifecycle.
-        let actuators_present = self.report_rx_ns != 0
-            && now.saturating_sub(self.report_rx_ns) <= self.p.actuator_timeout_ns;
-        let actuator_latched =
-            self.report.state == actuator_state::LATCHED && self.report.arm_epoch == self.epoch;
-        let healthy =
-            sensors_fresh && actuators_present && !actuator_latched && fault == Fault::None;
-        if healthy {
-            self.healthy_since_ns.get_or_insert(now);
-        } else {
-            self.healthy_since_ns = None;
+        let step = self.life.step(
+            now,
+            &Seen {
+                sensors_fresh,
+                report: &self.report,
+                report_rx_ns: self.report_rx_ns,
+                actuator_timeout_ns: self.p.actuator_timeout_ns,
+                fault: fault != Fault::None,
+                stop_requested: self.stop_requested,
+            },
+            &self.p.timing,
+        );
+        if let Some(cause) = step.stop_cause {
+            rec.stop_cause = cause as u8;
         }
-        let observed = Observed {
-            backend_open: true,
-            sensors_fresh,
-            actuators_present,
-            actuator_latched,
-            fault: fault != Fault::None,
-            stop_requested: self.stop_requested,
-            in_state_ns: now.saturating_sub(self.state_since_ns),
-            healthy_for_ns: self.healthy_since_ns.map_or(0, |t| now.saturating_sub(t)),
-        };
-        let next = lifecycle::next(self.state, &observed, &self.p.timing);
-        if self.state == State::Active && next == State::SafeStop {
-            rec.stop_cause = observed.stop_cause() as u8;
-        }
-        if next != self.state {
-            if next == State::Active {
-                // Every entry into Active is a new arming epoch, newer than any the actuator
-                // reports (a daemon restarted after a crash starts from 0, while the actuator
-                // latched under its predecessor's epoch); the table first goes home.
-                self.epoch = self.epoch.max(self.report.arm_epoch).wrapping_add(1);
-                self.set_mode(mode::RETURNING, now);
-            }
-            self.state = next;
-            self.state_since_ns = now;
+        if step.armed() {
+            // A new arming epoch: the table first goes home.
+            self.set_mode(mode::RETURNING, now);
         }
 
         // Publish.
-        let publish = self.state.publishes();
+        let publish = self.life.state().publishes();
         if publish != Publish::Nothing {
             let mut cmd = ActuatorCommand {
                 mode: if publish == Publish::Drive {
@@ -475,7 +448,7 @@ where
                 } else {
                     command_mode::SAFE
                 },
-                arm_epoch: self.epoch,
+                arm_epoch: self.life.epoch(),
                 n_channels: CHANNELS,
                 sensor_seq: s.header.seq,
                 sensor_stamp_ns: s.header.stamp_ns,
@@ -490,7 +463,7 @@ where
             }
         }
 
-        rec.state = self.state as u8;
+        rec.state = self.life.state() as u8;
         rec.fault = fault as u8;
         rec.mode = self.mode;
         rec.sensor_fresh = fresh;
@@ -503,7 +476,7 @@ where
         rec.report_state = self.report.state;
         rec.report_commands_received = self.report.commands_received;
         rec.report_command_gaps = self.report.command_gaps;
-        rec.arm_epoch = self.epoch;
+        rec.arm_epoch = self.life.epoch();
         rec.signals = [
             s.rel_e_m,
             e_used,
@@ -523,7 +496,7 @@ where
     }
 
     fn state(&self) -> State {
-        self.state
+        self.life.state()
     }
 
     fn request_stop(&mut self) {

@@ -22,13 +22,11 @@
 
 use rtcd_control::mutip::{MuTip, Reference, SrmsMeasurement, TrackingErrors, TrackingFigures};
 use rtcd_hal::device::{Absent, Sink, Source};
-use rtcd_hal::wire::{
-    actuator_state, command_mode, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors,
-};
+use rtcd_hal::wire::{command_mode, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors};
 
 use super::Task;
 use crate::config::{Config, ProtectiveZone, SrmsLimits};
-use crate::lifecycle::{self, Observed, Publish, State, Timing};
+use crate::lifecycle::{Publish, Seen, State, Supervisor, Timing};
 use crate::rt::ticker::Tick;
 use crate::safety::{check_range, limit_command, Fault, ZoneGuard};
 use crate::telemetry::record::SIGNALS;
@@ -141,10 +139,7 @@ pub struct SrmsTask<S, C, R, D = Absent> {
     detections: D,
     guard: ZoneGuard,
     p: SrmsTaskParams,
-    state: State,
-    state_since_ns: u64,
-    healthy_since_ns: Option<u64>,
-    epoch: u32,
+    life: Supervisor,
     stop_requested: bool,
     last: SrmsSensors,
     last_rx_ns: u64,
@@ -200,10 +195,7 @@ where
             detections,
             guard: ZoneGuard::new(p.zone),
             p,
-            state: State::Init,
-            state_since_ns: 0,
-            healthy_since_ns: None,
-            epoch: 0,
+            life: Supervisor::default(),
             stop_requested: false,
             last: SrmsSensors::default(),
             last_rx_ns: 0,
@@ -220,7 +212,7 @@ where
     }
 
     pub fn epoch(&self) -> u32 {
-        self.epoch
+        self.life.epoch()
     }
 
     pub fn mode(&self) -> u8 {
@@ -287,9 +279,6 @@ where
 
     fn cycle(&mut self, tick: &Tick, rec: &mut Record) {
         let now = tick.wake_ns;
-        if self.state_since_ns == 0 {
-            self.state_since_ns = now;
-        }
         let dt_s = self.p.period_ns as f64 * 1e-9 * (1 + tick.skipped) as f64;
         // Read.
         let mut fault = Fault::None;
@@ -332,7 +321,7 @@ where
 
         // The reference: the trajectory's clock runs only while Active.
         let s_now = self.clock.s;
-        let (rate, rate_dot) = if self.state == State::Active {
+        let (rate, rate_dot) = if self.life.state() == State::Active {
             let rr = self.clock.advance(dt_s, self.p.stop_ramp_s, !zone_occupied);
             let t_final = self.p.law.config().t_final_s;
             let next_mode = if zone_occupied {
@@ -374,7 +363,7 @@ where
         }
 
         // The manoeuvre's tracking measures (38), over t <= T while the arm is driven.
-        if self.state == State::Active
+        if self.life.state() == State::Active
             && fresh
             && fault == Fault::None
             && s_now <= self.p.law.config().t_final_s
@@ -390,52 +379,36 @@ where
         }
 
         // Lifecycle.
-        let actuators_present = self.report_rx_ns != 0
-            && now.saturating_sub(self.report_rx_ns) <= self.p.actuator_timeout_ns;
-        let actuator_latched =
-            self.report.state == actuator_state::LATCHED && self.report.arm_epoch == self.epoch;
-        let healthy =
-            sensors_fresh && actuators_present && !actuator_latched && fault == Fault::None;
-        if healthy {
-            self.healthy_since_ns.get_or_insert(now);
-        } else {
-            self.healthy_since_ns = None;
-        }
-        let observed = Observed {
-            backend_open: true,
-            sensors_fresh,
-            actuators_present,
-            actuator_latched,
-            fault: fault != Fault::None,
-            stop_requested: self.stop_requested,
-            in_state_ns: now.saturating_sub(self.state_since_ns),
-            healthy_for_ns: self.healthy_since_ns.map_or(0, |t| now.saturating_sub(t)),
-        };
-        let next = lifecycle::next(self.state, &observed, &self.p.timing);
-        if self.state == State::Active && next == State::SafeStop {
-            rec.stop_cause = observed.stop_cause() as u8;
+        let step = self.life.step(
+            now,
+            &Seen {
+                sensors_fresh,
+                report: &self.report,
+                report_rx_ns: self.report_rx_ns,
+                actuator_timeout_ns: self.p.actuator_timeout_ns,
+                fault: fault != Fault::None,
+                stop_requested: self.stop_requested,
+            },
+            &self.p.timing,
+        );
+        if let Some(cause) = step.stop_cause {
+            rec.stop_cause = cause as u8;
             // The reference waits where it was; a re-arm ramps it back to speed.
             self.clock.phase = 0.0;
         }
-        if next != self.state {
-            if next == State::Active {
-                // Newer than any epoch the drives report (a restarted daemon starts from 0).
-                self.epoch = self.epoch.max(self.report.arm_epoch).wrapping_add(1);
-                if self.armed_once {
-                    self.set_mode(mode::RESUMING, now);
-                } else {
-                    // The first arming starts the manoeuvre at once: (37) starts at rest.
-                    self.armed_once = true;
-                    self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
-                    self.set_mode(mode::MANOEUVRE, now);
-                }
+        if step.armed() {
+            if self.armed_once {
+                self.set_mode(mode::RESUMING, now);
+            } else {
+                // The first arming starts the manoeuvre at once: (37) starts at rest.
+                self.armed_once = true;
+                self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
+                self.set_mode(mode::MANOEUVRE, now);
             }
-            self.state = next;
-            self.state_since_ns = now;
         }
 
         // Publish.
-        let publish = self.state.publishes();
+        let publish = self.life.state().publishes();
         let drive = publish == Publish::Drive;
         if publish != Publish::Nothing {
             let mut cmd = ActuatorCommand {
@@ -444,7 +417,7 @@ where
                 } else {
                     command_mode::SAFE
                 },
-                arm_epoch: self.epoch,
+                arm_epoch: self.life.epoch(),
                 n_channels: JOINTS as u32,
                 sensor_seq: s.header.seq,
                 sensor_stamp_ns: s.header.stamp_ns,
@@ -467,7 +440,7 @@ where
             e_pos += (m.rho[i] - reference.rho_d[i]).powi(2);
             e_att += rtcd_control::mutip::wrap_angle(m.rho[3 + i] - reference.rho_d[3 + i]).powi(2);
         }
-        rec.state = self.state as u8;
+        rec.state = self.life.state() as u8;
         rec.fault = fault as u8;
         rec.mode = self.mode;
         rec.sensor_fresh = fresh;
@@ -480,7 +453,7 @@ where
         rec.report_state = self.report.state;
         rec.report_commands_received = self.report.commands_received;
         rec.report_command_gaps = self.report.command_gaps;
-        rec.arm_epoch = self.epoch;
+        rec.arm_epoch = self.life.epoch();
         rec.signals = [
             s_now,
             rate,
@@ -494,7 +467,7 @@ where
     }
 
     fn state(&self) -> State {
-        self.state
+        self.life.state()
     }
 
     fn request_stop(&mut self) {
