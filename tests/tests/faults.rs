@@ -11,6 +11,14 @@ use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{actuator_state, ActuatorReport};
 use rtcd_tests::Bench;
 
+/// The tests of this file run one at a time: each runs a whole daemon stack, and two of them
+/// on 2 cores would time each other.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Trials of the SIGKILL test (RTCD_SIGKILL_TRIALS overrides, e.g. for a longer campaign).
 fn trials() -> usize {
     std::env::var("RTCD_SIGKILL_TRIALS")
@@ -44,6 +52,7 @@ fn wait_report(
 /// under, or the actuator would refuse it for ever).
 #[test]
 fn a_daemon_killed_while_commanding_leaves_the_actuator_latched_every_time() {
+    let _one = serial();
     let n = trials();
     let b = Bench::new("killx");
     let _act = b.start_actuator();
@@ -57,6 +66,7 @@ fn a_daemon_killed_while_commanding_leaves_the_actuator_latched_every_time() {
     let deadline_periods = cfg.conveyor.actuator.freshness_periods as f64;
 
     let mut delays_periods = Vec::with_capacity(n);
+    let mut already_safe = 0;
     let mut last_epoch = 0;
     for i in 0..n {
         let mut d = b.start(&format!("daemon-{i}"), &["run"]);
@@ -75,28 +85,154 @@ fn a_daemon_killed_while_commanding_leaves_the_actuator_latched_every_time() {
         std::thread::sleep(Duration::from_millis(20 + (i as u64 * 7) % 30));
         let killed_ns = monotonic_ns();
         d.kill();
-        let latched = wait_report(&mut reports, Duration::from_secs(5), "latched", |r| {
-            r.state == actuator_state::LATCHED && r.header.stamp_ns > killed_ns
+        // Latched on the deadline; or, had the daemon commanded the safe output just before
+        // it died (a SafeStop on a late cycle), already safe.
+        let after = wait_report(&mut reports, Duration::from_secs(5), "latched", |r| {
+            r.header.stamp_ns > killed_ns
+                && (r.state == actuator_state::LATCHED || r.state == actuator_state::SAFE_COMMANDED)
         });
         assert!(
-            latched.applied.iter().all(|v| *v == 0.0),
-            "trial {i}: latched with output {:?}",
-            latched.applied
+            after.applied.iter().all(|v| *v == 0.0),
+            "trial {i}: safe with output {:?}",
+            after.applied
         );
+        if after.state == actuator_state::SAFE_COMMANDED {
+            already_safe += 1;
+            continue;
+        }
         // From the last command the actuator applied to its latched report.
-        let delay_ns = latched.header.stamp_ns.saturating_sub(latched.cmd_stamp_ns);
+        let delay_ns = after.header.stamp_ns.saturating_sub(after.cmd_stamp_ns);
         delays_periods.push(delay_ns as f64 / period_ns as f64);
     }
+    let n_latched = delays_periods.len();
+    assert!(n_latched > 0, "no trial latched");
     delays_periods.sort_by(f64::total_cmp);
-    let worst = delays_periods[n - 1];
+    let worst = delays_periods[n_latched - 1];
     let within_one_more = delays_periods
         .iter()
         .filter(|d| **d <= deadline_periods + 1.0)
         .count();
     println!(
-        "SIGKILL x{n}: latched {n} of {n}; last command -> latched report: median {:.2}, worst {worst:.2} periods (deadline {deadline_periods}); within deadline + 1 period: {within_one_more} of {n}",
-        delays_periods[n / 2]
+        "SIGKILL x{n}: safe output {n} of {n} ({n_latched} latched on the deadline, {already_safe} already commanded safe); last command -> latched report: median {:.2}, worst {worst:.2} periods (deadline {deadline_periods}); within deadline + 1 period: {within_one_more} of {n_latched}",
+        delays_periods[n_latched / 2]
     );
     // Every trial latched (asserted above, with zero output). The latch comes after the
     // deadline by the actuator's wake-up latency; the figure is printed, not asserted.
+}
+
+/// Commands seen by the test as one more subscriber, to time what the daemon does.
+fn wait_command(
+    commands: &mut IpcSubscriber<rtcd_hal::wire::ActuatorCommand>,
+    limit: Duration,
+    what: &str,
+    mut want: impl FnMut(&rtcd_hal::wire::ActuatorCommand) -> bool,
+) -> rtcd_hal::wire::ActuatorCommand {
+    let t = Instant::now();
+    loop {
+        while let Some(c) = commands.receive_one().unwrap() {
+            if want(&c) {
+                return c;
+            }
+        }
+        assert!(t.elapsed() < limit, "no command {what} within {limit:?}");
+        let _ = commands.wait(Duration::from_millis(5));
+    }
+}
+
+/// The plant stalled (SIGSTOP: no sensor samples): the daemon commands the safe output once
+/// the samples are stale (2 periods by default) and drives again after they return (SIGCONT).
+#[test]
+fn a_stalled_plant_brings_safe_commands_and_its_return_resumes_driving() {
+    use rtcd_hal::wire::command_mode;
+    let _one = serial();
+    let b = Bench::new("stall");
+    let _act = b.start_actuator();
+    let plant = b.start_plant();
+    let node = IpcNode::open(&b.instance, "test-observer").unwrap();
+    let mut commands = node
+        .subscriber::<rtcd_hal::wire::ActuatorCommand>(Plant::Conveyor, Channel::Commands)
+        .unwrap();
+    let mut d = b.start_daemon();
+    let cfg = rtcd::config::Config::load(&b.config).unwrap();
+    let period_ns = cfg.conveyor.task.period_ns();
+    wait_command(&mut commands, Duration::from_secs(20), "driving", |c| {
+        c.mode == command_mode::DRIVE
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    plant.signal(libc::SIGSTOP);
+    let stopped_ns = monotonic_ns();
+    let safe = wait_command(&mut commands, Duration::from_secs(5), "safe", |c| {
+        c.mode == command_mode::SAFE && c.header.stamp_ns > stopped_ns
+    });
+    // From the newest sample the daemon had to its first safe command.
+    let after_periods =
+        safe.header.stamp_ns.saturating_sub(safe.sensor_stamp_ns) as f64 / period_ns as f64;
+    plant.signal(libc::SIGCONT);
+    let resumed = wait_command(
+        &mut commands,
+        Duration::from_secs(20),
+        "driving again",
+        |c| c.mode == command_mode::DRIVE && c.header.stamp_ns > safe.header.stamp_ns,
+    );
+    println!(
+        "plant stall: last sample -> first safe command {after_periods:.2} periods (stale after {}); driving again {:.0} ms after the safe command",
+        cfg.conveyor.task.stale_after_periods,
+        (resumed.header.stamp_ns - safe.header.stamp_ns) as f64 * 1e-6
+    );
+    assert!(d.try_status().is_none(), "the daemon must keep running");
+    d.signal(libc::SIGTERM);
+    assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+}
+
+/// An actuator killed (SIGKILL) while driving: the daemon sees its reports stop, commands the
+/// safe output, and drives again once a restarted actuator (whose start cleans the dead one's
+/// iceoryx2 resources) reports.
+#[test]
+fn a_killed_actuator_brings_safe_commands_and_its_restart_resumes_driving() {
+    use rtcd_hal::wire::command_mode;
+    let _one = serial();
+    let b = Bench::new("actloss");
+    b.write_config(&[("conveyor.task", "actuator_timeout_ms", "10")]);
+    let mut act = b.start_actuator();
+    let _plant = b.start_plant();
+    let node = IpcNode::open(&b.instance, "test-observer").unwrap();
+    let mut commands = node
+        .subscriber::<rtcd_hal::wire::ActuatorCommand>(Plant::Conveyor, Channel::Commands)
+        .unwrap();
+    let mut reports = node
+        .subscriber::<ActuatorReport>(Plant::Conveyor, Channel::Reports)
+        .unwrap();
+    let mut d = b.start_daemon();
+    wait_report(&mut reports, Duration::from_secs(20), "driving", |r| {
+        r.state == actuator_state::DRIVING
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    // The last report before the kill: the daemon can know no later one.
+    let mut last_report_ns = 0;
+    while let Some(r) = reports.receive_one().unwrap() {
+        last_report_ns = r.header.stamp_ns;
+    }
+    act.kill();
+    let killed_ns = monotonic_ns();
+    while let Some(r) = reports.receive_one().unwrap() {
+        last_report_ns = last_report_ns.max(r.header.stamp_ns);
+    }
+    let safe = wait_command(&mut commands, Duration::from_secs(5), "safe", |c| {
+        c.mode == command_mode::SAFE && c.header.stamp_ns > killed_ns
+    });
+    let detected_ms = safe.header.stamp_ns.saturating_sub(last_report_ns) as f64 * 1e-6;
+    let _again = b.start("actuator2", &["actuator"]);
+    let resumed = wait_report(
+        &mut reports,
+        Duration::from_secs(20),
+        "driving again",
+        |r| r.state == actuator_state::DRIVING && r.header.stamp_ns > safe.header.stamp_ns,
+    );
+    println!(
+        "actuator loss: last report -> first safe command {detected_ms:.1} ms (actuator_timeout_ms 10); the restarted actuator drives {:.0} ms after it",
+        (resumed.header.stamp_ns - safe.header.stamp_ns) as f64 * 1e-6
+    );
+    assert!(d.try_status().is_none(), "the daemon must keep running");
+    d.signal(libc::SIGTERM);
+    assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
 }

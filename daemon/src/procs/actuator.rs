@@ -33,8 +33,9 @@ struct Group {
     busy_poll: bool,
 }
 
-/// An idle drive (unarmed or latched) still reports this often, so the daemon sees it present.
-const HEARTBEAT_NS: u64 = 10_000_000;
+/// An idle drive (unarmed or latched) still reports this often, so the daemon sees it present
+/// (a driving one reports every command): often enough for an actuator timeout of 10 ms.
+const HEARTBEAT_NS: u64 = 2_000_000;
 
 #[derive(Debug, Default, Serialize)]
 pub struct ActuatorStats {
