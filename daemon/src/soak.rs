@@ -54,9 +54,21 @@ pub fn verdict(r: &Value) -> Verdict {
     v.unaccounted_commands = u(&r["commands"]["sent"]) as i64
         - u(&r["actuator"]["commands_received"]) as i64
         - v.command_gaps as i64;
-    v.trace_records_missing = v.cycles as i64
+    // Every plant's task writes its own rows into the one count of trace records.
+    let all_cycles: u64 = r["daemon"]["plants"]
+        .as_array()
+        .map_or(v.cycles, |ps| ps.iter().map(|p| u(&p["cycles"])).sum());
+    v.trace_records_missing = all_cycles as i64
         - u(&r["daemon"]["trace_records_written"]) as i64
         - v.trace_records_dropped as i64;
+    // The SRMS arm's drives, when it runs: the same accounting.
+    if r["srms"].is_object() {
+        let s = &r["srms"];
+        v.command_gaps += u(&s["actuator"]["command_gaps"]);
+        v.unaccounted_commands += u(&s["commands"]["sent"]) as i64
+            - u(&s["actuator"]["commands_received"]) as i64
+            - u(&s["actuator"]["command_gaps"]) as i64;
+    }
     if let Some(rss) = r["rss"].as_object() {
         for (name, m) in rss {
             match (m["start_kib"].as_i64(), m["end_kib"].as_i64()) {
@@ -178,6 +190,18 @@ mod tests {
         r["rss"]["plant"]["end_kib"] = json!(11000);
         let v = verdict(&r);
         assert_eq!(v.unaccounted_commands, 8);
+        // A second plant's cycles are in the trace count too.
+        let mut two = report();
+        two["daemon"]["plants"] = json!([
+            {"cycles": 1001, "overruns": 3, "sensor_gaps": 0},
+            {"cycles": 500}
+        ]);
+        two["daemon"]["trace_records_written"] = json!(1501);
+        two["srms"] = json!({"commands": {"sent": 500},
+            "actuator": {"commands_received": 499, "command_gaps": 0}});
+        let w = verdict(&two);
+        assert_eq!(w.trace_records_missing, 0);
+        assert_eq!(w.unaccounted_commands, 1, "{:?}", w.failures);
         assert_eq!(v.trace_records_missing, 1);
         assert_eq!(v.failures.len(), 3, "{:?}", v.failures);
         assert!(v.failures[2].contains("plant") && v.failures[2].contains("2000 KiB"));
