@@ -280,28 +280,44 @@ impl core::fmt::Display for WireError {
     }
 }
 
+/// A sequence number of 0 was never sent.
+fn check_sequence(h: &Header) -> Result<(), WireError> {
+    if h.seq == 0 {
+        Err(WireError::ZeroSequence)
+    } else {
+        Ok(())
+    }
+}
+
+/// `n_channels` fits both the message and the receiver's group.
+fn check_channels(n_channels: u32, group_channels: u32) -> Result<(), WireError> {
+    let max = group_channels.min(MAX_CHANNELS as u32);
+    if n_channels > max {
+        return Err(WireError::ChannelCount {
+            got: n_channels,
+            max,
+        });
+    }
+    Ok(())
+}
+
+/// Every value is finite; the first that is not is named by its index.
+fn check_finite<'a>(values: impl IntoIterator<Item = &'a f64>) -> Result<(), WireError> {
+    match values.into_iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(WireError::NonFinite { channel: i as u32 }),
+        None => Ok(()),
+    }
+}
+
 impl ActuatorCommand {
     /// Checks a received command for a group of `group_channels` outputs. Does not allocate.
     pub fn validate(&self, group_channels: u32) -> Result<(), WireError> {
-        if self.header.seq == 0 {
-            return Err(WireError::ZeroSequence);
-        }
-        let max = group_channels.min(MAX_CHANNELS as u32);
-        if self.n_channels > max {
-            return Err(WireError::ChannelCount {
-                got: self.n_channels,
-                max,
-            });
-        }
+        check_sequence(&self.header)?;
+        check_channels(self.n_channels, group_channels)?;
         if self.mode != command_mode::SAFE && self.mode != command_mode::DRIVE {
             return Err(WireError::UnknownMode { mode: self.mode });
         }
-        for (i, v) in self.values[..self.n_channels as usize].iter().enumerate() {
-            if !v.is_finite() {
-                return Err(WireError::NonFinite { channel: i as u32 });
-            }
-        }
-        Ok(())
+        check_finite(&self.values[..self.n_channels as usize])
     }
 }
 
@@ -309,35 +325,17 @@ impl ConveyorSensors {
     /// Checks a received sample: sequence set and the relative reading finite. Physical range
     /// checks belong to the daemon's safety layer, which knows the configured limits.
     pub fn validate(&self) -> Result<(), WireError> {
-        if self.header.seq == 0 {
-            return Err(WireError::ZeroSequence);
-        }
-        if !self.rel_e_m.is_finite() {
-            return Err(WireError::NonFinite { channel: 0 });
-        }
-        Ok(())
+        check_sequence(&self.header)?;
+        check_finite(core::iter::once(&self.rel_e_m))
     }
 }
 
 impl ActuatorReport {
     /// Checks a received report for a group of `group_channels` outputs. Does not allocate.
     pub fn validate(&self, group_channels: u32) -> Result<(), WireError> {
-        if self.header.seq == 0 {
-            return Err(WireError::ZeroSequence);
-        }
-        let max = group_channels.min(MAX_CHANNELS as u32);
-        if self.n_channels > max {
-            return Err(WireError::ChannelCount {
-                got: self.n_channels,
-                max,
-            });
-        }
-        for (i, v) in self.applied[..self.n_channels as usize].iter().enumerate() {
-            if !v.is_finite() {
-                return Err(WireError::NonFinite { channel: i as u32 });
-            }
-        }
-        Ok(())
+        check_sequence(&self.header)?;
+        check_channels(self.n_channels, group_channels)?;
+        check_finite(&self.applied[..self.n_channels as usize])
     }
 }
 
@@ -346,22 +344,15 @@ impl SrmsSensors {
     /// index in the order theta, theta_dot, pose, rates, elastic). Range checks belong to the
     /// daemon's safety layer.
     pub fn validate(&self) -> Result<(), WireError> {
-        if self.header.seq == 0 {
-            return Err(WireError::ZeroSequence);
-        }
-        let all = self
-            .theta_rad
-            .iter()
-            .chain(&self.theta_dot_rad_s)
-            .chain(&self.ee_pose_m_rad)
-            .chain(&self.ee_rate_m_s_rad_s)
-            .chain(&self.elastic_m_rad);
-        for (i, v) in all.enumerate() {
-            if !v.is_finite() {
-                return Err(WireError::NonFinite { channel: i as u32 });
-            }
-        }
-        Ok(())
+        check_sequence(&self.header)?;
+        check_finite(
+            self.theta_rad
+                .iter()
+                .chain(&self.theta_dot_rad_s)
+                .chain(&self.ee_pose_m_rad)
+                .chain(&self.ee_rate_m_s_rad_s)
+                .chain(&self.elastic_m_rad),
+        )
     }
 }
 
@@ -369,9 +360,7 @@ impl SonarDetections {
     /// Checks received detections: the count fits, every echo is finite with a range of at
     /// least 0 and a bearing within +-90 degrees of broadside. Does not allocate.
     pub fn validate(&self) -> Result<(), WireError> {
-        if self.header.seq == 0 {
-            return Err(WireError::ZeroSequence);
-        }
+        check_sequence(&self.header)?;
         if self.n as usize > MAX_DETECTIONS {
             return Err(WireError::Count {
                 got: self.n as u64,
@@ -386,7 +375,7 @@ impl SonarDetections {
                 d.snr_db,
                 d.bearing_std_rad,
             ];
-            if fields.iter().any(|v| !v.is_finite()) {
+            if check_finite(&fields).is_err() {
                 return Err(WireError::NonFinite { channel: i as u32 });
             }
             if d.range_m < 0.0 || d.bearing_rad.abs() > core::f64::consts::FRAC_PI_2 {
@@ -401,9 +390,7 @@ impl SonarFrame {
     /// Checks a received frame's shape against its buffer (the samples themselves are ADC codes:
     /// any value is one). Does not allocate.
     pub fn validate(&self) -> Result<(), WireError> {
-        if self.header.seq == 0 {
-            return Err(WireError::ZeroSequence);
-        }
+        check_sequence(&self.header)?;
         if self.channels as usize > SONAR_CHANNELS {
             return Err(WireError::Count {
                 got: self.channels as u64,
