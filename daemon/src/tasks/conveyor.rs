@@ -470,12 +470,7 @@ where
         rec.sensor_seq = s.header.seq;
         rec.sensor_stamp_ns = s.header.stamp_ns;
         rec.sensor_gaps = self.sensor_gaps;
-        rec.report_stamp_ns = self.report.header.stamp_ns;
-        rec.report_cmd_stamp_ns = self.report.cmd_stamp_ns;
-        rec.report_sensor_stamp_ns = self.report.sensor_stamp_ns;
-        rec.report_state = self.report.state;
-        rec.report_commands_received = self.report.commands_received;
-        rec.report_command_gaps = self.report.command_gaps;
+        rec.note_report(&self.report);
         rec.arm_epoch = self.life.epoch();
         rec.signals = [
             s.rel_e_m,

@@ -43,3 +43,15 @@ pub struct Record {
     pub arm_epoch: u32,
     pub signals: [f64; SIGNALS],
 }
+
+impl Record {
+    /// The newest actuator report this cycle knew of, as every task records it.
+    pub fn note_report(&mut self, r: &rtcd_hal::wire::ActuatorReport) {
+        self.report_stamp_ns = r.header.stamp_ns;
+        self.report_cmd_stamp_ns = r.cmd_stamp_ns;
+        self.report_sensor_stamp_ns = r.sensor_stamp_ns;
+        self.report_state = r.state;
+        self.report_commands_received = r.commands_received;
+        self.report_command_gaps = r.command_gaps;
+    }
+}
