@@ -7,6 +7,8 @@
 //! `config/rtcd.toml` in the repository documents every key; `rtcd demo` uses it.
 
 use serde::Deserialize;
+
+pub use crate::sensor_faults::SensorFaultConfig;
 use std::path::Path;
 
 /// sysexits.h EX_CONFIG: the configuration is invalid.
@@ -207,6 +209,8 @@ pub struct SrmsPlantConfig {
     pub theta_initial_rad: [f64; 6],
     /// Implicit-midpoint steps per task period.
     pub substeps: u32,
+    /// The simulated sensors' lies (`[srms.plant.faults]`; none by default).
+    pub faults: SensorFaultConfig,
 }
 
 impl Default for SrmsPlantConfig {
@@ -215,6 +219,7 @@ impl Default for SrmsPlantConfig {
             payload_scale: 1.0,
             theta_initial_rad: [0.0; 6],
             substeps: 1,
+            faults: SensorFaultConfig::default(),
         }
     }
 }
@@ -501,6 +506,11 @@ pub struct ConveyorLimits {
     pub table_max_m: f64,
     /// Relative sensor half-range, m; readings beyond it are faults.
     pub sensor_range_m: f64,
+    /// Fastest the table can move, m/s: an encoder reading that moves further between two
+    /// samples jumped (the servo's gain times the voltage limit is 1 m/s).
+    pub table_speed_max_m_per_s: f64,
+    /// Fastest the belt can run, m/s (the same check on the belt encoder).
+    pub belt_speed_max_m_per_s: f64,
 }
 
 impl Default for ConveyorLimits {
@@ -510,6 +520,8 @@ impl Default for ConveyorLimits {
             table_min_m: -0.05,
             table_max_m: 0.60,
             sensor_range_m: 2e-3,
+            table_speed_max_m_per_s: 1.5,
+            belt_speed_max_m_per_s: 1.0,
         }
     }
 }
@@ -546,6 +558,8 @@ pub struct ConveyorPlantConfig {
     pub sensor_has_flag: bool,
     pub workpiece_period_s: f64,
     pub seed: u64,
+    /// The simulated sensors' lies (`[conveyor.plant.faults]`; none by default).
+    pub faults: SensorFaultConfig,
 }
 
 impl Default for ConveyorPlantConfig {
@@ -558,6 +572,7 @@ impl Default for ConveyorPlantConfig {
             sensor_has_flag: p.sensor_has_flag,
             workpiece_period_s: p.workpiece_period_s,
             seed: p.seed,
+            faults: SensorFaultConfig::default(),
         }
     }
 }
@@ -673,6 +688,18 @@ impl Config {
             1e-6,
             1.0,
         )?;
+        finite_in(
+            "conveyor.limits.table_speed_max_m_per_s",
+            l.table_speed_max_m_per_s,
+            1e-3,
+            100.0,
+        )?;
+        finite_in(
+            "conveyor.limits.belt_speed_max_m_per_s",
+            l.belt_speed_max_m_per_s,
+            1e-3,
+            100.0,
+        )?;
         let a = &c.actuator;
         if !(1..=1000).contains(&a.freshness_periods) {
             return Err(format!(
@@ -692,6 +719,7 @@ impl Config {
             0.0,
             2.0,
         )?;
+        p.faults.validate("conveyor.plant.faults")?;
         validate_zone("conveyor.protective_zone", &c.protective_zone)?;
         self.validate_srms()
     }
@@ -746,6 +774,7 @@ impl Config {
                 p.substeps
             ));
         }
+        p.faults.validate("srms.plant.faults")?;
         validate_zone("srms.protective_zone", &s.protective_zone)?;
         if s.protective_zone.brake_v_s_per_m != ProtectiveZone::default().brake_v_s_per_m {
             return Err(
@@ -891,6 +920,16 @@ mod tests {
         let e = Config::parse(text).unwrap_err();
         assert!(!e.contains('\n'), "not one line: {e}");
         e
+    }
+
+    #[test]
+    fn lying_sensor_schedules_are_checked() {
+        let e = err("[conveyor.plant.faults]\nkinds = [\"gremlins\"]\n");
+        assert!(e.contains("line 2") && e.contains("gremlins"), "{e}");
+        let e = err("[srms.plant.faults]\nkinds = [\"nan\"]\nevery_s = 0.01\nduration_ms = 20.0\n");
+        assert!(e.starts_with("srms.plant.faults.duration_ms"), "{e}");
+        let c = Config::parse("[conveyor.plant.faults]\nkinds = [\"frozen\", \"jump\"]\n").unwrap();
+        assert_eq!(c.conveyor.plant.faults.kinds.as_slice().len(), 2);
     }
 
     #[test]

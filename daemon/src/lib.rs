@@ -9,6 +9,7 @@
 //! - [`lifecycle`]: Init -> Ready -> Active -> SafeStop -> Shutdown.
 //! - [`tasks`]: one periodic task a plant; [`scheduler`] runs them.
 //! - [`safety`]: limits and fault kinds. [`drive`]: the actuator's side of the contract.
+//!   [`sensor_faults`]: the simulated sensors' lies, for fault injection.
 //! - [`telemetry`] and [`ring`]: per-cycle records through a lock-free ring to a CSV trace.
 //! - [`backend`]: the in-process lockstep backend.
 //! - [`service`]: the daemon process (signals, reload, systemd); [`procs`]: the simulated plant
@@ -26,6 +27,7 @@ pub mod ring;
 pub mod rt;
 pub mod safety;
 pub mod scheduler;
+pub mod sensor_faults;
 pub mod service;
 pub mod soak;
 pub mod systemd;

@@ -19,16 +19,25 @@ pub enum Fault {
     NonFiniteCommand = 4,
     /// A sample's sequence number did not advance while its stamp did (a stuck publisher).
     StuckSequence = 5,
+    /// A reading moved further between two samples than its rate limit allows.
+    SensorJump = 6,
+    /// A reading stopped changing while its own rate says it moves.
+    FrozenSensor = 7,
 }
 
 impl Fault {
-    pub const ALL: [Fault; 5] = [
+    pub const ALL: [Fault; 7] = [
         Fault::NonFiniteSensor,
         Fault::SensorOutOfRange,
         Fault::OutOfTravel,
         Fault::NonFiniteCommand,
         Fault::StuckSequence,
+        Fault::SensorJump,
+        Fault::FrozenSensor,
     ];
+
+    /// Codes are 0 (none) to this.
+    pub const MAX_CODE: usize = Fault::ALL.len();
 
     pub const fn as_str(self) -> &'static str {
         match self {
@@ -38,6 +47,8 @@ impl Fault {
             Fault::OutOfTravel => "axis out of travel",
             Fault::NonFiniteCommand => "non-finite command",
             Fault::StuckSequence => "stuck sensor sequence number",
+            Fault::SensorJump => "sensor reading jumped",
+            Fault::FrozenSensor => "frozen sensor reading",
         }
     }
 
@@ -70,9 +81,89 @@ pub fn limit_command(u: f64, limit: f64) -> Result<f64, Fault> {
     }
 }
 
+/// Whether a reading moved from `prev` to `now` in `dt_s` faster than `max_rate` (units per
+/// second) allows, beyond two resolution steps `quantum`: a jump.
+pub fn jumped(prev: f64, now: f64, dt_s: f64, max_rate: f64, quantum: f64) -> bool {
+    (now - prev).abs() > max_rate * dt_s + 2.0 * quantum
+}
+
+/// Resolution steps a reading may stay unchanged, at the rate it last moved, before it is
+/// frozen (a few, so that noise in the rate estimate does not flag a slow reading).
+pub const FROZEN_AFTER_QUANTA: f64 = 4.0;
+
+/// Watches a reading whose own rate says it moves: unchanged for longer than it takes to move
+/// [`FROZEN_AFTER_QUANTA`] resolution steps at the rate it had when it last changed, it is
+/// frozen. A reading that slows down before it stops (a belt that halts) is not. Pure, `Copy`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FrozenWatch<T: Copy + PartialEq> {
+    last: Option<T>,
+    changed_ns: u64,
+    rate_at_change: f64,
+}
+
+impl<T: Copy + PartialEq> FrozenWatch<T> {
+    /// Feeds one sample: `value` stamped `stamp_ns`, the magnitude of its rate now, the
+    /// reading's resolution. Returns whether it is frozen.
+    pub fn frozen(&mut self, value: T, stamp_ns: u64, rate_abs: f64, quantum: f64) -> bool {
+        if self.last != Some(value) {
+            self.last = Some(value);
+            self.changed_ns = stamp_ns;
+            self.rate_at_change = if rate_abs.is_finite() { rate_abs } else { 0.0 };
+            return false;
+        }
+        let still_s = stamp_ns.saturating_sub(self.changed_ns) as f64 * 1e-9;
+        still_s * self.rate_at_change > FROZEN_AFTER_QUANTA * quantum
+    }
+
+    /// Forgets the history (after a gap in the samples, or a restart).
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn jumps_beyond_the_rate_limit_and_two_quanta() {
+        // 1 m/s for 1 ms: 1 mm, plus 2 x 10 um.
+        assert!(!jumped(0.0, 1.0e-3, 1e-3, 1.0, 10e-6));
+        assert!(!jumped(0.0, -1.01e-3, 1e-3, 1.0, 10e-6));
+        assert!(jumped(0.0, 1.03e-3, 1e-3, 1.0, 10e-6));
+        assert!(jumped(0.5, 0.52, 1e-3, 1.0, 10e-6));
+        // A longer interval allows more.
+        assert!(!jumped(0.5, 0.52, 25e-3, 1.0, 10e-6));
+    }
+
+    #[test]
+    fn a_reading_that_stops_while_moving_is_frozen_and_one_that_slows_is_not() {
+        const MS: u64 = 1_000_000;
+        // A belt at 0.2 m/s on 77 um counts moves 2.6 counts a millisecond.
+        let q = 76.7e-6;
+        let mut w = FrozenWatch::default();
+        assert!(!w.frozen(100i64, 0, 0.2, q));
+        assert!(!w.frozen(103, MS, 0.2, q));
+        assert!(
+            !w.frozen(103, 2 * MS, 0.2, q),
+            "1 ms still: 0.2 mm < 4 counts"
+        );
+        assert!(
+            w.frozen(103, 3 * MS, 0.2, q),
+            "2 ms still: 0.4 mm > 4 counts"
+        );
+        // A belt that slows to a halt: the rate when it last changed was small.
+        let mut w = FrozenWatch::default();
+        assert!(!w.frozen(5i64, 0, 0.001, q));
+        for ms in 1..200 {
+            assert!(!w.frozen(5, ms * MS, 0.0, q), "at {ms} ms");
+        }
+        // A reading at rest is never frozen; a non-finite rate counts as rest.
+        let mut w = FrozenWatch::default();
+        for ms in 0..100 {
+            assert!(!w.frozen([1.0f64; 6], ms * MS, f64::NAN, 1e-7));
+        }
+    }
 
     #[test]
     fn ranges_and_non_finite_values() {

@@ -140,3 +140,24 @@ fn srms_lockstep_cycles_allocate_nothing_after_warm_up() {
     assert_eq!(ls.sim.step_errors, 0);
     println!("SRMS allocations per cycle: 0 over 3,050 cycles");
 }
+
+#[test]
+fn lying_sensors_and_their_detection_allocate_nothing() {
+    let text = "[conveyor.plant.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"frozen\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = 0.25\nduration_ms = 20.0\n";
+    let cfg = Config::parse(text).unwrap();
+    let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
+    let mut telemetry = ls.take_telemetry().unwrap();
+    ls.run(900);
+    let ((), n) = watched(|| ls.run(6_000));
+    assert_eq!(n, 0, "{n} allocations in 6,000 cycles with lying sensors");
+    assert!(
+        ls.sim.faults.injected().iter().all(|&k| k >= 3),
+        "every kind lied in the window: {:?}",
+        ls.sim.faults.injected()
+    );
+    let mut faulted = 0;
+    while let Some(r) = telemetry.pop() {
+        faulted += (r.fault != 0) as u64;
+    }
+    assert!(faulted > 0);
+}

@@ -268,6 +268,12 @@ impl<T: Stamped> IpcPublisher<T> {
     pub fn sent(&self) -> u64 {
         self.seq
     }
+
+    /// Fault injection: the next send reuses the previous sample's sequence number, as a stuck
+    /// publisher would.
+    pub fn repeat_last_seq(&mut self) {
+        self.seq = self.seq.saturating_sub(1);
+    }
 }
 
 impl<T: Stamped + ZeroValid> IpcPublisher<T> {

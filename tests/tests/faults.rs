@@ -236,3 +236,95 @@ fn a_killed_actuator_brings_safe_commands_and_its_restart_resumes_driving() {
     d.signal(libc::SIGTERM);
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
 }
+
+/// rtcd-plant's lying sensors in real time: an episode of each kind (NaN, infinity, out of
+/// range, a jump, a frozen reading, a stuck sequence number) in turn, 1.2 s apart. Every command seen
+/// on the command service is finite and within the voltage limit, and the daemon reports each
+/// episode once, by kind, in its log.
+#[test]
+fn lying_sensors_in_real_time_are_each_reported_once_and_nothing_unsafe_is_published() {
+    use rtcd_hal::wire::{command_mode, ActuatorCommand};
+    let _one = serial();
+    let b = Bench::new("lying");
+    b.write_config(&[
+        ("sonar", "enabled", "false"),
+        (
+            "conveyor.plant.faults",
+            "kinds",
+            r#"["nan", "infinity", "out-of-range", "jump", "frozen", "stuck-sequence"]"#,
+        ),
+        ("conveyor.plant.faults", "start_s", "1.0"),
+        ("conveyor.plant.faults", "every_s", "1.2"),
+    ]);
+    let cfg = rtcd::config::Config::load(&b.config).unwrap();
+    let limit_v = cfg.conveyor.limits.voltage_limit_v;
+    let node = IpcNode::open(&b.instance, "test-observer").unwrap();
+    let mut commands = node
+        .subscriber::<ActuatorCommand>(Plant::Conveyor, Channel::Commands)
+        .unwrap();
+    let mut act = b.start_actuator();
+    let mut d = b.start_daemon();
+    d.wait_for_log("running: conveyor", Duration::from_secs(20));
+    let mut plant = b.start_plant();
+    // Episodes at 1.0 .. 7.0 s after the plant's first sample; the last re-arm 0.5 s later.
+    let t0 = Instant::now();
+    let (mut seen, mut driving, mut unsafe_cmds) = (0u64, 0u64, 0u64);
+    while t0.elapsed() < Duration::from_millis(8_500) {
+        while let Some(c) = commands.receive_one().unwrap() {
+            seen += 1;
+            let v = c.values[0];
+            if c.mode == command_mode::DRIVE {
+                driving += 1;
+            }
+            if !v.is_finite() || v.abs() > limit_v {
+                unsafe_cmds += 1;
+            }
+        }
+        let _ = commands.wait(Duration::from_millis(2));
+    }
+    let gaps = commands.gap_counter().gaps;
+    plant.signal(libc::SIGTERM);
+    d.signal(libc::SIGTERM);
+    assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    assert_eq!(plant.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    act.signal(libc::SIGTERM);
+    let _ = act.wait_exit(Duration::from_secs(5));
+    let log = d.log_text();
+    let reported: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("conveyor: fault: "))
+        .collect();
+    let count = |kind: &str| reported.iter().filter(|l| l.contains(kind)).count();
+    let injected = b.json("plant.json")["faults_injected"].clone();
+    println!(
+        "lying sensors (real time): {seen} commands seen ({driving} driving, {gaps} missed by the observer), {unsafe_cmds} unsafe; injected {injected}; reported:\n  {}",
+        reported.join("\n  ")
+    );
+    assert!(driving > 1_000, "the plant was driven between the episodes");
+    assert_eq!(unsafe_cmds, 0);
+    // What each injected episode must be reported as.
+    let mut expected = std::collections::BTreeMap::<&str, usize>::new();
+    for pair in injected.as_array().unwrap() {
+        let (name, n) = (
+            pair[0].as_str().unwrap(),
+            pair[1].as_u64().unwrap() as usize,
+        );
+        let kind = rtcd::sensor_faults::SensorFaultKind::ALL
+            .into_iter()
+            .find(|k| k.as_str() == name)
+            .unwrap();
+        *expected.entry(kind.detected_as().as_str()).or_default() += n;
+    }
+    assert!(
+        expected.values().all(|&n| n >= 1),
+        "every kind lied: {expected:?}"
+    );
+    for (kind, n) in &expected {
+        assert_eq!(count(kind), *n, "'{kind}' reported {} times", count(kind));
+    }
+    assert_eq!(
+        reported.len(),
+        expected.values().sum::<usize>(),
+        "no other fault"
+    );
+}

@@ -53,6 +53,13 @@ pub fn mailbox<T: Stamped>(clock: &VirtualClock) -> (MailSender<T>, MailReceiver
     )
 }
 
+impl<T: Stamped> MailSender<T> {
+    /// Fault injection: the next send reuses the previous sequence number (a stuck publisher).
+    pub fn repeat_last_seq(&mut self) {
+        self.seq = self.seq.saturating_sub(1);
+    }
+}
+
 impl<T: Stamped> Sink<T> for MailSender<T> {
     fn send(&mut self, mut value: T) -> Result<Header, PortError> {
         self.seq += 1;

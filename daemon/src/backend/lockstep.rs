@@ -22,6 +22,7 @@ use crate::drive::{Drive, DriveParams};
 use crate::ring::{ring, Consumer, Producer};
 use crate::rt::ticker::VirtualTicker;
 use crate::scheduler::{self, CycleHooks, Health};
+use crate::sensor_faults::{Send, SensorFaults};
 use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
 use crate::tasks::Task;
 use crate::telemetry::Record;
@@ -37,6 +38,43 @@ pub struct ConveyorSim {
     reports_tx: MailSender<ActuatorReport>,
     report_seq: u64,
     sonar: Option<SonarLockstep>,
+    /// The sensors' lies (`[conveyor.plant.faults]`).
+    pub faults: SensorFaults<ConveyorSensors>,
+    /// What the drive was commanded, checked independently of the task.
+    pub audit: CommandAudit,
+    voltage_limit_v: f64,
+}
+
+/// Every command a simulated drive received, checked against its limit: the fault tests' proof
+/// that nothing unsafe was published. Allocation-free.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CommandAudit {
+    pub commands: u64,
+    pub non_finite: u64,
+    pub over_limit: u64,
+    pub max_abs: f64,
+}
+
+impl CommandAudit {
+    /// Records one command's first `channels` values against +-`limit`.
+    pub fn check(&mut self, cmd: &ActuatorCommand, channels: usize, limit: f64) {
+        self.commands += 1;
+        for &v in cmd.values.iter().take(channels) {
+            if !v.is_finite() {
+                self.non_finite += 1;
+            } else {
+                if v.abs() > limit {
+                    self.over_limit += 1;
+                }
+                self.max_abs = self.max_abs.max(v.abs());
+            }
+        }
+    }
+
+    /// Commands that were unsafe (non-finite or beyond the limit).
+    pub fn unsafe_commands(&self) -> u64 {
+        self.non_finite + self.over_limit
+    }
 }
 
 /// The array and the sonar task in lockstep: a ping every `every` cycles, rendered and located.
@@ -138,12 +176,16 @@ impl CycleHooks for ConveyorSim {
         if let Some(so) = self.sonar.as_mut() {
             so.tick(now_ns);
         }
-        let s = conveyor_sample(&mut self.cell, self.report_seq);
+        let mut s = conveyor_sample(&mut self.cell, self.report_seq);
+        if self.faults.apply(now_ns, &mut s) == Send::RepeatSequence {
+            self.sensors_tx.repeat_last_seq();
+        }
         let _ = self.sensors_tx.send(s);
     }
 
     fn after(&mut self, now_ns: u64) {
         while let Some(cmd) = self.commands_rx.receive_one() {
+            self.audit.check(&cmd, 1, self.voltage_limit_v);
             self.drive.on_command(&cmd, now_ns);
         }
         self.drive.check_freshness(now_ns);
@@ -208,6 +250,9 @@ impl ConveyorLockstep {
                 reports_tx,
                 report_seq: 0,
                 sonar,
+                faults: SensorFaults::new(c.plant.faults),
+                audit: CommandAudit::default(),
+                voltage_limit_v: c.limits.voltage_limit_v,
             },
             ticker: VirtualTicker::new(p.period_ns, 0),
             telemetry,

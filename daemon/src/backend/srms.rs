@@ -18,7 +18,7 @@ use std::cell::Cell;
 use std::rc::Rc;
 use std::sync::atomic::AtomicBool;
 
-use rtcd_control::mutip::{MuTip, TrackingFigures};
+use rtcd_control::mutip::{MuTip, MuTipConfig, TrackingFigures};
 use rtcd_hal::device::Sink;
 use rtcd_hal::wire::{
     actuator_state, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors,
@@ -27,12 +27,13 @@ use rtcd_sim::sonar::Reflector;
 use rtcd_sim::srms::{MidpointWorkspace, Srms, SrmsParams, VecQ, N_ELASTIC};
 
 use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
-use super::lockstep::SonarLockstep;
+use super::lockstep::{CommandAudit, SonarLockstep};
 use crate::config::Config;
 use crate::drive::{Drive, DriveParams};
 use crate::ring::{ring, Consumer, Producer};
 use crate::rt::ticker::VirtualTicker;
 use crate::scheduler::{self, CycleHooks, Health};
+use crate::sensor_faults::{Send, SensorFaults};
 use crate::tasks::srms::{build_law, SrmsTask, SrmsTaskParams, JOINTS};
 use crate::tasks::Task;
 use crate::telemetry::Record;
@@ -42,6 +43,10 @@ use crate::telemetry::Record;
 pub struct SimulatedArm {
     model: Srms,
     drive_loop: MuTip,
+    /// The joints' brakes: what holds the arm when the drives are not driving (safe output,
+    /// latched, or no drive at all — a brake is engaged unless powered off). Modelled as the
+    /// drives' joint-rate loop of FB(2,3), whatever law is configured.
+    brake: MuTip,
     q: VecQ,
     qd: VecQ,
     ws: MidpointWorkspace,
@@ -61,9 +66,15 @@ impl SimulatedArm {
             q[i] = *th;
         }
         let period_s = cfg.srms.task.period_ns() as f64 * 1e-9;
+        let brake = MuTip::new(MuTipConfig {
+            feedback: true,
+            ..cfg.srms.control.mutip()
+        })
+        .map_err(|e| format!("srms.control: {e}"))?;
         Ok(Self {
             model,
             drive_loop: build_law(cfg)?,
+            brake,
             q,
             qd: VecQ::zeros(),
             ws: MidpointWorkspace::default(),
@@ -93,8 +104,10 @@ impl SimulatedArm {
     }
 
     /// Integrates `periods` task periods with the drives applying `outer_nm` held and, when
-    /// `driving`, their rate loop; otherwise 0 N m. A one-line error if the integrator fails
-    /// (the state is then not to be trusted).
+    /// `driving`, their rate loop; otherwise the brakes hold the joints (no outer torque). A
+    /// free arm is not a safe one: with 0 N m the booms' strain energy spins the joints up to
+    /// several rad/s within a second. A one-line error if the integrator fails (the state is
+    /// then not to be trusted).
     pub fn step(
         &mut self,
         outer_nm: &[f64; JOINTS],
@@ -102,7 +115,11 @@ impl SimulatedArm {
         periods: u64,
     ) -> Result<(), String> {
         let outer = if driving { *outer_nm } else { [0.0; JOINTS] };
-        let drive_loop = &self.drive_loop;
+        let drive_loop = if driving {
+            &self.drive_loop
+        } else {
+            &self.brake
+        };
         for _ in 0..periods * self.substeps as u64 {
             self.model.step_midpoint_dyn(
                 &mut self.ws,
@@ -112,17 +129,15 @@ impl SimulatedArm {
                 &mut self.qd,
                 &mut |_, q, qd| {
                     let mut tau = outer;
-                    if driving {
-                        let mut th = [0.0; JOINTS];
-                        let mut thd = [0.0; JOINTS];
-                        for i in 0..JOINTS {
-                            th[i] = q[i];
-                            thd[i] = qd[i];
-                        }
-                        let inner = drive_loop.inner_rate_torque(&th, &thd);
-                        for i in 0..JOINTS {
-                            tau[i] += inner[i];
-                        }
+                    let mut th = [0.0; JOINTS];
+                    let mut thd = [0.0; JOINTS];
+                    for i in 0..JOINTS {
+                        th[i] = q[i];
+                        thd[i] = qd[i];
+                    }
+                    let inner = drive_loop.inner_rate_torque(&th, &thd);
+                    for i in 0..JOINTS {
+                        tau[i] += inner[i];
                     }
                     tau
                 },
@@ -170,6 +185,11 @@ pub struct SrmsSim {
     pub step_errors: u64,
     /// A plant that stopped publishing (fault injection).
     pub mute_sensors: bool,
+    /// The sensors' lies (`[srms.plant.faults]`).
+    pub faults: SensorFaults<SrmsSensors>,
+    /// What the drives were commanded, checked against the daemon's torque limit.
+    pub audit: CommandAudit,
+    torque_limit_nm: f64,
 }
 
 impl SrmsSim {
@@ -188,12 +208,17 @@ impl CycleHooks for SrmsSim {
             so.tick(now_ns);
         }
         if !self.mute_sensors {
-            let _ = self.sensors_tx.send(self.arm.sample(self.report_seq));
+            let mut s = self.arm.sample(self.report_seq);
+            if self.faults.apply(now_ns, &mut s) == Send::RepeatSequence {
+                self.sensors_tx.repeat_last_seq();
+            }
+            let _ = self.sensors_tx.send(s);
         }
     }
 
     fn after(&mut self, now_ns: u64) {
         while let Some(cmd) = self.commands_rx.receive_one() {
+            self.audit.check(&cmd, JOINTS, self.torque_limit_nm);
             self.drive.on_command(&cmd, now_ns);
         }
         self.drive.check_freshness(now_ns);
@@ -261,6 +286,9 @@ impl SrmsLockstep {
                 sonar,
                 step_errors: 0,
                 mute_sensors: false,
+                faults: SensorFaults::new(cfg.srms.plant.faults),
+                audit: CommandAudit::default(),
+                torque_limit_nm: cfg.srms.limits.torque_limit_nm,
             },
             ticker: VirtualTicker::new(p.period_ns, 0),
             telemetry,

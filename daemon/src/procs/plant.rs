@@ -20,6 +20,7 @@ use crate::backend::srms::SimulatedArm;
 use crate::config::{Config, EXIT_CONFIG, EXIT_UNAVAILABLE};
 use crate::rt::setup::{setup_current_thread, RtReport};
 use crate::rt::ticker::{RealTicker, Ticker};
+use crate::sensor_faults::{Send, SensorFaults};
 use crate::telemetry::summary::{LatencyHistogram, Percentiles};
 use rtcd_hal::clock::monotonic_ns;
 
@@ -38,6 +39,8 @@ pub struct PlantStats {
     pub sonar_errors: u64,
     /// The simulated arm (with [srms] enabled).
     pub srms: Option<SrmsPlantStats>,
+    /// Episodes of lying sensors begun, by kind (`[conveyor.plant.faults]`).
+    pub faults_injected: Vec<(String, u64)>,
 }
 
 /// The simulated arm's figures.
@@ -56,6 +59,8 @@ pub struct SrmsPlantStats {
     pub periods_not_simulated: u64,
     pub final_theta_rad: [f64; 6],
     pub simulated_s: f64,
+    /// Episodes of lying sensors begun, by kind (`[srms.plant.faults]`).
+    pub faults_injected: Vec<(String, u64)>,
 }
 
 pub fn run(config_path: &Path, stats_path: Option<&Path>) -> i32 {
@@ -119,11 +124,16 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
     let mut stats = PlantStats::default();
     let mut u_v = 0.0;
     let mut report_seq = 0;
+    let mut faults = SensorFaults::new(c.plant.faults);
     while !stop.load(Ordering::Relaxed) {
         let tick = ticker.wait();
         // Periods the process missed still passed for the physics.
         cell.step(u_v, dt_s * (1 + tick.skipped) as f64);
-        if sensors.send(conveyor_sample(&mut cell, report_seq)).is_ok() {
+        let mut sample = conveyor_sample(&mut cell, report_seq);
+        if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
+            sensors.repeat_last_seq();
+        }
+        if sensors.send(sample).is_ok() {
             stats.samples_published += 1;
         }
         if let Ok((Some(r), read)) = reports.read_latest() {
@@ -143,6 +153,7 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
         stats.report_gaps += read.gaps;
     }
     stats.overruns = ticker.overruns();
+    stats.faults_injected = faults.injected_named();
     stats.final_table_x_m = cell.truth().table_x_m;
     stats.final_true_e_m = cell.truth().e_m;
     if let Some(h) = sonar {
@@ -191,10 +202,15 @@ fn srms_arm(
     let mut driving = false;
     let mut report_seq = 0;
     let mut simulated = 0u64;
+    let mut faults = SensorFaults::new(cfg.srms.plant.faults);
     while !stop.load(Ordering::Relaxed) {
         let tick = ticker.wait();
         // The sample first, at the tick: its timing does not depend on the integrator's cost.
-        if sensors.send(arm.sample(report_seq)).is_ok() {
+        let mut sample = arm.sample(report_seq);
+        if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
+            sensors.repeat_last_seq();
+        }
+        if sensors.send(sample).is_ok() {
             stats.samples_published += 1;
         }
         // What the drives applied (computed from an earlier sample: the daemon has not answered
@@ -220,6 +236,7 @@ fn srms_arm(
         simulated += periods;
     }
     stats.overruns = ticker.overruns();
+    stats.faults_injected = faults.injected_named();
     stats.step_cost = cost.percentiles();
     stats.model_evals_per_period = arm.model_evals() as f64 / simulated.max(1) as f64;
     stats.final_theta_rad = arm.sample(0).theta_rad;

@@ -23,7 +23,7 @@ use crate::config::{
 };
 use crate::lifecycle::{Publish, Seen, State, Supervisor, Timing};
 use crate::rt::ticker::Tick;
-use crate::safety::{check_range, limit_command, Fault, ZoneGuard};
+use crate::safety::{check_range, jumped, limit_command, Fault, FrozenWatch, ZoneGuard};
 use crate::telemetry::record::SIGNALS;
 use crate::telemetry::summary::conveyor_mode as mode;
 use crate::telemetry::Record;
@@ -165,6 +165,10 @@ pub struct ConveyorTask<S, C, R, D = Absent> {
     mode_since_ns: u64,
     workpieces_seen: Option<u32>,
     last_table_x_m: Option<f64>,
+    /// The belt encoder must move while the belt runs.
+    belt_watch: FrozenWatch<i64>,
+    /// The newest sample that passed every check: what a jump is measured from.
+    last_good: ConveyorSensors,
 }
 
 impl<S, C, R> ConveyorTask<S, C, R, Absent>
@@ -217,6 +221,8 @@ where
             mode_since_ns: 0,
             workpieces_seen: None,
             last_table_x_m: None,
+            belt_watch: FrozenWatch::default(),
+            last_good: ConveyorSensors::default(),
         })
     }
 
@@ -304,17 +310,58 @@ where
         }
     }
 
-    /// Safety on the sample: returns the fault, if any.
-    fn check_sensors(&self, s: &ConveyorSensors, table_x_m: f64) -> Fault {
+    /// Safety on the sample (`prev`: the newest sample that passed): returns the fault, if any.
+    fn check_sensors(
+        &mut self,
+        s: &ConveyorSensors,
+        prev: &ConveyorSensors,
+        table_x_m: f64,
+    ) -> Fault {
         let l = &self.p.limits;
+        let enc = &self.p.encoders;
         // A little beyond the nominal range allows for noise at the clip; more is a lie.
         let r = l.sensor_range_m * 1.05;
         if let Err(f) = check_range(s.rel_e_m, -r, r, Fault::SensorOutOfRange) {
             return f;
         }
+        // Encoders count from power-up: across a restarted plant (its sequence starts again)
+        // the readings need not be continuous.
+        if prev.header.seq != 0 && s.header.seq > prev.header.seq {
+            let dt_s = s.header.stamp_ns.saturating_sub(prev.header.stamp_ns) as f64 * 1e-9;
+            let prev_table_m = prev.table_counts as f64 * enc.table_count_m;
+            let prev_belt_m = prev.belt_counts as f64 * enc.belt_count_m;
+            let belt_m = s.belt_counts as f64 * enc.belt_count_m;
+            if jumped(
+                prev_table_m,
+                table_x_m,
+                dt_s,
+                l.table_speed_max_m_per_s,
+                enc.table_count_m,
+            ) || jumped(
+                prev_belt_m,
+                belt_m,
+                dt_s,
+                l.belt_speed_max_m_per_s,
+                enc.belt_count_m,
+            ) {
+                return Fault::SensorJump;
+            }
+        } else {
+            self.belt_watch.reset();
+        }
         if let Err(f) = check_range(table_x_m, l.table_min_m, l.table_max_m, Fault::OutOfTravel) {
             return f;
         }
+        let belt_speed = self.belt_speed().abs();
+        if self.belt_watch.frozen(
+            s.belt_counts,
+            s.header.stamp_ns,
+            belt_speed,
+            enc.belt_count_m,
+        ) {
+            return Fault::FrozenSensor;
+        }
+        self.last_good = *s;
         Fault::None
     }
 }
@@ -374,7 +421,8 @@ where
                 self.p.period_ns as f64 * 1e-9
             };
             if fault == Fault::None {
-                fault = self.check_sensors(&s, table_x_m);
+                let good = self.last_good;
+                fault = self.check_sensors(&s, &good, table_x_m);
             }
             if fault == Fault::None {
                 // Every cycle, so the belt-speed filter has settled before a track starts.

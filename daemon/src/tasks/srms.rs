@@ -28,7 +28,7 @@ use super::Task;
 use crate::config::{Config, ProtectiveZone, SrmsLimits};
 use crate::lifecycle::{Publish, Seen, State, Supervisor, Timing};
 use crate::rt::ticker::Tick;
-use crate::safety::{check_range, limit_command, Fault, ZoneGuard};
+use crate::safety::{check_range, jumped, limit_command, Fault, FrozenWatch, ZoneGuard};
 use crate::telemetry::record::SIGNALS;
 pub use crate::telemetry::summary::srms_mode as mode;
 use crate::telemetry::Record;
@@ -47,6 +47,9 @@ pub const SIGNAL_NAMES: [&str; SIGNALS] = [
 
 /// Joints, and torque channels of a command.
 pub const JOINTS: usize = 6;
+
+/// Resolution of the joint angle encoders, rad (a 26-bit absolute encoder: 9.4e-8 rad).
+pub const JOINT_ANGLE_QUANTUM_RAD: f64 = 1e-7;
 
 /// The configured law (one place: the task, the lockstep backend and the simulated drives build
 /// it here).
@@ -152,6 +155,10 @@ pub struct SrmsTask<S, C, R, D = Absent> {
     clock: TrajectoryClock,
     tau_nm: [f64; JOINTS],
     errors: TrackingErrors,
+    /// The joint angles must move while their rates say so.
+    theta_watch: FrozenWatch<[f64; JOINTS]>,
+    /// The newest sample that passed every check: what a jump is measured from.
+    last_good: SrmsSensors,
 }
 
 impl<S, C, R> SrmsTask<S, C, R, Absent>
@@ -208,6 +215,8 @@ where
             clock: TrajectoryClock { s: 0.0, phase: 0.0 },
             tau_nm: [0.0; JOINTS],
             errors: TrackingErrors::default(),
+            theta_watch: FrozenWatch::default(),
+            last_good: SrmsSensors::default(),
         }
     }
 
@@ -236,12 +245,31 @@ where
         }
     }
 
-    /// Safety on the sample.
-    fn check_sensors(&self, s: &SrmsSensors) -> Fault {
+    /// Safety on the sample (`prev`: the newest sample that passed).
+    fn check_sensors(&mut self, s: &SrmsSensors, prev: &SrmsSensors) -> Fault {
         if s.validate().is_err() {
             return Fault::NonFiniteSensor;
         }
-        let l = &self.p.limits;
+        let l = self.p.limits;
+        // Angles may not move further between two samples than the rate limit allows (a
+        // restarted plant, whose sequence starts again, may start anywhere).
+        if prev.header.seq != 0 && s.header.seq > prev.header.seq {
+            let dt_s = s.header.stamp_ns.saturating_sub(prev.header.stamp_ns) as f64 * 1e-9;
+            let jump = (0..JOINTS).any(|j| {
+                jumped(
+                    prev.theta_rad[j],
+                    s.theta_rad[j],
+                    dt_s,
+                    l.joint_rate_limit_rad_s,
+                    JOINT_ANGLE_QUANTUM_RAD,
+                )
+            });
+            if jump {
+                return Fault::SensorJump;
+            }
+        } else {
+            self.theta_watch.reset();
+        }
         for &th in &s.theta_rad {
             if let Err(f) = check_range(
                 th,
@@ -264,6 +292,16 @@ where
                 return f;
             }
         }
+        let rate = s.theta_dot_rad_s.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+        if self.theta_watch.frozen(
+            s.theta_rad,
+            s.header.stamp_ns,
+            rate,
+            JOINT_ANGLE_QUANTUM_RAD,
+        ) {
+            return Fault::FrozenSensor;
+        }
+        self.last_good = *s;
         Fault::None
     }
 }
@@ -302,7 +340,8 @@ where
         }
         let s = self.last;
         if fresh && fault == Fault::None {
-            fault = self.check_sensors(&s);
+            let good = self.last_good;
+            fault = self.check_sensors(&s, &good);
         }
         let sensors_fresh = self.last_rx_ns != 0
             && now.saturating_sub(self.last.header.stamp_ns) <= self.p.stale_after_ns;

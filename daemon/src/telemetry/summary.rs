@@ -108,6 +108,11 @@ pub struct PlantSummary {
     pub tracks: Vec<TrackFigures>,
 }
 
+/// A fault of the same kind seen again within this time of its last sighting belongs to the same
+/// episode (is not reported or counted again), ns. Longer than the re-arm delay, so that a fault
+/// that recurs at each re-arm is one episode.
+pub const FAULT_EPISODE_GAP_NS: u64 = 1_000_000_000;
+
 /// Accumulates [`PlantSummary`] from records.
 pub struct SummaryBuilder {
     s: PlantSummary,
@@ -117,11 +122,12 @@ pub struct SummaryBuilder {
     cmd: LatencyHistogram,
     closed: LatencyHistogram,
     state_cycles: [u64; 5],
-    fault_counts: [u64; 8],
+    /// Fault episodes by code, and when each code was last seen (a record's wake-up, ns).
+    fault_counts: [u64; Fault::MAX_CODE + 1],
+    fault_seen_ns: [Option<u64>; Fault::MAX_CODE + 1],
     cause_counts: [u64; 8],
     last_state: u8,
     last_mode: u8,
-    last_fault: u8,
     last_report_stamp: u64,
     settle_band_m: f64,
     track: Option<TrackAcc>,
@@ -177,11 +183,11 @@ impl SummaryBuilder {
             cmd: LatencyHistogram::default(),
             closed: LatencyHistogram::default(),
             state_cycles: [0; 5],
-            fault_counts: [0; 8],
+            fault_counts: [0; Fault::MAX_CODE + 1],
+            fault_seen_ns: [None; Fault::MAX_CODE + 1],
             cause_counts: [0; 8],
             last_state: State::Init as u8,
             last_mode: 0,
-            last_fault: 0,
             last_report_stamp: 0,
             settle_band_m,
             track: None,
@@ -249,11 +255,19 @@ impl SummaryBuilder {
         if let Some(n) = self.state_cycles.get_mut(r.state as usize) {
             *n += 1;
         }
-        if r.fault != 0 && r.fault != self.last_fault {
-            self.fault_counts[(r.fault as usize).min(7)] += 1;
-            self.newly_faulted = Some(Fault::from_u8(r.fault));
+        // One episode of a kind lasts while it recurs within FAULT_EPISODE_GAP_NS: a sensor that
+        // lies on and off, or a plant that faults again at each re-arm, is reported once.
+        if let Some(seen) = self
+            .fault_seen_ns
+            .get_mut(r.fault as usize)
+            .filter(|_| r.fault != 0)
+        {
+            if seen.is_none_or(|t| r.wake_ns.saturating_sub(t) > FAULT_EPISODE_GAP_NS) {
+                self.fault_counts[r.fault as usize] += 1;
+                self.newly_faulted = Some(Fault::from_u8(r.fault));
+            }
+            *seen = Some(r.wake_ns);
         }
-        self.last_fault = r.fault;
         self.track_conveyor(r);
     }
 
@@ -393,5 +407,34 @@ mod tests {
         assert_eq!((s.overruns, s.skipped_periods, s.safe_stops), (1, 3, 1));
         assert_eq!(s.faults, vec![("non-finite sensor value".to_string(), 1)]);
         assert_eq!(s.safe_stop_causes, vec![("stale sensors".to_string(), 1)]);
+    }
+
+    #[test]
+    fn a_fault_recurring_within_the_episode_gap_is_one_episode() {
+        let mut b = SummaryBuilder::new("srms", 1_000_000, 0.5e-3);
+        let mut at = |t_ms: u64, f: Fault| {
+            let mut r = rec(t_ms, 0, 0.0);
+            r.fault = f as u8;
+            b.add(&r);
+            b.take_new_fault()
+        };
+        assert_eq!(
+            at(10, Fault::SensorOutOfRange),
+            Some(Fault::SensorOutOfRange)
+        );
+        assert_eq!(at(11, Fault::None), None);
+        // Back at each re-arm, every 600 ms: the same episode.
+        assert_eq!(at(600, Fault::SensorOutOfRange), None);
+        assert_eq!(at(1200, Fault::SensorOutOfRange), None);
+        // Another kind is its own episode; after more than the gap, the first is new again.
+        assert_eq!(at(1300, Fault::SensorJump), Some(Fault::SensorJump));
+        assert_eq!(
+            at(2300, Fault::SensorOutOfRange),
+            Some(Fault::SensorOutOfRange)
+        );
+        let s = b.finish();
+        let count = |name: &str| s.faults.iter().find(|(n, _)| n == name).unwrap().1;
+        assert_eq!(count("sensor value out of range"), 2);
+        assert_eq!(count("sensor reading jumped"), 1);
     }
 }
