@@ -12,7 +12,8 @@
 //!   [`sensor_faults`]: the simulated sensors' lies, for fault injection.
 //! - [`telemetry`] and [`ring`]: per-cycle records through a lock-free ring to a CSV trace.
 //! - [`backend`]: the in-process lockstep backend.
-//! - [`service`]: the daemon process (signals, reload, systemd); [`procs`]: the simulated plant
+//! - [`service`]: the daemon process (signals, reload, systemd; [`peers`] watches the other
+//!   processes' liveness); [`procs`]: the simulated plant
 //!   and actuator processes; [`demo`]: all of it at once.
 
 pub mod backend;
@@ -22,6 +23,7 @@ pub mod cyclictest;
 pub mod demo;
 pub mod drive;
 pub mod lifecycle;
+pub mod peers;
 pub mod procs;
 pub mod ring;
 pub mod rt;

@@ -203,6 +203,9 @@ pub struct Seen<'a> {
     pub report: &'a rtcd_hal::wire::ActuatorReport,
     pub report_rx_ns: u64,
     pub actuator_timeout_ns: u64,
+    /// When the actuator process was last found dead (0: never): a report stamped before then
+    /// is a dead process's, and the actuator is missing at once.
+    pub actuator_gone_ns: u64,
     pub fault: bool,
     pub stop_requested: bool,
 }
@@ -253,7 +256,8 @@ impl Supervisor {
             self.state_since_ns = now_ns;
         }
         let actuators_present = seen.report_rx_ns != 0
-            && now_ns.saturating_sub(seen.report_rx_ns) <= seen.actuator_timeout_ns;
+            && now_ns.saturating_sub(seen.report_rx_ns) <= seen.actuator_timeout_ns
+            && (seen.actuator_gone_ns == 0 || seen.report.header.stamp_ns > seen.actuator_gone_ns);
         let actuator_latched =
             seen.report.state == actuator_state::LATCHED && seen.report.arm_epoch == self.epoch;
         let healthy = seen.sensors_fresh && actuators_present && !actuator_latched && !seen.fault;
@@ -440,6 +444,7 @@ mod tests {
             report: r,
             report_rx_ns: 1,
             actuator_timeout_ns: u64::MAX,
+            actuator_gone_ns: 0,
             fault: false,
             stop_requested: false,
         };
@@ -458,5 +463,43 @@ mod tests {
         let step = sup.step(6_000_000_000, &seen(&latched8), &timing);
         assert_eq!((step.from, step.to), (State::Active, State::SafeStop));
         assert!(step.stop_cause.is_some());
+    }
+
+    #[test]
+    fn an_actuator_found_dead_is_missing_at_once_and_its_successor_present() {
+        use rtcd_hal::wire::actuator_state;
+        let timing = Timing {
+            rearm_after_ns: 0,
+            safe_stop_ns: 0,
+        };
+        let mut sup = Supervisor::default();
+        let mut report = rtcd_hal::wire::ActuatorReport {
+            state: actuator_state::DRIVING,
+            ..Default::default()
+        };
+        report.header.stamp_ns = 1_000;
+        fn seen(r: &rtcd_hal::wire::ActuatorReport, gone_ns: u64) -> Seen<'_> {
+            Seen {
+                sensors_fresh: true,
+                report: r,
+                report_rx_ns: 1_000,
+                actuator_timeout_ns: u64::MAX,
+                actuator_gone_ns: gone_ns,
+                fault: false,
+                stop_requested: false,
+            }
+        }
+        for ms in 1..4 {
+            sup.step(ms * 1_000_000, &seen(&report, 0), &timing);
+        }
+        assert_eq!(sup.state(), State::Active);
+        // Found dead after its last report: missing now, not after the timeout.
+        let step = sup.step(5_000_000, &seen(&report, 2_000), &timing);
+        assert_eq!(step.stop_cause, Some(StopCause::ActuatorMissing));
+        // A report of the restarted actuator, stamped after the death, is its successor's.
+        report.header.stamp_ns = 3_000;
+        sup.step(6_000_000, &seen(&report, 2_000), &timing);
+        sup.step(7_000_000, &seen(&report, 2_000), &timing);
+        assert_eq!(sup.state(), State::Active);
     }
 }

@@ -17,6 +17,9 @@ pub struct Health {
     /// The plant's own mode after the last cycle (conveyor: waiting, tracking, ...).
     pub mode: AtomicU8,
     pub last_wake_ns: AtomicU64,
+    /// When the peer watcher ([`crate::peers`]) last found this plant's actuator process dead
+    /// (CLOCK_MONOTONIC ns; 0: never).
+    pub actuator_gone_ns: AtomicU64,
 }
 
 impl Health {
@@ -69,6 +72,7 @@ pub fn run<T: Task, K: Ticker, H: CycleHooks>(
         while let Some(p) = params.pop() {
             task.set_params(p);
         }
+        task.note_actuator_gone(health.actuator_gone_ns.load(Ordering::Relaxed));
         hooks.before(tick.wake_ns);
         let mut rec = Record {
             cycle: tick.cycle,

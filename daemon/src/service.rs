@@ -304,6 +304,22 @@ fn run_with(
         },
         config_path.display()
     );
+    // Dead peers seen at once (iceoryx2's dead-node detection), not only at the report timeout.
+    let peers_stop = Arc::new(AtomicBool::new(false));
+    let peers = {
+        let mut watched: Vec<crate::peers::Watched> =
+            vec![(crate::procs::actuator::ROLE, health.clone())];
+        if let Some(r) = srms.as_ref() {
+            watched.push((crate::procs::actuator::ROLE_SRMS, r.health.clone()));
+        }
+        crate::peers::spawn(cfg.instance.clone(), peers_stop.clone(), watched)
+            .map_err(|e| {
+                tracing::warn!(
+                    "cannot start the peer watch: {e} (the report timeout still applies)"
+                )
+            })
+            .ok()
+    };
     let mut srms = srms;
     let mut srms_last_state = State::Init;
     let mut srms_last_mode = 0u8;
@@ -435,6 +451,10 @@ fn run_with(
     }
     let _ = task.join();
     task_stop.store(true, Ordering::Relaxed);
+    peers_stop.store(true, Ordering::Relaxed);
+    if let Some(h) = peers {
+        let _ = h.join();
+    }
     let sonar_summary = sonar.and_then(|h| h.join().ok());
     let mut srms_figures = None;
     let mut srms_summary = None;

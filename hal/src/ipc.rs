@@ -47,6 +47,65 @@ pub fn clean_dead_nodes() -> Result<(u64, u64), String> {
     Ok((cleaned, failed))
 }
 
+/// Removes the resources of this instance's dead nodes and calls `on_dead` with each one's role
+/// (the part of its name after `rtcd.<instance>.`). iceoryx2 sees a node dead as soon as its
+/// process has died: the process's lock on the node's monitor is released by the kernel.
+/// Returns the number of dead nodes found.
+pub fn reap_dead_nodes(instance: &str, mut on_dead: impl FnMut(&str)) -> Result<u64, String> {
+    let prefix = node_name(instance, "");
+    let role_of = |view: &iceoryx2::node::DeadNodeView<Ipc>| {
+        view.details()
+            .as_ref()
+            .and_then(|d| d.name().as_str().strip_prefix(&prefix).map(str::to_string))
+    };
+    // Told first, cleaned in a second pass: the cleaning takes milliseconds a node, and the
+    // first dead node's plant must not wait for the others' cleaning.
+    let mut found = 0;
+    Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            if let Some(role) = role_of(&view) {
+                found += 1;
+                on_dead(&role);
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| list_error(&e))?;
+    if found > 0 {
+        Node::<Ipc>::list(Config::global_config(), |state| {
+            if let NodeState::Dead(view) = state {
+                if role_of(&view).is_some() {
+                    let _ = view.try_remove_stale_resources();
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| list_error(&e))?;
+    }
+    Ok(found)
+}
+
+/// The live nodes of this instance: each one's role (its name after `rtcd.<instance>.`) and
+/// process id.
+pub fn live_nodes(instance: &str) -> Result<Vec<(String, i32)>, String> {
+    let prefix = node_name(instance, "");
+    let mut nodes = Vec::new();
+    Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = state {
+            let role = view
+                .details()
+                .as_ref()
+                .and_then(|d| d.name().as_str().strip_prefix(&prefix).map(str::to_string));
+            if let (Some(role), Ok(pid)) = (role, view.id().pid::<Ipc>()) {
+                nodes.push((role, pid.value()));
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| list_error(&e))?;
+    Ok(nodes)
+}
+
 fn list_error(e: &iceoryx2::node::NodeListFailure) -> String {
     match e {
         iceoryx2::node::NodeListFailure::InsufficientPermissions => {

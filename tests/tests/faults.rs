@@ -184,15 +184,16 @@ fn a_stalled_plant_brings_safe_commands_and_its_return_resumes_driving() {
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
 }
 
-/// An actuator killed (SIGKILL) while driving: the daemon sees its reports stop, commands the
-/// safe output, and drives again once a restarted actuator (whose start cleans the dead one's
-/// iceoryx2 resources) reports.
+/// An actuator killed (SIGKILL) while driving: the daemon finds its node dead (iceoryx2's
+/// dead-node detection), cleans its stale resources, commands the safe output, and drives again
+/// once a restarted actuator reports.
 #[test]
 fn a_killed_actuator_brings_safe_commands_and_its_restart_resumes_driving() {
     use rtcd_hal::wire::command_mode;
     let _one = serial();
     let b = Bench::new("actloss");
-    b.write_config(&[("conveyor.task", "actuator_timeout_ms", "10")]);
+    // The shipped report timeout (100 ms): a dead process is found by iceoryx2's dead-node
+    // detection, long before that.
     let mut act = b.start_actuator();
     let _plant = b.start_plant();
     let node = IpcNode::open(&b.instance, "test-observer").unwrap();
@@ -221,6 +222,7 @@ fn a_killed_actuator_brings_safe_commands_and_its_restart_resumes_driving() {
         c.mode == command_mode::SAFE && c.header.stamp_ns > killed_ns
     });
     let detected_ms = safe.header.stamp_ns.saturating_sub(last_report_ns) as f64 * 1e-6;
+    let after_kill_ms = safe.header.stamp_ns.saturating_sub(killed_ns) as f64 * 1e-6;
     let _again = b.start("actuator2", &["actuator"]);
     let resumed = wait_report(
         &mut reports,
@@ -228,9 +230,19 @@ fn a_killed_actuator_brings_safe_commands_and_its_restart_resumes_driving() {
         "driving again",
         |r| r.state == actuator_state::DRIVING && r.header.stamp_ns > safe.header.stamp_ns,
     );
+    let timeout_ms = rtcd::config::Config::load(&b.config)
+        .unwrap()
+        .conveyor
+        .task
+        .actuator_timeout_ms;
     println!(
-        "actuator loss: last report -> first safe command {detected_ms:.1} ms (actuator_timeout_ms 10); the restarted actuator drives {:.0} ms after it",
+        "actuator loss: last report -> first safe command {detected_ms:.1} ms, SIGKILL -> first safe command {after_kill_ms:.1} ms (dead-node detection; report timeout {timeout_ms} ms); the restarted actuator drives {:.0} ms after it",
         (resumed.header.stamp_ns - safe.header.stamp_ns) as f64 * 1e-6
+    );
+    assert!(
+        d.log_text()
+            .contains("actuator-conveyor: its process died; its iceoryx2 resources are cleaned"),
+        "the daemon names the dead actuator"
     );
     assert!(d.try_status().is_none(), "the daemon must keep running");
     d.signal(libc::SIGTERM);

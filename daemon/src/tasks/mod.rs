@@ -26,4 +26,8 @@ pub trait Task {
 
     /// New parameters from a reload, applied at the start of the next cycle.
     fn set_params(&mut self, _p: Self::Params) {}
+
+    /// When the plant's actuator process was last seen dead (0: never): its reports stamped
+    /// before then are a dead process's, and the plant stops without waiting for the timeout.
+    fn note_actuator_gone(&mut self, _gone_ns: u64) {}
 }
