@@ -118,6 +118,32 @@ fn a_daemon_killed_while_commanding_leaves_the_actuator_latched_every_time() {
     );
     // Every trial latched (asserted above, with zero output). The latch comes after the
     // deadline by the actuator's wake-up latency; the figure is printed, not asserted.
+
+    // A daemon killed after a second of commanding: its trace survives up to the last flush.
+    let mut d = b.start("daemon-trace", &["run"]);
+    wait_report(&mut reports, Duration::from_secs(20), "driving", |r| {
+        r.state == actuator_state::DRIVING && r.arm_epoch > last_epoch
+    });
+    std::thread::sleep(Duration::from_secs(1));
+    let last_kill_ns = monotonic_ns();
+    d.kill();
+    let trace = std::fs::read_to_string(b.dir.join("trace").join("trace-conveyor.csv")).unwrap();
+    let last_wake_ns: u64 = trace
+        .lines()
+        .last()
+        .and_then(|l| l.split(',').nth(2))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    let lost_ms = last_kill_ns.saturating_sub(last_wake_ns) as f64 * 1e-6;
+    println!(
+        "trace of a daemon killed after 1 s of commanding: {} rows, the last {lost_ms:.0} ms before the kill unwritten (flushed every {} ms)",
+        trace.lines().count().saturating_sub(1),
+        rtcd::telemetry::writer::FLUSH_EVERY.as_millis()
+    );
+    assert!(
+        last_wake_ns > 0 && lost_ms < 500.0,
+        "trace lost {lost_ms} ms before the kill"
+    );
 }
 
 /// Commands seen by the test as one more subscriber, to time what the daemon does.

@@ -12,6 +12,9 @@ use super::record::{Record, SIGNALS};
 use super::summary::{PlantSummary, SummaryBuilder};
 use crate::ring::Consumer;
 
+/// How often the trace is handed to the kernel (a `write(2)` of ~25 kB at 1 kHz).
+pub const FLUSH_EVERY: Duration = Duration::from_millis(100);
+
 /// What the writer returns when it ends.
 #[derive(Debug, Clone)]
 pub struct WriterResult {
@@ -127,6 +130,7 @@ impl TraceWriter {
             None => None,
         };
         let mut written = 0u64;
+        let mut flushed_at = std::time::Instant::now();
         loop {
             let finishing = done.load(Ordering::Acquire);
             let mut any = false;
@@ -148,6 +152,12 @@ impl TraceWriter {
             }
             if finishing && !any {
                 break;
+            }
+            // Into the kernel's page cache at least every FLUSH_EVERY: a daemon killed with
+            // SIGKILL loses at most that much of its trace, plus what the ring held.
+            if let Some(w) = out.as_mut().filter(|_| flushed_at.elapsed() >= FLUSH_EVERY) {
+                w.flush().map_err(|e| format!("trace flush failed: {e}"))?;
+                flushed_at = std::time::Instant::now();
             }
             if !any {
                 std::thread::sleep(Duration::from_millis(5));
