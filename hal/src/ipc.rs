@@ -106,6 +106,43 @@ pub fn live_nodes(instance: &str) -> Result<Vec<(String, i32)>, String> {
     Ok(nodes)
 }
 
+/// What of this instance is left in iceoryx2's registry: its nodes (alive or dead) and its
+/// services. Both zero once every process of the instance has ended cleanly.
+pub fn instance_resources(instance: &str) -> Result<(u64, u64), String> {
+    let node_prefix = node_name(instance, "");
+    let service_prefix = service_name(instance, Plant::Conveyor, Channel::Sensors);
+    let service_prefix = service_prefix
+        .split_inclusive('/')
+        .take(2)
+        .collect::<String>();
+    let mut nodes = 0;
+    Node::<Ipc>::list(Config::global_config(), |state| {
+        let details = match &state {
+            NodeState::Alive(v) => v.details().clone(),
+            NodeState::Dead(v) => v.details().clone(),
+            _ => None,
+        };
+        if details.is_some_and(|d| d.name().as_str().starts_with(&node_prefix)) {
+            nodes += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| list_error(&e))?;
+    let mut services = 0;
+    <Ipc as iceoryx2::service::Service>::list(Config::global_config(), |s| {
+        if s.static_details
+            .name()
+            .as_str()
+            .starts_with(&service_prefix)
+        {
+            services += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| format!("cannot list iceoryx2 services: {e:?}"))?;
+    Ok((nodes, services))
+}
+
 fn list_error(e: &iceoryx2::node::NodeListFailure) -> String {
     match e {
         iceoryx2::node::NodeListFailure::InsufficientPermissions => {

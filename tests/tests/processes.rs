@@ -11,13 +11,18 @@ const START: Duration = Duration::from_secs(20);
 const ACTIVE: &str = "-> Active";
 
 #[test]
-fn sigterm_stops_safely_and_exits_zero() {
+fn sigterm_during_motion_stops_safely_exits_zero_and_leaves_nothing_in_shared_memory() {
     let b = Bench::new("sigterm");
     let mut act = b.start_actuator();
     let mut plant = b.start_plant();
     let mut d = b.start_daemon();
     d.wait_for_log(ACTIVE, START);
     std::thread::sleep(Duration::from_millis(700));
+    let (nodes, services) = rtcd_hal::ipc::instance_resources(&b.instance).unwrap();
+    assert!(
+        nodes >= 3 && services >= 3,
+        "running: {nodes} nodes, {services} services"
+    );
     d.signal(libc::SIGTERM);
     let (st, took) = d.wait_exit(Duration::from_secs(5));
     println!(
@@ -39,6 +44,9 @@ fn sigterm_stops_safely_and_exits_zero() {
     assert!(p["commands_sent"].as_u64().unwrap() > 100, "{p}");
     assert_eq!(s["trace_records_dropped"].as_u64(), Some(0));
     assert!(b.dir.join("trace/trace-conveyor.csv").exists());
+    // Nothing of the instance is left in shared memory: no node, alive or dead, no service.
+    let (nodes, services) = rtcd_hal::ipc::instance_resources(&b.instance).unwrap();
+    assert_eq!((nodes, services), (0, 0), "left in iceoryx2's registry");
 }
 
 #[test]
