@@ -233,6 +233,7 @@ pub struct SensorFaults<T: Lie> {
     active: Option<u64>,
     frozen: Option<T>,
     injected: [u64; SensorFaultKind::ALL.len()],
+    lying_samples: u64,
 }
 
 impl<T: Lie> SensorFaults<T> {
@@ -243,6 +244,7 @@ impl<T: Lie> SensorFaults<T> {
             active: None,
             frozen: None,
             injected: [0; SensorFaultKind::ALL.len()],
+            lying_samples: 0,
         }
     }
 
@@ -271,6 +273,7 @@ impl<T: Lie> SensorFaults<T> {
             return Send::Normal;
         };
         let kind = kinds[(ep % kinds.len() as u64) as usize];
+        self.lying_samples += 1;
         if self.active != Some(ep) {
             self.active = Some(ep);
             self.frozen = Some(*sample);
@@ -289,6 +292,11 @@ impl<T: Lie> SensorFaults<T> {
             SensorFaultKind::StuckSequence => return Send::RepeatSequence,
         }
         Send::Normal
+    }
+
+    /// Samples sent during episodes so far (a frozen episode's first sample included).
+    pub fn lying_samples(&self) -> u64 {
+        self.lying_samples
     }
 
     /// Episodes begun so far, by kind (in the order of [`SensorFaultKind::ALL`]).
@@ -349,6 +357,7 @@ mod tests {
             }
         }
         assert_eq!(f.injected(), [2, 1, 1, 1, 1, 1]);
+        assert_eq!(f.lying_samples(), 7 * 5);
         assert!(seen[0].0.rel_e_m.is_nan());
         assert!(seen[1].0.rel_e_m.is_infinite());
         assert!(seen[2].0.rel_e_m.abs() > 0.1);

@@ -6,8 +6,9 @@
 //!   the simulation, not by the task that is under test);
 //! - each episode is detected and reported exactly once, with the kind it is.
 //!
-//! The conveyor runs a million cycles (`RTCD_LYING_CYCLES` to change it); the SRMS arm one
-//! episode of each kind during its manoeuvre.
+//! The conveyor's sensors lie in 0.9 s episodes every 2 s over 2.4 million cycles: more than a
+//! million lying samples (`RTCD_LYING_CYCLES` changes the length); the SRMS arm's once of each
+//! kind while it holds its pose.
 
 use rtcd::backend::lockstep::ConveyorLockstep;
 use rtcd::backend::srms::SrmsLockstep;
@@ -20,9 +21,9 @@ use rtcd::tasks::Task;
 use rtcd::telemetry::summary::SummaryBuilder;
 use rtcd::telemetry::Record;
 
-fn faulted(plant: &str, every_s: f64, extra: &str) -> Config {
+fn faulted(plant: &str, every_s: f64, duration_ms: f64, extra: &str) -> Config {
     let text = format!(
-        "{extra}\n[{plant}.plant.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"frozen\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = {every_s}\nduration_ms = 20.0\n"
+        "{extra}\n[{plant}.plant.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"frozen\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = {every_s}\nduration_ms = {duration_ms}\n"
     );
     Config::parse(&text).unwrap()
 }
@@ -65,8 +66,12 @@ fn a_million_lying_conveyor_samples_publish_nothing_unsafe_and_each_fault_is_rep
     let cycles: u64 = std::env::var("RTCD_LYING_CYCLES")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(1_000_000);
-    let cfg = faulted("conveyor", 2.0, "");
+        .unwrap_or(2_400_000);
+    // The conveyor alone: the sonar's pings (a 467 KB frame rendered and located every 40
+    // cycles) would make a million cycles take a minute instead of seconds.
+    // Episodes of 0.9 s every 2 s: the 1.1 s between them is more than the 1 s that separates
+    // two episodes of one kind in the report (NaN and infinity are both "non-finite").
+    let cfg = faulted("conveyor", 2.0, 900.0, "[sonar]\nenabled = false\n");
     let mut ls = ConveyorLockstep::new(&cfg, 1 << 15).unwrap();
     let mut c = ls.take_telemetry().unwrap();
     let mut w = Watch {
@@ -85,10 +90,10 @@ fn a_million_lying_conveyor_samples_publish_nothing_unsafe_and_each_fault_is_rep
     let wall_s = t0.elapsed().as_secs_f64();
     let injected = ls.sim.faults.injected();
     let audit = ls.sim.audit;
-    let faulty_samples: u64 = injected.iter().sum::<u64>() * 20; // 20 ms episodes at 1 kHz
+    let lying = ls.sim.faults.lying_samples();
     let s = w.summary.finish();
     println!(
-        "conveyor: {cycles} cycles in {wall_s:.1} s; episodes injected {:?} (about {faulty_samples} lying samples); reported {:?}; commands {} (unsafe {}, largest |u| {:.3} V); Active {:.1} % of cycles",
+        "conveyor: {cycles} cycles in {wall_s:.1} s; {lying} lying samples in episodes {:?}; reported {:?}; commands {} (unsafe {}, largest |u| {:.3} V); Active {:.1} % of cycles",
         ls.sim.faults.injected_named(),
         s.faults,
         audit.commands,
@@ -101,6 +106,9 @@ fn a_million_lying_conveyor_samples_publish_nothing_unsafe_and_each_fault_is_rep
         injected.iter().all(|&n| n > 0),
         "every kind was injected: {injected:?}"
     );
+    if cycles >= 2_400_000 {
+        assert!(lying >= 1_000_000, "{lying} lying samples");
+    }
     assert!(audit.commands > cycles * 9 / 10, "{audit:?}");
     assert_eq!(audit.unsafe_commands(), 0, "{audit:?}");
     assert!(audit.max_abs <= cfg.conveyor.limits.voltage_limit_v);
@@ -110,9 +118,10 @@ fn a_million_lying_conveyor_samples_publish_nothing_unsafe_and_each_fault_is_rep
         injected.iter().sum::<u64>(),
         "one report an episode"
     );
-    // The plant recovers from each episode: it is driven most of the time.
+    // The plant recovers from each episode: it is driven between them (0.6 s of each 1.1 s
+    // after the 0.5 s re-arm).
     assert!(
-        w.active > cycles / 2,
+        w.active > cycles / 5,
         "Active {} of {cycles} cycles",
         w.active
     );
