@@ -321,10 +321,13 @@ fn lying_sensors_in_real_time_are_each_reported_once_and_nothing_unsafe_is_publi
         let _ = commands.wait(Duration::from_millis(2));
     }
     let gaps = commands.gap_counter().gaps;
+    // The plant first: every episode it injected reaches a running daemon (an episode begun in
+    // the plant's last samples, with the daemon already stopping, would be counted but unseen).
     plant.signal(libc::SIGTERM);
+    assert_eq!(plant.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    std::thread::sleep(Duration::from_millis(50));
     d.signal(libc::SIGTERM);
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
-    assert_eq!(plant.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
     act.signal(libc::SIGTERM);
     let _ = act.wait_exit(Duration::from_secs(5));
     let log = d.log_text();
