@@ -50,6 +50,14 @@ struct Watch {
 }
 
 impl Watch {
+    fn new(plant: &str, period_ns: u64) -> Self {
+        Watch {
+            summary: SummaryBuilder::new(plant, period_ns, 0.5e-3),
+            reports: 0,
+            active: 0,
+        }
+    }
+
     fn drain(&mut self, c: &mut Consumer<Record>) {
         while let Some(r) = c.pop() {
             self.summary.add(&r);
@@ -74,11 +82,7 @@ fn a_million_lying_conveyor_samples_publish_nothing_unsafe_and_each_fault_is_rep
     let cfg = faulted("conveyor", 2.0, 900.0, "[sonar]\nenabled = false\n");
     let mut ls = ConveyorLockstep::new(&cfg, 1 << 15).unwrap();
     let mut c = ls.take_telemetry().unwrap();
-    let mut w = Watch {
-        summary: SummaryBuilder::new("conveyor", cfg.conveyor.task.period_ns(), 0.5e-3),
-        reports: 0,
-        active: 0,
-    };
+    let mut w = Watch::new("conveyor", cfg.conveyor.task.period_ns());
     let t0 = std::time::Instant::now();
     let mut left = cycles;
     while left > 0 {
@@ -136,11 +140,7 @@ fn the_srms_arm_detects_each_lie_once_and_its_brakes_hold_it() {
     let cfg = Config::parse(text).unwrap();
     let mut ls = SrmsLockstep::new(&cfg, 1 << 15).unwrap();
     let mut c = ls.take_telemetry().unwrap();
-    let mut w = Watch {
-        summary: SummaryBuilder::new("srms", cfg.srms.task.period_ns(), 0.5e-3),
-        reports: 0,
-        active: 0,
-    };
+    let mut w = Watch::new("srms", cfg.srms.task.period_ns());
     for _ in 0..11 {
         ls.run(1_000);
         w.drain(&mut c);
