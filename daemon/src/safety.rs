@@ -81,6 +81,20 @@ pub fn limit_command(u: f64, limit: f64) -> Result<f64, Fault> {
     }
 }
 
+/// The time between two samples for a rate check, s: their stamps' difference, but at least one
+/// sample period per sequence step. A stamp is taken when a sample is sent; a publisher delayed
+/// after sampling sends the next one right behind it, and those two stamps may be microseconds
+/// apart for a period's motion.
+pub fn sample_interval_s(
+    now: rtcd_hal::wire::Header,
+    prev: rtcd_hal::wire::Header,
+    period_ns: u64,
+) -> f64 {
+    let by_stamp = now.stamp_ns.saturating_sub(prev.stamp_ns);
+    let by_seq = now.seq.saturating_sub(prev.seq).saturating_mul(period_ns);
+    by_stamp.max(by_seq) as f64 * 1e-9
+}
+
 /// Whether a reading moved from `prev` to `now` in `dt_s` faster than `max_rate` (units per
 /// second) allows, beyond two resolution steps `quantum`: a jump.
 pub fn jumped(prev: f64, now: f64, dt_s: f64, max_rate: f64, quantum: f64) -> bool {
@@ -134,6 +148,27 @@ mod tests {
         assert!(jumped(0.5, 0.52, 1e-3, 1.0, 10e-6));
         // A longer interval allows more.
         assert!(!jumped(0.5, 0.52, 25e-3, 1.0, 10e-6));
+    }
+
+    #[test]
+    fn samples_sent_back_to_back_are_a_period_apart_for_the_rate_check() {
+        use rtcd_hal::wire::Header;
+        let h = |seq, stamp_ns| Header { seq, stamp_ns };
+        // A delayed sample and the next one 50 us behind it: one period, not 50 us.
+        assert_eq!(
+            sample_interval_s(h(11, 6_050_000), h(10, 6_000_000), 1_000_000),
+            1e-3
+        );
+        // A publisher that skipped periods: its stamps say how long.
+        assert_eq!(
+            sample_interval_s(h(11, 9_000_000), h(10, 4_000_000), 1_000_000),
+            5e-3
+        );
+        // Samples lost on the way: a period per sequence step.
+        assert_eq!(
+            sample_interval_s(h(14, 4_000_100), h(10, 4_000_000), 1_000_000),
+            4e-3
+        );
     }
 
     #[test]

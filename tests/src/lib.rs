@@ -211,3 +211,23 @@ impl Drop for Child {
         self.kill();
     }
 }
+
+/// Waits on one more subscriber of a service for the first sample that satisfies `want` (a
+/// report, a command), or panics after `limit` naming what it waited for.
+pub fn wait_for<T: rtcd_hal::wire::Stamped>(
+    sub: &mut rtcd_hal::ipc::IpcSubscriber<T>,
+    limit: Duration,
+    what: &str,
+    mut want: impl FnMut(&T) -> bool,
+) -> T {
+    let t = Instant::now();
+    loop {
+        while let Some(v) = sub.receive_one().unwrap() {
+            if want(&v) {
+                return v;
+            }
+        }
+        assert!(t.elapsed() < limit, "nothing {what} within {limit:?}");
+        let _ = sub.wait(Duration::from_millis(5));
+    }
+}

@@ -6,10 +6,10 @@
 use std::time::{Duration, Instant};
 
 use rtcd_hal::clock::monotonic_ns;
-use rtcd_hal::ipc::{IpcNode, IpcSubscriber};
+use rtcd_hal::ipc::IpcNode;
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{actuator_state, ActuatorReport};
-use rtcd_tests::Bench;
+use rtcd_tests::{wait_for, Bench};
 
 /// The tests of this file run one at a time: each runs a whole daemon stack, and two of them
 /// on 2 cores would time each other.
@@ -25,25 +25,6 @@ fn trials() -> usize {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(100)
-}
-
-/// Waits for a report that satisfies `want`, or panics after `limit` naming what it waited for.
-fn wait_report(
-    reports: &mut IpcSubscriber<ActuatorReport>,
-    limit: Duration,
-    what: &str,
-    mut want: impl FnMut(&ActuatorReport) -> bool,
-) -> ActuatorReport {
-    let t = Instant::now();
-    loop {
-        while let Some(r) = reports.receive_one().unwrap() {
-            if want(&r) {
-                return r;
-            }
-        }
-        assert!(t.elapsed() < limit, "no report {what} within {limit:?}");
-        let _ = reports.wait(Duration::from_millis(5));
-    }
 }
 
 /// The daemon killed with SIGKILL while commanding, again and again with the same actuator and
@@ -71,7 +52,7 @@ fn a_daemon_killed_while_commanding_leaves_the_actuator_latched_every_time() {
     for i in 0..n {
         let mut d = b.start(&format!("daemon-{i}"), &["run"]);
         // Commanding: the actuator drives under a newer epoch than before.
-        let driving = wait_report(
+        let driving = wait_for(
             &mut reports,
             Duration::from_secs(20),
             &format!(
@@ -87,7 +68,7 @@ fn a_daemon_killed_while_commanding_leaves_the_actuator_latched_every_time() {
         d.kill();
         // Latched on the deadline; or, had the daemon commanded the safe output just before
         // it died (a SafeStop on a late cycle), already safe.
-        let after = wait_report(&mut reports, Duration::from_secs(5), "latched", |r| {
+        let after = wait_for(&mut reports, Duration::from_secs(5), "latched", |r| {
             r.header.stamp_ns > killed_ns
                 && (r.state == actuator_state::LATCHED || r.state == actuator_state::SAFE_COMMANDED)
         });
@@ -121,7 +102,7 @@ fn a_daemon_killed_while_commanding_leaves_the_actuator_latched_every_time() {
 
     // A daemon killed after a second of commanding: its trace survives up to the last flush.
     let mut d = b.start("daemon-trace", &["run"]);
-    wait_report(&mut reports, Duration::from_secs(20), "driving", |r| {
+    wait_for(&mut reports, Duration::from_secs(20), "driving", |r| {
         r.state == actuator_state::DRIVING && r.arm_epoch > last_epoch
     });
     std::thread::sleep(Duration::from_secs(1));
@@ -146,25 +127,6 @@ fn a_daemon_killed_while_commanding_leaves_the_actuator_latched_every_time() {
     );
 }
 
-/// Commands seen by the test as one more subscriber, to time what the daemon does.
-fn wait_command(
-    commands: &mut IpcSubscriber<rtcd_hal::wire::ActuatorCommand>,
-    limit: Duration,
-    what: &str,
-    mut want: impl FnMut(&rtcd_hal::wire::ActuatorCommand) -> bool,
-) -> rtcd_hal::wire::ActuatorCommand {
-    let t = Instant::now();
-    loop {
-        while let Some(c) = commands.receive_one().unwrap() {
-            if want(&c) {
-                return c;
-            }
-        }
-        assert!(t.elapsed() < limit, "no command {what} within {limit:?}");
-        let _ = commands.wait(Duration::from_millis(5));
-    }
-}
-
 /// The plant stalled (SIGSTOP: no sensor samples): the daemon commands the safe output once
 /// the samples are stale (2 periods by default) and drives again after they return (SIGCONT).
 #[test]
@@ -181,20 +143,20 @@ fn a_stalled_plant_brings_safe_commands_and_its_return_resumes_driving() {
     let mut d = b.start_daemon();
     let cfg = rtcd::config::Config::load(&b.config).unwrap();
     let period_ns = cfg.conveyor.task.period_ns();
-    wait_command(&mut commands, Duration::from_secs(20), "driving", |c| {
+    wait_for(&mut commands, Duration::from_secs(20), "driving", |c| {
         c.mode == command_mode::DRIVE
     });
     std::thread::sleep(Duration::from_millis(200));
     plant.signal(libc::SIGSTOP);
     let stopped_ns = monotonic_ns();
-    let safe = wait_command(&mut commands, Duration::from_secs(5), "safe", |c| {
+    let safe = wait_for(&mut commands, Duration::from_secs(5), "safe", |c| {
         c.mode == command_mode::SAFE && c.header.stamp_ns > stopped_ns
     });
     // From the newest sample the daemon had to its first safe command.
     let after_periods =
         safe.header.stamp_ns.saturating_sub(safe.sensor_stamp_ns) as f64 / period_ns as f64;
     plant.signal(libc::SIGCONT);
-    let resumed = wait_command(
+    let resumed = wait_for(
         &mut commands,
         Duration::from_secs(20),
         "driving again",
@@ -230,7 +192,7 @@ fn a_killed_actuator_brings_safe_commands_and_its_restart_resumes_driving() {
         .subscriber::<ActuatorReport>(Plant::Conveyor, Channel::Reports)
         .unwrap();
     let mut d = b.start_daemon();
-    wait_report(&mut reports, Duration::from_secs(20), "driving", |r| {
+    wait_for(&mut reports, Duration::from_secs(20), "driving", |r| {
         r.state == actuator_state::DRIVING
     });
     std::thread::sleep(Duration::from_millis(200));
@@ -244,13 +206,13 @@ fn a_killed_actuator_brings_safe_commands_and_its_restart_resumes_driving() {
     while let Some(r) = reports.receive_one().unwrap() {
         last_report_ns = last_report_ns.max(r.header.stamp_ns);
     }
-    let safe = wait_command(&mut commands, Duration::from_secs(5), "safe", |c| {
+    let safe = wait_for(&mut commands, Duration::from_secs(5), "safe", |c| {
         c.mode == command_mode::SAFE && c.header.stamp_ns > killed_ns
     });
     let detected_ms = safe.header.stamp_ns.saturating_sub(last_report_ns) as f64 * 1e-6;
     let after_kill_ms = safe.header.stamp_ns.saturating_sub(killed_ns) as f64 * 1e-6;
     let _again = b.start("actuator2", &["actuator"]);
-    let resumed = wait_report(
+    let resumed = wait_for(
         &mut reports,
         Duration::from_secs(20),
         "driving again",

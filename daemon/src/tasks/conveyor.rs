@@ -23,7 +23,9 @@ use crate::config::{
 };
 use crate::lifecycle::{Publish, Seen, State, Supervisor, Timing};
 use crate::rt::ticker::Tick;
-use crate::safety::{check_range, jumped, limit_command, Fault, FrozenWatch, ZoneGuard};
+use crate::safety::{
+    check_range, jumped, limit_command, sample_interval_s, Fault, FrozenWatch, ZoneGuard,
+};
 use crate::telemetry::record::SIGNALS;
 use crate::telemetry::summary::conveyor_mode as mode;
 use crate::telemetry::Record;
@@ -330,7 +332,7 @@ where
         // Encoders count from power-up: across a restarted plant (its sequence starts again)
         // the readings need not be continuous.
         if prev.header.seq != 0 && s.header.seq > prev.header.seq {
-            let dt_s = s.header.stamp_ns.saturating_sub(prev.header.stamp_ns) as f64 * 1e-9;
+            let dt_s = sample_interval_s(s.header, prev.header, self.p.period_ns);
             let prev_table_m = prev.table_counts as f64 * enc.table_count_m;
             let prev_belt_m = prev.belt_counts as f64 * enc.belt_count_m;
             let belt_m = s.belt_counts as f64 * enc.belt_count_m;

@@ -28,7 +28,9 @@ use super::Task;
 use crate::config::{Config, ProtectiveZone, SrmsLimits};
 use crate::lifecycle::{Publish, Seen, State, Supervisor, Timing};
 use crate::rt::ticker::Tick;
-use crate::safety::{check_range, jumped, limit_command, Fault, FrozenWatch, ZoneGuard};
+use crate::safety::{
+    check_range, jumped, limit_command, sample_interval_s, Fault, FrozenWatch, ZoneGuard,
+};
 use crate::telemetry::record::SIGNALS;
 pub use crate::telemetry::summary::srms_mode as mode;
 use crate::telemetry::Record;
@@ -257,7 +259,7 @@ where
         // Angles may not move further between two samples than the rate limit allows (a
         // restarted plant, whose sequence starts again, may start anywhere).
         if prev.header.seq != 0 && s.header.seq > prev.header.seq {
-            let dt_s = s.header.stamp_ns.saturating_sub(prev.header.stamp_ns) as f64 * 1e-9;
+            let dt_s = sample_interval_s(s.header, prev.header, self.p.period_ns);
             let jump = (0..JOINTS).any(|j| {
                 jumped(
                     prev.theta_rad[j],
