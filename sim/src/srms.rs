@@ -32,9 +32,12 @@
 //!
 //! Equations of motion: `M(q) q'' + c(q, q') + D q' + K q = B tau`, `B = [1_6; 0]`, where
 //! `c = -f_non` collects the velocity-product inertial forces (Kane's method: `c = sum J_i^T m_i
-//! a_i|_{q''=0}` plus the gyroscopic moments). The velocity-product accelerations are taken as a
-//! central difference of the bodies' velocities along `q'` (step `1e-5 / max|q'_i|`), which is
-//! exact to about 1e-10 relative: far below the integrator's error.
+//! a_i|_{q''=0}` plus the gyroscopic moments). [`Srms::inverse_dynamics`] computes `M q'' + c`
+//! without forming `M`: a forward pass carries each frame's velocity and acceleration
+//! analytically, a backward pass projects the wrench of everything outboard of each coordinate
+//! on that coordinate's axis (the transposed Jacobian applied recursively). The tests check it
+//! against `M(q) q''` from the Jacobians plus a central difference of the bodies' velocities
+//! along `q'`, and against Lagrange's equations by finite differences of `M`.
 //!
 //! # Integrator
 //!
@@ -483,6 +486,9 @@ pub struct Srms {
     body_cm: [f64; 5],
     k: MatQ,
     d: MatQ,
+    /// Diagonals of `K` and `D` (both diagonal).
+    k_diag: VecQ,
+    d_diag: VecQ,
 }
 
 const LINK_OF_BODY: [usize; 4] = [0, 3, 4, 5];
@@ -559,6 +565,8 @@ impl Srms {
             (p.j_yaw_kgm2 - md2) * s,
         ));
         let d = k * params.stiffness_damping_s;
+        let k_diag = k.diagonal();
+        let d_diag = d.diagonal();
         Ok(Srms {
             params,
             booms,
@@ -567,6 +575,8 @@ impl Srms {
             body_cm,
             k,
             d,
+            k_diag,
+            d_diag,
         })
     }
 
@@ -725,6 +735,7 @@ impl Srms {
 
     /// The velocity-product forces `c(q, q')` (`= -f_non`) of `M q'' + c + D q' + K q = B tau`,
     /// given the Jacobian kinematics at `q`.
+    #[cfg(test)]
     fn bias_from_kin(&self, kin: &Kin<Mat3Q>, q: &VecQ, qd: &VecQ) -> VecQ {
         let vmax = qd.amax();
         let mut c = VecQ::zeros();
@@ -762,8 +773,16 @@ impl Srms {
         c
     }
 
-    /// The velocity-product forces `c(q, q')` (`= -f_non` of (1)).
+    /// The velocity-product forces `c(q, q')` (`= -f_non` of (1)): [`Srms::inverse_dynamics`]
+    /// at `q'' = 0` (analytic).
     pub fn bias_forces(&self, q: &VecQ, qd: &VecQ) -> VecQ {
+        self.inverse_dynamics(q, qd, &VecQ::zeros())
+    }
+
+    /// The velocity-product forces by central differences of the bodies' Jacobian velocities
+    /// along `q'` (the original formulation): the reference the analytic pass is tested against.
+    #[cfg(test)]
+    fn bias_forces_fd(&self, q: &VecQ, qd: &VecQ) -> VecQ {
         let mut kin = Self::kin_empty::<Mat3Q>();
         self.propagate(q, q, &mut kin, true);
         self.bias_from_kin(&kin, q, qd)
@@ -771,10 +790,8 @@ impl Srms {
 
     /// `M(q)` and the generalised force `B tau - c - D q' - K q` at `(q, q')`.
     pub fn dynamics(&self, q: &VecQ, qd: &VecQ, tau: &[f64; 6]) -> (MatQ, VecQ) {
-        let mut kin = Self::kin_empty::<Mat3Q>();
-        self.propagate(q, q, &mut kin, true);
-        let m = self.mass_from_kin(&kin);
-        let mut f = -self.bias_from_kin(&kin, q, qd) - self.d * qd - self.k * q;
+        let m = self.mass_matrix(q);
+        let mut f = -self.bias_forces(q, qd) - self.d * qd - self.k * q;
         for i in 0..6 {
             f[i] += tau[i];
         }
@@ -931,11 +948,20 @@ impl Srms {
         let tm = t + 0.5 * h_s;
         let v0 = *qd;
         let q0 = *q;
+        // M (x - v0) - h/2 (B tau - c - D x - K q_m) = h/2 (M q'' + c + D x + K q_m - B tau) with
+        // q'' = 2 (x - v0) / h: one inverse-dynamics pass, M never formed.
         let mut residual = |x: &VecQ| {
             let qm = q0 + x * (0.5 * h_s);
             let tau = torque(tm, &qm, x);
-            let (m, f) = self.dynamics(&qm, x, &tau);
-            m * (x - v0) - f * (0.5 * h_s)
+            let qdd = (x - v0) * (2.0 / h_s);
+            let mut g = self.inverse_dynamics(&qm, x, &qdd);
+            for i in BOOM_OFFSET..NQ {
+                g[i] += self.k_diag[i] * qm[i] + self.d_diag[i] * x[i];
+            }
+            for i in 0..N_JOINTS {
+                g[i] -= tau[i];
+            }
+            g * (0.5 * h_s)
         };
         // Predictor: the previous step's velocity change.
         let x_pred = v0 + ws.last_dv * 0.5;
@@ -1034,6 +1060,304 @@ impl Srms {
         jh.fixed_view_mut::<3, 6>(0, 0).copy_from(&(rt * jv));
         jh.fixed_view_mut::<3, 6>(3, 0).copy_from(&(rt * jw));
         (pose, j, jh)
+    }
+}
+
+/// A frame's motion along a trajectory: rotation (body to inertial), origin, angular velocity and
+/// acceleration, and the origin's velocity and acceleration (inertial components).
+#[derive(Clone, Copy)]
+struct Mot {
+    rot: Matrix3<f64>,
+    r: Vector3<f64>,
+    w: Vector3<f64>,
+    v: Vector3<f64>,
+    al: Vector3<f64>,
+    a: Vector3<f64>,
+}
+
+/// `R * rot_axis(angle)` for a local axis 0 (x), 1 (y), 2 (z): two columns mixed.
+#[inline(always)]
+fn rotate_about(rot: &Matrix3<f64>, axis: usize, angle: f64) -> Matrix3<f64> {
+    let (s, c) = angle.sin_cos();
+    let mut out = *rot;
+    let (i, j) = match axis {
+        0 => (1, 2),
+        1 => (2, 0),
+        _ => (0, 1),
+    };
+    // Rx: [c1, c2] -> [c c1 + s c2, -s c1 + c c2]; Ry (cyclic: z, x); Rz (x, y).
+    let ci = rot.column(i).into_owned();
+    let cj = rot.column(j).into_owned();
+    out.set_column(i, &(ci * c + cj * s));
+    out.set_column(j, &(cj * c - ci * s));
+    out
+}
+
+impl Mot {
+    fn base() -> Self {
+        Mot {
+            rot: Matrix3::identity(),
+            r: Vector3::zeros(),
+            w: Vector3::zeros(),
+            v: Vector3::zeros(),
+            al: Vector3::zeros(),
+            a: Vector3::zeros(),
+        }
+    }
+    /// Rotation about the local `axis` by `angle` at `rate`, `acc`; returns the child and the
+    /// rotation's inertial axis.
+    #[inline(always)]
+    fn revolute(&self, axis: usize, angle: f64, rate: f64, acc: f64) -> (Self, Vector3<f64>) {
+        let ax = self.rot.column(axis).into_owned();
+        (
+            Mot {
+                rot: rotate_about(&self.rot, axis, angle),
+                r: self.r,
+                w: self.w + ax * rate,
+                v: self.v,
+                al: self.al + ax * acc + self.w.cross(&ax) * rate,
+                a: self.a,
+            },
+            ax,
+        )
+    }
+    /// The frame moved by the local offset `p` (changing at `pd`, `pdd` in local components).
+    #[inline(always)]
+    fn offset(&self, p: &Vector3<f64>, pd: &Vector3<f64>, pdd: &Vector3<f64>) -> Self {
+        let d = self.rot * p;
+        let dd = self.rot * pd;
+        let ddd = self.rot * pdd;
+        let wd = self.w.cross(&d);
+        Mot {
+            rot: self.rot,
+            r: self.r + d,
+            w: self.w,
+            v: self.v + wd + dd,
+            al: self.al,
+            a: self.a + self.al.cross(&d) + self.w.cross(&wd) + self.w.cross(&dd) * 2.0 + ddd,
+        }
+    }
+    /// The frame moved by `d` along its local x (rigid).
+    #[inline(always)]
+    fn offset_x(&self, d: f64) -> Self {
+        let dw = self.rot.column(0) * d;
+        let wd = self.w.cross(&dw);
+        Mot {
+            rot: self.rot,
+            r: self.r + dw,
+            w: self.w,
+            v: self.v + wd,
+            al: self.al,
+            a: self.a + self.al.cross(&dw) + self.w.cross(&wd),
+        }
+    }
+}
+
+/// A force system: resultant and moment about the inertial origin.
+#[derive(Clone, Copy)]
+struct Wrench {
+    f: Vector3<f64>,
+    m: Vector3<f64>,
+}
+
+impl Wrench {
+    fn zero() -> Self {
+        Wrench {
+            f: Vector3::zeros(),
+            m: Vector3::zeros(),
+        }
+    }
+    #[inline(always)]
+    fn add(&mut self, r: &Vector3<f64>, f: &Vector3<f64>, n: &Vector3<f64>) {
+        self.f += f;
+        self.m += r.cross(f) + n;
+    }
+    #[inline(always)]
+    fn add_w(&mut self, o: &Wrench) {
+        self.f += o.f;
+        self.m += o.m;
+    }
+    /// Moment about the point `p`.
+    #[inline(always)]
+    fn moment_about(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.m - p.cross(&self.f)
+    }
+}
+
+/// What the backward pass needs of a boom: its root's axes, the tip's rotation axes and point,
+/// and its sections' inertial forces.
+#[derive(Clone, Copy)]
+struct BoomPass {
+    e: [Vector3<f64>; 3],
+    ay: Vector3<f64>,
+    ax: Vector3<f64>,
+    tip: Vector3<f64>,
+    sections: Wrench,
+}
+
+impl Srms {
+    /// The inertial force (about the body's centre of mass) of rigid body `bi` in motion `m`.
+    #[inline(always)]
+    fn body_wrench(&self, bi: usize, m: &Mot, acc: &mut Wrench) {
+        let j = &self.body_j[bi];
+        // I = R J R^T with J diagonal: I x = R (J (R^T x)).
+        let iw = |x: &Vector3<f64>| {
+            let b = m.rot.tr_mul(x);
+            m.rot * Vector3::new(j[(0, 0)] * b.x, j[(1, 1)] * b.y, j[(2, 2)] * b.z)
+        };
+        let n = iw(&m.al) + m.w.cross(&iw(&m.w));
+        acc.add(&m.r, &(m.a * self.body_mass[bi]), &n);
+    }
+
+    /// Forward pass through boom `b` from its root motion; adds the sections' generalised forces
+    /// along the boom's own elastic coordinates to `out`, returns the tip's motion and what the
+    /// backward pass needs.
+    #[inline(always)]
+    fn boom_pass(
+        &self,
+        root: &Mot,
+        b: usize,
+        q: &VecQ,
+        qd: &VecQ,
+        qdd: &VecQ,
+        out: &mut VecQ,
+    ) -> (Mot, BoomPass) {
+        let bd = &self.booms[b];
+        let o = BOOM_OFFSET + 6 * b;
+        let e1 = root.rot.column(0).into_owned();
+        let e2 = root.rot.column(1).into_owned();
+        let e3 = root.rot.column(2).into_owned();
+        let mut sec = Wrench::zero();
+        let (mut gw1, mut gw2, mut gv1, mut gv2, mut gs, mut gt) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let w_twist = root.w.cross(&e1);
+        for i in 0..N_SECTIONS {
+            let [f1, f2, ps] = bd.shape[i];
+            let p = Vector3::new(
+                bd.x[i] + ps * q[o + 4],
+                f1 * q[o + 2] + f2 * q[o + 3],
+                f1 * q[o] + f2 * q[o + 1],
+            );
+            let pd = Vector3::new(
+                ps * qd[o + 4],
+                f1 * qd[o + 2] + f2 * qd[o + 3],
+                f1 * qd[o] + f2 * qd[o + 1],
+            );
+            let pdd = Vector3::new(
+                ps * qdd[o + 4],
+                f1 * qdd[o + 2] + f2 * qdd[o + 3],
+                f1 * qdd[o] + f2 * qdd[o + 1],
+            );
+            let s = root.offset(&p, &pd, &pdd);
+            let f = s.a * bd.m[i];
+            // Torsional inertia of the cross-section about e1 (the root's axis).
+            let w = root.w + e1 * (ps * qd[o + 5]);
+            let al = root.al + e1 * (ps * qdd[o + 5]) + w_twist * (ps * qd[o + 5]);
+            let n = (e1 * e1.dot(&al) + w.cross(&e1) * e1.dot(&w)) * bd.j[i];
+            sec.add(&s.r, &f, &n);
+            let (f3, f2d, f1d) = (e3.dot(&f), e2.dot(&f), e1.dot(&f));
+            gw1 += f1 * f3;
+            gw2 += f2 * f3;
+            gv1 += f1 * f2d;
+            gv2 += f2 * f2d;
+            gs += ps * f1d;
+            gt += ps * e1.dot(&n);
+        }
+        out[o] += gw1;
+        out[o + 1] += gw2;
+        out[o + 2] += gv1;
+        out[o + 3] += gv2;
+        out[o + 4] += gs;
+        out[o + 5] += gt;
+        let [f1, f2, d1, d2] = bd.tip;
+        let lin = |v: &VecQ| {
+            (
+                Vector3::new(
+                    v[o + 4],
+                    f1 * v[o + 2] + f2 * v[o + 3],
+                    f1 * v[o] + f2 * v[o + 1],
+                ),
+                d1 * v[o + 2] + d2 * v[o + 3],
+                -(d1 * v[o] + d2 * v[o + 1]),
+                v[o + 5],
+            )
+        };
+        let (mut p, alpha, beta, t) = lin(q);
+        p.x += bd.length_m;
+        let (pd, alphad, betad, td) = lin(qd);
+        let (pdd, alphadd, betadd, tdd) = lin(qdd);
+        let m0 = root.offset(&p, &pd, &pdd);
+        let (m1, _) = m0.revolute(2, alpha, alphad, alphadd);
+        let (m2, ay) = m1.revolute(1, beta, betad, betadd);
+        let (m3, ax) = m2.revolute(0, t, td, tdd);
+        (
+            m3,
+            BoomPass {
+                e: [e1, e2, e3],
+                ay,
+                ax,
+                tip: m0.r,
+                sections: sec,
+            },
+        )
+    }
+
+    /// The generalised forces of the boom's tip motion from the wrench `outboard` of everything
+    /// beyond the tip.
+    #[inline(always)]
+    fn boom_tip_forces(&self, b: usize, bp: &BoomPass, outboard: &Wrench, out: &mut VecQ) {
+        let bd = &self.booms[b];
+        let o = BOOM_OFFSET + 6 * b;
+        let [f1, f2, d1, d2] = bd.tip;
+        let [e1, e2, e3] = bp.e;
+        let f = &outboard.f;
+        let mt = outboard.moment_about(&bp.tip);
+        let (fz, fy) = (e3.dot(f), e2.dot(f));
+        let (mz, my) = (e3.dot(&mt), bp.ay.dot(&mt));
+        out[o] += f1 * fz - d1 * my;
+        out[o + 1] += f2 * fz - d2 * my;
+        out[o + 2] += f1 * fy + d1 * mz;
+        out[o + 3] += f2 * fy + d2 * mz;
+        out[o + 4] += e1.dot(f);
+        out[o + 5] += bp.ax.dot(&mt);
+    }
+
+    /// Inverse dynamics `M(q) q'' + c(q, q')` by one forward pass of the motions (analytic
+    /// velocities and accelerations) and one backward pass of the inertial forces: the
+    /// generalised force of each coordinate is its axis against the wrench of everything it
+    /// moves. About 20 times cheaper than forming `M(q)`.
+    pub fn inverse_dynamics(&self, q: &VecQ, qd: &VecQ, qdd: &VecQ) -> VecQ {
+        let ls = &self.params.links;
+        let mut out = VecQ::zeros();
+        let z0 = Vector3::zeros();
+        let (f1, a1) = Mot::base().revolute(2, q[0], qd[0], qdd[0]);
+        let mut w_body0 = Wrench::zero();
+        self.body_wrench(0, &f1.offset_x(self.body_cm[0]), &mut w_body0);
+        let (f2, a2) = f1.offset_x(ls[0].length_m).revolute(1, q[1], qd[1], qdd[1]);
+        let (t2, bp2) = self.boom_pass(&f2, 0, q, qd, qdd, &mut out);
+        let (f3, a3) = t2.revolute(1, q[2], qd[2], qdd[2]);
+        let (t3, bp3) = self.boom_pass(&f3, 1, q, qd, qdd, &mut out);
+        let (f4, a4) = t3.revolute(1, q[3], qd[3], qdd[3]);
+        let (f5, a5) = f4.offset_x(ls[3].length_m).revolute(2, q[4], qd[4], qdd[4]);
+        let (f6, a6) = f5.offset_x(ls[4].length_m).revolute(0, q[5], qd[5], qdd[5]);
+        let ee = f6.offset_x(ls[5].length_m);
+        // Backward: the wrench of everything outboard, growing towards the base.
+        let mut acc = Wrench::zero();
+        self.body_wrench(4, &ee.offset_x(self.body_cm[4]), &mut acc);
+        self.body_wrench(3, &f6.offset_x(self.body_cm[3]), &mut acc);
+        out[5] = a6.dot(&acc.moment_about(&f6.r));
+        self.body_wrench(2, &f5.offset_x(self.body_cm[2]), &mut acc);
+        out[4] = a5.dot(&acc.moment_about(&f5.r));
+        self.body_wrench(1, &f4.offset_x(self.body_cm[1]), &mut acc);
+        out[3] = a4.dot(&acc.moment_about(&f4.r));
+        self.boom_tip_forces(1, &bp3, &acc, &mut out);
+        acc.add_w(&bp3.sections);
+        out[2] = a3.dot(&acc.moment_about(&f3.r));
+        self.boom_tip_forces(0, &bp2, &acc, &mut out);
+        acc.add_w(&bp2.sections);
+        out[1] = a2.dot(&acc.moment_about(&f2.r));
+        acc.add_w(&w_body0);
+        out[0] = a1.dot(&acc.moment_about(&z0));
+        out
     }
 }
 
@@ -1266,6 +1590,25 @@ mod tests {
         let c = m.bias_forces(&q, &qd);
         let err = (c - expect).amax();
         assert!(err < 1e-5 * expect.amax(), "err {err} vs {}", expect.amax());
+    }
+
+    #[test]
+    fn inverse_dynamics_matches_mass_matrix_and_bias() {
+        let m = model();
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        for _ in 0..10 {
+            let q = random_q(&mut rng);
+            let mut qd = VecQ::zeros();
+            let mut qdd = VecQ::zeros();
+            for i in 0..NQ {
+                qd[i] = rng.random_range(-0.5..0.5);
+                qdd[i] = rng.random_range(-2.0..2.0);
+            }
+            let expect = m.mass_matrix(&q) * qdd + m.bias_forces_fd(&q, &qd);
+            let got = m.inverse_dynamics(&q, &qd, &qdd);
+            let err = (got - expect).amax();
+            assert!(err < 1e-9 * expect.amax(), "err {err} vs {}", expect.amax());
+        }
     }
 
     fn energy_drift(h: f64, t_end: f64, rate: f64) -> f64 {
