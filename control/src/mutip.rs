@@ -22,7 +22,11 @@
 // Index loops over fixed-size coordinates read closer to the equations.
 #![allow(clippy::needless_range_loop)]
 
-use rtcd_sim::srms::{p_t, trajectory37, v_cross, Mat6, Pose, Srms, SrmsParams, Vec6, VecQ, NQ};
+use nalgebra::Matrix3;
+use rtcd_sim::srms::{
+    euler321, euler_rate_matrix, p_t, trajectory37, v_cross, Mat6, Pose, Srms, SrmsParams, Vec6,
+    VecQ, NQ,
+};
 
 /// Which Jacobian the law uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -208,41 +212,64 @@ impl MuTip {
         self.mt
     }
 
-    /// Desired joint angles and rates of (37) at `t`.
-    pub fn desired_joints(&self, t: f64) -> ([f64; 6], [f64; 6]) {
+    /// Desired joint angles, rates and accelerations of (37) at `t` (every joint shares the
+    /// trajectory's shape, so its trigonometry is evaluated once).
+    fn desired_joint_motion(&self, t: f64) -> ([f64; 6], [f64; 6], [f64; 6]) {
+        // trajectory37 for a unit move from 0; each joint scales it by its own travel.
+        let (g, gd, gdd) = trajectory37(0.0, 1.0, self.cfg.t_final_s, t);
         let mut th = [0.0; 6];
         let mut thd = [0.0; 6];
+        let mut thdd = [0.0; 6];
         for i in 0..6 {
-            let (a, b, _) = trajectory37(
-                self.cfg.theta0_rad[i],
-                self.cfg.theta_final_rad[i],
-                self.cfg.t_final_s,
-                t,
-            );
-            th[i] = a;
-            thd[i] = b;
+            let d = self.cfg.theta_final_rad[i] - self.cfg.theta0_rad[i];
+            th[i] = d * g + self.cfg.theta0_rad[i];
+            thd[i] = d * gd;
+            thdd[i] = d * gdd;
         }
+        (th, thd, thdd)
+    }
+
+    /// Desired joint angles and rates of (37) at `t`.
+    pub fn desired_joints(&self, t: f64) -> ([f64; 6], [f64; 6]) {
+        let (th, thd, _) = self.desired_joint_motion(t);
         (th, thd)
+    }
+
+    /// One pass of the rigid chain (q_e = 0) along the desired joint motion at `t`: `rho_d`,
+    /// `rho_d'`, `v_d = P_t(rho_d) rho_d'` and `v_d'`.
+    fn desired_motion(&self, t: f64) -> (Pose, Pose, Vec6, Vec6) {
+        let (th, thd, thdd) = self.desired_joint_motion(t);
+        let mut q = VecQ::zeros();
+        let mut qd = VecQ::zeros();
+        let mut qdd = VecQ::zeros();
+        for i in 0..6 {
+            q[i] = th[i];
+            qd[i] = thd[i];
+            qdd[i] = thdd[i];
+        }
+        let em = self.model.ee_motion(&q, &qd, &qdd);
+        let psi = euler321(&em.rot);
+        let pose = [em.r.x, em.r.y, em.r.z, psi[0], psi[1], psi[2]];
+        let psid = euler_rate_matrix(&psi)
+            .try_inverse()
+            .unwrap_or_else(Matrix3::zeros)
+            * em.w;
+        let rd = [em.v.x, em.v.y, em.v.z, psid.x, psid.y, psid.z];
+        // Body-frame twist [R^T v; R^T w] (= P_t rho_d') and its rate
+        // [R^T (a - w x v); R^T alpha].
+        let bv = em.rot.tr_mul(&em.v);
+        let bw = em.rot.tr_mul(&em.w);
+        let bdv = em.rot.tr_mul(&(em.a - em.w.cross(&em.v)));
+        let bdw = em.rot.tr_mul(&em.al);
+        let v_d = Vec6::new(bv.x, bv.y, bv.z, bw.x, bw.y, bw.z);
+        let v_d_dot = Vec6::new(bdv.x, bdv.y, bdv.z, bdw.x, bdw.y, bdw.z);
+        (pose, rd, v_d, v_d_dot)
     }
 
     /// Desired end-effector pose and rates `(rho_d, rho_d')` and body-frame velocity `v_d`.
     pub fn desired(&self, t: f64) -> (Pose, Pose, Vec6) {
-        let (th, thd) = self.desired_joints(t);
-        let mut q = VecQ::zeros();
-        let mut qd = VecQ::zeros();
-        for i in 0..6 {
-            q[i] = th[i];
-            qd[i] = thd[i];
-        }
-        // One velocity pass of the rigid chain (q_e = 0): rho_d, rho_d', and v_d = P_t rho_d'.
-        let (pose, rd) = self.model.ee_state(&q, &qd);
-        let v_d = p_t(&pose) * Vec6::from_column_slice(&rd);
+        let (pose, rd, v_d, _) = self.desired_motion(t);
         (pose, rd, v_d)
-    }
-
-    fn v_d_dot(&self, t: f64) -> Vec6 {
-        let dt = 1e-4;
-        (self.desired(t + dt).2 - self.desired(t - dt).2) / (2.0 * dt)
     }
 
     /// The desired motion of (37) on a time-scaled clock: the trajectory's time is `s` (s), and
@@ -250,8 +277,16 @@ impl MuTip {
     /// `rho_d' = rate drho_d/ds`, `v_d' = rate^2 dv_d/ds + rate_dot v_d(s)`: a reference slowed
     /// to a stop this way decelerates smoothly and never jumps.
     pub fn reference(&self, s: f64, rate: f64, rate_dot: f64) -> Reference {
-        let (rho_d, rd, v) = self.desired(s);
-        let dv = self.v_d_dot(s);
+        let (rho_d, rd, v, mut dv) = self.desired_motion(s);
+        // v_d' is analytic (one acceleration pass) inside the manoeuvre. Within `dt` of its ends
+        // it stays the central difference it always was, which straddles the hold of (37) and
+        // reads 1e-6 there instead of 0: the sampled Table II rows are sensitive to that first
+        // sample (FB(2,3) with the drive-loop rate feedback: E_t rho 3.7e-3 with it, 6.4e-3
+        // without), so the reference keeps it.
+        let dt = 1e-4;
+        if s - dt < 0.0 || s + dt > self.cfg.t_final_s {
+            dv = (self.desired(s + dt).2 - self.desired(s - dt).2) / (2.0 * dt);
+        }
         let mut rho_d_dot = rd;
         for r in rho_d_dot.iter_mut() {
             *r *= rate;
@@ -286,8 +321,7 @@ impl MuTip {
                 let mut q = VecQ::zeros();
                 q.fixed_rows_mut::<6>(0).copy_from_slice(&m.theta_rad);
                 q.fixed_rows_mut::<12>(6).copy_from_slice(&m.q_e);
-                let (_, jb) = self.model.ee_body_jacobian(&q);
-                let (_, jc, _) = self.model.ee_jacobian(&q);
+                let (_, jc, jb) = self.model.ee_jacobians(&q);
                 (
                     jc.fixed_columns::<6>(0).into_owned(),
                     jb.fixed_columns::<6>(0).into_owned(),
@@ -540,6 +574,25 @@ mod tests {
             assert!((a[i] - b[i] - c2[i]).abs() <= 1e-9 * a[i].abs().max(1.0));
         }
         assert!(b.iter().any(|v| v.abs() > 1.0), "{b:?}");
+    }
+
+    /// The analytic `v_d'` (one acceleration pass of the rigid chain) against the central
+    /// difference of `v_d` it replaced, and `v_d = P_t(rho_d) rho_d'`.
+    #[test]
+    fn reference_rate_matches_finite_differences() {
+        let c = MuTip::new(MuTipConfig::default()).unwrap();
+        for t in [0.5, 3.0, 7.0, 13.0, 19.5] {
+            let r = c.reference(t, 1.0, 0.0);
+            let dt = 1e-4;
+            let fd = (c.desired(t + dt).2 - c.desired(t - dt).2) / (2.0 * dt);
+            assert!(
+                (r.v_d_dot - fd).amax() < 1e-7 * fd.amax().max(1e-3),
+                "t = {t}: {} vs {fd}",
+                r.v_d_dot
+            );
+            let pv = p_t(&r.rho_d) * Vec6::from_column_slice(&r.rho_d_dot);
+            assert!((pv - r.v_d).amax() < 1e-12 * r.v_d.amax().max(1e-9));
+        }
     }
 
     /// Wall time of one evaluation (run in release: `cargo test --release -p rtcd-control --lib

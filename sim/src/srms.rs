@@ -308,12 +308,18 @@ pub fn euler_rate_matrix(psi: &[f64; 3]) -> Matrix3<f64> {
 /// `P_t(rho)` of (4): `diag(C, S)`, `C = R^T`, `S = R^T E`, mapping `rho'` to the end-effector's
 /// velocity and angular velocity in the end-effector frame.
 pub fn p_t(rho: &[f64; 6]) -> Mat6 {
-    let psi = [rho[3], rho[4], rho[5]];
-    let rt = euler321_rotation(&psi).transpose();
+    let rz = rot_z(rho[3]);
+    let rzy = rz * rot_y(rho[4]);
+    let r = rzy * rot_x(rho[5]);
+    // E = [z, Rz y, Rz Ry x] (as euler_rate_matrix), S = R^T E.
+    let mut e = Matrix3::zeros();
+    e.set_column(0, &Vector3::z());
+    e.set_column(1, &rz.column(1));
+    e.set_column(2, &rzy.column(0));
+    let rt = r.transpose();
     let mut p = Mat6::zeros();
     p.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
-    p.fixed_view_mut::<3, 3>(3, 3)
-        .copy_from(&(rt * euler_rate_matrix(&psi)));
+    p.fixed_view_mut::<3, 3>(3, 3).copy_from(&(rt * e));
     p
 }
 
@@ -841,6 +847,26 @@ impl Srms {
         (pose, [v.x, v.y, v.z, psid.x, psid.y, psid.z])
     }
 
+    /// End-effector pose, Cartesian Jacobian (as [`Srms::ee_jacobian`]) and body-frame Jacobian
+    /// (as [`Srms::ee_body_jacobian`]) from one pass.
+    pub fn ee_jacobians(&self, q: &VecQ) -> (Pose, Mat6Q, Mat6Q) {
+        let kin_ee = self.ee_frame::<Mat3Q>(q, q);
+        let pose = pose_of(&kin_ee.rot, &kin_ee.r);
+        let e = euler_rate_matrix(&[pose[3], pose[4], pose[5]]);
+        let einv = e.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let rt = kin_ee.rot.transpose();
+        let mut j = Mat6Q::zeros();
+        j.fixed_view_mut::<3, NQ>(0, 0).copy_from(&kin_ee.tv);
+        j.fixed_view_mut::<3, NQ>(3, 0)
+            .copy_from(&(einv * kin_ee.tw));
+        let mut jb = Mat6Q::zeros();
+        jb.fixed_view_mut::<3, NQ>(0, 0)
+            .copy_from(&(rt * kin_ee.tv));
+        jb.fixed_view_mut::<3, NQ>(3, 0)
+            .copy_from(&(rt * kin_ee.tw));
+        (pose, j, jb)
+    }
+
     /// The end-effector's body-frame velocity Jacobian `[C Jv; C Jw]` (6 x 18, `C = R^T`):
     /// `v_t = J_hat q'` of (4).
     pub fn ee_body_jacobian(&self, q: &VecQ) -> (Pose, Mat6Q) {
@@ -1044,22 +1070,70 @@ impl Srms {
     /// Rigid kinematics (`q_e = 0`): end-effector pose `F(theta)`, Cartesian Jacobian
     /// `J_theta(theta, 0)` (6 x 6) and body-frame Jacobian `J_hat_theta(theta, 0)`.
     pub fn rigid_kinematics(&self, theta: &[f64; 6]) -> (Pose, Mat6, Mat6) {
-        let mut q = VecQ::zeros();
-        q.fixed_rows_mut::<6>(0).copy_from_slice(theta);
-        let kin_ee = self.ee_frame::<Mat3Q>(&q, &q);
-        let pose = pose_of(&kin_ee.rot, &kin_ee.r);
+        // The rigid chain's joint axes and points: column j is [a_j x (r_ee - p_j); a_j].
+        let ls = &self.params.links;
+        let b = &self.booms;
+        let mut axes = [Vector3::zeros(); 6];
+        let mut points = [Vector3::zeros(); 6];
+        let mut rot = Matrix3::identity();
+        let mut r = Vector3::zeros();
+        // (local axis, offset along x before the joint)
+        let chain = [
+            (2, 0.0),
+            (1, ls[0].length_m),
+            (1, b[0].length_m),
+            (1, b[1].length_m),
+            (2, ls[3].length_m),
+            (0, ls[4].length_m),
+        ];
+        for (j, &(axis, off)) in chain.iter().enumerate() {
+            r += rot.column(0) * off;
+            axes[j] = rot.column(axis).into_owned();
+            points[j] = r;
+            rot = rotate_about(&rot, axis, theta[j]);
+        }
+        r += rot.column(0) * ls[5].length_m;
+        let pose = pose_of(&rot, &r);
         let e = euler_rate_matrix(&[pose[3], pose[4], pose[5]]);
         let einv = e.try_inverse().unwrap_or_else(Matrix3::zeros);
-        let rt = kin_ee.rot.transpose();
-        let jv = kin_ee.tv.fixed_columns::<6>(0).into_owned();
-        let jw = kin_ee.tw.fixed_columns::<6>(0).into_owned();
         let mut j = Mat6::zeros();
-        j.fixed_view_mut::<3, 6>(0, 0).copy_from(&jv);
-        j.fixed_view_mut::<3, 6>(3, 0).copy_from(&(einv * jw));
         let mut jh = Mat6::zeros();
-        jh.fixed_view_mut::<3, 6>(0, 0).copy_from(&(rt * jv));
-        jh.fixed_view_mut::<3, 6>(3, 0).copy_from(&(rt * jw));
+        for c in 0..6 {
+            let jv = axes[c].cross(&(r - points[c]));
+            let jw = einv * axes[c];
+            let bv = rot.tr_mul(&jv);
+            let bw = rot.tr_mul(&axes[c]);
+            for i in 0..3 {
+                j[(i, c)] = jv[i];
+                j[(i + 3, c)] = jw[i];
+                jh[(i, c)] = bv[i];
+                jh[(i + 3, c)] = bw[i];
+            }
+        }
         (pose, j, jh)
+    }
+
+    /// The end-effector frame's motion along `(q, q', q'')`: rotation, origin, angular velocity
+    /// and acceleration, origin velocity and acceleration (inertial components).
+    pub fn ee_motion(&self, q: &VecQ, qd: &VecQ, qdd: &VecQ) -> EeMotion {
+        let ls = &self.params.links;
+        let (f1, _) = Mot::base().revolute(2, q[0], qd[0], qdd[0]);
+        let (f2, _) = f1.offset_x(ls[0].length_m).revolute(1, q[1], qd[1], qdd[1]);
+        let t2 = self.boom_tip(&f2, 0, q, qd, qdd).0;
+        let (f3, _) = t2.revolute(1, q[2], qd[2], qdd[2]);
+        let t3 = self.boom_tip(&f3, 1, q, qd, qdd).0;
+        let (f4, _) = t3.revolute(1, q[3], qd[3], qdd[3]);
+        let (f5, _) = f4.offset_x(ls[3].length_m).revolute(2, q[4], qd[4], qdd[4]);
+        let (f6, _) = f5.offset_x(ls[4].length_m).revolute(0, q[5], qd[5], qdd[5]);
+        let ee = f6.offset_x(ls[5].length_m);
+        EeMotion {
+            rot: ee.rot,
+            r: ee.r,
+            w: ee.w,
+            v: ee.v,
+            al: ee.al,
+            a: ee.a,
+        }
     }
 }
 
@@ -1080,6 +1154,9 @@ struct Mot {
 fn rotate_about(rot: &Matrix3<f64>, axis: usize, angle: f64) -> Matrix3<f64> {
     let (s, c) = angle.sin_cos();
     let mut out = *rot;
+    if angle == 0.0 {
+        return out;
+    }
     let (i, j) = match axis {
         0 => (1, 2),
         1 => (2, 0),
@@ -1151,6 +1228,23 @@ impl Mot {
             a: self.a + self.al.cross(&dw) + self.w.cross(&wd),
         }
     }
+}
+
+/// The end-effector frame's motion (see [`Srms::ee_motion`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EeMotion {
+    /// Rotation, body to inertial.
+    pub rot: Matrix3<f64>,
+    /// Origin (m).
+    pub r: Vector3<f64>,
+    /// Angular velocity (rad/s).
+    pub w: Vector3<f64>,
+    /// Origin velocity (m/s).
+    pub v: Vector3<f64>,
+    /// Angular acceleration (rad/s^2).
+    pub al: Vector3<f64>,
+    /// Origin acceleration (m/s^2).
+    pub a: Vector3<f64>,
 }
 
 /// A force system: resultant and moment about the inertial origin.
@@ -1268,6 +1362,32 @@ impl Srms {
         out[o + 3] += gv2;
         out[o + 4] += gs;
         out[o + 5] += gt;
+        let (m3, ay, ax, tip) = self.boom_tip(root, b, q, qd, qdd);
+        (
+            m3,
+            BoomPass {
+                e: [e1, e2, e3],
+                ay,
+                ax,
+                tip,
+                sections: sec,
+            },
+        )
+    }
+
+    /// The motion of boom `b`'s tip frame from its root's, with the tip's rotation axes (the
+    /// slope about the intermediate y, the twist about the final x) and the tip point.
+    #[inline(always)]
+    fn boom_tip(
+        &self,
+        root: &Mot,
+        b: usize,
+        q: &VecQ,
+        qd: &VecQ,
+        qdd: &VecQ,
+    ) -> (Mot, Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let bd = &self.booms[b];
+        let o = BOOM_OFFSET + 6 * b;
         let [f1, f2, d1, d2] = bd.tip;
         let lin = |v: &VecQ| {
             (
@@ -1289,16 +1409,7 @@ impl Srms {
         let (m1, _) = m0.revolute(2, alpha, alphad, alphadd);
         let (m2, ay) = m1.revolute(1, beta, betad, betadd);
         let (m3, ax) = m2.revolute(0, t, td, tdd);
-        (
-            m3,
-            BoomPass {
-                e: [e1, e2, e3],
-                ay,
-                ax,
-                tip: m0.r,
-                sections: sec,
-            },
-        )
+        (m3, ay, ax, m0.r)
     }
 
     /// The generalised forces of the boom's tip motion from the wrench `outboard` of everything
@@ -1609,6 +1720,57 @@ mod tests {
             let err = (got - expect).amax();
             assert!(err < 1e-9 * expect.amax(), "err {err} vs {}", expect.amax());
         }
+    }
+
+    #[test]
+    fn rigid_body_jacobian_and_ee_motion_match_the_general_paths() {
+        let m = model();
+        let th = [0.3, -0.2, 0.5, 0.1, -0.4, 0.7];
+        let (_, _, jh) = m.rigid_kinematics(&th);
+        let mut q = VecQ::zeros();
+        q.fixed_rows_mut::<6>(0).copy_from_slice(&th);
+        let (_, jb) = m.ee_body_jacobian(&q);
+        for r in 0..6 {
+            for c in 0..6 {
+                assert!((jh[(r, c)] - jb[(r, c)]).abs() < 1e-12);
+            }
+        }
+        // ee_motion: velocities agree with ee_state, accelerations with a central difference of
+        // the velocities along q(t) = q + t q' + t^2/2 q''.
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        let q = random_q(&mut rng);
+        let mut qd = VecQ::zeros();
+        let mut qdd = VecQ::zeros();
+        for i in 0..NQ {
+            qd[i] = rng.random_range(-0.5..0.5);
+            qdd[i] = rng.random_range(-2.0..2.0);
+        }
+        let em = m.ee_motion(&q, &qd, &qdd);
+        let ee = m.ee_frame::<Vector3<f64>>(&q, &qd);
+        assert!((em.v - ee.tv).amax() < 1e-12 && (em.w - ee.tw).amax() < 1e-12);
+        assert!((em.r - ee.r).amax() < 1e-12 && (em.rot - ee.rot).amax() < 1e-12);
+        let dt = 1e-5;
+        let at = |t: f64| {
+            let e =
+                m.ee_frame::<Vector3<f64>>(&(q + qd * t + qdd * (0.5 * t * t)), &(qd + qdd * t));
+            (e.tv, e.tw)
+        };
+        let (vp, wp) = at(dt);
+        let (vm, wm) = at(-dt);
+        let a_fd = (vp - vm) / (2.0 * dt);
+        let al_fd = (wp - wm) / (2.0 * dt);
+        assert!(
+            (em.a - a_fd).amax() < 1e-6 * (1.0 + a_fd.amax()),
+            "{} vs {}",
+            em.a,
+            a_fd
+        );
+        assert!(
+            (em.al - al_fd).amax() < 1e-6 * (1.0 + al_fd.amax()),
+            "{} vs {}",
+            em.al,
+            al_fd
+        );
     }
 
     fn energy_drift(h: f64, t_end: f64, rate: f64) -> f64 {
