@@ -53,13 +53,15 @@
 //!
 //! The midpoint equations are solved by modified Newton iterations on the midpoint velocity,
 //! the Newton matrix being a finite-difference Jacobian of the midpoint residual (model and
-//! torque law together, so stiff state feedback is handled) kept in a [`MidpointWorkspace`] and
-//! refreshed when the iteration contracts slowly. The velocity-product forces vary fast in one
-//! direction (boom-3 torsion against the wrist, where the gyroscopic coupling to the 15 t payload
-//! is large beside the small inertia left when the payload stands still), so in the manoeuvres of
-//! Table II the matrix is refreshed on most steps: about 22-27 model evaluations a step, which is
-//! what makes this model slower than its target (see the crate's report). A step whose Newton
-//! iteration fails is split in halves (at most four levels).
+//! torque law together, so stiff state feedback is handled) kept in a [`MidpointWorkspace`],
+//! improved by Broyden updates and refreshed when the iteration stalls or diverges. Each residual
+//! is one [`Srms::inverse_dynamics`] pass (about 1 us) plus the torque law. The velocity-product
+//! forces vary fast in one direction (boom-3 torsion against the wrist, where the gyroscopic
+//! coupling to the 15 t payload is large beside the small inertia left when the payload stands
+//! still), and the mass matrix with the elastic coordinates, so a stale matrix contracts slowly:
+//! in the manoeuvres of Table II about 9-11 model evaluations a step (a refresh every 10-15
+//! steps, 18 evaluations each), against about 2.2 iterations with a fresh matrix every step. A
+//! step whose Newton iteration fails is split in halves (at most four levels).
 
 // Index loops over fixed-size coordinates read closer to the equations.
 #![allow(clippy::needless_range_loop)]
