@@ -32,9 +32,12 @@
 //!
 //! Equations of motion: `M(q) q'' + c(q, q') + D q' + K q = B tau`, `B = [1_6; 0]`, where
 //! `c = -f_non` collects the velocity-product inertial forces (Kane's method: `c = sum J_i^T m_i
-//! a_i|_{q''=0}` plus the gyroscopic moments). The velocity-product accelerations are taken as a
-//! central difference of the bodies' velocities along `q'` (step `1e-5 / max|q'_i|`), which is
-//! exact to about 1e-10 relative: far below the integrator's error.
+//! a_i|_{q''=0}` plus the gyroscopic moments). [`Srms::inverse_dynamics`] computes `M q'' + c`
+//! without forming `M`: a forward pass carries each frame's velocity and acceleration
+//! analytically, a backward pass projects the wrench of everything outboard of each coordinate
+//! on that coordinate's axis (the transposed Jacobian applied recursively). The tests check it
+//! against `M(q) q''` from the Jacobians plus a central difference of the bodies' velocities
+//! along `q'`, and against Lagrange's equations by finite differences of `M`.
 //!
 //! # Integrator
 //!
@@ -50,13 +53,15 @@
 //!
 //! The midpoint equations are solved by modified Newton iterations on the midpoint velocity,
 //! the Newton matrix being a finite-difference Jacobian of the midpoint residual (model and
-//! torque law together, so stiff state feedback is handled) kept in a [`MidpointWorkspace`] and
-//! refreshed when the iteration contracts slowly. The velocity-product forces vary fast in one
-//! direction (boom-3 torsion against the wrist, where the gyroscopic coupling to the 15 t payload
-//! is large beside the small inertia left when the payload stands still), so in the manoeuvres of
-//! Table II the matrix is refreshed on most steps: about 22-27 model evaluations a step, which is
-//! what makes this model slower than its target (see the crate's report). A step whose Newton
-//! iteration fails is split in halves (at most four levels).
+//! torque law together, so stiff state feedback is handled) kept in a [`MidpointWorkspace`],
+//! improved by Broyden updates and refreshed when the iteration stalls or diverges. Each residual
+//! is one [`Srms::inverse_dynamics`] pass (about 1 us) plus the torque law. The velocity-product
+//! forces vary fast in one direction (boom-3 torsion against the wrist, where the gyroscopic
+//! coupling to the 15 t payload is large beside the small inertia left when the payload stands
+//! still), and the mass matrix with the elastic coordinates, so a stale matrix contracts slowly:
+//! in the manoeuvres of Table II about 9-11 model evaluations a step (a refresh every 10-15
+//! steps, 18 evaluations each), against about 2.2 iterations with a fresh matrix every step. A
+//! step whose Newton iteration fails is split in halves (at most four levels).
 
 // Index loops over fixed-size coordinates read closer to the equations.
 #![allow(clippy::needless_range_loop)]
@@ -305,12 +310,18 @@ pub fn euler_rate_matrix(psi: &[f64; 3]) -> Matrix3<f64> {
 /// `P_t(rho)` of (4): `diag(C, S)`, `C = R^T`, `S = R^T E`, mapping `rho'` to the end-effector's
 /// velocity and angular velocity in the end-effector frame.
 pub fn p_t(rho: &[f64; 6]) -> Mat6 {
-    let psi = [rho[3], rho[4], rho[5]];
-    let rt = euler321_rotation(&psi).transpose();
+    let rz = rot_z(rho[3]);
+    let rzy = rz * rot_y(rho[4]);
+    let r = rzy * rot_x(rho[5]);
+    // E = [z, Rz y, Rz Ry x] (as euler_rate_matrix), S = R^T E.
+    let mut e = Matrix3::zeros();
+    e.set_column(0, &Vector3::z());
+    e.set_column(1, &rz.column(1));
+    e.set_column(2, &rzy.column(0));
+    let rt = r.transpose();
     let mut p = Mat6::zeros();
     p.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
-    p.fixed_view_mut::<3, 3>(3, 3)
-        .copy_from(&(rt * euler_rate_matrix(&psi)));
+    p.fixed_view_mut::<3, 3>(3, 3).copy_from(&(rt * e));
     p
 }
 
@@ -483,6 +494,9 @@ pub struct Srms {
     body_cm: [f64; 5],
     k: MatQ,
     d: MatQ,
+    /// Diagonals of `K` and `D` (both diagonal).
+    k_diag: VecQ,
+    d_diag: VecQ,
 }
 
 const LINK_OF_BODY: [usize; 4] = [0, 3, 4, 5];
@@ -559,6 +573,8 @@ impl Srms {
             (p.j_yaw_kgm2 - md2) * s,
         ));
         let d = k * params.stiffness_damping_s;
+        let k_diag = k.diagonal();
+        let d_diag = d.diagonal();
         Ok(Srms {
             params,
             booms,
@@ -567,6 +583,8 @@ impl Srms {
             body_cm,
             k,
             d,
+            k_diag,
+            d_diag,
         })
     }
 
@@ -725,6 +743,7 @@ impl Srms {
 
     /// The velocity-product forces `c(q, q')` (`= -f_non`) of `M q'' + c + D q' + K q = B tau`,
     /// given the Jacobian kinematics at `q`.
+    #[cfg(test)]
     fn bias_from_kin(&self, kin: &Kin<Mat3Q>, q: &VecQ, qd: &VecQ) -> VecQ {
         let vmax = qd.amax();
         let mut c = VecQ::zeros();
@@ -762,8 +781,16 @@ impl Srms {
         c
     }
 
-    /// The velocity-product forces `c(q, q')` (`= -f_non` of (1)).
+    /// The velocity-product forces `c(q, q')` (`= -f_non` of (1)): [`Srms::inverse_dynamics`]
+    /// at `q'' = 0` (analytic).
     pub fn bias_forces(&self, q: &VecQ, qd: &VecQ) -> VecQ {
+        self.inverse_dynamics(q, qd, &VecQ::zeros())
+    }
+
+    /// The velocity-product forces by central differences of the bodies' Jacobian velocities
+    /// along `q'` (the original formulation): the reference the analytic pass is tested against.
+    #[cfg(test)]
+    fn bias_forces_fd(&self, q: &VecQ, qd: &VecQ) -> VecQ {
         let mut kin = Self::kin_empty::<Mat3Q>();
         self.propagate(q, q, &mut kin, true);
         self.bias_from_kin(&kin, q, qd)
@@ -771,10 +798,8 @@ impl Srms {
 
     /// `M(q)` and the generalised force `B tau - c - D q' - K q` at `(q, q')`.
     pub fn dynamics(&self, q: &VecQ, qd: &VecQ, tau: &[f64; 6]) -> (MatQ, VecQ) {
-        let mut kin = Self::kin_empty::<Mat3Q>();
-        self.propagate(q, q, &mut kin, true);
-        let m = self.mass_from_kin(&kin);
-        let mut f = -self.bias_from_kin(&kin, q, qd) - self.d * qd - self.k * q;
+        let m = self.mass_matrix(q);
+        let mut f = -self.bias_forces(q, qd) - self.d * qd - self.k * q;
         for i in 0..6 {
             f[i] += tau[i];
         }
@@ -822,6 +847,26 @@ impl Srms {
         let psid = e.try_inverse().unwrap_or_else(Matrix3::zeros) * ee.tw;
         let v = ee.tv;
         (pose, [v.x, v.y, v.z, psid.x, psid.y, psid.z])
+    }
+
+    /// End-effector pose, Cartesian Jacobian (as [`Srms::ee_jacobian`]) and body-frame Jacobian
+    /// (as [`Srms::ee_body_jacobian`]) from one pass.
+    pub fn ee_jacobians(&self, q: &VecQ) -> (Pose, Mat6Q, Mat6Q) {
+        let kin_ee = self.ee_frame::<Mat3Q>(q, q);
+        let pose = pose_of(&kin_ee.rot, &kin_ee.r);
+        let e = euler_rate_matrix(&[pose[3], pose[4], pose[5]]);
+        let einv = e.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let rt = kin_ee.rot.transpose();
+        let mut j = Mat6Q::zeros();
+        j.fixed_view_mut::<3, NQ>(0, 0).copy_from(&kin_ee.tv);
+        j.fixed_view_mut::<3, NQ>(3, 0)
+            .copy_from(&(einv * kin_ee.tw));
+        let mut jb = Mat6Q::zeros();
+        jb.fixed_view_mut::<3, NQ>(0, 0)
+            .copy_from(&(rt * kin_ee.tv));
+        jb.fixed_view_mut::<3, NQ>(3, 0)
+            .copy_from(&(rt * kin_ee.tw));
+        (pose, j, jb)
     }
 
     /// The end-effector's body-frame velocity Jacobian `[C Jv; C Jw]` (6 x 18, `C = R^T`):
@@ -931,11 +976,20 @@ impl Srms {
         let tm = t + 0.5 * h_s;
         let v0 = *qd;
         let q0 = *q;
+        // M (x - v0) - h/2 (B tau - c - D x - K q_m) = h/2 (M q'' + c + D x + K q_m - B tau) with
+        // q'' = 2 (x - v0) / h: one inverse-dynamics pass, M never formed.
         let mut residual = |x: &VecQ| {
             let qm = q0 + x * (0.5 * h_s);
             let tau = torque(tm, &qm, x);
-            let (m, f) = self.dynamics(&qm, x, &tau);
-            m * (x - v0) - f * (0.5 * h_s)
+            let qdd = (x - v0) * (2.0 / h_s);
+            let mut g = self.inverse_dynamics(&qm, x, &qdd);
+            for i in BOOM_OFFSET..NQ {
+                g[i] += self.k_diag[i] * qm[i] + self.d_diag[i] * x[i];
+            }
+            for i in 0..N_JOINTS {
+                g[i] -= tau[i];
+            }
+            g * (0.5 * h_s)
         };
         // Predictor: the previous step's velocity change.
         let x_pred = v0 + ws.last_dv * 0.5;
@@ -1018,22 +1072,405 @@ impl Srms {
     /// Rigid kinematics (`q_e = 0`): end-effector pose `F(theta)`, Cartesian Jacobian
     /// `J_theta(theta, 0)` (6 x 6) and body-frame Jacobian `J_hat_theta(theta, 0)`.
     pub fn rigid_kinematics(&self, theta: &[f64; 6]) -> (Pose, Mat6, Mat6) {
-        let mut q = VecQ::zeros();
-        q.fixed_rows_mut::<6>(0).copy_from_slice(theta);
-        let kin_ee = self.ee_frame::<Mat3Q>(&q, &q);
-        let pose = pose_of(&kin_ee.rot, &kin_ee.r);
+        // The rigid chain's joint axes and points: column j is [a_j x (r_ee - p_j); a_j].
+        let ls = &self.params.links;
+        let b = &self.booms;
+        let mut axes = [Vector3::zeros(); 6];
+        let mut points = [Vector3::zeros(); 6];
+        let mut rot = Matrix3::identity();
+        let mut r = Vector3::zeros();
+        // (local axis, offset along x before the joint)
+        let chain = [
+            (2, 0.0),
+            (1, ls[0].length_m),
+            (1, b[0].length_m),
+            (1, b[1].length_m),
+            (2, ls[3].length_m),
+            (0, ls[4].length_m),
+        ];
+        for (j, &(axis, off)) in chain.iter().enumerate() {
+            r += rot.column(0) * off;
+            axes[j] = rot.column(axis).into_owned();
+            points[j] = r;
+            rot = rotate_about(&rot, axis, theta[j]);
+        }
+        r += rot.column(0) * ls[5].length_m;
+        let pose = pose_of(&rot, &r);
         let e = euler_rate_matrix(&[pose[3], pose[4], pose[5]]);
         let einv = e.try_inverse().unwrap_or_else(Matrix3::zeros);
-        let rt = kin_ee.rot.transpose();
-        let jv = kin_ee.tv.fixed_columns::<6>(0).into_owned();
-        let jw = kin_ee.tw.fixed_columns::<6>(0).into_owned();
         let mut j = Mat6::zeros();
-        j.fixed_view_mut::<3, 6>(0, 0).copy_from(&jv);
-        j.fixed_view_mut::<3, 6>(3, 0).copy_from(&(einv * jw));
         let mut jh = Mat6::zeros();
-        jh.fixed_view_mut::<3, 6>(0, 0).copy_from(&(rt * jv));
-        jh.fixed_view_mut::<3, 6>(3, 0).copy_from(&(rt * jw));
+        for c in 0..6 {
+            let jv = axes[c].cross(&(r - points[c]));
+            let jw = einv * axes[c];
+            let bv = rot.tr_mul(&jv);
+            let bw = rot.tr_mul(&axes[c]);
+            for i in 0..3 {
+                j[(i, c)] = jv[i];
+                j[(i + 3, c)] = jw[i];
+                jh[(i, c)] = bv[i];
+                jh[(i + 3, c)] = bw[i];
+            }
+        }
         (pose, j, jh)
+    }
+
+    /// The end-effector frame's motion along `(q, q', q'')`: rotation, origin, angular velocity
+    /// and acceleration, origin velocity and acceleration (inertial components).
+    pub fn ee_motion(&self, q: &VecQ, qd: &VecQ, qdd: &VecQ) -> EeMotion {
+        let ls = &self.params.links;
+        let (f1, _) = Mot::base().revolute(2, q[0], qd[0], qdd[0]);
+        let (f2, _) = f1.offset_x(ls[0].length_m).revolute(1, q[1], qd[1], qdd[1]);
+        let t2 = self.boom_tip(&f2, 0, q, qd, qdd).0;
+        let (f3, _) = t2.revolute(1, q[2], qd[2], qdd[2]);
+        let t3 = self.boom_tip(&f3, 1, q, qd, qdd).0;
+        let (f4, _) = t3.revolute(1, q[3], qd[3], qdd[3]);
+        let (f5, _) = f4.offset_x(ls[3].length_m).revolute(2, q[4], qd[4], qdd[4]);
+        let (f6, _) = f5.offset_x(ls[4].length_m).revolute(0, q[5], qd[5], qdd[5]);
+        let ee = f6.offset_x(ls[5].length_m);
+        EeMotion {
+            rot: ee.rot,
+            r: ee.r,
+            w: ee.w,
+            v: ee.v,
+            al: ee.al,
+            a: ee.a,
+        }
+    }
+}
+
+/// A frame's motion along a trajectory: rotation (body to inertial), origin, angular velocity and
+/// acceleration, and the origin's velocity and acceleration (inertial components).
+#[derive(Clone, Copy)]
+struct Mot {
+    rot: Matrix3<f64>,
+    r: Vector3<f64>,
+    w: Vector3<f64>,
+    v: Vector3<f64>,
+    al: Vector3<f64>,
+    a: Vector3<f64>,
+}
+
+/// `R * rot_axis(angle)` for a local axis 0 (x), 1 (y), 2 (z): two columns mixed.
+#[inline(always)]
+fn rotate_about(rot: &Matrix3<f64>, axis: usize, angle: f64) -> Matrix3<f64> {
+    let (s, c) = angle.sin_cos();
+    let mut out = *rot;
+    if angle == 0.0 {
+        return out;
+    }
+    let (i, j) = match axis {
+        0 => (1, 2),
+        1 => (2, 0),
+        _ => (0, 1),
+    };
+    // Rx: [c1, c2] -> [c c1 + s c2, -s c1 + c c2]; Ry (cyclic: z, x); Rz (x, y).
+    let ci = rot.column(i).into_owned();
+    let cj = rot.column(j).into_owned();
+    out.set_column(i, &(ci * c + cj * s));
+    out.set_column(j, &(cj * c - ci * s));
+    out
+}
+
+impl Mot {
+    fn base() -> Self {
+        Mot {
+            rot: Matrix3::identity(),
+            r: Vector3::zeros(),
+            w: Vector3::zeros(),
+            v: Vector3::zeros(),
+            al: Vector3::zeros(),
+            a: Vector3::zeros(),
+        }
+    }
+    /// Rotation about the local `axis` by `angle` at `rate`, `acc`; returns the child and the
+    /// rotation's inertial axis.
+    #[inline(always)]
+    fn revolute(&self, axis: usize, angle: f64, rate: f64, acc: f64) -> (Self, Vector3<f64>) {
+        let ax = self.rot.column(axis).into_owned();
+        (
+            Mot {
+                rot: rotate_about(&self.rot, axis, angle),
+                r: self.r,
+                w: self.w + ax * rate,
+                v: self.v,
+                al: self.al + ax * acc + self.w.cross(&ax) * rate,
+                a: self.a,
+            },
+            ax,
+        )
+    }
+    /// The frame moved by the local offset `p` (changing at `pd`, `pdd` in local components).
+    #[inline(always)]
+    fn offset(&self, p: &Vector3<f64>, pd: &Vector3<f64>, pdd: &Vector3<f64>) -> Self {
+        let d = self.rot * p;
+        let dd = self.rot * pd;
+        let ddd = self.rot * pdd;
+        let wd = self.w.cross(&d);
+        Mot {
+            rot: self.rot,
+            r: self.r + d,
+            w: self.w,
+            v: self.v + wd + dd,
+            al: self.al,
+            a: self.a + self.al.cross(&d) + self.w.cross(&wd) + self.w.cross(&dd) * 2.0 + ddd,
+        }
+    }
+    /// The frame moved by `d` along its local x (rigid).
+    #[inline(always)]
+    fn offset_x(&self, d: f64) -> Self {
+        let dw = self.rot.column(0) * d;
+        let wd = self.w.cross(&dw);
+        Mot {
+            rot: self.rot,
+            r: self.r + dw,
+            w: self.w,
+            v: self.v + wd,
+            al: self.al,
+            a: self.a + self.al.cross(&dw) + self.w.cross(&wd),
+        }
+    }
+}
+
+/// The end-effector frame's motion (see [`Srms::ee_motion`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EeMotion {
+    /// Rotation, body to inertial.
+    pub rot: Matrix3<f64>,
+    /// Origin (m).
+    pub r: Vector3<f64>,
+    /// Angular velocity (rad/s).
+    pub w: Vector3<f64>,
+    /// Origin velocity (m/s).
+    pub v: Vector3<f64>,
+    /// Angular acceleration (rad/s^2).
+    pub al: Vector3<f64>,
+    /// Origin acceleration (m/s^2).
+    pub a: Vector3<f64>,
+}
+
+/// A force system: resultant and moment about the inertial origin.
+#[derive(Clone, Copy)]
+struct Wrench {
+    f: Vector3<f64>,
+    m: Vector3<f64>,
+}
+
+impl Wrench {
+    fn zero() -> Self {
+        Wrench {
+            f: Vector3::zeros(),
+            m: Vector3::zeros(),
+        }
+    }
+    #[inline(always)]
+    fn add(&mut self, r: &Vector3<f64>, f: &Vector3<f64>, n: &Vector3<f64>) {
+        self.f += f;
+        self.m += r.cross(f) + n;
+    }
+    #[inline(always)]
+    fn add_w(&mut self, o: &Wrench) {
+        self.f += o.f;
+        self.m += o.m;
+    }
+    /// Moment about the point `p`.
+    #[inline(always)]
+    fn moment_about(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.m - p.cross(&self.f)
+    }
+}
+
+/// What the backward pass needs of a boom: its root's axes, the tip's rotation axes and point,
+/// and its sections' inertial forces.
+#[derive(Clone, Copy)]
+struct BoomPass {
+    e: [Vector3<f64>; 3],
+    ay: Vector3<f64>,
+    ax: Vector3<f64>,
+    tip: Vector3<f64>,
+    sections: Wrench,
+}
+
+impl Srms {
+    /// The inertial force (about the body's centre of mass) of rigid body `bi` in motion `m`.
+    #[inline(always)]
+    fn body_wrench(&self, bi: usize, m: &Mot, acc: &mut Wrench) {
+        let j = &self.body_j[bi];
+        // I = R J R^T with J diagonal: I x = R (J (R^T x)).
+        let iw = |x: &Vector3<f64>| {
+            let b = m.rot.tr_mul(x);
+            m.rot * Vector3::new(j[(0, 0)] * b.x, j[(1, 1)] * b.y, j[(2, 2)] * b.z)
+        };
+        let n = iw(&m.al) + m.w.cross(&iw(&m.w));
+        acc.add(&m.r, &(m.a * self.body_mass[bi]), &n);
+    }
+
+    /// Forward pass through boom `b` from its root motion; adds the sections' generalised forces
+    /// along the boom's own elastic coordinates to `out`, returns the tip's motion and what the
+    /// backward pass needs.
+    #[inline(always)]
+    fn boom_pass(
+        &self,
+        root: &Mot,
+        b: usize,
+        q: &VecQ,
+        qd: &VecQ,
+        qdd: &VecQ,
+        out: &mut VecQ,
+    ) -> (Mot, BoomPass) {
+        let bd = &self.booms[b];
+        let o = BOOM_OFFSET + 6 * b;
+        let e1 = root.rot.column(0).into_owned();
+        let e2 = root.rot.column(1).into_owned();
+        let e3 = root.rot.column(2).into_owned();
+        let mut sec = Wrench::zero();
+        let (mut gw1, mut gw2, mut gv1, mut gv2, mut gs, mut gt) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let w_twist = root.w.cross(&e1);
+        for i in 0..N_SECTIONS {
+            let [f1, f2, ps] = bd.shape[i];
+            let p = Vector3::new(
+                bd.x[i] + ps * q[o + 4],
+                f1 * q[o + 2] + f2 * q[o + 3],
+                f1 * q[o] + f2 * q[o + 1],
+            );
+            let pd = Vector3::new(
+                ps * qd[o + 4],
+                f1 * qd[o + 2] + f2 * qd[o + 3],
+                f1 * qd[o] + f2 * qd[o + 1],
+            );
+            let pdd = Vector3::new(
+                ps * qdd[o + 4],
+                f1 * qdd[o + 2] + f2 * qdd[o + 3],
+                f1 * qdd[o] + f2 * qdd[o + 1],
+            );
+            let s = root.offset(&p, &pd, &pdd);
+            let f = s.a * bd.m[i];
+            // Torsional inertia of the cross-section about e1 (the root's axis).
+            let w = root.w + e1 * (ps * qd[o + 5]);
+            let al = root.al + e1 * (ps * qdd[o + 5]) + w_twist * (ps * qd[o + 5]);
+            let n = (e1 * e1.dot(&al) + w.cross(&e1) * e1.dot(&w)) * bd.j[i];
+            sec.add(&s.r, &f, &n);
+            let (f3, f2d, f1d) = (e3.dot(&f), e2.dot(&f), e1.dot(&f));
+            gw1 += f1 * f3;
+            gw2 += f2 * f3;
+            gv1 += f1 * f2d;
+            gv2 += f2 * f2d;
+            gs += ps * f1d;
+            gt += ps * e1.dot(&n);
+        }
+        out[o] += gw1;
+        out[o + 1] += gw2;
+        out[o + 2] += gv1;
+        out[o + 3] += gv2;
+        out[o + 4] += gs;
+        out[o + 5] += gt;
+        let (m3, ay, ax, tip) = self.boom_tip(root, b, q, qd, qdd);
+        (
+            m3,
+            BoomPass {
+                e: [e1, e2, e3],
+                ay,
+                ax,
+                tip,
+                sections: sec,
+            },
+        )
+    }
+
+    /// The motion of boom `b`'s tip frame from its root's, with the tip's rotation axes (the
+    /// slope about the intermediate y, the twist about the final x) and the tip point.
+    #[inline(always)]
+    fn boom_tip(
+        &self,
+        root: &Mot,
+        b: usize,
+        q: &VecQ,
+        qd: &VecQ,
+        qdd: &VecQ,
+    ) -> (Mot, Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let bd = &self.booms[b];
+        let o = BOOM_OFFSET + 6 * b;
+        let [f1, f2, d1, d2] = bd.tip;
+        let lin = |v: &VecQ| {
+            (
+                Vector3::new(
+                    v[o + 4],
+                    f1 * v[o + 2] + f2 * v[o + 3],
+                    f1 * v[o] + f2 * v[o + 1],
+                ),
+                d1 * v[o + 2] + d2 * v[o + 3],
+                -(d1 * v[o] + d2 * v[o + 1]),
+                v[o + 5],
+            )
+        };
+        let (mut p, alpha, beta, t) = lin(q);
+        p.x += bd.length_m;
+        let (pd, alphad, betad, td) = lin(qd);
+        let (pdd, alphadd, betadd, tdd) = lin(qdd);
+        let m0 = root.offset(&p, &pd, &pdd);
+        let (m1, _) = m0.revolute(2, alpha, alphad, alphadd);
+        let (m2, ay) = m1.revolute(1, beta, betad, betadd);
+        let (m3, ax) = m2.revolute(0, t, td, tdd);
+        (m3, ay, ax, m0.r)
+    }
+
+    /// The generalised forces of the boom's tip motion from the wrench `outboard` of everything
+    /// beyond the tip.
+    #[inline(always)]
+    fn boom_tip_forces(&self, b: usize, bp: &BoomPass, outboard: &Wrench, out: &mut VecQ) {
+        let bd = &self.booms[b];
+        let o = BOOM_OFFSET + 6 * b;
+        let [f1, f2, d1, d2] = bd.tip;
+        let [e1, e2, e3] = bp.e;
+        let f = &outboard.f;
+        let mt = outboard.moment_about(&bp.tip);
+        let (fz, fy) = (e3.dot(f), e2.dot(f));
+        let (mz, my) = (e3.dot(&mt), bp.ay.dot(&mt));
+        out[o] += f1 * fz - d1 * my;
+        out[o + 1] += f2 * fz - d2 * my;
+        out[o + 2] += f1 * fy + d1 * mz;
+        out[o + 3] += f2 * fy + d2 * mz;
+        out[o + 4] += e1.dot(f);
+        out[o + 5] += bp.ax.dot(&mt);
+    }
+
+    /// Inverse dynamics `M(q) q'' + c(q, q')` by one forward pass of the motions (analytic
+    /// velocities and accelerations) and one backward pass of the inertial forces: the
+    /// generalised force of each coordinate is its axis against the wrench of everything it
+    /// moves. About 20 times cheaper than forming `M(q)`.
+    pub fn inverse_dynamics(&self, q: &VecQ, qd: &VecQ, qdd: &VecQ) -> VecQ {
+        let ls = &self.params.links;
+        let mut out = VecQ::zeros();
+        let z0 = Vector3::zeros();
+        let (f1, a1) = Mot::base().revolute(2, q[0], qd[0], qdd[0]);
+        let mut w_body0 = Wrench::zero();
+        self.body_wrench(0, &f1.offset_x(self.body_cm[0]), &mut w_body0);
+        let (f2, a2) = f1.offset_x(ls[0].length_m).revolute(1, q[1], qd[1], qdd[1]);
+        let (t2, bp2) = self.boom_pass(&f2, 0, q, qd, qdd, &mut out);
+        let (f3, a3) = t2.revolute(1, q[2], qd[2], qdd[2]);
+        let (t3, bp3) = self.boom_pass(&f3, 1, q, qd, qdd, &mut out);
+        let (f4, a4) = t3.revolute(1, q[3], qd[3], qdd[3]);
+        let (f5, a5) = f4.offset_x(ls[3].length_m).revolute(2, q[4], qd[4], qdd[4]);
+        let (f6, a6) = f5.offset_x(ls[4].length_m).revolute(0, q[5], qd[5], qdd[5]);
+        let ee = f6.offset_x(ls[5].length_m);
+        // Backward: the wrench of everything outboard, growing towards the base.
+        let mut acc = Wrench::zero();
+        self.body_wrench(4, &ee.offset_x(self.body_cm[4]), &mut acc);
+        self.body_wrench(3, &f6.offset_x(self.body_cm[3]), &mut acc);
+        out[5] = a6.dot(&acc.moment_about(&f6.r));
+        self.body_wrench(2, &f5.offset_x(self.body_cm[2]), &mut acc);
+        out[4] = a5.dot(&acc.moment_about(&f5.r));
+        self.body_wrench(1, &f4.offset_x(self.body_cm[1]), &mut acc);
+        out[3] = a4.dot(&acc.moment_about(&f4.r));
+        self.boom_tip_forces(1, &bp3, &acc, &mut out);
+        acc.add_w(&bp3.sections);
+        out[2] = a3.dot(&acc.moment_about(&f3.r));
+        self.boom_tip_forces(0, &bp2, &acc, &mut out);
+        acc.add_w(&bp2.sections);
+        out[1] = a2.dot(&acc.moment_about(&f2.r));
+        acc.add_w(&w_body0);
+        out[0] = a1.dot(&acc.moment_about(&z0));
+        out
     }
 }
 
@@ -1266,6 +1703,76 @@ mod tests {
         let c = m.bias_forces(&q, &qd);
         let err = (c - expect).amax();
         assert!(err < 1e-5 * expect.amax(), "err {err} vs {}", expect.amax());
+    }
+
+    #[test]
+    fn inverse_dynamics_matches_mass_matrix_and_bias() {
+        let m = model();
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        for _ in 0..10 {
+            let q = random_q(&mut rng);
+            let mut qd = VecQ::zeros();
+            let mut qdd = VecQ::zeros();
+            for i in 0..NQ {
+                qd[i] = rng.random_range(-0.5..0.5);
+                qdd[i] = rng.random_range(-2.0..2.0);
+            }
+            let expect = m.mass_matrix(&q) * qdd + m.bias_forces_fd(&q, &qd);
+            let got = m.inverse_dynamics(&q, &qd, &qdd);
+            let err = (got - expect).amax();
+            assert!(err < 1e-9 * expect.amax(), "err {err} vs {}", expect.amax());
+        }
+    }
+
+    #[test]
+    fn rigid_body_jacobian_and_ee_motion_match_the_general_paths() {
+        let m = model();
+        let th = [0.3, -0.2, 0.5, 0.1, -0.4, 0.7];
+        let (_, _, jh) = m.rigid_kinematics(&th);
+        let mut q = VecQ::zeros();
+        q.fixed_rows_mut::<6>(0).copy_from_slice(&th);
+        let (_, jb) = m.ee_body_jacobian(&q);
+        for r in 0..6 {
+            for c in 0..6 {
+                assert!((jh[(r, c)] - jb[(r, c)]).abs() < 1e-12);
+            }
+        }
+        // ee_motion: velocities agree with ee_state, accelerations with a central difference of
+        // the velocities along q(t) = q + t q' + t^2/2 q''.
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        let q = random_q(&mut rng);
+        let mut qd = VecQ::zeros();
+        let mut qdd = VecQ::zeros();
+        for i in 0..NQ {
+            qd[i] = rng.random_range(-0.5..0.5);
+            qdd[i] = rng.random_range(-2.0..2.0);
+        }
+        let em = m.ee_motion(&q, &qd, &qdd);
+        let ee = m.ee_frame::<Vector3<f64>>(&q, &qd);
+        assert!((em.v - ee.tv).amax() < 1e-12 && (em.w - ee.tw).amax() < 1e-12);
+        assert!((em.r - ee.r).amax() < 1e-12 && (em.rot - ee.rot).amax() < 1e-12);
+        let dt = 1e-5;
+        let at = |t: f64| {
+            let e =
+                m.ee_frame::<Vector3<f64>>(&(q + qd * t + qdd * (0.5 * t * t)), &(qd + qdd * t));
+            (e.tv, e.tw)
+        };
+        let (vp, wp) = at(dt);
+        let (vm, wm) = at(-dt);
+        let a_fd = (vp - vm) / (2.0 * dt);
+        let al_fd = (wp - wm) / (2.0 * dt);
+        assert!(
+            (em.a - a_fd).amax() < 1e-6 * (1.0 + a_fd.amax()),
+            "{} vs {}",
+            em.a,
+            a_fd
+        );
+        assert!(
+            (em.al - al_fd).amax() < 1e-6 * (1.0 + al_fd.amax()),
+            "{} vs {}",
+            em.al,
+            al_fd
+        );
     }
 
     fn energy_drift(h: f64, t_end: f64, rate: f64) -> f64 {
