@@ -117,9 +117,12 @@ pub const PAPER_TABLE2: [(&str, f64, [Option<f64>; 5]); 7] = [
     ),
 ];
 
-/// Integration step of the Table II runs (s). FB(2,3) at 1 ms / 0.5 ms / 0.25 ms gave
-/// E_t rho = 4.6e-3 / 7.6e-3 / 7.0e-3 (the early near-singular transient is step-sensitive at
-/// 1 ms), so the table is run at 0.5 ms.
+/// Integration step of the Table II runs (s). FB(2,3) at 1 ms / 0.5 ms / 0.25 ms / 0.125 ms gave
+/// E_t rho = 4.6e-3 / 7.6e-3 / 7.0e-3 / 1.07e-2: the figure does not converge with the step
+/// because the run goes through an unstable transient (issue 7: the mu = 0.99 loop's frozen-time
+/// eigenvalues near the start singularity have real parts up to +13 1/s at 60-90 rad/s, which
+/// amplify the integration error; see repro/tests/mutip_passivity.rs and the srms_diag
+/// example), so the table is run at 0.5 ms.
 pub const STEP_S: f64 = 5e-4;
 /// The manoeuvre's duration (s).
 pub const T_FINAL_S: f64 = 20.0;
@@ -1276,6 +1279,57 @@ mod tests {
                 eprintln!("theta {th} beta {b}: max re {} at {:?}", c.max_real, worst);
             }
         }
+    }
+
+    /// Issue 7: the linearised closed loop (33) + (32) at setpoints along the manoeuvre's
+    /// diagonal `theta_n = th`, for several mu and beta_t (`--ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn mu_sweep_along_the_diagonal() {
+        for b in [1.0, 0.1, 0.01, 10.0] {
+            for mu in [0.99, 0.95, 0.9, 0.5, 0.0] {
+                let mut line = format!("beta {b:5} mu {mu:4}:");
+                for th in [0.4, 0.2, 0.1, 0.05, 0.02, 0.01, 0.004] {
+                    let (a, _, _, _) = closed_loop_matrix_at(mu, b, th).unwrap();
+                    let c = eig_column(&a, mu);
+                    let w = c
+                        .eigenvalues
+                        .iter()
+                        .cloned()
+                        .fold(
+                            (f64::NEG_INFINITY, 0.0),
+                            |a, e| if e.0 > a.0 { e } else { a },
+                        );
+                    line += &format!(" {th}:{:+.2}@{:.0}", w.0, w.1);
+                }
+                eprintln!("{line}");
+            }
+        }
+    }
+
+    /// Issue 7: with beta_t = 0.1 the mu = 0.99 loop linearised at rest on theta_n = 0.2 has an
+    /// eigenvalue +2.07 +- j22.7 (the first boom mode), at theta_n = 0.4 it is stable (-0.95);
+    /// and for beta_t = 1 near the start singularity (theta_n = 0.02) +0.40 +- j104.
+    #[test]
+    fn linear_mu_tip_loop_unstable_on_the_diagonal() {
+        let worst = |mu: f64, b: f64, th: f64| {
+            let (a, _, _, _) = closed_loop_matrix_at(mu, b, th).unwrap();
+            eig_column(&a, mu)
+                .eigenvalues
+                .into_iter()
+                .fold(
+                    (f64::NEG_INFINITY, 0.0),
+                    |a, e| if e.0 > a.0 { e } else { a },
+                )
+        };
+        let (re, im) = worst(0.99, 0.1, 0.2);
+        assert!(
+            (re - 2.07).abs() < 0.05 && (im - 22.7).abs() < 0.5,
+            "{re} {im}"
+        );
+        assert!(worst(0.99, 0.1, 0.4).0 < -0.5);
+        let (re, im) = worst(0.99, 1.0, 0.02);
+        assert!(re > 0.3 && (im - 104.0).abs() < 2.0, "{re} {im}");
     }
 
     #[test]
