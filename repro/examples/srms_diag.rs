@@ -18,7 +18,11 @@
 //!   integral of Lemma 1 with the exact Jacobians against -H(0) (`LINKS=s` scales the links).
 //! - `frozen <beta> <t1,t2,..>`: eigenvalues of the Jacobian of the whole closed-loop vector field
 //!   at the states the FB(2,3) run reaches (`PART=fb` holds the feedforward at its value,
-//!   `FULL=1` FB(1,3), `NOFB=1` feedforward only, `MU=`).
+//!   `FULL=1` FB(1,3), `NOFB=1` feedforward only, `MU=`). `STRUCT=1` replaces it by the at-rest
+//!   linearisation (33) + (32) built from M, J and J_theta(theta, 0) at the run's q (no velocity,
+//!   bias-wrench or inertial-force terms), `STRUCT_QE0=1` at the same theta with q_e = 0: FB(2,3)
+//!   beta 1 gives +4.6 / +5.7 / +5.2 / +5.0 1/s at t = 0.5 / 1 / 1.5 / 1.9 s with the run's
+//!   deflection, +0.24 / +0.09 / stable / stable without it.
 //! - `modal`: the first-order damping the rate feedback adds to each open-loop elastic mode on the
 //!   diagonal theta_n, with the clamping ratio -x^T K_d t / x^T K_d x against (1 - mu) / mu.
 #![allow(clippy::needless_range_loop)]
@@ -433,6 +437,49 @@ fn frozen(args: &[String]) {
             for r in 0..18 {
                 a[(r, c)] = if c >= 18 && r == c - 18 { 1.0 } else { 0.0 };
                 a[(18 + r, c)] = (ap[r] - am[r]) / (2.0 * eps);
+            }
+        }
+        if std::env::var("STRUCT").is_ok() {
+            // The at-rest linearisation's structure, with M, J and J_theta(theta, 0) taken at the
+            // run's (deflected) q: no velocity, bias-wrench or inertial-force terms.
+            let (kp, kd) = ctrl.gains();
+            let mut qz = q;
+            if std::env::var("STRUCT_QE0").is_ok() {
+                for i in 6..18 {
+                    qz[i] = 0.0;
+                }
+            }
+            let mm = plant.mass_matrix(&qz);
+            let (_, j, _) = plant.ee_jacobian(&qz);
+            let mut th6 = [0.0; 6];
+            for i in 0..6 {
+                th6[i] = q[i];
+            }
+            let (_, j0, _) = plant.rigid_kinematics(&th6);
+            let mut g = j * mu;
+            for r in 0..6 {
+                for c in 0..6 {
+                    g[(r, c)] += (1.0 - mu) * j0[(r, c)];
+                }
+            }
+            let minv = mm.try_inverse().unwrap();
+            let mut bk = rtcd_sim::srms::MatQ::zeros();
+            let mut bc = rtcd_sim::srms::MatQ::zeros();
+            let fk = j0.transpose() * kp * g;
+            let fc = j0.transpose() * kd * g;
+            for r in 0..6 {
+                for c in 0..18 {
+                    bk[(r, c)] = fk[(r, c)];
+                    bc[(r, c)] = fc[(r, c)];
+                }
+            }
+            let a21 = -(minv * (plant.stiffness() + bk));
+            let a22 = -(minv * bc);
+            for r in 0..18 {
+                for c in 0..18 {
+                    a[(18 + r, c)] = a21[(r, c)];
+                    a[(18 + r, 18 + c)] = a22[(r, c)];
+                }
             }
         }
         let ev = a.complex_eigenvalues();
