@@ -1266,19 +1266,22 @@ mod tests {
         }
         for th in [0.4, 0.2, 0.05, 0.01, 0.004] {
             for b in [1.0, 0.1, 0.01, 0.001] {
-                let (a, _, _, _) = closed_loop_matrix_at(0.99, b, th).unwrap();
-                let c = eig_column(&a, 0.99);
-                let worst = c
-                    .eigenvalues
-                    .iter()
-                    .cloned()
-                    .fold(
-                        (f64::NEG_INFINITY, 0.0),
-                        |a, e| if e.0 > a.0 { e } else { a },
-                    );
-                eprintln!("theta {th} beta {b}: max re {} at {:?}", c.max_real, worst);
+                let worst = worst_eigenvalue(0.99, b, th);
+                eprintln!("theta {th} beta {b}: max re {} at {:?}", worst.0, worst);
             }
         }
+    }
+
+    /// The closed-loop eigenvalue (33) + (32) of largest real part at rest on `theta_n = th`.
+    fn worst_eigenvalue(mu: f64, beta: f64, th: f64) -> (f64, f64) {
+        let (a, _, _, _) = closed_loop_matrix_at(mu, beta, th).unwrap();
+        eig_column(&a, mu)
+            .eigenvalues
+            .into_iter()
+            .fold(
+                (f64::NEG_INFINITY, 0.0),
+                |a, e| if e.0 > a.0 { e } else { a },
+            )
     }
 
     /// Issue 7: the linearised closed loop (33) + (32) at setpoints along the manoeuvre's
@@ -1290,16 +1293,7 @@ mod tests {
             for mu in [0.99, 0.95, 0.9, 0.5, 0.0] {
                 let mut line = format!("beta {b:5} mu {mu:4}:");
                 for th in [0.4, 0.2, 0.1, 0.05, 0.02, 0.01, 0.004] {
-                    let (a, _, _, _) = closed_loop_matrix_at(mu, b, th).unwrap();
-                    let c = eig_column(&a, mu);
-                    let w = c
-                        .eigenvalues
-                        .iter()
-                        .cloned()
-                        .fold(
-                            (f64::NEG_INFINITY, 0.0),
-                            |a, e| if e.0 > a.0 { e } else { a },
-                        );
+                    let w = worst_eigenvalue(mu, b, th);
                     line += &format!(" {th}:{:+.2}@{:.0}", w.0, w.1);
                 }
                 eprintln!("{line}");
@@ -1312,16 +1306,7 @@ mod tests {
     /// and for beta_t = 1 near the start singularity (theta_n = 0.02) +0.40 +- j104.
     #[test]
     fn linear_mu_tip_loop_unstable_on_the_diagonal() {
-        let worst = |mu: f64, b: f64, th: f64| {
-            let (a, _, _, _) = closed_loop_matrix_at(mu, b, th).unwrap();
-            eig_column(&a, mu)
-                .eigenvalues
-                .into_iter()
-                .fold(
-                    (f64::NEG_INFINITY, 0.0),
-                    |a, e| if e.0 > a.0 { e } else { a },
-                )
-        };
+        let worst = worst_eigenvalue;
         let (re, im) = worst(0.99, 0.1, 0.2);
         assert!(
             (re - 2.07).abs() < 0.05 && (im - 22.7).abs() < 0.5,
