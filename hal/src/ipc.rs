@@ -399,6 +399,27 @@ impl<T: Stamped + ZeroValid> IpcPublisher<T> {
     }
 }
 
+impl<T: Stamped> IpcPublisher<T> {
+    /// Sends `value` stamped `stamp_ns`: when it was sampled, not when it leaves (a simulated
+    /// sensor stamps its sample with the time its physics stands at, so that a publisher delayed
+    /// between sampling and sending does not make two samples look closer in time than they are).
+    pub fn send_sampled_at(&mut self, mut value: T, stamp_ns: u64) -> Result<Header, PortError> {
+        self.seq += 1;
+        let sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
+        let header = Header {
+            seq: self.seq,
+            stamp_ns,
+        };
+        *value.header_mut() = header;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|_| PortError::Send)?;
+        self.notifier.notify().map_err(|_| PortError::Notify)?;
+        Ok(header)
+    }
+}
+
 impl<T: Stamped> Sink<T> for IpcPublisher<T> {
     fn send(&mut self, mut value: T) -> Result<Header, PortError> {
         // The sequence number first (a failed loan still leaves its gap), then the loan, then

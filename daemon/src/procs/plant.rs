@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::atomic::Ordering;
 
-use rtcd_hal::device::{Sink, Source};
+use rtcd_hal::device::Source;
 use rtcd_hal::ipc::IpcNode;
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{
@@ -133,7 +133,9 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
         if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
             sensors.repeat_last_seq();
         }
-        if sensors.send(sample).is_ok() {
+        // Stamped with the time the physics stands at (the tick's deadline: every period up to
+        // it was integrated), not the send's: the daemon's rate checks compare stamps.
+        if sensors.send_sampled_at(sample, tick.deadline_ns).is_ok() {
             stats.samples_published += 1;
         }
         if let Ok((Some(r), read)) = reports.read_latest() {
@@ -203,6 +205,7 @@ fn srms_arm(
     let mut report_seq = 0;
     let mut simulated = 0u64;
     let mut faults = SensorFaults::new(cfg.srms.plant.faults);
+    let t0_ns = ticker.now_ns();
     while !stop.load(Ordering::Relaxed) {
         let tick = ticker.wait();
         // The sample first, at the tick: its timing does not depend on the integrator's cost.
@@ -210,7 +213,11 @@ fn srms_arm(
         if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
             sensors.repeat_last_seq();
         }
-        if sensors.send(sample).is_ok() {
+        // Stamped with the simulated time of the state it shows (which falls behind real time
+        // when periods are dropped beyond the catch-up limit), not the send's.
+        // Physics time 0 is the first tick (one period after the ticker's start).
+        let sampled_ns = t0_ns + (simulated + 1) * t.period_ns();
+        if sensors.send_sampled_at(sample, sampled_ns).is_ok() {
             stats.samples_published += 1;
         }
         // What the drives applied (computed from an earlier sample: the daemon has not answered
