@@ -156,6 +156,10 @@ pub struct SrmsTask<S, C, R, D = Absent> {
     mode: u8,
     mode_since_ns: u64,
     armed_once: bool,
+    /// After a re-arm the law's torque is blended in over `stop_ramp_s` (0 -> 1): the braked arm
+    /// may sit far from the reference, and a step of the feedback torque would spin the light
+    /// wrist joints up past their rate limit within milliseconds.
+    torque_blend: f64,
     clock: TrajectoryClock,
     tau_nm: [f64; JOINTS],
     errors: TrackingErrors,
@@ -217,6 +221,7 @@ where
             mode: mode::WAITING,
             mode_since_ns: 0,
             armed_once: false,
+            torque_blend: 1.0,
             clock: TrajectoryClock { s: 0.0, phase: 0.0 },
             tau_nm: [0.0; JOINTS],
             errors: TrackingErrors::default(),
@@ -444,6 +449,7 @@ where
         if step.armed() {
             if self.armed_once {
                 self.set_mode(mode::RESUMING, now);
+                self.torque_blend = 0.0;
             } else {
                 // The first arming starts the manoeuvre at once: (37) starts at rest.
                 self.armed_once = true;
@@ -455,6 +461,13 @@ where
         // Publish.
         let publish = self.life.state().publishes();
         let drive = publish == Publish::Drive;
+        if drive && self.torque_blend < 1.0 {
+            let b = TrajectoryClock::rate_of(self.torque_blend);
+            for t in tau.iter_mut() {
+                *t *= b;
+            }
+            self.torque_blend = (self.torque_blend + dt_s / self.p.stop_ramp_s).min(1.0);
+        }
         if publish != Publish::Nothing {
             let mut cmd = ActuatorCommand {
                 mode: if drive {
