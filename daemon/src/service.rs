@@ -11,10 +11,11 @@ use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 use rtcd_hal::device::Sink;
-use rtcd_hal::ipc::{clean_dead_nodes, live_node_exists, IpcNode};
+use rtcd_hal::ipc::{clean_dead_nodes, live_node_exists, IpcNode, IpcPublisher, IpcSubscriber};
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{
     ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections, SonarFrame, SrmsSensors,
+    Stamped,
 };
 use serde::Serialize;
 
@@ -29,6 +30,7 @@ use crate::systemd;
 use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
 use crate::tasks::sonar::Locator;
 use crate::tasks::srms::{SrmsTask, SrmsTaskParams};
+use crate::tasks::Task;
 use crate::telemetry::sonar_trace::{self, SonarRecord};
 use crate::telemetry::summary::{
     conveyor_mode, srms_mode, LatencyHistogram, Percentiles, PlantSummary,
@@ -210,7 +212,14 @@ fn run_with(
         std::thread::Builder::new()
             .name("rtcd-conveyor".into())
             .spawn(move || {
-                conveyor_thread(cfg, params, ready_tx, telemetry, params_rx, stop, health)
+                let links = TaskLinks {
+                    ready: ready_tx,
+                    telemetry,
+                    params_rx,
+                    stop,
+                    health,
+                };
+                conveyor_thread(cfg, params, links)
             })
             .map_err(|e| (1, format!("cannot start the conveyor task: {e}")))?
     };
@@ -254,7 +263,16 @@ fn run_with(
             let (c, stop, health) = (cfg.clone(), task_stop.clone(), health.clone());
             std::thread::Builder::new()
                 .name("rtcd-srms".into())
-                .spawn(move || srms_thread(c, srms_params, tx, telemetry, params_rx, stop, health))
+                .spawn(move || {
+                    let links = TaskLinks {
+                        ready: tx,
+                        telemetry,
+                        params_rx,
+                        stop,
+                        health,
+                    };
+                    srms_thread(c, srms_params, links)
+                })
                 .map_err(|e| (1, format!("cannot start the SRMS task: {e}")))?
         };
         match rx.recv() {
@@ -567,73 +585,43 @@ fn restart_only_changes(old: &Config, new: &Config) -> Vec<&'static str> {
     v
 }
 
-#[allow(clippy::too_many_arguments)]
-fn conveyor_thread(
-    cfg: Config,
-    params: ConveyorParams,
+/// What a plant task's thread is connected to.
+struct TaskLinks<P: Copy + Send> {
     ready: mpsc::Sender<Result<RtReport, Failure>>,
-    mut telemetry: Producer<Record>,
-    mut params_rx: Consumer<ConveyorParams>,
+    telemetry: Producer<Record>,
+    params_rx: Consumer<P>,
     stop: Arc<AtomicBool>,
     health: Arc<Health>,
-) {
-    let t = &cfg.conveyor.task;
-    let mut rt = RtReport::default();
-    setup_current_thread(t.priority, t.cpu, cfg.rt.prefault_stack_kib, &mut rt);
-    if let Err(e) = rt.enforce(cfg.rt.policy) {
-        let _ = ready.send(Err((EXIT_NOPERM, e)));
-        return;
-    }
-    let ports = (|| {
-        let node = IpcNode::open(&cfg.instance, ROLE)?;
-        let sensors = node.subscriber::<ConveyorSensors>(Plant::Conveyor, Channel::Sensors)?;
-        let commands = node.publisher::<ActuatorCommand>(Plant::Conveyor, Channel::Commands)?;
-        let reports = node.subscriber::<ActuatorReport>(Plant::Conveyor, Channel::Reports)?;
-        let detections = node.subscriber::<SonarDetections>(Plant::Sonar, Channel::Detections)?;
-        Ok::<_, String>((node, sensors, commands, reports, detections))
-    })();
-    let (_node, sensors, commands, reports, detections) = match ports {
-        Ok(p) => p,
-        Err(e) => {
-            let _ = ready.send(Err((EXIT_UNAVAILABLE, e)));
-            return;
-        }
-    };
-    let mut task = match ConveyorTask::guarded(params, sensors, commands, reports, detections) {
-        Ok(t) => t,
-        Err(e) => {
-            let _ = ready.send(Err((EXIT_CONFIG, e)));
-            return;
-        }
-    };
-    let _ = ready.send(Ok(rt));
-    let mut ticker = RealTicker::new(params.period_ns);
-    scheduler::run(
-        &mut task,
-        &mut ticker,
-        &mut NoHooks,
-        scheduler::Links {
-            telemetry: &mut telemetry,
-            params: &mut params_rx,
-            stop: &stop,
-            health: &health,
-        },
-        None,
-    );
 }
 
-/// The SRMS task's thread: like the conveyor's; returns the manoeuvre's figures at the end.
-#[allow(clippy::too_many_arguments)]
-fn srms_thread(
-    cfg: Config,
-    params: SrmsTaskParams,
-    ready: mpsc::Sender<Result<RtReport, Failure>>,
-    mut telemetry: Producer<Record>,
-    mut params_rx: Consumer<SrmsTaskParams>,
-    stop: Arc<AtomicBool>,
-    health: Arc<Health>,
-) -> Option<SrmsRunFigures> {
-    let t = &cfg.srms.task;
+/// The ports of one plant's task: its sensors (of type `S`), commands, reports, and the
+/// sonar's detections for the protective stop.
+type TaskPorts<S> = (
+    IpcSubscriber<S>,
+    IpcPublisher<ActuatorCommand>,
+    IpcSubscriber<ActuatorReport>,
+    IpcSubscriber<SonarDetections>,
+);
+
+/// A plant task's thread, the same for every plant: real-time set-up (refused by the policy:
+/// exit 77), the ports of `plant` under node `role` (exit 69), the task `build` makes of them
+/// (exit 78), then the scheduler until Shutdown; returns what `finish` reads of the task.
+fn task_thread<S: Stamped, T: Task, R>(
+    cfg: &Config,
+    t: &crate::config::TaskConfig,
+    plant: Plant,
+    role: &str,
+    links: TaskLinks<T::Params>,
+    build: impl FnOnce(TaskPorts<S>) -> Result<T, String>,
+    finish: impl FnOnce(&T) -> R,
+) -> Option<R> {
+    let TaskLinks {
+        ready,
+        mut telemetry,
+        mut params_rx,
+        stop,
+        health,
+    } = links;
     let mut rt = RtReport::default();
     setup_current_thread(t.priority, t.cpu, cfg.rt.prefault_stack_kib, &mut rt);
     if let Err(e) = rt.enforce(cfg.rt.policy) {
@@ -641,23 +629,29 @@ fn srms_thread(
         return None;
     }
     let ports = (|| {
-        let node = IpcNode::open(&cfg.instance, "daemon-srms")?;
-        let sensors = node.subscriber::<SrmsSensors>(Plant::Srms, Channel::Sensors)?;
-        let commands = node.publisher::<ActuatorCommand>(Plant::Srms, Channel::Commands)?;
-        let reports = node.subscriber::<ActuatorReport>(Plant::Srms, Channel::Reports)?;
+        let node = IpcNode::open(&cfg.instance, role)?;
+        let sensors = node.subscriber::<S>(plant, Channel::Sensors)?;
+        let commands = node.publisher::<ActuatorCommand>(plant, Channel::Commands)?;
+        let reports = node.subscriber::<ActuatorReport>(plant, Channel::Reports)?;
         let detections = node.subscriber::<SonarDetections>(Plant::Sonar, Channel::Detections)?;
-        Ok::<_, String>((node, sensors, commands, reports, detections))
+        Ok::<_, String>((node, (sensors, commands, reports, detections)))
     })();
-    let (_node, sensors, commands, reports, detections) = match ports {
+    let (_node, ports) = match ports {
         Ok(p) => p,
         Err(e) => {
             let _ = ready.send(Err((EXIT_UNAVAILABLE, e)));
             return None;
         }
     };
-    let mut task = SrmsTask::guarded(params, sensors, commands, reports, detections);
+    let mut task = match build(ports) {
+        Ok(task) => task,
+        Err(e) => {
+            let _ = ready.send(Err((EXIT_CONFIG, e)));
+            return None;
+        }
+    };
     let _ = ready.send(Ok(rt));
-    let mut ticker = RealTicker::new(params.period_ns);
+    let mut ticker = RealTicker::new(t.period_ns());
     scheduler::run(
         &mut task,
         &mut ticker,
@@ -670,7 +664,42 @@ fn srms_thread(
         },
         None,
     );
-    Some(crate::backend::srms::figures(&task, &cfg))
+    Some(finish(&task))
+}
+
+fn conveyor_thread(cfg: Config, params: ConveyorParams, links: TaskLinks<ConveyorParams>) {
+    task_thread::<ConveyorSensors, _, _>(
+        &cfg,
+        &cfg.conveyor.task,
+        Plant::Conveyor,
+        ROLE,
+        links,
+        |(sensors, commands, reports, detections)| {
+            ConveyorTask::guarded(params, sensors, commands, reports, detections)
+        },
+        |_| (),
+    );
+}
+
+/// The SRMS task's thread; returns the manoeuvre's figures at the end.
+fn srms_thread(
+    cfg: Config,
+    params: SrmsTaskParams,
+    links: TaskLinks<SrmsTaskParams>,
+) -> Option<SrmsRunFigures> {
+    task_thread::<SrmsSensors, _, _>(
+        &cfg,
+        &cfg.srms.task,
+        Plant::Srms,
+        "daemon-srms",
+        links,
+        |(sensors, commands, reports, detections)| {
+            Ok(SrmsTask::guarded(
+                params, sensors, commands, reports, detections,
+            ))
+        },
+        |task| crate::backend::srms::figures(task, &cfg),
+    )
 }
 
 /// The sonar task: wakes on each frame's event, locates the echoes in place in shared memory,
