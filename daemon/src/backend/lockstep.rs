@@ -7,7 +7,6 @@
 
 use std::cell::Cell;
 use std::rc::Rc;
-use std::sync::atomic::AtomicBool;
 
 use rtcd_hal::device::Sink;
 use rtcd_hal::wire::{
@@ -16,16 +15,13 @@ use rtcd_hal::wire::{
 use rtcd_sim::conveyor::{ConveyorCell, ConveyorTruth};
 use rtcd_sim::sonar::Reflector;
 
+use super::harness::Lockstep;
 use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use crate::config::Config;
 use crate::drive::{Drive, DriveParams};
-use crate::ring::{ring, Consumer, Producer};
-use crate::rt::ticker::VirtualTicker;
-use crate::scheduler::{self, CycleHooks, Health};
+use crate::scheduler::CycleHooks;
 use crate::sensor_faults::{Send, SensorFaults};
 use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
-use crate::tasks::Task;
-use crate::telemetry::Record;
 
 /// The simulated side: the cell and the drive.
 pub struct ConveyorSim {
@@ -205,19 +201,9 @@ type LockstepTask = ConveyorTask<
 >;
 
 /// A conveyor task in lockstep, driven cycle by cycle.
-pub struct ConveyorLockstep {
-    pub task: LockstepTask,
-    pub sim: ConveyorSim,
-    ticker: VirtualTicker,
-    telemetry: Producer<Record>,
-    consumer: Option<Consumer<Record>>,
-    params_rx: Consumer<ConveyorParams>,
-    params_tx: Producer<ConveyorParams>,
-    stop: AtomicBool,
-    health: Health,
-}
+pub type ConveyorLockstep = Lockstep<LockstepTask, ConveyorSim>;
 
-impl ConveyorLockstep {
+impl Lockstep<LockstepTask, ConveyorSim> {
     /// Builds the task and the simulated cell from a configuration; `ring_records` bounds the
     /// telemetry kept between drains.
     pub fn new(cfg: &Config, ring_records: usize) -> Result<Self, String> {
@@ -236,71 +222,22 @@ impl ConveyorLockstep {
             output_limit: c.actuator.output_limit,
             deadline_ns: p.period_ns * c.actuator.freshness_periods as u64,
         });
-        let (telemetry, consumer) = ring::<Record>(ring_records);
-        let (params_tx, params_rx) = ring::<ConveyorParams>(4);
-        Ok(Self {
-            task: ConveyorTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx)?,
-            sim: ConveyorSim {
-                clock,
-                cell,
-                drive,
-                dt_s: p.period_ns as f64 * 1e-9,
-                sensors_tx,
-                commands_rx,
-                reports_tx,
-                report_seq: 0,
-                sonar,
-                faults: SensorFaults::new(c.plant.faults),
-                audit: CommandAudit::default(),
-                voltage_limit_v: c.limits.voltage_limit_v,
-            },
-            ticker: VirtualTicker::new(p.period_ns, 0),
-            telemetry,
-            consumer: Some(consumer),
-            params_rx,
-            params_tx,
-            stop: AtomicBool::new(false),
-            health: Health::default(),
-        })
-    }
-
-    /// The reading end of the telemetry ring (once).
-    pub fn take_telemetry(&mut self) -> Option<Consumer<Record>> {
-        self.consumer.take()
-    }
-
-    /// Queues new parameters for the next cycle (as a SIGHUP reload would).
-    pub fn reload(&mut self, p: ConveyorParams) -> bool {
-        self.params_tx.push(p)
-    }
-
-    pub fn request_stop(&mut self) {
-        self.task.request_stop();
-    }
-
-    /// Runs `cycles` cycles, or fewer if the task shuts down. Allocation-free.
-    pub fn run(&mut self, cycles: u64) {
-        scheduler::run(
-            &mut self.task,
-            &mut self.ticker,
-            &mut self.sim,
-            scheduler::Links {
-                telemetry: &mut self.telemetry,
-                params: &mut self.params_rx,
-                stop: &self.stop,
-                health: &self.health,
-            },
-            Some(cycles),
-        );
-    }
-
-    /// Records pushed and not yet taken by the writer.
-    pub fn telemetry_pending(&self) -> usize {
-        self.telemetry.pending()
-    }
-
-    pub fn health(&self) -> &Health {
-        &self.health
+        let task = ConveyorTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx)?;
+        let sim = ConveyorSim {
+            clock,
+            cell,
+            drive,
+            dt_s: p.period_ns as f64 * 1e-9,
+            sensors_tx,
+            commands_rx,
+            reports_tx,
+            report_seq: 0,
+            sonar,
+            faults: SensorFaults::new(c.plant.faults),
+            audit: CommandAudit::default(),
+            voltage_limit_v: c.limits.voltage_limit_v,
+        };
+        Ok(Lockstep::from_parts(task, sim, p.period_ns, ring_records))
     }
 }
 
@@ -369,7 +306,6 @@ fn conveyor_cli(
 ) -> i32 {
     use crate::config::EXIT_CONFIG;
     use crate::telemetry::writer::TraceWriter;
-    use std::sync::Arc;
     let cfg = cfg.clone();
     let mut ls = match ConveyorLockstep::new(&cfg, 1 << 16) {
         Ok(l) => l,
@@ -380,38 +316,13 @@ fn conveyor_cli(
     };
     let period_ns = cfg.conveyor.task.period_ns();
     let cycles = (seconds * 1e9 / period_ns as f64).round() as u64;
-    let consumer = ls
-        .take_telemetry()
-        .expect("fresh lockstep has its consumer");
-    let done = Arc::new(AtomicBool::new(false));
-    let writer = {
-        let w = TraceWriter::conveyor(consumer, &cfg, trace_dir);
-        let done = done.clone();
-        std::thread::spawn(move || w.run(done))
-    };
-    let t0 = std::time::Instant::now();
-    // In slices, so the writer keeps up with a ring of bounded size.
-    let mut left = cycles;
-    while left > 0 {
-        let n = left.min(16_384);
-        ls.run(n);
-        left -= n;
-        // Let the writer catch up before the next slice (it runs at its own pace).
-        while ls.telemetry_pending() > 1 << 15 && !writer.is_finished() {
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
-    }
-    let wall_s = t0.elapsed().as_secs_f64();
-    done.store(true, std::sync::atomic::Ordering::Release);
-    let result = match writer.join() {
-        Ok(Ok(r)) => r,
-        Ok(Err(e)) => {
+    let (result, wall_s) = match ls.run_traced(cycles, 16_384, |consumer| {
+        TraceWriter::conveyor(consumer, &cfg, trace_dir)
+    }) {
+        Ok(r) => r,
+        Err(e) => {
             eprintln!("rtcd lockstep: {e}");
             return 73;
-        }
-        Err(_) => {
-            eprintln!("rtcd lockstep: the trace writer panicked");
-            return 1;
         }
     };
     let speed = cycles as f64 / wall_s;
@@ -457,6 +368,9 @@ fn conveyor_cli(
 mod tests {
     use super::*;
     use crate::lifecycle::State;
+    use crate::ring::Consumer;
+    use crate::tasks::Task;
+    use crate::telemetry::Record;
 
     fn drain(c: &mut Consumer<Record>) -> Vec<Record> {
         std::iter::from_fn(|| c.pop()).collect()

@@ -16,7 +16,6 @@
 
 use std::cell::Cell;
 use std::rc::Rc;
-use std::sync::atomic::AtomicBool;
 
 use rtcd_control::mutip::{MuTip, MuTipConfig, TrackingFigures};
 use rtcd_hal::device::Sink;
@@ -26,17 +25,14 @@ use rtcd_hal::wire::{
 use rtcd_sim::sonar::Reflector;
 use rtcd_sim::srms::{MidpointWorkspace, Srms, SrmsParams, VecQ, N_ELASTIC};
 
+use super::harness::Lockstep;
 use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use super::lockstep::{CommandAudit, SonarLockstep};
 use crate::config::Config;
 use crate::drive::{Drive, DriveParams};
-use crate::ring::{ring, Consumer, Producer};
-use crate::rt::ticker::VirtualTicker;
-use crate::scheduler::{self, CycleHooks, Health};
+use crate::scheduler::CycleHooks;
 use crate::sensor_faults::{Send, SensorFaults};
 use crate::tasks::srms::{build_law, SrmsTask, SrmsTaskParams, JOINTS};
-use crate::tasks::Task;
-use crate::telemetry::Record;
 
 /// The arm, its state and the drives' rate loop. Stepping allocates nothing (an integrator
 /// failure's message aside).
@@ -242,19 +238,9 @@ type LockstepTask = SrmsTask<
 >;
 
 /// The SRMS task in lockstep, driven cycle by cycle.
-pub struct SrmsLockstep {
-    pub task: LockstepTask,
-    pub sim: SrmsSim,
-    ticker: VirtualTicker,
-    telemetry: Producer<Record>,
-    consumer: Option<Consumer<Record>>,
-    params_rx: Consumer<SrmsTaskParams>,
-    params_tx: Producer<SrmsTaskParams>,
-    stop: AtomicBool,
-    health: Health,
-}
+pub type SrmsLockstep = Lockstep<LockstepTask, SrmsSim>;
 
-impl SrmsLockstep {
+impl Lockstep<LockstepTask, SrmsSim> {
     pub fn new(cfg: &Config, ring_records: usize) -> Result<Self, String> {
         let p = SrmsTaskParams::from_config(cfg)?;
         let clock: VirtualClock = Rc::new(Cell::new(0));
@@ -269,73 +255,25 @@ impl SrmsLockstep {
             output_limit: a.torque_limit_nm,
             deadline_ns: p.period_ns * a.freshness_periods as u64,
         });
-        let (telemetry, consumer) = ring::<Record>(ring_records);
-        let (params_tx, params_rx) = ring::<SrmsTaskParams>(4);
-        Ok(Self {
-            task: SrmsTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx),
-            sim: SrmsSim {
-                clock,
-                arm: SimulatedArm::new(cfg)?,
-                drive,
-                sensors_tx,
-                commands_rx,
-                reports_tx,
-                report_seq: 0,
-                held: [0.0; JOINTS],
-                held_driving: false,
-                sonar,
-                step_errors: 0,
-                mute_sensors: false,
-                faults: SensorFaults::new(cfg.srms.plant.faults),
-                audit: CommandAudit::default(),
-                torque_limit_nm: cfg.srms.limits.torque_limit_nm,
-            },
-            ticker: VirtualTicker::new(p.period_ns, 0),
-            telemetry,
-            consumer: Some(consumer),
-            params_rx,
-            params_tx,
-            stop: AtomicBool::new(false),
-            health: Health::default(),
-        })
-    }
-
-    /// The reading end of the telemetry ring (once).
-    pub fn take_telemetry(&mut self) -> Option<Consumer<Record>> {
-        self.consumer.take()
-    }
-
-    /// Queues new parameters for the next cycle (as a SIGHUP reload would).
-    pub fn reload(&mut self, p: SrmsTaskParams) -> bool {
-        self.params_tx.push(p)
-    }
-
-    pub fn request_stop(&mut self) {
-        self.task.request_stop();
-    }
-
-    /// Runs `cycles` cycles, or fewer if the task shuts down. Allocation-free.
-    pub fn run(&mut self, cycles: u64) {
-        scheduler::run(
-            &mut self.task,
-            &mut self.ticker,
-            &mut self.sim,
-            scheduler::Links {
-                telemetry: &mut self.telemetry,
-                params: &mut self.params_rx,
-                stop: &self.stop,
-                health: &self.health,
-            },
-            Some(cycles),
-        );
-    }
-
-    pub fn telemetry_pending(&self) -> usize {
-        self.telemetry.pending()
-    }
-
-    pub fn health(&self) -> &Health {
-        &self.health
+        let task = SrmsTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx);
+        let sim = SrmsSim {
+            clock,
+            arm: SimulatedArm::new(cfg)?,
+            drive,
+            sensors_tx,
+            commands_rx,
+            reports_tx,
+            report_seq: 0,
+            held: [0.0; JOINTS],
+            held_driving: false,
+            sonar,
+            step_errors: 0,
+            mute_sensors: false,
+            faults: SensorFaults::new(cfg.srms.plant.faults),
+            audit: CommandAudit::default(),
+            torque_limit_nm: cfg.srms.limits.torque_limit_nm,
+        };
+        Ok(Lockstep::from_parts(task, sim, p.period_ns, ring_records))
     }
 
     /// The manoeuvre's tracking measures (38) so far.
@@ -410,7 +348,6 @@ where
 pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path::Path>) -> i32 {
     use crate::config::EXIT_CONFIG;
     use crate::telemetry::writer::TraceWriter;
-    use std::sync::Arc;
     let mut ls = match SrmsLockstep::new(cfg, 1 << 16) {
         Ok(l) => l,
         Err(e) => {
@@ -419,36 +356,13 @@ pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path:
         }
     };
     let cycles = (seconds * 1e9 / cfg.srms.task.period_ns() as f64).round() as u64;
-    let Some(consumer) = ls.take_telemetry() else {
-        return 1;
-    };
-    let done = Arc::new(AtomicBool::new(false));
-    let writer = {
-        let w = TraceWriter::srms(consumer, cfg, trace_dir);
-        let done = done.clone();
-        std::thread::spawn(move || w.run(done))
-    };
-    let t0 = std::time::Instant::now();
-    let mut left = cycles;
-    while left > 0 {
-        let n = left.min(4_096);
-        ls.run(n);
-        left -= n;
-        while ls.telemetry_pending() > 1 << 15 && !writer.is_finished() {
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
-    }
-    let wall_s = t0.elapsed().as_secs_f64();
-    done.store(true, std::sync::atomic::Ordering::Release);
-    let result = match writer.join() {
-        Ok(Ok(r)) => r,
-        Ok(Err(e)) => {
+    let (result, wall_s) = match ls.run_traced(cycles, 4_096, |consumer| {
+        TraceWriter::srms(consumer, cfg, trace_dir)
+    }) {
+        Ok(r) => r,
+        Err(e) => {
             eprintln!("rtcd lockstep: {e}");
             return 73;
-        }
-        Err(_) => {
-            eprintln!("rtcd lockstep: the trace writer panicked");
-            return 1;
         }
     };
     let fig = figures(&ls.task, cfg);
@@ -493,7 +407,10 @@ pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path:
 mod tests {
     use super::*;
     use crate::lifecycle::{State, StopCause};
+    use crate::ring::Consumer;
     use crate::tasks::srms::mode;
+    use crate::tasks::Task;
+    use crate::telemetry::Record;
     use rtcd_hal::wire::command_mode;
 
     fn drain(c: &mut Consumer<Record>) -> Vec<Record> {
