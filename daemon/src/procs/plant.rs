@@ -125,17 +125,24 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
     let mut u_v = 0.0;
     let mut report_seq = 0;
     let mut faults = SensorFaults::new(c.plant.faults);
+    let mut last_wake_ns: Option<u64> = None;
     while !stop.load(Ordering::Relaxed) {
         let tick = ticker.wait();
-        // Periods the process missed still passed for the physics.
-        cell.step(u_v, dt_s * (1 + tick.skipped) as f64);
+        // The physics runs in real time, up to the wake-up (a late wake-up, periods missed:
+        // that time passed for the cell too), and the sample is stamped with that instant, not
+        // the send's: the daemon's rate checks compare stamps, and a plant delayed between its
+        // sample and its send must not make two samples look closer than they are.
+        let physics_dt_s = match last_wake_ns {
+            Some(t) => tick.wake_ns.saturating_sub(t) as f64 * 1e-9,
+            None => dt_s,
+        };
+        last_wake_ns = Some(tick.wake_ns);
+        cell.step(u_v, physics_dt_s);
         let mut sample = conveyor_sample(&mut cell, report_seq);
         if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
             sensors.repeat_last_seq();
         }
-        // Stamped with the time the physics stands at (the tick's deadline: every period up to
-        // it was integrated), not the send's: the daemon's rate checks compare stamps.
-        if sensors.send_sampled_at(sample, tick.deadline_ns).is_ok() {
+        if sensors.send_sampled_at(sample, tick.wake_ns).is_ok() {
             stats.samples_published += 1;
         }
         if let Ok((Some(r), read)) = reports.read_latest() {
