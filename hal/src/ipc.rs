@@ -403,12 +403,22 @@ impl<T: Stamped> IpcPublisher<T> {
     /// Sends `value` stamped `stamp_ns`: when it was sampled, not when it leaves (a simulated
     /// sensor stamps its sample with the time its physics stands at, so that a publisher delayed
     /// between sampling and sending does not make two samples look closer in time than they are).
-    pub fn send_sampled_at(&mut self, mut value: T, stamp_ns: u64) -> Result<Header, PortError> {
+    pub fn send_sampled_at(&mut self, value: T, stamp_ns: u64) -> Result<Header, PortError> {
+        self.send_stamped(value, || stamp_ns)
+    }
+
+    /// The sequence number first (a failed loan still leaves its gap), then the loan, then the
+    /// stamp `stamp()` gives, then the send and the event.
+    fn send_stamped(
+        &mut self,
+        mut value: T,
+        stamp: impl FnOnce() -> u64,
+    ) -> Result<Header, PortError> {
         self.seq += 1;
         let sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
         let header = Header {
             seq: self.seq,
-            stamp_ns,
+            stamp_ns: stamp(),
         };
         *value.header_mut() = header;
         sample
@@ -421,24 +431,11 @@ impl<T: Stamped> IpcPublisher<T> {
 }
 
 impl<T: Stamped> Sink<T> for IpcPublisher<T> {
-    fn send(&mut self, mut value: T) -> Result<Header, PortError> {
-        // The sequence number first (a failed loan still leaves its gap), then the loan, then
-        // the stamp: taken just before the send, so that a receiver's latency is the
+    fn send(&mut self, value: T) -> Result<Header, PortError> {
+        // Stamped after the loan, just before the send, so that a receiver's latency is the
         // transport's, not the pool allocation's (0.25 us of 0.8 us one-way at 64 B, measured
         // with `rtcd-latency ipc`).
-        self.seq += 1;
-        let sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
-        let header = Header {
-            seq: self.seq,
-            stamp_ns: monotonic_ns(),
-        };
-        *value.header_mut() = header;
-        sample
-            .write_payload(value)
-            .send()
-            .map_err(|_| PortError::Send)?;
-        self.notifier.notify().map_err(|_| PortError::Notify)?;
-        Ok(header)
+        self.send_stamped(value, monotonic_ns)
     }
 }
 
