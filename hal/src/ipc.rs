@@ -16,7 +16,7 @@ use iceoryx2::prelude::*;
 
 use crate::clock::monotonic_ns;
 use crate::device::{GapCounter, PortError, ReadStats, Sink, Source};
-use crate::services::{node_name, service_name, Channel, Plant, MAX_NODES};
+use crate::services::{node_name, service_name, service_prefix, Channel, Plant, MAX_NODES};
 use crate::wire::{Header, Stamped, ZeroValid};
 
 /// The iceoryx2 service flavour rtcd uses between processes.
@@ -47,87 +47,78 @@ pub fn clean_dead_nodes() -> Result<(u64, u64), String> {
     Ok((cleaned, failed))
 }
 
-/// Removes the resources of this instance's dead nodes and calls `on_dead` with each one's role
-/// (the part of its name after `rtcd.<instance>.`). iceoryx2 sees a node dead as soon as its
-/// process has died: the process's lock on the node's monitor is released by the kernel.
-/// Returns the number of dead nodes found.
-pub fn reap_dead_nodes(instance: &str, mut on_dead: impl FnMut(&str)) -> Result<u64, String> {
+/// Calls `f` with the role (the name after `rtcd.<instance>.`) and the state of every node of
+/// this instance that iceoryx2 can read the details of, until `f` says stop.
+fn for_each_node_of(
+    instance: &str,
+    mut f: impl FnMut(&str, NodeState<Ipc>) -> CallbackProgression,
+) -> Result<(), String> {
     let prefix = node_name(instance, "");
-    let role_of = |view: &iceoryx2::node::DeadNodeView<Ipc>| {
-        view.details()
-            .as_ref()
-            .and_then(|d| d.name().as_str().strip_prefix(&prefix).map(str::to_string))
-    };
-    // Told first, cleaned in a second pass: the cleaning takes milliseconds a node, and the
-    // first dead node's plant must not wait for the others' cleaning.
-    let mut found = 0;
-    Node::<Ipc>::list(Config::global_config(), |state| {
-        if let NodeState::Dead(view) = state {
-            if let Some(role) = role_of(&view) {
-                found += 1;
-                on_dead(&role);
-            }
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| list_error(&e))?;
-    if found > 0 {
-        Node::<Ipc>::list(Config::global_config(), |state| {
-            if let NodeState::Dead(view) = state {
-                if role_of(&view).is_some() {
-                    let _ = view.try_remove_stale_resources();
-                }
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| list_error(&e))?;
-    }
-    Ok(found)
-}
-
-/// The live nodes of this instance: each one's role (its name after `rtcd.<instance>.`) and
-/// process id.
-pub fn live_nodes(instance: &str) -> Result<Vec<(String, i32)>, String> {
-    let prefix = node_name(instance, "");
-    let mut nodes = Vec::new();
-    Node::<Ipc>::list(Config::global_config(), |state| {
-        if let NodeState::Alive(view) = state {
-            let role = view
-                .details()
-                .as_ref()
-                .and_then(|d| d.name().as_str().strip_prefix(&prefix).map(str::to_string));
-            if let (Some(role), Ok(pid)) = (role, view.id().pid::<Ipc>()) {
-                nodes.push((role, pid.value()));
-            }
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| list_error(&e))?;
-    Ok(nodes)
-}
-
-/// What of this instance is left in iceoryx2's registry: its nodes (alive or dead) and its
-/// services. Both zero once every process of the instance has ended cleanly.
-pub fn instance_resources(instance: &str) -> Result<(u64, u64), String> {
-    let node_prefix = node_name(instance, "");
-    let service_prefix = service_name(instance, Plant::Conveyor, Channel::Sensors);
-    let service_prefix = service_prefix
-        .split_inclusive('/')
-        .take(2)
-        .collect::<String>();
-    let mut nodes = 0;
     Node::<Ipc>::list(Config::global_config(), |state| {
         let details = match &state {
             NodeState::Alive(v) => v.details().clone(),
             NodeState::Dead(v) => v.details().clone(),
             _ => None,
         };
-        if details.is_some_and(|d| d.name().as_str().starts_with(&node_prefix)) {
-            nodes += 1;
+        match details
+            .as_ref()
+            .and_then(|d| d.name().as_str().strip_prefix(&prefix))
+        {
+            Some(role) => f(role, state),
+            None => CallbackProgression::Continue,
+        }
+    })
+    .map_err(|e| list_error(&e))
+}
+
+/// Removes the resources of this instance's dead nodes and calls `on_dead` with each one's role.
+/// iceoryx2 sees a node dead as soon as its process has died: the process's lock on the node's
+/// monitor is released by the kernel. Returns the number of dead nodes found.
+pub fn reap_dead_nodes(instance: &str, mut on_dead: impl FnMut(&str)) -> Result<u64, String> {
+    // Told first, cleaned in a second pass: the cleaning takes milliseconds a node, and the
+    // first dead node's plant must not wait for the others' cleaning.
+    let mut found = 0;
+    for_each_node_of(instance, |role, state| {
+        if let NodeState::Dead(_) = state {
+            found += 1;
+            on_dead(role);
         }
         CallbackProgression::Continue
-    })
-    .map_err(|e| list_error(&e))?;
+    })?;
+    if found > 0 {
+        for_each_node_of(instance, |_, state| {
+            if let NodeState::Dead(view) = state {
+                let _ = view.try_remove_stale_resources();
+            }
+            CallbackProgression::Continue
+        })?;
+    }
+    Ok(found)
+}
+
+/// The live nodes of this instance: each one's role and process id.
+pub fn live_nodes(instance: &str) -> Result<Vec<(String, i32)>, String> {
+    let mut nodes = Vec::new();
+    for_each_node_of(instance, |role, state| {
+        if let NodeState::Alive(view) = state {
+            if let Ok(pid) = view.id().pid::<Ipc>() {
+                nodes.push((role.to_string(), pid.value()));
+            }
+        }
+        CallbackProgression::Continue
+    })?;
+    Ok(nodes)
+}
+
+/// What of this instance is left in iceoryx2's registry: its nodes (alive or dead) and its
+/// services. Both zero once every process of the instance has ended cleanly.
+pub fn instance_resources(instance: &str) -> Result<(u64, u64), String> {
+    let mut nodes = 0;
+    for_each_node_of(instance, |_, _| {
+        nodes += 1;
+        CallbackProgression::Continue
+    })?;
+    let service_prefix = service_prefix(instance);
     let mut services = 0;
     <Ipc as iceoryx2::service::Service>::list(Config::global_config(), |s| {
         if s.static_details
@@ -178,20 +169,14 @@ pub fn no_access_to_root() -> Option<String> {
 /// Whether a live node of this name exists (another process of the same role and instance).
 pub fn live_node_exists(instance: &str, role: &str) -> Result<bool, String> {
     init_logging();
-    let wanted = node_name(instance, role);
     let mut found = false;
-    Node::<Ipc>::list(Config::global_config(), |state| {
-        if let NodeState::Alive(view) = state {
-            if let Some(details) = view.details().as_ref() {
-                if details.name().as_str() == wanted {
-                    found = true;
-                    return CallbackProgression::Stop;
-                }
-            }
+    for_each_node_of(instance, |r, state| {
+        if r == role && matches!(state, NodeState::Alive(_)) {
+            found = true;
+            return CallbackProgression::Stop;
         }
         CallbackProgression::Continue
-    })
-    .map_err(|e| list_error(&e))?;
+    })?;
     Ok(found)
 }
 

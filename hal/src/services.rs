@@ -102,9 +102,14 @@ pub fn validate_instance(instance: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// What every service name of one instance starts with.
+pub fn service_prefix(instance: &str) -> String {
+    format!("rtcd/{instance}/")
+}
+
 /// The service name of one plant's channel in one instance.
 pub fn service_name(instance: &str, plant: Plant, channel: Channel) -> String {
-    format!("rtcd/{instance}/{plant}/{}", channel.as_str())
+    format!("{}{plant}/{}", service_prefix(instance), channel.as_str())
 }
 
 /// The iceoryx2 node name of a process role, for `Node::list` and diagnostics.
