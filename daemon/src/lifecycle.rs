@@ -203,9 +203,6 @@ pub struct Seen<'a> {
     pub report: &'a rtcd_hal::wire::ActuatorReport,
     pub report_rx_ns: u64,
     pub actuator_timeout_ns: u64,
-    /// When the actuator process was last found dead (0: never): a report stamped before then
-    /// is a dead process's, and the actuator is missing at once.
-    pub actuator_gone_ns: u64,
     pub fault: bool,
     pub stop_requested: bool,
 }
@@ -234,6 +231,9 @@ pub struct Supervisor {
     state_since_ns: u64,
     healthy_since_ns: Option<u64>,
     epoch: u32,
+    /// When the actuator process was last found dead (0: never): a report stamped before then
+    /// is a dead process's, and the actuator is missing at once.
+    actuator_gone_ns: u64,
 }
 
 impl Supervisor {
@@ -244,6 +244,11 @@ impl Supervisor {
     /// The arming epoch of the current (or last) Active period.
     pub fn epoch(&self) -> u32 {
         self.epoch
+    }
+
+    /// When the plant's actuator process was last found dead ([`crate::peers`]; 0: never).
+    pub fn note_actuator_gone(&mut self, gone_ns: u64) {
+        self.actuator_gone_ns = gone_ns;
     }
 
     /// Observes what the task saw at `now_ns` and moves the state by [`next`]. Every entry into
@@ -257,7 +262,7 @@ impl Supervisor {
         }
         let actuators_present = seen.report_rx_ns != 0
             && now_ns.saturating_sub(seen.report_rx_ns) <= seen.actuator_timeout_ns
-            && (seen.actuator_gone_ns == 0 || seen.report.header.stamp_ns > seen.actuator_gone_ns);
+            && (self.actuator_gone_ns == 0 || seen.report.header.stamp_ns > self.actuator_gone_ns);
         let actuator_latched =
             seen.report.state == actuator_state::LATCHED && seen.report.arm_epoch == self.epoch;
         let healthy = seen.sensors_fresh && actuators_present && !actuator_latched && !seen.fault;
@@ -444,7 +449,6 @@ mod tests {
             report: r,
             report_rx_ns: 1,
             actuator_timeout_ns: u64::MAX,
-            actuator_gone_ns: 0,
             fault: false,
             stop_requested: false,
         };
@@ -478,28 +482,28 @@ mod tests {
             ..Default::default()
         };
         report.header.stamp_ns = 1_000;
-        fn seen(r: &rtcd_hal::wire::ActuatorReport, gone_ns: u64) -> Seen<'_> {
+        fn seen(r: &rtcd_hal::wire::ActuatorReport) -> Seen<'_> {
             Seen {
                 sensors_fresh: true,
                 report: r,
                 report_rx_ns: 1_000,
                 actuator_timeout_ns: u64::MAX,
-                actuator_gone_ns: gone_ns,
                 fault: false,
                 stop_requested: false,
             }
         }
         for ms in 1..4 {
-            sup.step(ms * 1_000_000, &seen(&report, 0), &timing);
+            sup.step(ms * 1_000_000, &seen(&report), &timing);
         }
         assert_eq!(sup.state(), State::Active);
         // Found dead after its last report: missing now, not after the timeout.
-        let step = sup.step(5_000_000, &seen(&report, 2_000), &timing);
+        sup.note_actuator_gone(2_000);
+        let step = sup.step(5_000_000, &seen(&report), &timing);
         assert_eq!(step.stop_cause, Some(StopCause::ActuatorMissing));
         // A report of the restarted actuator, stamped after the death, is its successor's.
         report.header.stamp_ns = 3_000;
-        sup.step(6_000_000, &seen(&report, 2_000), &timing);
-        sup.step(7_000_000, &seen(&report, 2_000), &timing);
+        sup.step(6_000_000, &seen(&report), &timing);
+        sup.step(7_000_000, &seen(&report), &timing);
         assert_eq!(sup.state(), State::Active);
     }
 }

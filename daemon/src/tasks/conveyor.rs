@@ -163,8 +163,6 @@ pub struct ConveyorTask<S, C, R, D = Absent> {
     sensor_gaps: u64,
     report: ActuatorReport,
     report_rx_ns: u64,
-    /// When the actuator process was last found dead ([`Task::note_actuator_gone`]).
-    actuator_gone_ns: u64,
     mode: u8,
     mode_since_ns: u64,
     workpieces_seen: Option<u32>,
@@ -221,7 +219,6 @@ where
             sensor_gaps: 0,
             report: ActuatorReport::default(),
             report_rx_ns: 0,
-            actuator_gone_ns: 0,
             mode: mode::RETURNING,
             mode_since_ns: 0,
             workpieces_seen: None,
@@ -479,7 +476,6 @@ where
                 report: &self.report,
                 report_rx_ns: self.report_rx_ns,
                 actuator_timeout_ns: self.p.actuator_timeout_ns,
-                actuator_gone_ns: self.actuator_gone_ns,
                 fault: fault != Fault::None,
                 stop_requested: self.stop_requested,
             },
@@ -553,7 +549,7 @@ where
     }
 
     fn note_actuator_gone(&mut self, gone_ns: u64) {
-        self.actuator_gone_ns = gone_ns;
+        self.life.note_actuator_gone(gone_ns);
     }
 
     fn set_params(&mut self, p: ConveyorParams) {

@@ -151,8 +151,6 @@ pub struct SrmsTask<S, C, R, D = Absent> {
     sensor_gaps: u64,
     report: ActuatorReport,
     report_rx_ns: u64,
-    /// When the actuator process was last found dead ([`Task::note_actuator_gone`]).
-    actuator_gone_ns: u64,
     mode: u8,
     mode_since_ns: u64,
     armed_once: bool,
@@ -217,7 +215,6 @@ where
             sensor_gaps: 0,
             report: ActuatorReport::default(),
             report_rx_ns: 0,
-            actuator_gone_ns: 0,
             mode: mode::WAITING,
             mode_since_ns: 0,
             armed_once: false,
@@ -435,7 +432,6 @@ where
                 report: &self.report,
                 report_rx_ns: self.report_rx_ns,
                 actuator_timeout_ns: self.p.actuator_timeout_ns,
-                actuator_gone_ns: self.actuator_gone_ns,
                 fault: fault != Fault::None,
                 stop_requested: self.stop_requested,
             },
@@ -528,7 +524,7 @@ where
     }
 
     fn note_actuator_gone(&mut self, gone_ns: u64) {
-        self.actuator_gone_ns = gone_ns;
+        self.life.note_actuator_gone(gone_ns);
     }
 
     fn set_params(&mut self, p: SrmsTaskParams) {
