@@ -227,11 +227,14 @@ pub enum Send {
 /// The schedule's state. One a sensor stream.
 #[derive(Debug, Clone, Copy)]
 pub struct SensorFaults<T: Lie> {
-    cfg: SensorFaultConfig,
+    kinds: FaultKinds,
+    /// The schedule in whole nanoseconds, so that episode edges fall where it says.
+    start_ns: u64,
+    every_ns: u64,
+    duration_ns: u64,
     t0_ns: Option<u64>,
-    /// The episode under way (its index), if any.
-    active: Option<u64>,
-    frozen: Option<T>,
+    /// The episode under way: its index and its first sample (what a frozen sensor repeats).
+    episode: Option<(u64, T)>,
     injected: [u64; SensorFaultKind::ALL.len()],
     lying_samples: u64,
 }
@@ -239,56 +242,52 @@ pub struct SensorFaults<T: Lie> {
 impl<T: Lie> SensorFaults<T> {
     pub fn new(cfg: SensorFaultConfig) -> Self {
         Self {
-            cfg,
+            kinds: cfg.kinds,
+            start_ns: (cfg.start_s * 1e9).round() as u64,
+            every_ns: ((cfg.every_s * 1e9).round() as u64).max(1),
+            duration_ns: (cfg.duration_ms * 1e6).round() as u64,
             t0_ns: None,
-            active: None,
-            frozen: None,
+            episode: None,
             injected: [0; SensorFaultKind::ALL.len()],
             lying_samples: 0,
         }
     }
 
     pub fn enabled(&self) -> bool {
-        !self.cfg.kinds.as_slice().is_empty()
+        !self.kinds.as_slice().is_empty()
     }
 
     /// Alters `sample` (taken at `now_ns`) when an episode is under way.
     pub fn apply(&mut self, now_ns: u64, sample: &mut T) -> Send {
-        let kinds = self.cfg.kinds.as_slice();
+        let kinds = self.kinds.as_slice();
         if kinds.is_empty() {
             return Send::Normal;
         }
         let t0 = *self.t0_ns.get_or_insert(now_ns);
-        // In whole nanoseconds, so that episode edges fall where the schedule says.
-        let start_ns = (self.cfg.start_s * 1e9).round() as u64;
-        let every_ns = ((self.cfg.every_s * 1e9).round() as u64).max(1);
-        let duration_ns = (self.cfg.duration_ms * 1e6).round() as u64;
         let episode = now_ns
             .saturating_sub(t0)
-            .checked_sub(start_ns)
-            .and_then(|t| (t % every_ns < duration_ns).then_some(t / every_ns));
+            .checked_sub(self.start_ns)
+            .and_then(|t| (t % self.every_ns < self.duration_ns).then_some(t / self.every_ns));
         let Some(ep) = episode else {
-            self.active = None;
-            self.frozen = None;
+            self.episode = None;
             return Send::Normal;
         };
         let kind = kinds[(ep % kinds.len() as u64) as usize];
         self.lying_samples += 1;
-        if self.active != Some(ep) {
-            self.active = Some(ep);
-            self.frozen = Some(*sample);
-            self.injected[kind as usize] += 1;
-        }
+        let first = match self.episode {
+            Some((e, first)) if e == ep => first,
+            _ => {
+                self.episode = Some((ep, *sample));
+                self.injected[kind as usize] += 1;
+                *sample
+            }
+        };
         match kind {
             SensorFaultKind::Nan => sample.set_nan(ep),
             SensorFaultKind::Infinity => sample.set_infinite(ep),
             SensorFaultKind::OutOfRange => sample.set_out_of_range(ep),
             SensorFaultKind::Jump => sample.jump(ep),
-            SensorFaultKind::Frozen => {
-                if let Some(f) = self.frozen.as_ref() {
-                    sample.freeze_to(f);
-                }
-            }
+            SensorFaultKind::Frozen => sample.freeze_to(&first),
             SensorFaultKind::StuckSequence => return Send::RepeatSequence,
         }
         Send::Normal
