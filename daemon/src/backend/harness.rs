@@ -119,3 +119,9 @@ impl<T: Task, H: CycleHooks> Lockstep<T, H> {
         }
     }
 }
+
+/// Everything in the ring now (the backends' tests).
+#[cfg(test)]
+pub(crate) fn drain(c: &mut Consumer<Record>) -> Vec<Record> {
+    std::iter::from_fn(|| c.pop()).collect()
+}

@@ -367,14 +367,9 @@ fn conveyor_cli(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::backend::harness::drain;
     use crate::lifecycle::State;
-    use crate::ring::Consumer;
     use crate::tasks::Task;
-    use crate::telemetry::Record;
-
-    fn drain(c: &mut Consumer<Record>) -> Vec<Record> {
-        std::iter::from_fn(|| c.pop()).collect()
-    }
 
     #[test]
     fn two_runs_give_identical_traces() {

@@ -406,16 +406,11 @@ pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path:
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::backend::harness::drain;
     use crate::lifecycle::{State, StopCause};
-    use crate::ring::Consumer;
     use crate::tasks::srms::mode;
     use crate::tasks::Task;
-    use crate::telemetry::Record;
     use rtcd_hal::wire::command_mode;
-
-    fn drain(c: &mut Consumer<Record>) -> Vec<Record> {
-        std::iter::from_fn(|| c.pop()).collect()
-    }
 
     fn cfg(extra: &str) -> Config {
         Config::parse(&format!("[srms]\nenabled = true\n{extra}")).unwrap()
