@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use rtcd_hal::clock::monotonic_ns;
-use rtcd_hal::ipc::{live_nodes, reap_dead_nodes};
+use rtcd_hal::ipc::{instance_nodes, reap_dead_nodes};
 
 use crate::scheduler::Health;
 
@@ -62,12 +62,13 @@ fn run(instance: &str, stop: &AtomicBool, watched: &[Watched]) {
     let mut pidfds_work = true;
     let mut failing = false;
     while !stop.load(Ordering::Relaxed) {
-        // Who is there now (and who died without our noticing: an unwatched peer).
-        match live_nodes(instance) {
-            Ok(nodes) => {
+        // Who is there now, and whether anything of the instance died unseen (an unwatched
+        // peer, or a watched one before its pidfd was held).
+        match instance_nodes(instance) {
+            Ok((alive, dead)) => {
                 failing = false;
                 for (i, (role, _)) in watched.iter().enumerate() {
-                    let pid = nodes.iter().find(|(r, _)| r == role).map(|(_, p)| *p);
+                    let pid = alive.iter().find(|(r, _)| r == role).map(|(_, p)| *p);
                     match (pid, tracked[i].as_ref()) {
                         (Some(p), Some(t)) if t.pid == p => {}
                         (Some(p), _) => {
@@ -83,8 +84,13 @@ fn run(instance: &str, stop: &AtomicBool, watched: &[Watched]) {
                             };
                             tracked[i] = Some(Tracked { pid: p, fd });
                         }
+                        // Not alive: dead (the reap tells its plant) or already cleaned away.
+                        (None, _) if dead == 0 => tracked[i] = None,
                         (None, _) => {}
                     }
+                }
+                if dead > 0 {
+                    reap(instance, watched, &mut tracked);
                 }
             }
             Err(e) if !failing => {
@@ -93,11 +99,15 @@ fn run(instance: &str, stop: &AtomicBool, watched: &[Watched]) {
             }
             Err(_) => {}
         }
-        reap(instance, watched, &mut tracked);
         let until = monotonic_ns() + DISCOVER_NS;
         while !stop.load(Ordering::Relaxed) && monotonic_ns() < until {
             if pidfds_work {
-                if wait_exits(&mut tracked, 50) {
+                let exited = wait_exits(&tracked, 50);
+                for &i in &exited {
+                    tell_gone(watched, i);
+                    tracked[i] = None;
+                }
+                if !exited.is_empty() {
                     reap(instance, watched, &mut tracked);
                 }
             } else {
@@ -108,39 +118,62 @@ fn run(instance: &str, stop: &AtomicBool, watched: &[Watched]) {
     }
 }
 
-/// Sleeps up to `timeout_ms` in poll(2) on the tracked pidfds; true if a process exited.
-fn wait_exits(tracked: &mut [Option<Tracked>], timeout_ms: i32) -> bool {
-    let mut fds: Vec<libc::pollfd> = tracked
+/// Sleeps up to `timeout_ms` in poll(2) on the tracked pidfds; returns the indices (into
+/// `tracked`) of the processes that exited. A pidfd is readable once its process has ended.
+fn wait_exits(tracked: &[Option<Tracked>], timeout_ms: i32) -> Vec<usize> {
+    let (index, mut fds): (Vec<usize>, Vec<libc::pollfd>) = tracked
         .iter()
-        .flatten()
-        .filter_map(|t| t.fd.as_ref())
-        .map(|fd| libc::pollfd {
-            fd: fd.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
+        .enumerate()
+        .filter_map(|(i, t)| t.as_ref()?.fd.as_ref().map(|fd| (i, fd)))
+        .map(|(i, fd)| {
+            (
+                i,
+                libc::pollfd {
+                    fd: fd.as_raw_fd(),
+                    events: libc::POLLIN,
+                    revents: 0,
+                },
+            )
         })
-        .collect();
+        .unzip();
     if fds.is_empty() {
         std::thread::sleep(Duration::from_millis(timeout_ms as u64));
-        return false;
+        return Vec::new();
     }
     // SAFETY: fds is a valid array of fds.len() pollfd structures for the call's duration.
     let n = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, timeout_ms) };
-    n > 0 && fds.iter().any(|p| p.revents != 0)
+    if n <= 0 {
+        return Vec::new();
+    }
+    index
+        .into_iter()
+        .zip(&fds)
+        .filter(|(_, p)| p.revents != 0)
+        .map(|(i, _)| i)
+        .collect()
 }
 
-/// Tells the plants whose actuator died, then removes the dead nodes' resources.
+/// Tells the plant of `watched[i]` its actuator's process is gone.
+fn tell_gone(watched: &[Watched], i: usize) {
+    let (role, health) = &watched[i];
+    health
+        .actuator_gone_ns
+        .store(monotonic_ns(), Ordering::Relaxed);
+    tracing::warn!(
+        "{role}: its process died; its iceoryx2 resources are cleaned, the plant is in SafeStop until it is back"
+    );
+}
+
+/// Removes the dead nodes' resources; tells the plants whose actuator died unseen by a pidfd.
 fn reap(instance: &str, watched: &[Watched], tracked: &mut [Option<Tracked>]) {
     let result = reap_dead_nodes(instance, |role| {
-        let now = monotonic_ns();
         match watched.iter().position(|(r, _)| *r == role) {
-            Some(i) => {
-                watched[i].1.actuator_gone_ns.store(now, Ordering::Relaxed);
+            Some(i) if tracked[i].is_some() => {
+                tell_gone(watched, i);
                 tracked[i] = None;
-                tracing::warn!(
-                    "{role}: its process died; its iceoryx2 resources are cleaned, the plant is in SafeStop until it is back"
-                );
             }
+            // Its pidfd told already.
+            Some(_) => tracing::debug!("{role}: its iceoryx2 resources are cleaned"),
             None => tracing::info!("{role}: its process died; its iceoryx2 resources are cleaned"),
         }
     });

@@ -96,18 +96,23 @@ pub fn reap_dead_nodes(instance: &str, mut on_dead: impl FnMut(&str)) -> Result<
     Ok(found)
 }
 
-/// The live nodes of this instance: each one's role and process id.
-pub fn live_nodes(instance: &str) -> Result<Vec<(String, i32)>, String> {
-    let mut nodes = Vec::new();
+/// The nodes of this instance: the live ones' roles and process ids, and how many are dead.
+pub fn instance_nodes(instance: &str) -> Result<(Vec<(String, i32)>, u64), String> {
+    let mut alive = Vec::new();
+    let mut dead = 0;
     for_each_node_of(instance, |role, state| {
-        if let NodeState::Alive(view) = state {
-            if let Ok(pid) = view.id().pid::<Ipc>() {
-                nodes.push((role.to_string(), pid.value()));
+        match state {
+            NodeState::Alive(view) => {
+                if let Ok(pid) = view.id().pid::<Ipc>() {
+                    alive.push((role.to_string(), pid.value()));
+                }
             }
+            NodeState::Dead(_) => dead += 1,
+            _ => {}
         }
         CallbackProgression::Continue
     })?;
-    Ok(nodes)
+    Ok((alive, dead))
 }
 
 /// What of this instance is left in iceoryx2's registry: its nodes (alive or dead) and its
