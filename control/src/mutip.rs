@@ -8,8 +8,16 @@
 //! rho~'_mu = mu rho' + (1 - mu) J_theta(theta, 0) theta' - rho_d'             (35)
 //! rho~_mu  = mu rho  + (1 - mu) F(theta)                 - rho_d              (36)
 //! v_d = P_t(rho_d) rho_d',  v_t = P_t(rho) rho'
-//! K_p = Omega^2 P_t^T M_t P_t,  K_d = 2 zeta Omega P_t^T M_t P_t  at the terminal pose   (34)
+//! K_p = Omega^2 P_t^T M_t P_t,  K_d = 2 zeta Omega P_t^T M_t P_t                        (34)
 //! ```
+//!
+//! Where `P_t` of the gains (34) is evaluated is a reading of the paper ([`GainPose`]). Its
+//! overbar (the terminal pose) belongs to the linearisation about a setpoint; read that way in
+//! the simulation too, the law is unstable along the manoeuvre on the exact model (the
+//! terminal-frame gains couple the singular start's unactuated direction into the rest) and
+//! FB(2,3) tracks 4x worse than Table II. Evaluated at the arm's rigid pose `F(theta)` it
+//! reproduces Table II's FB rows (`rtcd-lab reproduce damaren` prints both readings); at the
+//! terminal pose the two are the same, so Table III does not tell them apart.
 //!
 //! The desired motion is the rigid forward kinematics of the joint trajectory (37). The
 //! feedforward Jacobian is `J_hat_theta(theta, q_e)` from measured elastic coordinates in the
@@ -37,6 +45,16 @@ pub enum JacobianMode {
     Approx,
 }
 
+/// Where `P_t` of the gains (34) `K = P_t^T M_t P_t (Omega^2, 2 zeta Omega)` is evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GainPose {
+    /// At the arm's rigid pose `F(theta)` from the measured joint angles, each evaluation: the
+    /// reading that reproduces Table II (and the one a drive loop can evaluate from `theta`).
+    Rigid,
+    /// Once, at the manoeuvre's terminal pose (the overbar of (34) read literally).
+    Terminal,
+}
+
 /// The controller's configuration; `Default` is the paper's FB(2,3) with `beta_t = 1`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MuTipConfig {
@@ -53,6 +71,7 @@ pub struct MuTipConfig {
     pub t_final_s: f64,
     pub theta0_rad: [f64; 6],
     pub theta_final_rad: [f64; 6],
+    pub gain_pose: GainPose,
 }
 
 impl Default for MuTipConfig {
@@ -68,6 +87,7 @@ impl Default for MuTipConfig {
             t_final_s: 20.0,
             theta0_rad: [0.0; 6],
             theta_final_rad: [0.4; 6],
+            gain_pose: GainPose::Rigid,
         }
     }
 }
@@ -131,8 +151,8 @@ pub struct MuTip {
     cfg: MuTipConfig,
     model: Srms,
     mt: Mat6,
-    kp: Mat6,
-    kd: Mat6,
+    /// `P_t^T M_t P_t` at the terminal pose.
+    g_terminal: Mat6,
 }
 
 /// An angle wrapped into [-pi, pi) (rad).
@@ -180,15 +200,12 @@ impl MuTip {
         let mt = params.payload_mass_matrix();
         let (pose_t, _, _) = model.rigid_kinematics(&cfg.theta_final_rad);
         let pbar = p_t(&pose_t);
-        let g = pbar.transpose() * mt * pbar;
-        let kp = g * cfg.omega_rad_s.powi(2);
-        let kd = g * (2.0 * cfg.zeta * cfg.omega_rad_s);
+        let g_terminal = pbar.transpose() * mt * pbar;
         Ok(MuTip {
             cfg,
             model,
             mt,
-            kp,
-            kd,
+            g_terminal,
         })
     }
 
@@ -202,9 +219,31 @@ impl MuTip {
         self.cfg.theta0_rad = theta0_rad;
     }
 
-    /// Gains `(K_p, K_d)` of (34).
+    /// Gains `(K_p, K_d)` of (34) at the terminal pose (where both readings agree).
     pub fn gains(&self) -> (Mat6, Mat6) {
-        (self.kp, self.kd)
+        self.gains_from(&self.g_terminal)
+    }
+
+    /// Gains `(K_p, K_d)` of (34) as the law evaluates them for joint angles `theta_rad`.
+    pub fn gains_at(&self, theta_rad: &[f64; 6]) -> (Mat6, Mat6) {
+        let (f_theta, _, _) = self.model.rigid_kinematics(theta_rad);
+        self.gains_from(&self.gain_matrix(&f_theta))
+    }
+
+    /// `P_t^T M_t P_t` of (34) for the rigid pose `f_theta` under the configured reading.
+    fn gain_matrix(&self, f_theta: &Pose) -> Mat6 {
+        match self.cfg.gain_pose {
+            GainPose::Terminal => self.g_terminal,
+            GainPose::Rigid => {
+                let p = p_t(f_theta);
+                p.transpose() * self.mt * p
+            }
+        }
+    }
+
+    fn gains_from(&self, g: &Mat6) -> (Mat6, Mat6) {
+        let w = self.cfg.omega_rad_s;
+        (g * (w * w), g * (2.0 * self.cfg.zeta * w))
     }
 
     /// The designer's payload mass matrix.
@@ -277,16 +316,7 @@ impl MuTip {
     /// `rho_d' = rate drho_d/ds`, `v_d' = rate^2 dv_d/ds + rate_dot v_d(s)`: a reference slowed
     /// to a stop this way decelerates smoothly and never jumps.
     pub fn reference(&self, s: f64, rate: f64, rate_dot: f64) -> Reference {
-        let (rho_d, rd, v, mut dv) = self.desired_motion(s);
-        // v_d' is analytic (one acceleration pass) inside the manoeuvre. Within `dt` of its ends
-        // it stays the central difference it always was, which straddles the hold of (37) and
-        // reads 1e-6 there instead of 0: the sampled Table II rows are sensitive to that first
-        // sample (FB(2,3) with the drive-loop rate feedback: E_t rho 3.7e-3 with it, 6.4e-3
-        // without), so the reference keeps it.
-        let dt = 1e-4;
-        if s - dt < 0.0 || s + dt > self.cfg.t_final_s {
-            dv = (self.desired(s + dt).2 - self.desired(s - dt).2) / (2.0 * dt);
-        }
+        let (rho_d, rd, v, dv) = self.desired_motion(s);
         let mut rho_d_dot = rd;
         for r in rho_d_dot.iter_mut() {
             *r *= rate;
@@ -345,7 +375,8 @@ impl MuTip {
                 e[i] = d;
                 ed[i] = mu * m.rho_dot[i] + (1.0 - mu) * jthd[i] - rho_d_dot[i];
             }
-            tau -= j_fb.transpose() * (self.kd * ed + self.kp * e);
+            let (kp, kd) = self.gains_from(&self.gain_matrix(&f_theta));
+            tau -= j_fb.transpose() * (kd * ed + kp * e);
         }
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
     }
@@ -361,9 +392,10 @@ impl MuTip {
         if !self.cfg.feedback {
             return [0.0; 6];
         }
-        let (_, j0, _) = self.model.rigid_kinematics(theta_rad);
+        let (f_theta, j0, _) = self.model.rigid_kinematics(theta_rad);
+        let (_, kd) = self.gains_from(&self.gain_matrix(&f_theta));
         let thd = Vec6::from_column_slice(theta_dot_rad_s);
-        let tau = -(j0.transpose() * (self.kd * (j0 * thd))) * (1.0 - self.cfg.mu);
+        let tau = -(j0.transpose() * (kd * (j0 * thd))) * (1.0 - self.cfg.mu);
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
     }
 
@@ -502,6 +534,28 @@ mod tests {
             (kd - kp * (2.0 / 2.0)).amax() < 1e-9 * kd.amax(),
             "Kd = 2 zeta / Omega Kp"
         );
+    }
+
+    /// The two readings of (34) agree at the terminal pose and differ elsewhere; the own-pose
+    /// gains stay symmetric positive definite along the manoeuvre.
+    #[test]
+    fn gain_readings_agree_at_the_terminal_pose_only() {
+        let own = MuTip::new(MuTipConfig::default()).unwrap();
+        let term = MuTip::new(MuTipConfig {
+            gain_pose: GainPose::Terminal,
+            ..Default::default()
+        })
+        .unwrap();
+        let (kp_t, _) = term.gains();
+        let (kp_end, _) = own.gains_at(&[0.4; 6]);
+        assert!((kp_end - kp_t).amax() < 1e-9 * kp_t.amax());
+        assert!((term.gains_at(&[0.0; 6]).0 - kp_t).amax() < 1e-9 * kp_t.amax());
+        for th in [0.0, 0.1, 0.2, 0.3] {
+            let (kp, kd) = own.gains_at(&[th; 6]);
+            assert!((kp - kp_t).amax() > 1e-3 * kp_t.amax(), "theta {th}");
+            assert!((kp - kp.transpose()).amax() < 1e-9 * kp.amax());
+            assert!(kd.symmetric_eigenvalues().min() > 0.0, "theta {th}");
+        }
     }
 
     #[test]

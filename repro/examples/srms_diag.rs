@@ -23,10 +23,22 @@
 //!   bias-wrench or inertial-force terms), `STRUCT_QE0=1` at the same theta with q_e = 0: FB(2,3)
 //!   beta 1 gives +4.6 / +5.7 / +5.2 / +5.0 1/s at t = 0.5 / 1 / 1.5 / 1.9 s with the run's
 //!   deflection, +0.24 / +0.09 / stable / stable without it.
+//!
+//! `GAINS=terminal` fixes the gains (34) at the terminal pose (`GainPose::Terminal`); the figures
+//! quoted above for FB(2,3) (oscillation, branch change, frozen-time growth) are with it. The
+//! default evaluates them at the arm's pose F(theta), which tracks (Table II's FB rows).
 //! - `modal`: the first-order damping the rate feedback adds to each open-loop elastic mode on the
 //!   diagonal theta_n, with the clamping ratio -x^T K_d t / x^T K_d x against (1 - mu) / mu.
 #![allow(clippy::needless_range_loop)]
-use rtcd_control::mutip::{measure, wrap_angle, MuTip, MuTipConfig, TrackingErrors};
+use rtcd_control::mutip::{measure, wrap_angle, GainPose, MuTip, MuTipConfig, TrackingErrors};
+
+/// The reading of (34): `GAINS=terminal` or the default (the arm's pose).
+fn gain_pose() -> GainPose {
+    match std::env::var("GAINS").as_deref() {
+        Ok("terminal") => GainPose::Terminal,
+        _ => GainPose::Rigid,
+    }
+}
 use rtcd_sim::srms::{MidpointWorkspace, Srms, SrmsParams, VecQ};
 
 fn main() {
@@ -61,7 +73,11 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(cfg.mu);
-    let cfg = MuTipConfig { mu, ..cfg };
+    let cfg = MuTipConfig {
+        mu,
+        gain_pose: gain_pose(),
+        ..cfg
+    };
     let ffcfg = MuTipConfig {
         feedback: false,
         ..cfg
@@ -222,6 +238,7 @@ fn hold(args: &[String]) {
         } else {
             rtcd_control::mutip::JacobianMode::Approx
         },
+        gain_pose: gain_pose(),
         ..MuTipConfig::fb23(beta)
     };
     // LINKS=s scales every link's mass and inertia (the payload-dominance the theory assumes).
@@ -377,6 +394,7 @@ fn frozen(args: &[String]) {
             rtcd_control::mutip::JacobianMode::Approx
         },
         feedback: std::env::var("NOFB").is_err(),
+        gain_pose: gain_pose(),
         ..MuTipConfig::fb23(beta)
     };
     let plant = Srms::new(SrmsParams::with_payload_scale(beta)).unwrap();
@@ -442,7 +460,11 @@ fn frozen(args: &[String]) {
         if std::env::var("STRUCT").is_ok() {
             // The at-rest linearisation's structure, with M, J and J_theta(theta, 0) taken at the
             // run's (deflected) q: no velocity, bias-wrench or inertial-force terms.
-            let (kp, kd) = ctrl.gains();
+            let mut th_now = [0.0; 6];
+            for i in 0..6 {
+                th_now[i] = q[i];
+            }
+            let (kp, kd) = ctrl.gains_at(&th_now);
             let mut qz = q;
             if std::env::var("STRUCT_QE0").is_ok() {
                 for i in 6..18 {
@@ -510,8 +532,12 @@ fn modal() {
     for beta in [1.0, 0.1, 0.01] {
         for th in [0.4, 0.2, 0.05, 0.01] {
             let plant = Srms::new(SrmsParams::with_payload_scale(beta)).unwrap();
-            let ctrl = MuTip::new(MuTipConfig::fb23(beta)).unwrap();
-            let (_, kd) = ctrl.gains();
+            let ctrl = MuTip::new(MuTipConfig {
+                gain_pose: gain_pose(),
+                ..MuTipConfig::fb23(beta)
+            })
+            .unwrap();
+            let (_, kd) = ctrl.gains_at(&[th; 6]);
             let mut q = VecQ::zeros();
             for i in 0..6 {
                 q[i] = th;

@@ -27,7 +27,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use nalgebra::DMatrix;
-use rtcd_control::mutip::{measure, MuTip, MuTipConfig, TrackingErrors};
+use rtcd_control::mutip::{measure, GainPose, MuTip, MuTipConfig, TrackingErrors};
 use rtcd_sim::srms::{
     trajectory37, Mat6, MatQ, MidpointWorkspace, Srms, SrmsParams, VecQ, COORD_NAMES, NQ, N_ELASTIC,
 };
@@ -619,24 +619,28 @@ pub struct EigenColumn {
 /// Linearised closed-loop state matrix of (33) with (29) at `theta_n = 0.4`, `v_d = 0`:
 /// `x = [dq; dq']`.
 fn closed_loop_matrix(mu: f64) -> Result<(DMatrix<f64>, Srms, Mat6, Mat6), String> {
-    closed_loop_matrix_at(mu, 1.0, 0.4)
+    closed_loop_matrix_at(mu, 1.0, 0.4, GainPose::Rigid)
 }
 
-/// As [`closed_loop_matrix`] for payload scale `beta_t` (plant and design), linearised at
-/// `theta_n = theta_rad` (gains still from the terminal pose).
+/// As [`closed_loop_matrix`] for payload scale `beta_t` (plant and design), linearised at rest
+/// on `theta_n = theta_rad`, with the gains (34) read as `gain_pose` says. (With
+/// [`GainPose::Rigid`] the gains' own dependence on theta multiplies an error that is zero at
+/// rest, so it drops out of the linearisation.)
 fn closed_loop_matrix_at(
     mu: f64,
     beta_t: f64,
     theta_rad: f64,
+    gain_pose: GainPose,
 ) -> Result<(DMatrix<f64>, Srms, Mat6, Mat6), String> {
     let plant = Srms::new(SrmsParams::with_payload_scale(beta_t))?;
     let cfg = MuTipConfig {
         mu,
         beta_t,
+        gain_pose,
         ..Default::default()
     };
     let ctrl = MuTip::new(cfg)?;
-    let (kp, kd) = ctrl.gains();
+    let (kp, kd) = ctrl.gains_at(&[theta_rad; 6]);
     let q = q_at(theta_rad);
     let m = plant.mass_matrix(&q);
     let (_, j, _) = plant.ee_jacobian(&q);
@@ -848,11 +852,65 @@ pub struct DamarenReport {
     pub table2_digital: Vec<TableIIRow>,
     /// Table II with the 1 kHz sampled outer loop and the joint-rate part in the drive loop.
     pub table2_inner: Vec<TableIIRow>,
+    /// The FB rows of the paper's experiment with the gains (34) fixed at the terminal pose
+    /// (the other reading of (34); the rows above evaluate them at `F(theta)`).
+    pub table2_terminal_gains: Vec<TableIIRow>,
+    /// The at-rest closed loop's worst eigenvalue along the manoeuvre's diagonal, both readings.
+    pub diagonal: Vec<DiagonalRow>,
     /// Closed-loop eigenvalues for mu = 1, 0.99, 0.
     pub closed_loop: Vec<EigenColumn>,
     pub discrete: Vec<DiscreteEigen>,
     pub step_s: f64,
     pub plots: Vec<String>,
+}
+
+/// The diagonal poses `theta_n` at which [`DiagonalRow`] linearises the closed loop (rad).
+pub const DIAGONAL_THETA_RAD: [f64; 7] = [0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4];
+
+/// The closed loop (33) + (32), mu = 0.99, linearised at rest on `theta_n = DIAGONAL_THETA_RAD[i]`:
+/// the eigenvalue of largest real part at each pose, for one payload scale and gain reading.
+#[derive(Clone, Debug, Serialize)]
+pub struct DiagonalRow {
+    pub beta_t: f64,
+    /// "rigid" (gains at F(theta)) or "terminal".
+    pub gains: &'static str,
+    /// (re, im) rad/s per pose.
+    pub worst: Vec<(f64, f64)>,
+}
+
+/// The eigenvalue of largest real part of the at-rest closed loop on `theta_n = theta_rad`.
+pub fn worst_eigenvalue(
+    mu: f64,
+    beta_t: f64,
+    theta_rad: f64,
+    gain_pose: GainPose,
+) -> Result<(f64, f64), String> {
+    let (a, _, _, _) = closed_loop_matrix_at(mu, beta_t, theta_rad, gain_pose)?;
+    Ok(eig_column(&a, mu)
+        .eigenvalues
+        .into_iter()
+        .fold(
+            (f64::NEG_INFINITY, 0.0),
+            |w, e| if e.0 > w.0 { e } else { w },
+        ))
+}
+
+fn diagonal_rows() -> Result<Vec<DiagonalRow>, String> {
+    let mut rows = Vec::new();
+    for (gains, pose) in [("rigid", GainPose::Rigid), ("terminal", GainPose::Terminal)] {
+        for beta_t in [1.0, 0.1, 0.01, 0.001] {
+            let worst = DIAGONAL_THETA_RAD
+                .iter()
+                .map(|&th| worst_eigenvalue(0.99, beta_t, th, pose))
+                .collect::<Result<_, _>>()?;
+            rows.push(DiagonalRow {
+                beta_t,
+                gains,
+                worst,
+            });
+        }
+    }
+    Ok(rows)
 }
 
 /// Runs every experiment; writes the Fig. 3 plot into `out_dir`.
@@ -932,6 +990,21 @@ pub fn reproduce_damaren(
         )?;
         table2_inner.push(row);
     }
+    let mut table2_terminal_gains = Vec::new();
+    for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
+        progress(&format!(
+            "Table II {name} beta_t = {} (continuous, gains fixed at the terminal pose)",
+            cfg.beta_t
+        ));
+        let cfg = MuTipConfig {
+            gain_pose: GainPose::Terminal,
+            ..*cfg
+        };
+        let (row, _, _) = run_case(name, cfg, ControllerTiming::Continuous, STEP_S)?;
+        table2_terminal_gains.push(row);
+    }
+    progress("closed loop along the diagonal");
+    let diagonal = diagonal_rows()?;
     progress("plots");
     let path = out_dir.join("srms_fig3_rate_errors.png");
     plot_fig3(&path, &fig)?;
@@ -941,6 +1014,8 @@ pub fn reproduce_damaren(
         table2,
         table2_digital,
         table2_inner,
+        table2_terminal_gains,
+        diagonal,
         closed_loop,
         discrete,
         step_s: STEP_S,
@@ -1065,6 +1140,30 @@ impl fmt::Display for DamarenReport {
         writeln!(f, "{hdr}")?;
         for r in &self.table2_inner {
             writeln!(f, "{r}")?;
+        }
+        writeln!(
+            f,
+            "Table II, paper's experiment with the gains (34) fixed at the terminal pose (the rows above evaluate P_t of (34) at F(theta)):"
+        )?;
+        writeln!(f, "{hdr}")?;
+        for r in &self.table2_terminal_gains {
+            writeln!(f, "{r}")?;
+        }
+        writeln!(
+            f,
+            "Closed loop (mu = 0.99) linearised at rest on theta_n: eigenvalue of largest real part (rad/s)"
+        )?;
+        write!(f, "{:<18}", "gains, beta_t")?;
+        for th in DIAGONAL_THETA_RAD {
+            write!(f, " {:>16}", format!("theta_n {th}"))?;
+        }
+        writeln!(f)?;
+        for r in &self.diagonal {
+            write!(f, "{:<18}", format!("{} {}", r.gains, r.beta_t))?;
+            for (re, im) in &r.worst {
+                write!(f, " {:>16}", format!("{re:+.2}@{im:.0}"))?;
+            }
+            writeln!(f)?;
         }
         writeln!(
             f,
@@ -1266,22 +1365,14 @@ mod tests {
         }
         for th in [0.4, 0.2, 0.05, 0.01, 0.004] {
             for b in [1.0, 0.1, 0.01, 0.001] {
-                let worst = worst_eigenvalue(0.99, b, th);
+                let worst = worst(0.99, b, th, GainPose::Terminal);
                 eprintln!("theta {th} beta {b}: max re {} at {:?}", worst.0, worst);
             }
         }
     }
 
-    /// The closed-loop eigenvalue (33) + (32) of largest real part at rest on `theta_n = th`.
-    fn worst_eigenvalue(mu: f64, beta: f64, th: f64) -> (f64, f64) {
-        let (a, _, _, _) = closed_loop_matrix_at(mu, beta, th).unwrap();
-        eig_column(&a, mu)
-            .eigenvalues
-            .into_iter()
-            .fold(
-                (f64::NEG_INFINITY, 0.0),
-                |a, e| if e.0 > a.0 { e } else { a },
-            )
+    fn worst(mu: f64, beta: f64, th: f64, pose: GainPose) -> (f64, f64) {
+        worst_eigenvalue(mu, beta, th, pose).unwrap()
     }
 
     /// Issue 7: the linearised closed loop (33) + (32) at setpoints along the manoeuvre's
@@ -1289,11 +1380,14 @@ mod tests {
     #[test]
     #[ignore]
     fn mu_sweep_along_the_diagonal() {
-        for b in [1.0, 0.1, 0.01, 10.0] {
+        for (b, pose) in [1.0, 0.1, 0.01, 10.0]
+            .into_iter()
+            .flat_map(|b| [(b, GainPose::Rigid), (b, GainPose::Terminal)])
+        {
             for mu in [0.99, 0.95, 0.9, 0.5, 0.0] {
-                let mut line = format!("beta {b:5} mu {mu:4}:");
+                let mut line = format!("beta {b:5} {pose:?} mu {mu:4}:");
                 for th in [0.4, 0.2, 0.1, 0.05, 0.02, 0.01, 0.004] {
-                    let w = worst_eigenvalue(mu, b, th);
+                    let w = worst(mu, b, th, pose);
                     line += &format!(" {th}:{:+.2}@{:.0}", w.0, w.1);
                 }
                 eprintln!("{line}");
@@ -1301,20 +1395,26 @@ mod tests {
         }
     }
 
-    /// Issue 7: with beta_t = 0.1 the mu = 0.99 loop linearised at rest on theta_n = 0.2 has an
-    /// eigenvalue +2.07 +- j22.7 (the first boom mode), at theta_n = 0.4 it is stable (-0.95);
-    /// and for beta_t = 1 near the start singularity (theta_n = 0.02) +0.40 +- j104.
+    /// Issue 7: with the gains fixed at the terminal pose, the mu = 0.99 loop linearised at rest
+    /// on theta_n = 0.2 with beta_t = 0.1 has an eigenvalue +2.07 +- j22.7 (the first boom mode),
+    /// at theta_n = 0.4 it is stable (-0.95), and for beta_t = 1 near the start singularity
+    /// (theta_n = 0.02) +0.40 +- j104. With the gains at the pose itself (the default) the first
+    /// two are stable and the third is marginal (+0.07).
     #[test]
-    fn linear_mu_tip_loop_unstable_on_the_diagonal() {
-        let worst = worst_eigenvalue;
-        let (re, im) = worst(0.99, 0.1, 0.2);
+    fn terminal_gains_unstable_on_the_diagonal_own_pose_gains_not() {
+        let term = |mu, b, th| worst(mu, b, th, GainPose::Terminal);
+        let own = |mu, b, th| worst(mu, b, th, GainPose::Rigid);
+        let (re, im) = term(0.99, 0.1, 0.2);
         assert!(
             (re - 2.07).abs() < 0.05 && (im - 22.7).abs() < 0.5,
             "{re} {im}"
         );
-        assert!(worst(0.99, 0.1, 0.4).0 < -0.5);
-        let (re, im) = worst(0.99, 1.0, 0.02);
+        assert!(term(0.99, 0.1, 0.4).0 < -0.5);
+        let (re, im) = term(0.99, 1.0, 0.02);
         assert!(re > 0.3 && (im - 104.0).abs() < 2.0, "{re} {im}");
+        assert!(own(0.99, 0.1, 0.2).0 < -0.5, "{:?}", own(0.99, 0.1, 0.2));
+        assert!(own(0.99, 0.01, 0.2).0 < 0.1, "{:?}", own(0.99, 0.01, 0.2));
+        assert!(own(0.99, 1.0, 0.02).0 < 0.15, "{:?}", own(0.99, 1.0, 0.02));
     }
 
     #[test]

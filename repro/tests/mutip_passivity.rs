@@ -1,16 +1,19 @@
-//! Issue 7: why FB(2,3) diverges for beta_t = 0.1 and 0.01 on the exact model. Not the trajectory,
-//! the reference or the simplifications (35)-(36): the mu-tip loop with mu = 0.99 is unstable at
-//! rest, on the manoeuvre's own diagonal theta_n <= 0.2 rad, with the exact Jacobian too. Lemma 1
-//! (passivity of tau_hat -> rho'_mu for mu < 1) holds for the approximate dynamics (13)-(14),
-//! where the payload clamps the tip in every vibration mode; in the exact model the first boom
-//! mode (~23 rad/s) moves the true tip by a fraction of the joint-induced motion that, for the
-//! lighter payloads, exceeds (1 - mu) / mu = 1 %, and then the true-tip part of the rate feedback
-//! pumps energy into it faster than the (1 - mu) joint part takes it out.
+//! Issue 7: why FB(2,3) diverged for beta_t = 0.1 and 0.01 on the exact model with the gains (34)
+//! fixed at the terminal pose ([`GainPose::Terminal`]). Not the trajectory, the reference or the
+//! simplifications (35)-(36): that loop with mu = 0.99 is unstable at rest, on the manoeuvre's own
+//! diagonal theta_n <= 0.2 rad, with the exact Jacobian too. Lemma 1 (passivity of
+//! tau_hat -> rho'_mu for mu < 1) holds for the approximate dynamics (13)-(14), where the payload
+//! clamps the tip in every vibration mode; in the exact model the first boom mode (~23 rad/s)
+//! moves the true tip by a fraction of the joint-induced motion that, weighed by gains built in
+//! another pose's frame, exceeds (1 - mu) / mu = 1 %, and then the true-tip part of the rate
+//! feedback pumps energy into it faster than the (1 - mu) joint part takes it out. With the gains
+//! evaluated at the arm's own pose `F(theta)` ([`GainPose::Rigid`], the default) the same ratio
+//! stays below 1 %, the loop holds and is passive there, and Table II's rows are reproduced.
 
 // Index loops over fixed-size coordinates read closer to the equations.
 #![allow(clippy::needless_range_loop)]
 
-use rtcd_control::mutip::{measure, JacobianMode, MuTip, MuTipConfig, Reference};
+use rtcd_control::mutip::{measure, GainPose, JacobianMode, MuTip, MuTipConfig, Reference};
 use rtcd_sim::srms::{MidpointWorkspace, Srms, SrmsParams, Vec6, VecQ};
 
 struct Hold {
@@ -24,10 +27,11 @@ struct Hold {
 
 /// Regulation at rest on `theta_n = th` (rho_d = F(theta), v_d = 0) from a 1e-5 perturbation of
 /// every elastic coordinate, 3 s on the exact model.
-fn hold(beta: f64, th: f64, mu: f64, jacobian: JacobianMode) -> Hold {
+fn hold(beta: f64, th: f64, mu: f64, jacobian: JacobianMode, gain_pose: GainPose) -> Hold {
     let cfg = MuTipConfig {
         mu,
         jacobian,
+        gain_pose,
         ..MuTipConfig::fb23(beta)
     };
     let plant = Srms::new(SrmsParams::with_payload_scale(beta)).unwrap();
@@ -82,14 +86,14 @@ fn hold(beta: f64, th: f64, mu: f64, jacobian: JacobianMode) -> Hold {
     }
 }
 
-/// beta_t = 0.1, theta_n = 0.2: the linearised closed loop's largest real part is +2.07 1/s
-/// (23 rad/s; `cargo test -p rtcd-repro --lib mu_sweep -- --ignored --nocapture`); the nonlinear
+/// beta_t = 0.1, theta_n = 0.2, terminal-pose gains: the linearised closed loop's largest real
+/// part is +2.07 1/s (23 rad/s; `rtcd-lab reproduce damaren` prints the diagonal); the nonlinear
 /// model grows at the same rate, with either Jacobian, and the energy it takes from the
 /// controller exceeds any storage bound: Lemma 1 fails there.
 #[test]
-fn mu_tip_loop_unstable_at_rest_for_light_payload() {
+fn terminal_pose_gains_unstable_at_rest_for_light_payload() {
     for jac in [JacobianMode::Approx, JacobianMode::Full] {
-        let r = hold(0.1, 0.2, 0.99, jac);
+        let r = hold(0.1, 0.2, 0.99, jac, GainPose::Terminal);
         assert!(
             r.growth > 1.7 && r.growth < 2.5,
             "{jac:?}: growth {} 1/s, linear analysis +2.07",
@@ -104,16 +108,28 @@ fn mu_tip_loop_unstable_at_rest_for_light_payload() {
     }
 }
 
-/// The same loop is stable at the terminal pose (where Table III's eigenvalues are checked),
-/// and passive there (supply >= -H(0)); and with mu = 0.95 ((1 - mu) / mu = 5 %) at theta_n = 0.2.
+/// The terminal-gain loop is stable at the terminal pose (where Table III's eigenvalues are
+/// checked), and passive there (supply >= -H(0)); and with mu = 0.95 ((1 - mu) / mu = 5 %) at
+/// theta_n = 0.2. With the gains at the arm's own pose (the default) it is stable and passive at
+/// theta_n = 0.2 with mu = 0.99, also with the full Jacobian.
 #[test]
-fn mu_tip_loop_stable_at_terminal_pose_and_for_smaller_mu() {
-    for (th, mu) in [(0.4, 0.99), (0.2, 0.95)] {
-        let r = hold(0.1, th, mu, JacobianMode::Approx);
-        assert!(r.growth < -0.3, "theta {th} mu {mu}: growth {}", r.growth);
+fn mu_tip_loop_stable_with_own_pose_gains_terminal_pose_or_smaller_mu() {
+    for (th, mu, jac, pose) in [
+        (0.4, 0.99, JacobianMode::Approx, GainPose::Terminal),
+        (0.2, 0.95, JacobianMode::Approx, GainPose::Terminal),
+        (0.2, 0.99, JacobianMode::Approx, GainPose::Rigid),
+        (0.2, 0.99, JacobianMode::Full, GainPose::Rigid),
+        (0.02, 0.99, JacobianMode::Approx, GainPose::Rigid),
+    ] {
+        let r = hold(0.1, th, mu, jac, pose);
+        assert!(
+            r.growth < -0.3,
+            "theta {th} mu {mu} {pose:?}: growth {}",
+            r.growth
+        );
         assert!(
             r.supply > -r.h0,
-            "theta {th} mu {mu}: supply {} vs -H(0) = {}",
+            "theta {th} mu {mu} {pose:?}: supply {} vs -H(0) = {}",
             r.supply,
             -r.h0
         );
@@ -125,12 +141,17 @@ fn mu_tip_loop_stable_at_terminal_pose_and_for_smaller_mu() {
 /// the tip motion the joints make, t = J phi the true tip motion. For the first boom mode the
 /// ratio `-x^T K_d t / x^T K_d x` (how far the payload fails to clamp the tip) is 0.06 % at the
 /// terminal pose with beta_t = 1, 0.4 % with beta_t = 0.1, and 1.5 % at theta_n = 0.2 with
-/// beta_t = 0.1: above (1 - mu) / mu = 1.01 %, so that mode is destabilised.
+/// beta_t = 0.1: above (1 - mu) / mu = 1.01 %, so that mode is destabilised. All with the
+/// terminal-pose gains; with the gains at the pose itself the ratio there stays below 1 %.
 #[test]
 fn first_boom_mode_loses_its_clamping_for_light_payload() {
-    let ratio = |beta: f64, th: f64| {
+    let ratio_with = |beta: f64, th: f64, pose: GainPose| {
         let plant = Srms::new(SrmsParams::with_payload_scale(beta)).unwrap();
-        let (_, kd) = MuTip::new(MuTipConfig::fb23(beta)).unwrap().gains();
+        let cfg = MuTipConfig {
+            gain_pose: pose,
+            ..MuTipConfig::fb23(beta)
+        };
+        let (_, kd) = MuTip::new(cfg).unwrap().gains_at(&[th; 6]);
         let mut q = VecQ::zeros();
         for i in 0..6 {
             q[i] = th;
@@ -151,7 +172,10 @@ fn first_boom_mode_loses_its_clamping_for_light_payload() {
             e.eigenvalues[i].sqrt(),
         )
     };
+    let ratio = |beta, th| ratio_with(beta, th, GainPose::Terminal);
     let crit = (1.0 - 0.99) / 0.99;
+    let (own, _) = ratio_with(0.1, 0.2, GainPose::Rigid);
+    assert!(own < crit, "beta 0.1, theta 0.2, own-pose gains: {own}");
     let (r1, w1) = ratio(1.0, 0.4);
     let (r2, _) = ratio(0.1, 0.4);
     let (r3, w3) = ratio(0.1, 0.2);
