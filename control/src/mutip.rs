@@ -241,6 +241,18 @@ impl MuTip {
         }
     }
 
+    /// `P_t^T M_t P_t w` for the rigid pose `f_theta`: three matrix-vector products (the law's
+    /// per-cycle path), equal to `gain_matrix(f_theta) * w`.
+    fn apply_gain_matrix(&self, f_theta: &Pose, w: &Vec6) -> Vec6 {
+        match self.cfg.gain_pose {
+            GainPose::Terminal => self.g_terminal * w,
+            GainPose::Rigid => {
+                let p = p_t(f_theta);
+                p.tr_mul(&(self.mt * (p * w)))
+            }
+        }
+    }
+
     fn gains_from(&self, g: &Mat6) -> (Mat6, Mat6) {
         let w = self.cfg.omega_rad_s;
         (g * (w * w), g * (2.0 * self.cfg.zeta * w))
@@ -375,8 +387,10 @@ impl MuTip {
                 e[i] = d;
                 ed[i] = mu * m.rho_dot[i] + (1.0 - mu) * jthd[i] - rho_d_dot[i];
             }
-            let (kp, kd) = self.gains_from(&self.gain_matrix(&f_theta));
-            tau -= j_fb.transpose() * (kd * ed + kp * e);
+            // K_d ed + K_p e = P_t^T M_t P_t (2 zeta Omega ed + Omega^2 e), (34).
+            let w = self.cfg.omega_rad_s;
+            let v = ed * (2.0 * self.cfg.zeta * w) + e * (w * w);
+            tau -= j_fb.transpose() * self.apply_gain_matrix(&f_theta, &v);
         }
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
     }
@@ -393,9 +407,10 @@ impl MuTip {
             return [0.0; 6];
         }
         let (f_theta, j0, _) = self.model.rigid_kinematics(theta_rad);
-        let (_, kd) = self.gains_from(&self.gain_matrix(&f_theta));
         let thd = Vec6::from_column_slice(theta_dot_rad_s);
-        let tau = -(j0.transpose() * (kd * (j0 * thd))) * (1.0 - self.cfg.mu);
+        let kd_jthd = self.apply_gain_matrix(&f_theta, &(j0 * thd))
+            * (2.0 * self.cfg.zeta * self.cfg.omega_rad_s);
+        let tau = -(j0.transpose() * kd_jthd) * (1.0 - self.cfg.mu);
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
     }
 
@@ -552,6 +567,11 @@ mod tests {
         assert!((term.gains_at(&[0.0; 6]).0 - kp_t).amax() < 1e-9 * kp_t.amax());
         for th in [0.0, 0.1, 0.2, 0.3] {
             let (kp, kd) = own.gains_at(&[th; 6]);
+            // The law's matrix-vector path is the same matrix.
+            let (f, _, _) = own.model.rigid_kinematics(&[th; 6]);
+            let w = Vec6::new(0.3, -1.0, 2.0, 0.01, -0.2, 0.5);
+            let a = own.apply_gain_matrix(&f, &w) * own.cfg.omega_rad_s.powi(2);
+            assert!((a - kp * w).amax() < 1e-9 * (kp * w).amax(), "theta {th}");
             assert!((kp - kp_t).amax() > 1e-3 * kp_t.amax(), "theta {th}");
             assert!((kp - kp.transpose()).amax() < 1e-9 * kp.amax());
             assert!(kd.symmetric_eigenvalues().min() > 0.0, "theta {th}");

@@ -117,13 +117,20 @@ pub const PAPER_TABLE2: [(&str, f64, [Option<f64>; 5]); 7] = [
     ),
 ];
 
-/// Integration step of the Table II runs (s). FB(2,3) at 1 ms / 0.5 ms / 0.25 ms / 0.125 ms gave
-/// E_t rho = 4.6e-3 / 7.6e-3 / 7.0e-3 / 1.07e-2: the figure does not converge with the step
-/// because the run goes through an unstable transient (issue 7: the mu = 0.99 loop's frozen-time
-/// eigenvalues near the start singularity have real parts up to +13 1/s at 60-90 rad/s, which
-/// amplify the integration error; see repro/tests/mutip_passivity.rs and the srms_diag
-/// example), so the table is run at 0.5 ms.
-pub const STEP_S: f64 = 5e-4;
+/// Integration step of the Table II runs (s), chosen with numbers
+/// (`cargo run --release -p rtcd-repro --example srms_step_convergence`): against h = 0.25 ms the
+/// largest relative change of any entry of a row is, at 0.5 / 1 / 2 / 4 ms, 1.7e-7 / 8.3e-7 /
+/// 3.5e-6 / 1.4e-5 for FB(2,3) (second order), at most 1.1e-5 at 2 ms for every FB and FF(2,3)
+/// row, and 3.2e-3 / 1.3e-2 / 1.5e-2 / 1.7e-2 for FF(1,3) (its feedforward reads the measured
+/// elastic coordinates into the Jacobian and so excites the stretch modes the step does not
+/// resolve). At 2 ms every row agrees with the converged one to better than 2 % (Table II prints
+/// two digits) and the unforced energy stays within 1e-4 over 20 s. (With the gains fixed at the
+/// terminal pose the rows did not converge with the step at all: the run went through an
+/// unstable transient.)
+pub const STEP_S: f64 = 2e-3;
+/// Integration step of the sampled rows (s): the plant process's (rtcd-plant integrates the arm
+/// with the drives' rate loop at 1 ms), a divisor of the 1 kHz sample period.
+pub const SAMPLED_STEP_S: f64 = 1e-3;
 /// The manoeuvre's duration (s).
 pub const T_FINAL_S: f64 = 20.0;
 
@@ -456,7 +463,17 @@ pub fn run_case(
         q[i] = cfg.theta0_rad[i];
     }
     let n = (cfg.t_final_s / h_s).round() as usize;
-    let torque_of = |t: f64, q: &VecQ, qd: &VecQ| ctrl.torque(t, &measure(&plant, q, qd));
+    // The reference depends on t alone, and every Newton iteration of a step evaluates the law
+    // at the same midpoint time: computed once per distinct t.
+    let reference = std::cell::Cell::new((f64::NAN, ctrl.reference(0.0, 1.0, 0.0)));
+    let torque_of = |t: f64, q: &VecQ, qd: &VecQ| {
+        let (t_ref, mut r) = reference.get();
+        if t_ref != t {
+            r = ctrl.reference(t, 1.0, 0.0);
+            reference.set((t, r));
+        }
+        ctrl.torque_to(&r, &measure(&plant, q, qd))
+    };
     // Max |rho_d'| per coordinate, to normalise the plotted rate errors.
     let mut rd_max = [0.0f64; 6];
     for k in 0..=n {
@@ -861,6 +878,7 @@ pub struct DamarenReport {
     pub closed_loop: Vec<EigenColumn>,
     pub discrete: Vec<DiscreteEigen>,
     pub step_s: f64,
+    pub sampled_step_s: f64,
     pub plots: Vec<String>,
 }
 
@@ -913,6 +931,19 @@ fn diagonal_rows() -> Result<Vec<DiagonalRow>, String> {
     Ok(rows)
 }
 
+/// Table II's seven controller cases, in the paper's order.
+pub fn table2_cases() -> Vec<(&'static str, MuTipConfig)> {
+    vec![
+        ("FF(1,3)", MuTipConfig::ff13()),
+        ("FF(2,3)", MuTipConfig::ff23()),
+        ("FB(2,3)", MuTipConfig::fb23(1.0)),
+        ("FB(2,4)", MuTipConfig::fb24()),
+        ("FB(2,3)", MuTipConfig::fb23(0.1)),
+        ("FB(2,3)", MuTipConfig::fb23(0.01)),
+        ("FB(2,3)", MuTipConfig::fb23(0.001)),
+    ]
+}
+
 /// Runs every experiment; writes the Fig. 3 plot into `out_dir`.
 pub fn reproduce_damaren(
     out_dir: &Path,
@@ -940,15 +971,7 @@ pub fn reproduce_damaren(
     ] {
         discrete.push(discrete_eigen(mu, period, inner)?);
     }
-    let cases: Vec<(&str, MuTipConfig)> = vec![
-        ("FF(1,3)", MuTipConfig::ff13()),
-        ("FF(2,3)", MuTipConfig::ff23()),
-        ("FB(2,3)", MuTipConfig::fb23(1.0)),
-        ("FB(2,4)", MuTipConfig::fb24()),
-        ("FB(2,3)", MuTipConfig::fb23(0.1)),
-        ("FB(2,3)", MuTipConfig::fb23(0.01)),
-        ("FB(2,3)", MuTipConfig::fb23(0.001)),
-    ];
+    let cases = table2_cases();
     let mut table2 = Vec::new();
     let mut fig = Vec::new();
     for (i, (name, cfg)) in cases.iter().enumerate() {
@@ -972,7 +995,7 @@ pub fn reproduce_damaren(
             name,
             *cfg,
             ControllerTiming::Sampled { period_s: 1e-3 },
-            STEP_S,
+            SAMPLED_STEP_S,
         )?;
         table2_digital.push(row);
     }
@@ -986,7 +1009,7 @@ pub fn reproduce_damaren(
             name,
             *cfg,
             ControllerTiming::SampledInnerRate { period_s: 1e-3 },
-            STEP_S,
+            SAMPLED_STEP_S,
         )?;
         table2_inner.push(row);
     }
@@ -1019,6 +1042,7 @@ pub fn reproduce_damaren(
         closed_loop,
         discrete,
         step_s: STEP_S,
+        sampled_step_s: SAMPLED_STEP_S,
         plots: vec![path.display().to_string()],
     })
 }
@@ -1127,7 +1151,8 @@ impl fmt::Display for DamarenReport {
         }
         writeln!(
             f,
-            "Table II, digital controller (sampled 1 kHz, zero-order hold, one cycle delay):"
+            "Table II, digital controller (sampled 1 kHz, zero-order hold, one cycle delay; h = {} s):",
+            self.sampled_step_s
         )?;
         writeln!(f, "{hdr}")?;
         for r in &self.table2_digital {
@@ -1135,7 +1160,8 @@ impl fmt::Display for DamarenReport {
         }
         writeln!(
             f,
-            "Table II, 1 kHz sampled outer loop (held, one cycle late) + joint-rate feedback -(1-mu) J^T K_d J theta' in the drive loop:"
+            "Table II, 1 kHz sampled outer loop (held, one cycle late) + joint-rate feedback -(1-mu) J^T K_d J theta' in the drive loop (h = {} s):",
+            self.sampled_step_s
         )?;
         writeln!(f, "{hdr}")?;
         for r in &self.table2_inner {

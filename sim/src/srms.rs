@@ -1052,12 +1052,22 @@ impl Srms {
             x -= dx;
             prev = Some((-dx, r));
             it += 1;
-            // Converged once the step is at round-off level (relaxed after many iterations) and
-            // the iteration is seen contracting (a small step from a poor matrix is not
-            // convergence).
+            // Converged once the error left after this step, estimated from the observed
+            // contraction rate (Hairer and Wanner's test: rate / (1 - rate) |dx|), is at
+            // round-off level (relaxed after many iterations). A small step from a poor matrix
+            // is not convergence: the rate must be seen, and below 1.
             let tol = if it > 12 { 1e-8 } else { 1e-10 };
-            let contracting = it >= 2 && n_dx <= 0.2 * prev_dx;
-            if n_dx <= tol * (1.0 + x.amax()) && contracting {
+            // (An exact zero step after an exact zero step is convergence too: a state at rest.)
+            let rate = if prev_dx > 0.0 {
+                n_dx / prev_dx
+            } else if n_dx == 0.0 {
+                0.0
+            } else {
+                f64::INFINITY
+            };
+            let converged =
+                it >= 2 && rate < 1.0 && rate / (1.0 - rate) * n_dx <= tol * (1.0 + x.amax());
+            if converged {
                 *q = q0 + x * h_s;
                 *qd = x * 2.0 - v0;
                 ws.last_dv = *qd - v0;
@@ -1499,7 +1509,7 @@ impl Default for MidpointWorkspace {
             last_dv: VecQ::zeros(),
             last_h: 0.0,
             steps_since_refresh: 0,
-            refresh_every: 500,
+            refresh_every: 20,
             evals: 0,
             refreshes: 0,
             splits: 0,
@@ -1814,10 +1824,12 @@ mod tests {
         );
     }
 
-    /// With tau = 0 at the Table II step (1 ms): 2 s here; the full 20 s is the ignored
-    /// test below (about 15 s in the debug profile).
+    /// With tau = 0 at the Table II step (2 ms, `rtcd_repro::srms::STEP_S`) and at the daemon's
+    /// (1 ms): 2 s here; the full 20 s is the ignored test below.
     #[test]
     fn hamiltonian_conserved_at_table_step() {
+        let e = energy_drift(2e-3, 2.0, 0.04);
+        assert!(e < 1e-4, "relative energy error {e} at 2 ms");
         let e = energy_drift(1e-3, 2.0, 0.04);
         assert!(e < 1e-4, "relative energy error {e}");
     }
@@ -1825,7 +1837,7 @@ mod tests {
     #[test]
     #[ignore]
     fn hamiltonian_conserved_over_20_s_at_table_step() {
-        let e = energy_drift(1e-3, 20.0, 0.04);
+        let e = energy_drift(2e-3, 20.0, 0.04);
         assert!(e < 1e-4, "relative energy error {e}");
     }
 
