@@ -271,6 +271,139 @@ pub fn modes(theta_rad: f64, payload_scale: f64) -> Result<ModesReport, String> 
     })
 }
 
+/// How the twelve exact elastic frequencies at theta_n = 0.4 move when one assumption of the
+/// model is changed: the evidence for where the residual against Table III can (and cannot) come
+/// from (`rtcd-lab srms sensitivity`).
+#[derive(Clone, Debug, Serialize)]
+pub struct SensitivityReport {
+    /// Table III's column our exact model matches (swapped reading) minus ours, % of ours.
+    pub residual_pct: Vec<f64>,
+    /// (assumption changed, % change of each mode's frequency).
+    pub rows: Vec<(String, Vec<f64>)>,
+    /// The two rows closest to explaining the residual (least squares fit of one scale factor
+    /// each): name, factor, rms misfit left (%), rms residual before (%).
+    pub best: Vec<(String, f64, f64, f64)>,
+}
+
+/// The frequency changes of [`SensitivityReport`].
+pub fn mode_sensitivity() -> Result<SensitivityReport, String> {
+    let q = q_at(0.4);
+    let exact_of =
+        |p: SrmsParams| -> Result<Vec<f64>, String> { Ok(frequencies(&Srms::new(p)?, &q)?.0) };
+    let base = exact_of(SrmsParams::default())?;
+    let residual_pct: Vec<f64> = (0..12)
+        .map(|i| 100.0 * (PAPER_TABLE3_OPEN[i].1 - base[i]) / base[i])
+        .collect();
+    let mut variants: Vec<(String, SrmsParams)> = Vec::new();
+    for li in 0..6 {
+        let mut p = SrmsParams::default();
+        let l = &mut p.links[li];
+        // +10 % mass with the inertia of the same uniform rod.
+        let d = 0.1 * l.mass_kg * l.length_m * l.length_m / 3.0;
+        l.mass_kg *= 1.1;
+        l.j_pitch_kgm2 += d;
+        l.j_yaw_kgm2 += d;
+        variants.push((format!("link {} mass +10 %", li + 1), p));
+        let mut p = SrmsParams::default();
+        p.links[li].j_roll_kgm2 *= 1.1;
+        variants.push((format!("link {} J_roll +10 %", li + 1), p));
+    }
+    for li in [3usize, 4, 5] {
+        let mut p = SrmsParams::default();
+        p.links[li].length_m *= 1.1;
+        variants.push((format!("link {} length +10 %", li + 1), p));
+    }
+    for b in 0..2 {
+        let mut p = SrmsParams::default();
+        p.booms[b].ei_nm2 *= 1.1;
+        variants.push((format!("boom {} EI +10 %", b + 2), p));
+        let mut p = SrmsParams::default();
+        p.booms[b].gj_nm2 *= 1.1;
+        variants.push((format!("boom {} GJ +10 %", b + 2), p));
+        let mut p = SrmsParams::default();
+        p.booms[b].ea_n *= 1.1;
+        variants.push((format!("boom {} EA +10 %", b + 2), p));
+    }
+    let mut p = SrmsParams::default();
+    p.payload.cm_offset_m *= 1.1;
+    variants.push(("payload centre of mass +10 % out".into(), p));
+    let mut p = SrmsParams::default();
+    p.payload.j_roll_kgm2 *= 1.1;
+    variants.push(("payload J_roll +10 %".into(), p));
+    let mut p = SrmsParams::default();
+    p.payload_scale = 1.1;
+    variants.push(("payload mass and inertia +10 %".into(), p));
+    let mut rows = Vec::new();
+    for (name, p) in variants {
+        let f = exact_of(p)?;
+        let d: Vec<f64> = (0..12)
+            .map(|i| 100.0 * (f[i] - base[i]) / base[i])
+            .collect();
+        rows.push((name, d));
+    }
+    // One scale factor per row fitted to the residual (least squares); the misfit it leaves.
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    let before = rms(&residual_pct);
+    let mut fits: Vec<(String, f64, f64, f64)> = rows
+        .iter()
+        .map(|(name, d)| {
+            let dd: f64 = d.iter().map(|x| x * x).sum();
+            let k = if dd > 0.0 {
+                d.iter().zip(&residual_pct).map(|(a, b)| a * b).sum::<f64>() / dd
+            } else {
+                0.0
+            };
+            let left: Vec<f64> = d
+                .iter()
+                .zip(&residual_pct)
+                .map(|(a, b)| b - k * a)
+                .collect();
+            (name.clone(), k, rms(&left), before)
+        })
+        .collect();
+    fits.sort_by(|a, b| a.2.total_cmp(&b.2));
+    fits.truncate(2);
+    Ok(SensitivityReport {
+        residual_pct,
+        rows,
+        best: fits,
+    })
+}
+
+impl fmt::Display for SensitivityReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "SRMS exact elastic frequencies at theta_n = 0.4: change (%) of each mode when one assumption changes"
+        )?;
+        write!(f, "{:<34}", "mode")?;
+        for i in 1..=12 {
+            write!(f, " {i:>6}")?;
+        }
+        writeln!(f)?;
+        write!(f, "{:<34}", "Table III minus ours (residual)")?;
+        for r in &self.residual_pct {
+            write!(f, " {r:>+6.2}")?;
+        }
+        writeln!(f)?;
+        for (name, d) in &self.rows {
+            write!(f, "{name:<34}")?;
+            for x in d {
+                write!(f, " {x:>+6.2}")?;
+            }
+            writeln!(f)?;
+        }
+        for (name, k, left, before) in &self.best {
+            writeln!(
+                f,
+                "best single explanation: {name} x {k:.2} (i.e. {:+.1} %) leaves {left:.2} % rms of the {before:.2} % rms residual",
+                10.0 * k
+            )?;
+        }
+        Ok(())
+    }
+}
+
 impl fmt::Display for ModesReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
@@ -1274,6 +1407,28 @@ mod tests {
         for (x, y) in a.approx_rad_s.iter().zip(b.approx_rad_s.iter()) {
             assert!((x - y).abs() < 1e-6 * x);
         }
+    }
+
+    /// Issue 7: modes 8-11 miss Table III by 0.8-1.5 %, modes 1-7 and 12 agree within 0.1 %,
+    /// and no single model assumption varied explains the pattern: the best one-parameter fit
+    /// leaves more than half of the residual.
+    #[test]
+    fn mode_residual_is_not_one_parameter() {
+        let r = mode_sensitivity().unwrap();
+        for (i, x) in r.residual_pct.iter().enumerate() {
+            let high = (7..=10).contains(&i);
+            assert!(
+                if high { x.abs() > 0.5 } else { x.abs() < 0.1 },
+                "mode {}: {x} %",
+                i + 1
+            );
+        }
+        let (name, _, left, before) = &r.best[0];
+        assert!(
+            *left > 0.5 * before,
+            "{name} explains it: {left} of {before}"
+        );
+        assert_eq!(r.rows.len(), 24, "every link, boom and payload assumption");
     }
 
     #[test]

@@ -85,6 +85,12 @@ enum Srms {
         #[arg(long)]
         json: bool,
     },
+    /// How each exact frequency at theta_n = 0.4 moves when one model assumption changes
+    /// (+10 % of a mass, inertia, length or stiffness), beside the residual against Table III.
+    Sensitivity {
+        #[arg(long)]
+        json: bool,
+    },
     /// M(q) and K at q_e = 0, with the coordinate order.
     Matrices {
         #[arg(long, default_value_t = 0.4)]
@@ -283,6 +289,7 @@ fn main() -> ExitCode {
                 json,
             } => emit(rtcd_repro::srms::modes(theta, payload_scale), json),
             Srms::Matrices { theta, json } => emit(rtcd_repro::srms::matrices(theta), json),
+            Srms::Sensitivity { json } => emit(rtcd_repro::srms::mode_sensitivity(), json),
         },
         Cmd::Sonar { what } => match what {
             Sonar::Simulate { scene, out, json } => {
