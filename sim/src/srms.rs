@@ -48,20 +48,24 @@
 //! linear part exactly, so its step is set by accuracy alone: at `h = 1 ms` the 17 rad/s mode's
 //! frequency error is `(w h)^2 / 12 = 2.4e-5` and its phase drift over 20 s is 8e-3 rad, and the
 //! 3000 rad/s stretch mode (hardly excited by smooth torques) is kept bounded at an apparent
-//! 1970 rad/s. (The closed loop's fast real poles are not resolved at 1 ms, only kept stable:
-//! the Table II rows do depend on the step; the lab report shows by how much.)
+//! 1970 rad/s. (The closed loop's fast real poles are not resolved at 1 ms, only kept stable;
+//! Table II's rows still converge at second order with the step, and run at 2 ms:
+//! `rtcd_repro::srms::STEP_S`.)
 //!
 //! The midpoint equations are solved by modified Newton iterations on the midpoint velocity,
 //! the Newton matrix being a finite-difference Jacobian of the midpoint residual (model and
 //! torque law together, so stiff state feedback is handled) kept in a [`MidpointWorkspace`],
-//! improved by Broyden updates and refreshed when the iteration stalls or diverges. Each residual
-//! is one [`Srms::inverse_dynamics`] pass (about 1 us) plus the torque law. The velocity-product
-//! forces vary fast in one direction (boom-3 torsion against the wrist, where the gyroscopic
-//! coupling to the 15 t payload is large beside the small inertia left when the payload stands
-//! still), and the mass matrix with the elastic coordinates, so a stale matrix contracts slowly:
-//! in the manoeuvres of Table II about 9-11 model evaluations a step (a refresh every 10-15
-//! steps, 18 evaluations each), against about 2.2 iterations with a fresh matrix every step. A
-//! step whose Newton iteration fails is split in halves (at most four levels).
+//! improved by Broyden updates and refreshed every 20 steps or when the iteration stalls or
+//! diverges. The iteration stops on Hairer and Wanner's estimate of the error left,
+//! `rate / (1 - rate) |dx|` with the observed contraction rate, at round-off level. Each
+//! residual is one [`Srms::inverse_dynamics`] pass (about 2 us) plus the torque law. The
+//! velocity-product forces vary fast in one direction (boom-3 torsion against the wrist, where
+//! the gyroscopic coupling to the 15 t payload is large beside the small inertia left when the
+//! payload stands still), and the mass matrix with the elastic coordinates, so a stale matrix
+//! contracts slowly: in Table II's feedback rows at 2 ms about 4-7 model evaluations a step,
+//! 12-13 in the feedforward-only rows (undamped modes), against about 3 iterations with a
+//! fresh matrix every step. A step whose Newton iteration fails is split in halves (at most
+//! four levels).
 
 // Index loops over fixed-size coordinates read closer to the equations.
 #![allow(clippy::needless_range_loop)]
