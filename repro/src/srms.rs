@@ -330,9 +330,10 @@ pub fn mode_sensitivity() -> Result<SensitivityReport, String> {
     let mut p = SrmsParams::default();
     p.payload.j_roll_kgm2 *= 1.1;
     variants.push(("payload J_roll +10 %".into(), p));
-    let mut p = SrmsParams::default();
-    p.payload_scale = 1.1;
-    variants.push(("payload mass and inertia +10 %".into(), p));
+    variants.push((
+        "payload mass and inertia +10 %".into(),
+        SrmsParams::with_payload_scale(1.1),
+    ));
     let mut rows = Vec::new();
     for (name, p) in variants {
         let f = exact_of(p)?;
