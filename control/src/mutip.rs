@@ -348,6 +348,12 @@ impl MuTip {
 
     /// The joint torques (N m) of (32) towards the reference `r` for measurement `m`.
     pub fn torque_to(&self, r: &Reference, m: &SrmsMeasurement) -> [f64; 6] {
+        self.law(r, m, false)
+    }
+
+    /// (32) towards `r` for `m`; less its joint-rate part ([`MuTip::inner_rate_torque`]) when
+    /// `drives_run_rate_part`, from the same rigid kinematics and gains.
+    fn law(&self, r: &Reference, m: &SrmsMeasurement, drives_run_rate_part: bool) -> [f64; 6] {
         let Reference {
             rho_d,
             rho_d_dot,
@@ -391,8 +397,18 @@ impl MuTip {
             let w = self.cfg.omega_rad_s;
             let v = ed * (2.0 * self.cfg.zeta * w) + e * (w * w);
             tau -= j_fb.transpose() * self.apply_gain_matrix(&f_theta, &v);
+            if drives_run_rate_part {
+                tau -= self.inner_rate(&f_theta, &j0, &thd);
+            }
         }
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
+    }
+
+    /// `-(1 - mu) J_theta^T K_d J_theta theta'` from the rigid kinematics `f_theta`, `j0`.
+    fn inner_rate(&self, f_theta: &Pose, j0: &Mat6, thd: &Vec6) -> Vec6 {
+        let kd_jthd = self.apply_gain_matrix(f_theta, &(j0 * thd))
+            * (2.0 * self.cfg.zeta * self.cfg.omega_rad_s);
+        -(j0.transpose() * kd_jthd) * (1.0 - self.cfg.mu)
     }
 }
 
@@ -407,10 +423,7 @@ impl MuTip {
             return [0.0; 6];
         }
         let (f_theta, j0, _) = self.model.rigid_kinematics(theta_rad);
-        let thd = Vec6::from_column_slice(theta_dot_rad_s);
-        let kd_jthd = self.apply_gain_matrix(&f_theta, &(j0 * thd))
-            * (2.0 * self.cfg.zeta * self.cfg.omega_rad_s);
-        let tau = -(j0.transpose() * kd_jthd) * (1.0 - self.cfg.mu);
+        let tau = self.inner_rate(&f_theta, &j0, &Vec6::from_column_slice(theta_dot_rad_s));
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
     }
 
@@ -420,15 +433,10 @@ impl MuTip {
         self.outer_torque_to(&self.reference(t, 1.0, 0.0), m)
     }
 
-    /// As [`MuTip::outer_torque`] towards the reference `r`.
+    /// As [`MuTip::outer_torque`] towards the reference `r` (one pass of the rigid kinematics
+    /// for both parts: the daemon's per-cycle path).
     pub fn outer_torque_to(&self, r: &Reference, m: &SrmsMeasurement) -> [f64; 6] {
-        let a = self.torque_to(r, m);
-        let b = self.inner_rate_torque(&m.theta_rad, &m.theta_dot_rad_s);
-        let mut out = [0.0; 6];
-        for i in 0..6 {
-            out[i] = a[i] - b[i];
-        }
-        out
+        self.law(r, m, true)
     }
 }
 
