@@ -219,6 +219,42 @@ impl MuTip {
         self.cfg.theta0_rad = theta0_rad;
     }
 
+    /// The time along (37), s in `[0, T]`, whose joint angles are nearest `theta_rad`: the
+    /// least-squares share of the whole move the joints have made, mapped back through (37)'s
+    /// monotone profile. Where a plant re-armed after a stop picks the manoeuvre up again: a
+    /// braked arm has gone on from where its reference paused.
+    pub fn time_nearest(&self, theta_rad: &[f64; 6]) -> f64 {
+        let (th0, thf) = (&self.cfg.theta0_rad, &self.cfg.theta_final_rad);
+        let (mut num, mut den) = (0.0, 0.0);
+        for i in 0..6 {
+            let d = thf[i] - th0[i];
+            num += d * (theta_rad[i] - th0[i]);
+            den += d * d;
+        }
+        let t_final = self.cfg.t_final_s;
+        if !(den > 0.0 && num.is_finite()) {
+            return 0.0;
+        }
+        let share = num / den;
+        if share <= 0.0 {
+            return 0.0;
+        }
+        if share >= 1.0 {
+            return t_final;
+        }
+        // (37)'s share of the move at t rises monotonically from 0 to 1 over [0, T].
+        let (mut lo, mut hi) = (0.0, t_final);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if trajectory37(0.0, 1.0, t_final, mid).0 < share {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+
     /// Gains `(K_p, K_d)` of (34) at the terminal pose (where both readings agree).
     pub fn gains(&self) -> (Mat6, Mat6) {
         self.gains_from(&self.g_terminal)
@@ -546,6 +582,26 @@ pub fn measure(plant: &Srms, q: &VecQ, qd: &VecQ) -> SrmsMeasurement {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_time_nearest_a_pose_on_the_manoeuvre_is_its_own_time() {
+        let c = MuTip::new(MuTipConfig::default()).unwrap();
+        let t_final = c.config().t_final_s;
+        for t in [0.0, 0.7, 5.0, 10.0, 13.3, 19.9, t_final] {
+            let th = c.desired_joints(t).0;
+            let back = c.time_nearest(&th);
+            // (37) is flat at its ends: the inverse is ill-conditioned there, to about 1e-4 s.
+            assert!((back - t).abs() < 1e-3, "t {t}: {back}");
+        }
+        // Off the path, beyond its ends: clamped to them.
+        assert_eq!(c.time_nearest(&[-1.0; 6]), 0.0);
+        assert_eq!(c.time_nearest(&[2.0; 6]), t_final);
+        // One joint off the line: the least-squares share, between its neighbours' times.
+        let mut th = c.desired_joints(10.0).0;
+        th[0] += 0.01;
+        let t = c.time_nearest(&th);
+        assert!(t > 10.0 && t < 10.5, "{t}");
+    }
 
     #[test]
     fn gains_are_symmetric_positive_definite() {
