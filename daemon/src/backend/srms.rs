@@ -456,6 +456,56 @@ mod tests {
         eprintln!("{}", figures(&ls.task, &cfg).line());
     }
 
+    /// The plant silent for 50 ms in the middle of the manoeuvre (a stalled plant process, as
+    /// the real-time test does with SIGSTOP): one SafeStop for stale sensors, a re-arm after
+    /// the hold, and the manoeuvre completed with no other stop.
+    #[test]
+    fn a_stall_mid_manoeuvre_is_one_safestop_and_the_arm_still_finishes() {
+        let cfg = cfg("");
+        let mut ls = SrmsLockstep::new(&cfg, 1 << 16).unwrap();
+        let mut c = ls.take_telemetry().unwrap();
+        let mut recs = Vec::new();
+        ls.run(6_000);
+        recs.extend(drain(&mut c));
+        ls.sim.mute_sensors = true;
+        ls.run(50);
+        ls.sim.mute_sensors = false;
+        let t_final = cfg.srms.control.t_final_s;
+        // The rest of the manoeuvre, the re-arm's hold and ramp, and some holding.
+        for _ in 0..40 {
+            ls.run(1_000);
+            recs.extend(drain(&mut c));
+            if ls.task.clock().s >= t_final + 0.5 {
+                break;
+            }
+        }
+        let causes: Vec<u8> = recs
+            .iter()
+            .filter(|r| r.stop_cause != 0)
+            .map(|r| r.stop_cause)
+            .collect();
+        let faults: Vec<u8> = recs
+            .iter()
+            .filter(|r| r.fault != 0)
+            .map(|r| r.fault)
+            .take(5)
+            .collect();
+        let peak_rate = recs.iter().map(|r| r.signals[4]).fold(0.0, f64::max);
+        eprintln!(
+            "stall: stops {causes:?}, faults {faults:?}, peak joint rate {peak_rate:.3} rad/s, reached {:.2} s, {}",
+            ls.task.clock().s,
+            figures(&ls.task, &cfg).line()
+        );
+        assert_eq!(
+            causes,
+            vec![StopCause::StaleSensors as u8],
+            "one SafeStop, for the stall"
+        );
+        assert!(faults.is_empty(), "no fault after the re-arm: {faults:?}");
+        assert!(ls.task.clock().s >= t_final, "the manoeuvre completed");
+        assert_eq!(ls.task.state(), State::Active);
+    }
+
     #[test]
     fn two_runs_give_identical_traces() {
         let cfg = cfg("");

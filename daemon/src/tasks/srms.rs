@@ -31,12 +31,11 @@ use crate::rt::ticker::Tick;
 use crate::safety::{
     check_range, jumped, limit_command, sample_interval_s, Fault, FrozenWatch, ZoneGuard,
 };
-use crate::telemetry::record::SIGNALS;
 pub use crate::telemetry::summary::srms_mode as mode;
 use crate::telemetry::Record;
 
 /// Names of the task's signals in the trace, in the order of `Record::signals`.
-pub const SIGNAL_NAMES: [&str; SIGNALS] = [
+pub const SIGNAL_NAMES: &[&str] = &[
     "traj_s",
     "traj_rate",
     "e_pos_m",
@@ -45,6 +44,14 @@ pub const SIGNAL_NAMES: [&str; SIGNALS] = [
     "tau_cmd_max_nm",
     "elastic_max",
     "tau_applied_max_nm",
+    "tau_cmd_1_nm",
+    "tau_cmd_2_nm",
+    "tau_cmd_3_nm",
+    "tau_cmd_4_nm",
+    "tau_cmd_5_nm",
+    "tau_cmd_6_nm",
+    "path_d_m",
+    "path_m",
 ];
 
 /// Joints, and torque channels of a command.
@@ -154,6 +161,8 @@ pub struct SrmsTask<S, C, R, D = Absent> {
     mode: u8,
     mode_since_ns: u64,
     armed_once: bool,
+    /// The tip's position when the manoeuvre started, m (the trace's path measures).
+    start_pos_m: Option<[f64; 3]>,
     /// After a re-arm the law's torque is blended in over `stop_ramp_s` (0 -> 1): the braked arm
     /// may sit far from the reference, and a step of the feedback torque would spin the light
     /// wrist joints up past their rate limit within milliseconds.
@@ -218,6 +227,7 @@ where
             mode: mode::WAITING,
             mode_since_ns: 0,
             armed_once: false,
+            start_pos_m: None,
             torque_blend: 1.0,
             clock: TrajectoryClock { s: 0.0, phase: 0.0 },
             tau_nm: [0.0; JOINTS],
@@ -446,9 +456,16 @@ where
             if self.armed_once {
                 self.set_mode(mode::RESUMING, now);
                 self.torque_blend = 0.0;
+                // The braked arm went on from where its reference paused (a 15 t payload on
+                // flexible booms does not stop at once): the manoeuvre resumes from the point
+                // of (37) nearest where the joints are, not from where it paused.
+                if self.clock.s < self.p.law.config().t_final_s {
+                    self.clock.s = self.p.law.time_nearest(&s.theta_rad);
+                }
             } else {
                 // The first arming starts the manoeuvre at once: (37) starts at rest.
                 self.armed_once = true;
+                self.start_pos_m = Some([m.rho[0], m.rho[1], m.rho[2]]);
                 self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
                 self.set_mode(mode::MANOEUVRE, now);
             }
@@ -503,16 +520,28 @@ where
         rec.sensor_gaps = self.sensor_gaps;
         rec.note_report(&self.report);
         rec.arm_epoch = self.life.epoch();
-        rec.signals = [
+        let commanded = if drive { tau } else { [0.0; JOINTS] };
+        let mut path_d = 0.0;
+        let mut path = 0.0;
+        if let Some(p0) = self.start_pos_m {
+            for (i, p0_i) in p0.iter().enumerate() {
+                path_d += (reference.rho_d[i] - p0_i).powi(2);
+                path += (m.rho[i] - p0_i).powi(2);
+            }
+        }
+        rec.signals[..8].copy_from_slice(&[
             s_now,
             rate,
             e_pos.sqrt(),
             e_att.sqrt(),
             amax(&s.theta_dot_rad_s),
-            if drive { amax(&tau) } else { 0.0 },
+            amax(&commanded),
             amax(&s.elastic_m_rad),
             amax(&self.report.applied[..JOINTS]),
-        ];
+        ]);
+        rec.signals[8..8 + JOINTS].copy_from_slice(&commanded);
+        rec.signals[8 + JOINTS] = path_d.sqrt();
+        rec.signals[9 + JOINTS] = path.sqrt();
     }
 
     fn state(&self) -> State {
