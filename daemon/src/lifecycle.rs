@@ -105,6 +105,14 @@ impl StopCause {
         StopCause::StopRequested,
     ];
 
+    /// The cause of a trace's `stop_cause` code (an unknown code is `None`).
+    pub fn from_u8(v: u8) -> Self {
+        Self::ALL
+            .into_iter()
+            .find(|c| *c as u8 == v)
+            .unwrap_or(StopCause::None)
+    }
+
     pub const fn as_str(self) -> &'static str {
         match self {
             StopCause::None => "none",

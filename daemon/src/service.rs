@@ -339,7 +339,6 @@ fn run_with(
             .ok()
     };
     let mut srms = srms;
-    let mut srms_last_state = State::Init;
     let mut srms_last_mode = 0u8;
 
     // Supervise.
@@ -353,7 +352,6 @@ fn run_with(
     let mut last_status = Instant::now();
     let mut last_cycles = 0u64;
     let mut last_overruns = 0u64;
-    let mut last_state = State::Init;
     let mut last_mode = 0u8;
     let mut init_warned = false;
     while !task.is_finished() {
@@ -396,10 +394,8 @@ fn run_with(
             ready_sent = true;
             systemd::ready();
         }
-        if state != last_state {
-            tracing::info!("conveyor: {} -> {}", last_state.as_str(), state.as_str());
-            last_state = state;
-        }
+        // Changes of state are logged by the trace writer, from every cycle's record, each with
+        // its cause: this loop samples the state only every few milliseconds.
         let mode = health.mode.load(Ordering::Relaxed);
         if (mode == conveyor_mode::PROTECTIVE_STOP) != (last_mode == conveyor_mode::PROTECTIVE_STOP)
         {
@@ -411,11 +407,6 @@ fn run_with(
         }
         last_mode = mode;
         if let Some(r) = srms.as_ref() {
-            let st = r.health.state();
-            if st != srms_last_state {
-                tracing::info!("srms: {} -> {}", srms_last_state.as_str(), st.as_str());
-                srms_last_state = st;
-            }
             let m = r.health.mode.load(Ordering::Relaxed);
             if m != srms_last_mode {
                 match m {

@@ -26,7 +26,6 @@ use crate::rt::ticker::Tick;
 use crate::safety::{
     check_range, jumped, limit_command, sample_interval_s, Fault, FrozenWatch, ZoneGuard,
 };
-use crate::telemetry::record::SIGNALS;
 use crate::telemetry::summary::conveyor_mode as mode;
 use crate::telemetry::Record;
 
@@ -34,7 +33,7 @@ use crate::telemetry::Record;
 /// Outputs of the conveyor's actuator group: the table's servo amplifier.
 const CHANNELS: u32 = 1;
 
-pub const SIGNAL_NAMES: [&str; SIGNALS] = [
+pub const SIGNAL_NAMES: &[&str] = &[
     "e_meas_m",
     "e_used_m",
     "u_cmd_v",
@@ -522,7 +521,7 @@ where
         rec.sensor_gaps = self.sensor_gaps;
         rec.note_report(&self.report);
         rec.arm_epoch = self.life.epoch();
-        rec.signals = [
+        rec.signals[..SIGNAL_NAMES.len()].copy_from_slice(&[
             s.rel_e_m,
             e_used,
             if publish == Publish::Drive { u } else { 0.0 },
@@ -537,7 +536,7 @@ where
                 0.0
             },
             now.saturating_sub(self.mode_since_ns) as f64 * 1e-9,
-        ];
+        ]);
     }
 
     fn state(&self) -> State {

@@ -1,7 +1,8 @@
 //! The per-cycle record.
 
-/// Plant-specific signals carried per cycle (named per plant by the task).
-pub const SIGNALS: usize = 8;
+/// Room for plant-specific signals per cycle; each plant names the first few it uses (its
+/// `SIGNAL_NAMES`), and the trace carries only those.
+pub const SIGNALS: usize = 16;
 
 /// What one cycle of one task leaves behind. Fixed size, `Copy`, no heap.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

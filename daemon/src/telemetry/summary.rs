@@ -73,6 +73,9 @@ pub struct TrackFigures {
     pub rms_e_settled_m: f64,
     /// Cycles the sensor was saturated during the track.
     pub saturated_cycles: u64,
+    /// The run ended while this workpiece was still being tracked: unsettled is then no
+    /// verdict on the controller.
+    pub open_at_end: bool,
 }
 
 /// Figures of one plant's task.
@@ -300,28 +303,31 @@ impl SummaryBuilder {
                 acc.n_after += 1;
             }
         } else if let Some(acc) = self.track.take() {
-            let settled = acc.n_after > 0;
-            self.s.tracks.push(TrackFigures {
-                settling_s: settled
-                    .then(|| (acc.last_outside_ns.saturating_sub(acc.start_ns)) as f64 * 1e-9),
-                peak_abs_e_m: acc.peak,
-                rms_e_settled_m: if settled {
-                    (acc.sum_sq_after / acc.n_after as f64).sqrt()
-                } else {
-                    0.0
-                },
-                saturated_cycles: acc.saturated,
-            });
+            self.close_track(acc, false);
         }
     }
 
+    fn close_track(&mut self, acc: TrackAcc, open_at_end: bool) {
+        let settled = acc.n_after > 0;
+        self.s.tracks.push(TrackFigures {
+            settling_s: settled
+                .then(|| (acc.last_outside_ns.saturating_sub(acc.start_ns)) as f64 * 1e-9),
+            peak_abs_e_m: acc.peak,
+            rms_e_settled_m: if settled {
+                (acc.sum_sq_after / acc.n_after as f64).sqrt()
+            } else {
+                0.0
+            },
+            saturated_cycles: acc.saturated,
+            open_at_end,
+        });
+    }
+
     pub fn finish(mut self) -> PlantSummary {
-        // A track still open at the end is closed as it stands.
-        let open = Record {
-            mode: conveyor_mode::WAITING,
-            ..Default::default()
-        };
-        self.track_conveyor(&open);
+        // A track still open at the end is closed as it stands, marked so.
+        if let Some(acc) = self.track.take() {
+            self.close_track(acc, true);
+        }
         let mut s = self.s;
         s.wakeup_latency = self.wake.percentiles();
         s.compute = self.compute.percentiles();
@@ -374,13 +380,19 @@ mod tests {
             b.add(&rec(t, conveyor_mode::TRACKING, e));
         }
         b.add(&rec(1000, conveyor_mode::RETURNING, 0.0));
+        // A second workpiece the run ends on.
+        for t in 1100..1200 {
+            b.add(&rec(t, conveyor_mode::TRACKING, 1e-3));
+        }
         let s = b.finish();
-        assert_eq!(s.tracks.len(), 1);
+        assert_eq!(s.tracks.len(), 2);
+        assert!(s.tracks[1].open_at_end && s.tracks[1].settling_s.is_none());
         let tr = &s.tracks[0];
+        assert!(!tr.open_at_end);
         assert!((tr.settling_s.unwrap() - 0.249).abs() < 1e-9, "{tr:?}");
         assert!((tr.peak_abs_e_m - 1e-3).abs() < 1e-15);
         assert!((tr.rms_e_settled_m - 1e-4).abs() < 1e-12);
-        assert_eq!(s.wakeup_latency.count, 901);
+        assert_eq!(s.wakeup_latency.count, 1001);
         assert!((s.wakeup_latency.p50_us - 10.0).abs() < 0.1);
         assert!((s.compute.max_us - 20.0).abs() < 0.1);
     }

@@ -10,7 +10,9 @@ use std::time::Duration;
 
 use super::record::{Record, SIGNALS};
 use super::summary::{PlantSummary, SummaryBuilder};
+use crate::lifecycle::{State, StopCause};
 use crate::ring::Consumer;
+use crate::safety::Fault;
 
 /// How often the trace is handed to the kernel (a `write(2)` of ~25 kB at 1 kHz).
 pub const FLUSH_EVERY: Duration = Duration::from_millis(100);
@@ -26,7 +28,7 @@ pub struct WriterResult {
 }
 
 /// Columns of the trace, in order.
-pub fn header(signal_names: &[&str; SIGNALS]) -> String {
+pub fn header(signal_names: &[&str]) -> String {
     let mut h = String::from(
         "cycle,deadline_ns,wake_ns,end_ns,skipped,state,fault,mode,sensor_fresh,sensor_seq,\
 sensor_stamp_ns,sensor_gaps,cmd_seq,cmd_stamp_ns,report_stamp_ns,report_cmd_stamp_ns,\
@@ -40,7 +42,8 @@ stop_cause",
     h
 }
 
-pub fn write_row(out: &mut impl Write, r: &Record) -> std::io::Result<()> {
+/// One row: the fixed columns and the first `n_signals` signals.
+pub fn write_row(out: &mut impl Write, r: &Record, n_signals: usize) -> std::io::Result<()> {
     write!(
         out,
         "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
@@ -67,10 +70,93 @@ pub fn write_row(out: &mut impl Write, r: &Record) -> std::io::Result<()> {
         r.arm_epoch,
         r.stop_cause
     )?;
-    for v in r.signals {
+    for v in &r.signals[..n_signals.min(SIGNALS)] {
         write!(out, ",{v:e}")?;
     }
     writeln!(out)
+}
+
+/// The budgets a SafeStop's cause is measured against, for its log line.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StopBudgets {
+    /// Sensors are stale when the newest sample is older than this, ns.
+    pub stale_after_ns: u64,
+    /// An actuator is missing when its newest report is older than this, ns.
+    pub actuator_timeout_ns: u64,
+    /// The drive latches when no fresh command came within this, ns.
+    pub drive_freshness_ns: u64,
+}
+
+fn ms(ns: u64) -> String {
+    let v = ns as f64 * 1e-6;
+    if v < 10.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.0}")
+    }
+}
+
+/// Why the plant left Active, with the figures that show it, from the record of the cycle
+/// that moved it to SafeStop.
+pub fn stop_reason(r: &Record, b: &StopBudgets) -> String {
+    match StopCause::from_u8(r.stop_cause) {
+        StopCause::StaleSensors if r.sensor_stamp_ns == 0 => format!(
+            "stale sensors (no sample yet, limit {} ms)",
+            ms(b.stale_after_ns)
+        ),
+        StopCause::StaleSensors => format!(
+            "stale sensors (newest sample {} ms old, limit {} ms)",
+            ms(r.wake_ns.saturating_sub(r.sensor_stamp_ns)),
+            ms(b.stale_after_ns)
+        ),
+        StopCause::ActuatorMissing if r.report_stamp_ns == 0 => {
+            "actuator missing (no report yet)".into()
+        }
+        StopCause::ActuatorMissing => format!(
+            "actuator missing (newest report {} ms old, limit {} ms, or its process ended)",
+            ms(r.wake_ns.saturating_sub(r.report_stamp_ns)),
+            ms(b.actuator_timeout_ns)
+        ),
+        StopCause::ActuatorLatched => format!(
+            "actuator latched its safe output (no fresh command reached it within {} ms)",
+            ms(b.drive_freshness_ns)
+        ),
+        StopCause::Fault => format!("fault: {}", Fault::from_u8(r.fault).as_str()),
+        StopCause::StopRequested => "stop requested".into(),
+        StopCause::None => "unknown cause".into(),
+    }
+}
+
+/// The log line of a change of state seen in `r` (the state before was `from`), and whether it
+/// is a warning: leaving Active for SafeStop is, with its cause; the other changes are news.
+pub fn transition_line(
+    plant: &str,
+    from: u8,
+    r: &Record,
+    b: &StopBudgets,
+) -> Option<(bool, String)> {
+    if r.state == from {
+        return None;
+    }
+    let name = |v: u8| State::from_u8(v).map_or("?", State::as_str);
+    let (from_s, to_s) = (name(from), name(r.state));
+    if r.stop_cause != 0 {
+        let warn = StopCause::from_u8(r.stop_cause) != StopCause::StopRequested;
+        return Some((
+            warn,
+            format!("{plant}: {from_s} -> {to_s}: {}", stop_reason(r, b)),
+        ));
+    }
+    if r.state == State::Active as u8 && from == State::SafeStop as u8 {
+        return Some((
+            false,
+            format!(
+                "{plant}: {from_s} -> {to_s}: re-armed (arming epoch {})",
+                r.arm_epoch
+            ),
+        ));
+    }
+    Some((false, format!("{plant}: {from_s} -> {to_s}")))
 }
 
 /// Runs the writer until `done` is set and the ring is empty.
@@ -78,7 +164,10 @@ pub struct TraceWriter {
     pub consumer: Consumer<Record>,
     pub builder: SummaryBuilder,
     pub trace_path: Option<PathBuf>,
-    pub signal_names: [&'static str; SIGNALS],
+    /// What a SafeStop's log line measures its cause against.
+    pub budgets: StopBudgets,
+    /// The plant's signals, in record order (at most [`SIGNALS`]).
+    pub signal_names: &'static [&'static str],
 }
 
 impl TraceWriter {
@@ -90,6 +179,7 @@ impl TraceWriter {
         trace_dir: Option<&Path>,
     ) -> Self {
         let plant = rtcd_hal::services::Plant::Conveyor.as_str();
+        let c = &cfg.conveyor;
         Self {
             consumer,
             builder: SummaryBuilder::new(
@@ -98,6 +188,11 @@ impl TraceWriter {
                 cfg.conveyor.control.settle_band_m,
             ),
             trace_path: trace_dir.map(|d| trace_path(d, plant)),
+            budgets: StopBudgets {
+                stale_after_ns: c.task.period_ns() * c.task.stale_after_periods as u64,
+                actuator_timeout_ns: c.task.actuator_timeout_ms as u64 * 1_000_000,
+                drive_freshness_ns: c.task.period_ns() * c.actuator.freshness_periods as u64,
+            },
             signal_names: crate::tasks::conveyor::SIGNAL_NAMES,
         }
     }
@@ -109,10 +204,16 @@ impl TraceWriter {
         trace_dir: Option<&Path>,
     ) -> Self {
         let plant = rtcd_hal::services::Plant::Srms.as_str();
+        let c = &cfg.srms;
         Self {
             consumer,
             builder: SummaryBuilder::new(plant, cfg.srms.task.period_ns(), 0.0),
             trace_path: trace_dir.map(|d| trace_path(d, plant)),
+            budgets: StopBudgets {
+                stale_after_ns: c.task.period_ns() * c.task.stale_after_periods as u64,
+                actuator_timeout_ns: c.task.actuator_timeout_ms as u64 * 1_000_000,
+                drive_freshness_ns: c.task.period_ns() * c.actuator.freshness_periods as u64,
+            },
             signal_names: crate::tasks::srms::SIGNAL_NAMES,
         }
     }
@@ -123,7 +224,7 @@ impl TraceWriter {
                 let f = File::create(p)
                     .map_err(|e| format!("{}: cannot create trace: {e}", p.display()))?;
                 let mut w = BufWriter::with_capacity(1 << 20, f);
-                writeln!(w, "{}", header(&self.signal_names))
+                writeln!(w, "{}", header(self.signal_names))
                     .map_err(|e| format!("{}: {e}", p.display()))?;
                 Some(w)
             }
@@ -131,12 +232,19 @@ impl TraceWriter {
         };
         let mut written = 0u64;
         let mut flushed_at = std::time::Instant::now();
+        let mut last_state = State::Init as u8;
         loop {
             let finishing = done.load(Ordering::Acquire);
             let mut any = false;
             while let Some(r) = self.consumer.pop() {
                 any = true;
                 self.builder.add(&r);
+                match transition_line(self.builder.plant(), last_state, &r, &self.budgets) {
+                    Some((true, line)) => tracing::warn!("{line}"),
+                    Some((false, line)) => tracing::info!("{line}"),
+                    None => {}
+                }
+                last_state = r.state;
                 if let Some(f) = self.builder.take_new_fault() {
                     tracing::warn!(
                         "{}: fault: {} (cycle {}), plant in SafeStop",
@@ -146,7 +254,8 @@ impl TraceWriter {
                     );
                 }
                 if let Some(w) = out.as_mut() {
-                    write_row(w, &r).map_err(|e| format!("trace write failed: {e}"))?;
+                    write_row(w, &r, self.signal_names.len())
+                        .map_err(|e| format!("trace write failed: {e}"))?;
                 }
                 written += 1;
             }
@@ -187,7 +296,7 @@ mod tests {
 
     #[test]
     fn every_record_becomes_one_row_with_the_header_columns() {
-        let names = ["a", "b", "c", "d", "e", "f", "g", "h"];
+        const NAMES: &[&str] = &["a", "b", "c"];
         let dir = std::env::temp_dir().join(format!("rtcd-writer-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = trace_path(&dir, "conveyor");
@@ -203,7 +312,8 @@ mod tests {
             consumer: c,
             builder: SummaryBuilder::new("conveyor", 1_000_000, 5e-4),
             trace_path: Some(path.clone()),
-            signal_names: names,
+            budgets: StopBudgets::default(),
+            signal_names: NAMES,
         };
         let res = w.run(done).unwrap();
         assert_eq!(res.records_written, 5);
@@ -214,5 +324,53 @@ mod tests {
         assert!(lines.iter().all(|l| l.split(',').count() == cols));
         assert!(lines[5].starts_with("5,"));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn each_safestop_names_its_cause_with_its_figures() {
+        let b = StopBudgets {
+            stale_after_ns: 5_000_000,
+            actuator_timeout_ns: 100_000_000,
+            drive_freshness_ns: 3_000_000,
+        };
+        let active = State::Active as u8;
+        let mut r = Record {
+            state: State::SafeStop as u8,
+            stop_cause: StopCause::StaleSensors as u8,
+            wake_ns: 1_000_000_000,
+            sensor_stamp_ns: 1_000_000_000 - 92_000_000,
+            report_stamp_ns: 1_000_000_000 - 150_000_000,
+            ..Default::default()
+        };
+        let (warn, line) = transition_line("srms", active, &r, &b).unwrap();
+        assert!(warn);
+        assert_eq!(
+            line,
+            "srms: Active -> SafeStop: stale sensors (newest sample 92 ms old, limit 5.0 ms)"
+        );
+        r.stop_cause = StopCause::ActuatorMissing as u8;
+        assert!(stop_reason(&r, &b).contains("newest report 150 ms old, limit 100 ms"));
+        r.stop_cause = StopCause::ActuatorLatched as u8;
+        assert!(stop_reason(&r, &b).contains("within 3.0 ms"));
+        r.stop_cause = StopCause::Fault as u8;
+        r.fault = Fault::SensorJump as u8;
+        assert_eq!(
+            stop_reason(&r, &b),
+            format!("fault: {}", Fault::SensorJump.as_str())
+        );
+        // A requested stop is news, not a warning.
+        r.stop_cause = StopCause::StopRequested as u8;
+        let (warn, line) = transition_line("conveyor", active, &r, &b).unwrap();
+        assert!(!warn && line.ends_with("stop requested"), "{line}");
+        // No change, no line; a re-arm says its epoch.
+        assert_eq!(transition_line("srms", State::SafeStop as u8, &r, &b), None);
+        let back = Record {
+            state: active,
+            arm_epoch: 4,
+            ..Default::default()
+        };
+        let (warn, line) = transition_line("srms", State::SafeStop as u8, &back, &b).unwrap();
+        assert!(!warn);
+        assert!(line.contains("re-armed (arming epoch 4)"), "{line}");
     }
 }
