@@ -5,6 +5,7 @@
 //! builds one binary that can start all three processes on a fresh machine.
 
 pub mod actuator;
+pub mod keep_up;
 pub mod plant;
 
 use std::path::Path;

@@ -15,6 +15,7 @@ use rtcd_hal::wire::{
 use rtcd_sim::conveyor::ConveyorCell;
 use serde::Serialize;
 
+use super::keep_up::{periods_due, KeepUp, Verdict};
 use crate::backend::lockstep::conveyor_sample;
 use crate::backend::srms::SimulatedArm;
 use crate::config::{Config, EXIT_CONFIG, EXIT_UNAVAILABLE};
@@ -41,6 +42,16 @@ pub struct PlantStats {
     pub srms: Option<SrmsPlantStats>,
     /// Episodes of lying sensors begun, by kind (`[conveyor.plant.faults]`).
     pub faults_injected: Vec<(String, u64)>,
+    /// The cell's simulation cost against wall time.
+    pub keep_up: KeepUp,
+}
+
+impl PlantStats {
+    /// Whether every simulated plant kept up with wall time (a run whose physics fell behind
+    /// is not valid, whatever its figures say).
+    pub fn kept_up(&self) -> bool {
+        !self.keep_up.cannot_keep_up && self.srms.as_ref().is_none_or(|s| !s.keep_up.cannot_keep_up)
+    }
 }
 
 /// The simulated arm's figures.
@@ -55,8 +66,13 @@ pub struct SrmsPlantStats {
     pub model_evals_per_period: f64,
     /// Integrator failures (the arm's thread stops at the first: its state is not to be trusted).
     pub integrator_failures: u64,
-    /// Periods skipped beyond the catch-up limit: simulated time fell behind real time by these.
-    pub periods_not_simulated: u64,
+    /// Periods integrated late, at a tick that came after their time (a stalled process).
+    pub periods_caught_up: u64,
+    /// How old the physics was when its sample was sent: wall time at the send minus the time
+    /// the physics stands at (the integration of caught-up periods included).
+    pub physics_lag_at_send: Percentiles,
+    /// The simulation's cost against wall time ([`KeepUp`]): `cannot_keep_up` makes the run invalid.
+    pub keep_up: KeepUp,
     pub final_theta_rad: [f64; 6],
     pub simulated_s: f64,
     /// Episodes of lying sensors begun, by kind (`[srms.plant.faults]`).
@@ -126,6 +142,7 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
     let mut report_seq = 0;
     let mut faults = SensorFaults::new(c.plant.faults);
     let mut last_wake_ns: Option<u64> = None;
+    let mut keep_up = KeepUp::default();
     while !stop.load(Ordering::Relaxed) {
         let tick = ticker.wait();
         // The physics runs in real time, up to the wake-up (a late wake-up, periods missed:
@@ -137,7 +154,14 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
             None => dt_s,
         };
         last_wake_ns = Some(tick.wake_ns);
+        let t0 = monotonic_ns();
         cell.step(u_v, physics_dt_s);
+        let spent = monotonic_ns().saturating_sub(t0);
+        if let Verdict::JustFellBehind { cost_ratio } =
+            keep_up.add((physics_dt_s * 1e9) as u64, spent)
+        {
+            eprintln!("rtcd-plant: conveyor: the simulated cell cannot keep up with wall time: {cost_ratio:.2} s of work per simulated second, sustained; this run's figures are not valid");
+        }
         let mut sample = conveyor_sample(&mut cell, report_seq);
         if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
             sensors.repeat_last_seq();
@@ -162,6 +186,7 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
         stats.report_gaps += read.gaps;
     }
     stats.overruns = ticker.overruns();
+    stats.keep_up = keep_up;
     stats.faults_injected = faults.injected_named();
     stats.final_table_x_m = cell.truth().table_x_m;
     stats.final_true_e_m = cell.truth().e_m;
@@ -176,11 +201,14 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
     super::write_stats(stats_path, &stats)
 }
 
-/// Most skipped periods one tick of the simulated arm integrates to catch up.
-const MAX_CATCH_UP_PERIODS: u64 = 4;
+/// Most periods one tick of the simulated arm integrates to catch up with wall time (about
+/// 5 ms of work): a longer stall is caught up over the next ticks.
+const MAX_CATCH_UP_PERIODS: u64 = 200;
 
-/// The simulated arm: integrates each period with what the drives report as applied (and their
-/// rate loop, see [`SimulatedArm`]), then publishes the sensors' sample.
+/// The simulated arm: its physics integrated to each tick's deadline, however late the tick (the
+/// real arm does not pause when a computer is late), with what the drives report as applied
+/// (and their rate loop, see [`SimulatedArm`]); then the sensors' sample, stamped with the time
+/// the physics stands at, and the next period integrated ahead.
 fn srms_arm(
     cfg: &Config,
     stop: &std::sync::atomic::AtomicBool,
@@ -202,29 +230,71 @@ fn srms_arm(
     };
     let _ = ready.send(Ok(()));
     let t = &cfg.srms.task;
+    let period_ns = t.period_ns();
     let mut rt = RtReport::default();
     setup_current_thread(t.priority.saturating_add(2).min(99), None, 0, &mut rt);
-    let mut ticker = RealTicker::new(t.period_ns());
+    let mut ticker = RealTicker::new(period_ns);
     let mut stats = SrmsPlantStats::default();
     let mut cost = LatencyHistogram::default();
+    let mut lag = LatencyHistogram::default();
+    let mut keep_up = KeepUp::default();
     let mut applied = [0.0; 6];
     let mut driving = false;
     let mut report_seq = 0;
-    let mut simulated = 0u64;
     let mut faults = SensorFaults::new(cfg.srms.plant.faults);
-    let t0_ns = ticker.now_ns();
-    while !stop.load(Ordering::Relaxed) {
+    // The time the arm's physics stands at, ns (CLOCK_MONOTONIC): the first tick's deadline.
+    let mut physics_ns: Option<u64> = None;
+    let mut failed = false;
+    let mut integrate = |arm: &mut SimulatedArm,
+                         applied: &[f64; 6],
+                         driving: bool,
+                         periods: u64,
+                         stats: &mut SrmsPlantStats|
+     -> bool {
+        let t0 = monotonic_ns();
+        if let Err(e) = arm.step(applied, driving, periods) {
+            stats.integrator_failures += 1;
+            eprintln!("rtcd-plant: srms: {e}; the simulated arm stops");
+            return false;
+        }
+        let spent = monotonic_ns().saturating_sub(t0);
+        cost.record_ns(spent / periods.max(1));
+        if let Verdict::JustFellBehind { cost_ratio } = keep_up.add(periods * period_ns, spent) {
+            eprintln!(
+                "rtcd-plant: srms: the simulated arm cannot keep up with wall time: {cost_ratio:.2} s of work per simulated second, sustained; this run's figures are not valid"
+            );
+        }
+        true
+    };
+    while !stop.load(Ordering::Relaxed) && !failed {
         let tick = ticker.wait();
-        // The sample first, at the tick: its timing does not depend on the integrator's cost.
+        let at = *physics_ns.get_or_insert(tick.deadline_ns);
+        let (due, owed) = periods_due(at, tick.deadline_ns, period_ns, MAX_CATCH_UP_PERIODS);
+        if due > 0 {
+            // A late tick: the periods it missed pass for the arm too, with what the drives
+            // report now (they kept running while this process did not).
+            if let Ok((Some(r), read)) = reports.read_latest() {
+                stats.reports_received += read.taken as u64;
+                stats.report_gaps += read.gaps;
+                report_seq = r.header.seq;
+                driving = r.state == actuator_state::DRIVING;
+                applied.copy_from_slice(&r.applied[..6]);
+            }
+            if !integrate(&mut arm, &applied, driving, due, &mut stats) {
+                break;
+            }
+            stats.periods_caught_up += due;
+        }
+        let at = at + due * period_ns;
+        physics_ns = Some(at);
         let mut sample = arm.sample(report_seq);
         if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
             sensors.repeat_last_seq();
         }
-        // Stamped with the simulated time of the state it shows (which falls behind real time
-        // when periods are dropped beyond the catch-up limit), not the send's.
-        // Physics time 0 is the first tick (one period after the ticker's start).
-        let sampled_ns = t0_ns + (simulated + 1) * t.period_ns();
-        if sensors.send_sampled_at(sample, sampled_ns).is_ok() {
+        // Stamped with the time its physics stands at: the deadline when caught up, earlier
+        // (and then stale to the daemon, as it should be) while a long stall is caught up.
+        lag.record_ns(monotonic_ns().saturating_sub(at));
+        if sensors.send_sampled_at(sample, at).is_ok() {
             stats.samples_published += 1;
         }
         // What the drives applied (computed from an earlier sample: the daemon has not answered
@@ -236,23 +306,19 @@ fn srms_arm(
             driving = r.state == actuator_state::DRIVING;
             applied.copy_from_slice(&r.applied[..6]);
         }
-        // Periods the process missed still pass for the physics, up to a few: a simulation
-        // that cannot keep up falls behind real time (counted) rather than spiral.
-        let periods = 1 + tick.skipped.min(MAX_CATCH_UP_PERIODS);
-        stats.periods_not_simulated += tick.skipped - tick.skipped.min(MAX_CATCH_UP_PERIODS);
-        let t0 = monotonic_ns();
-        if let Err(e) = arm.step(&applied, driving, periods) {
-            stats.integrator_failures += 1;
-            eprintln!("rtcd-plant: srms: {e}; the simulated arm stops");
-            break;
+        // The coming period, ahead of its tick, unless a stall is still being caught up.
+        if owed == 0 {
+            failed = !integrate(&mut arm, &applied, driving, 1, &mut stats);
+            physics_ns = Some(at + period_ns);
         }
-        cost.record_ns(monotonic_ns().saturating_sub(t0) / periods);
-        simulated += periods;
     }
     stats.overruns = ticker.overruns();
     stats.faults_injected = faults.injected_named();
     stats.step_cost = cost.percentiles();
-    stats.model_evals_per_period = arm.model_evals() as f64 / simulated.max(1) as f64;
+    stats.physics_lag_at_send = lag.percentiles();
+    stats.keep_up = keep_up;
+    let simulated = (arm.time_s() / (period_ns as f64 * 1e-9)).round().max(1.0);
+    stats.model_evals_per_period = arm.model_evals() as f64 / simulated;
     stats.final_theta_rad = arm.sample(0).theta_rad;
     stats.simulated_s = arm.time_s();
     stats
