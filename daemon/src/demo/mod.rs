@@ -11,6 +11,15 @@ use serde_json::{json, Value};
 use crate::config::{Config, EXAMPLE};
 use crate::cyclictest;
 
+pub mod verdict;
+
+use verdict::{judge, Manoeuvre, PlantFacts};
+
+/// Exit status of a run that was not clean (a run that could not be made at all exits 2).
+pub const EXIT_NOT_CLEAN: i32 = 1;
+/// Exit status of a demo that could not run (bad options, a process that would not start).
+pub const EXIT_DEMO_FAILED: i32 = 2;
+
 pub struct DemoOptions {
     /// None: 10 s, or with the SRMS the whole manoeuvre and 3 s more.
     pub seconds: Option<f64>,
@@ -125,12 +134,12 @@ pub fn run(opts: &DemoOptions) -> i32 {
             if report["clean"].as_bool() == Some(true) {
                 0
             } else {
-                1
+                EXIT_NOT_CLEAN
             }
         }
         Err(e) => {
             eprintln!("rtcd demo: {e}");
-            1
+            EXIT_DEMO_FAILED
         }
     }
 }
@@ -154,6 +163,8 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         .unwrap_or_else(|| std::env::temp_dir().join(format!("rtcd-demo-{}", std::process::id())));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let (text, cfg) = demo_config(opts.config.as_deref(), &dir)?;
+    // Budgets the machine check widened for this run, one line each.
+    let widened: Vec<String> = Vec::new();
     // The tracking measures (38) are defined over the whole manoeuvre: with the arm, the demo
     // runs it through (and a little holding) unless told otherwise.
     let seconds_run = opts.seconds.unwrap_or(if cfg.srms.enabled {
@@ -349,7 +360,6 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
     let received = actuator["commands_received"].as_u64().unwrap_or(0);
     let lost = actuator["command_gaps"].as_u64().unwrap_or(0);
     // The SRMS: its actuator's counts, and the same manoeuvre in lockstep for comparison.
-    let mut srms_clean = true;
     let srms = if cfg.srms.enabled {
         let sa = read(&srms_actuator_stats)?;
         let sp = daemon["plants"]
@@ -372,7 +382,6 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         };
         say("rtcd demo: the same manoeuvre in lockstep for comparison ...");
         let (lock, wall, failures) = crate::backend::srms::run_for(&cfg, virtual_s)?;
-        srms_clean = srms_act_code == Some(Some(0)) && s_lost == 0 && s_sent == s_received;
         json!({
             "real_time": daemon["srms"],
             "lockstep": lock,
@@ -386,12 +395,79 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
     } else {
         Value::Null
     };
-    let clean = daemon_code == Some(0)
-        && act_code == Some(0)
-        && plant_code == Some(0)
-        && lost == 0
-        && sent == received
-        && srms_clean;
+    let u = |v: &Value| v.as_u64().unwrap_or(0);
+    let dropped = u(&daemon["trace_records_dropped"]);
+    let causes = |p: &Value| -> Vec<(String, u64)> {
+        p["safe_stop_causes"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .map(|c| (c[0].as_str().unwrap_or("?").to_string(), u(&c[1])))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let mut facts = vec![PlantFacts {
+        plant: "conveyor".into(),
+        safe_stop_causes: causes(conv),
+        commands_sent: sent,
+        commands_received: received,
+        commands_lost: lost,
+        trace_records_dropped: dropped,
+        kept_up: plant["keep_up"]["cannot_keep_up"].as_bool() != Some(true),
+        tracks: conv["tracks"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .map(|t| {
+                        (
+                            t["settling_s"].as_f64(),
+                            t["open_at_end"].as_bool() == Some(true),
+                        )
+                    })
+                    .collect()
+            })
+            .unwrap_or_default(),
+        manoeuvre: None,
+    }];
+    if srms.is_object() {
+        let rt = &srms["real_time"];
+        facts.push(PlantFacts {
+            plant: "srms".into(),
+            safe_stop_causes: causes(&srms["task"]),
+            commands_sent: u(&srms["commands"]["sent"]),
+            commands_received: u(&srms["commands"]["received"]),
+            commands_lost: u(&srms["commands"]["lost"]),
+            trace_records_dropped: dropped,
+            kept_up: srms["plant"]["keep_up"]["cannot_keep_up"].as_bool() != Some(true),
+            tracks: Vec::new(),
+            manoeuvre: Some(Manoeuvre {
+                reached_s: rt["trajectory_s"].as_f64().unwrap_or(0.0),
+                t_final_s: cfg.srms.control.t_final_s,
+                e_t_rho: rt["tracking"]["e_t_pos"].as_f64(),
+                e_t_rho_lockstep: srms["lockstep"]["tracking"]["e_t_pos"].as_f64(),
+            }),
+        });
+    }
+    let mut exits = vec![
+        ("daemon", daemon_code),
+        ("actuator", act_code),
+        ("plant", plant_code),
+    ];
+    if let Some(code) = srms_act_code {
+        exits.push(("actuator-srms", code));
+    }
+    let verdict = judge(&facts, &exits);
+    let clean = verdict.clean;
+    let verdict_json = serde_json::to_value(&verdict).unwrap_or(Value::Null);
+    let mut verdict_file = verdict_json.clone();
+    verdict_file["widened"] = json!(widened);
+    let verdict_path = dir.join("verdict.json");
+    std::fs::write(
+        &verdict_path,
+        serde_json::to_string_pretty(&verdict_file).unwrap_or_default(),
+    )
+    .map_err(|e| format!("{}: {e}", verdict_path.display()))?;
     let run_report = render_report(&dir.join("trace"), &dir.join("report"));
     let report = json!({
         "run_report": run_report,
@@ -407,6 +483,8 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         "plant": plant,
         "baseline": versus,
         "srms": srms,
+        "verdict": verdict_json,
+        "widened": widened,
         "clean": clean,
     });
     Ok(report)
@@ -457,9 +535,25 @@ fn print_srms(s: &Value) {
     );
     let t = &s["task"];
     println!(
-        "  {} cycles, {} overruns, {} SafeStops, {} protective stops; commands sent {}, received {}, lost {}",
+        "  {} cycles, {} overruns, {} SafeStops, {} protective stops; commands of the law {}, safe {}; received {}, lost {}",
         t["cycles"], t["overruns"], t["safe_stops"], t["protective_stops"],
-        s["commands"]["sent"], s["commands"]["received"], s["commands"]["lost"]
+        t["commands_sent"], t["safe_commands_sent"], s["commands"]["received"], s["commands"]["lost"]
+    );
+    if let Some(line) = causes_line(t) {
+        println!("  SafeStops by cause: {line}");
+    }
+    let p = &s["plant"];
+    println!(
+        "  simulated arm: {} periods caught up after late ticks; physics age at send p99 {} us, max {} us; cost per simulated second, worst window {:.2}{}",
+        p["periods_caught_up"],
+        us(&p["physics_lag_at_send"]["p99_us"]),
+        us(&p["physics_lag_at_send"]["max_us"]),
+        p["keep_up"]["worst_cost_ratio"].as_f64().unwrap_or(0.0),
+        if p["keep_up"]["cannot_keep_up"].as_bool() == Some(true) {
+            ": COULD NOT KEEP UP"
+        } else {
+            ""
+        }
     );
     let p = &s["plant"]["step_cost"];
     println!(
@@ -511,12 +605,8 @@ pub fn print_summary(r: &Value) {
             us(&p["max_us"])
         );
     };
-    if let Some(causes) = c["safe_stop_causes"].as_array().filter(|a| !a.is_empty()) {
-        let list: Vec<String> = causes
-            .iter()
-            .map(|p| format!("{} x{}", p[0].as_str().unwrap_or("?"), p[1]))
-            .collect();
-        println!("  SafeStops by cause: {}", list.join(", "));
+    if let Some(line) = causes_line(c) {
+        println!("  SafeStops by cause: {line}");
     }
     row("wake-up latency (daemon)", &c["wakeup_latency"]);
     if let Some(b) = r["baseline"].as_object() {
@@ -560,8 +650,8 @@ pub fn print_summary(r: &Value) {
     }
     print_srms(&r["srms"]);
     println!(
-        "commands: sent {}, received {}, lost {}; sensor gaps {}; trace records {} written, {} dropped",
-        r["commands"]["sent"], r["commands"]["received"], r["commands"]["lost"],
+        "conveyor commands: of the law {}, safe {}; received {}, lost {}; sensor gaps {}; trace records {} written, {} dropped",
+        c["commands_sent"], c["safe_commands_sent"], r["commands"]["received"], r["commands"]["lost"],
         c["sensor_gaps"], r["daemon"]["trace_records_written"], r["daemon"]["trace_records_dropped"]
     );
     if let Some(rss) = r["rss"].as_object() {
@@ -596,12 +686,37 @@ pub fn print_summary(r: &Value) {
         (None, Some(e)) => println!("report: none: {e}"),
         (None, None) => {}
     }
-    println!(
-        "{}",
-        if r["clean"].as_bool() == Some(true) {
-            "clean run"
-        } else {
-            "NOT a clean run: see the figures above and the logs"
+    print_verdict(r);
+}
+
+/// The causes of a plant's SafeStops, as one line ("stale sensors x2, stop requested x1").
+fn causes_line(p: &Value) -> Option<String> {
+    let causes = p["safe_stop_causes"].as_array().filter(|a| !a.is_empty())?;
+    let list: Vec<String> = causes
+        .iter()
+        .map(|c| format!("{} x{}", c[0].as_str().unwrap_or("?"), c[1]))
+        .collect();
+    Some(list.join(", "))
+}
+
+/// The verdict, last: "clean run", or "NOT a clean run" and why, plant by plant.
+fn print_verdict(r: &Value) {
+    if let Some(w) = r["widened"].as_array().filter(|w| !w.is_empty()) {
+        println!("budgets widened for this run by the machine check (the shipped configuration is unchanged):");
+        for line in w {
+            println!("  {}", line.as_str().unwrap_or(""));
         }
-    );
+    }
+    if r["clean"].as_bool() == Some(true) {
+        println!("clean run");
+        return;
+    }
+    println!("NOT a clean run:");
+    for reason in r["verdict"]["reasons"].as_array().into_iter().flatten() {
+        println!(
+            "  {}: {}",
+            reason["plant"].as_str().unwrap_or("?"),
+            reason["reason"].as_str().unwrap_or("?")
+        );
+    }
 }
