@@ -161,6 +161,146 @@ impl Envelope {
     }
 }
 
+/// The daemon's lifecycle states by their code in the trace's `state` column.
+pub const STATE_NAMES: [&str; 5] = ["Init", "Ready", "Active", "SafeStop", "Shutdown"];
+/// `state` of an active plant (commands of the control law).
+pub const ACTIVE: u8 = 2;
+/// `state` of a braked plant (safe commands).
+pub const SAFE_STOP: u8 = 3;
+
+/// A state's name, or its code when the daemon's list has none.
+pub fn state_name(state: u8) -> String {
+    STATE_NAMES
+        .get(state as usize)
+        .map_or_else(|| format!("state {state}"), |n| n.to_string())
+}
+
+/// How much a state must be seen when runs merge: a merged stretch shows its most severe
+/// state, so a short SafeStop is never hidden by the Active time around it.
+fn severity(state: u8) -> u8 {
+    match state {
+        2 => 0, // Active
+        1 => 1, // Ready
+        0 => 2, // Init
+        4 => 3, // Shutdown
+        3 => 4, // SafeStop
+        _ => 5, // a code the report does not know
+    }
+}
+
+/// One stretch of one lifecycle state, t0..t1 (s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Run {
+    pub t0: f64,
+    pub t1: f64,
+    pub state: u8,
+}
+
+/// The lifecycle state over time, run-length coded from the per-cycle rows and bounded: when
+/// more than [`StateRuns::MAX_RUNS`] runs are held, the runs shorter than a small fraction of
+/// the time seen so far merge (each merged stretch taking its most severe state), so an hour
+/// of a state flickering every cycle costs no more than a few thousand runs. The time spent in
+/// each state is summed exactly, row to row, whatever the merging.
+#[derive(Debug, Clone, Default)]
+pub struct StateRuns {
+    runs: Vec<Run>,
+    last: Option<(f64, u8)>,
+    seconds: [f64; 6],
+}
+
+impl StateRuns {
+    /// Runs held at most; a merge leaves at most half of them.
+    pub const MAX_RUNS: usize = 8192;
+
+    /// The row at time `t` (s, non-decreasing) was in `state`.
+    pub fn push(&mut self, t: f64, state: u8) {
+        if !t.is_finite() {
+            return;
+        }
+        if let Some((tl, sl)) = self.last {
+            self.seconds[(sl as usize).min(5)] += (t - tl).max(0.0);
+        }
+        self.last = Some((t, state));
+        match self.runs.last_mut() {
+            Some(r) if r.state == state => r.t1 = r.t1.max(t),
+            Some(r) => {
+                r.t1 = r.t1.max(t);
+                let t0 = r.t1;
+                self.runs.push(Run { t0, t1: t0, state });
+            }
+            None => self.runs.push(Run {
+                t0: t,
+                t1: t,
+                state,
+            }),
+        }
+        if self.runs.len() > Self::MAX_RUNS {
+            let span = self.runs[self.runs.len() - 1].t1 - self.runs[0].t0;
+            // Every merged stretch or kept run is at least this long, so at most
+            // 2 * span / quantum + 1 = MAX_RUNS / 2 + 1 remain.
+            let quantum = (4.0 * span / Self::MAX_RUNS as f64).max(f64::MIN_POSITIVE);
+            self.runs = merge(&self.runs, quantum);
+        }
+    }
+
+    /// The runs held (adjacent runs differ in state).
+    pub fn runs(&self) -> &[Run] {
+        &self.runs
+    }
+
+    /// The runs with those shorter than `quantum` (s; a chart's pixel) merged into stretches of
+    /// at least `quantum`, each shown as the most severe state in it.
+    pub fn merged(&self, quantum: f64) -> Vec<Run> {
+        merge(&self.runs, quantum.max(f64::MIN_POSITIVE))
+    }
+
+    /// Seconds spent in `state`, summed from each row to the next (codes above 4 together).
+    pub fn seconds_in(&self, state: u8) -> f64 {
+        self.seconds[(state as usize).min(5)]
+    }
+}
+
+/// The intervals of `runs` in `state`.
+pub fn spans_of(runs: &[Run], state: u8) -> Vec<(f64, f64)> {
+    runs.iter()
+        .filter(|r| r.state == state)
+        .map(|r| (r.t0, r.t1))
+        .collect()
+}
+
+fn merge(runs: &[Run], quantum: f64) -> Vec<Run> {
+    fn keep(out: &mut Vec<Run>, r: Run) {
+        match out.last_mut() {
+            Some(l) if l.state == r.state => l.t1 = r.t1,
+            _ => out.push(r),
+        }
+    }
+    let mut out = Vec::new();
+    let mut cell: Option<Run> = None;
+    for &r in runs {
+        if r.t1 - r.t0 >= quantum {
+            if let Some(c) = cell.take() {
+                keep(&mut out, c);
+            }
+            keep(&mut out, r);
+            continue;
+        }
+        let c = cell.get_or_insert(r);
+        c.t1 = r.t1;
+        if severity(r.state) > severity(c.state) {
+            c.state = r.state;
+        }
+        if c.t1 - c.t0 >= quantum {
+            keep(&mut out, *c);
+            cell = None;
+        }
+    }
+    if let Some(c) = cell {
+        keep(&mut out, c);
+    }
+    out
+}
+
 /// Log-spaced histogram of latencies in microseconds: 20 bins a decade from 0.1 us to 100 s,
 /// with every sample outside the range counted in the end bins (never dropped).
 #[derive(Debug, Clone)]
@@ -288,6 +428,52 @@ mod tests {
         assert_eq!(p.iter().map(|x| x.2).fold(0.0, f64::max), 42.0);
         assert_eq!(p.iter().map(|x| x.1).fold(f64::INFINITY, f64::min), 0.0);
         assert!(p.windows(2).all(|w| w[0].0 < w[1].0), "time increases");
+    }
+
+    #[test]
+    fn state_runs_are_run_length_coded_and_stay_bounded() {
+        let mut s = StateRuns::default();
+        for i in 0..100 {
+            let state = if (40..60).contains(&i) {
+                SAFE_STOP
+            } else {
+                ACTIVE
+            };
+            s.push(i as f64 * 0.001, state);
+        }
+        let r = s.runs();
+        assert_eq!(r.len(), 3, "{r:?}");
+        assert_eq!((r[1].state, r[1].t0, r[1].t1), (SAFE_STOP, 0.040, 0.060));
+        assert_eq!(spans_of(r, SAFE_STOP), vec![(0.040, 0.060)]);
+        assert!((s.seconds_in(SAFE_STOP) - 0.020).abs() < 1e-12);
+        assert!((s.seconds_in(ACTIVE) - 0.079).abs() < 1e-12);
+
+        // A state flickering every cycle for an hour at 1 kHz.
+        let mut f = StateRuns::default();
+        let n = 3_600_000u64;
+        for i in 0..n {
+            let state = if i % 2 == 0 { ACTIVE } else { SAFE_STOP };
+            f.push(i as f64 * 1e-3, if i > n - 1000 { ACTIVE } else { state });
+        }
+        assert!(f.runs().len() <= StateRuns::MAX_RUNS, "{}", f.runs().len());
+        assert!(f
+            .runs()
+            .windows(2)
+            .all(|w| w[0].t1 <= w[1].t0 + 1e-12 && w[0].state != w[1].state));
+        // The flicker shows as SafeStop, never hidden as Active.
+        assert!(f
+            .runs()
+            .iter()
+            .any(|r| r.state == SAFE_STOP && r.t1 - r.t0 > 100.0));
+        let px = f.merged(3600.0 / 1000.0);
+        assert!(px.len() <= 2 * 1000 + 1, "{}", px.len());
+        assert_eq!(px.first().map(|r| r.t0), Some(0.0));
+        assert!((px.last().unwrap().t1 - (n - 1) as f64 * 1e-3).abs() < 1e-9);
+        assert!(
+            (f.seconds_in(SAFE_STOP) - 1799.5).abs() < 1.0,
+            "{}",
+            f.seconds_in(SAFE_STOP)
+        );
     }
 
     #[test]
