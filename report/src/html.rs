@@ -1,8 +1,10 @@
-//! The page: the run's headline figures from summary.json, then each section's charts. A small
+//! The page: the run's verdict, the headline figures from summary.json, then each section's
+//! charts. A small
 //! script writes how many images loaded, which the report's test reads in headless Chromium.
 
 use std::path::Path;
 
+use crate::verdict::Verdict;
 use crate::Section;
 
 fn esc(s: &str) -> String {
@@ -67,16 +69,69 @@ fn summary_html(s: &serde_json::Value) -> String {
     h
 }
 
-pub fn page(dir: &Path, summary: Option<&serde_json::Value>, sections: &[Section]) -> String {
+/// The verdict, first on the page: "clean run" only when verdict.json says `"clean": true`.
+fn verdict_html(v: &Verdict) -> String {
+    match v {
+        Verdict::Absent => "<p class=\"verdict none\">no verdict (not a demo run)</p>\n".into(),
+        Verdict::Unreadable { file, why } => format!(
+            "<p class=\"verdict none\">no verdict: <code>{}</code> is unreadable ({})</p>\n",
+            esc(file),
+            esc(why)
+        ),
+        Verdict::Read {
+            file,
+            clean,
+            reasons,
+            widened,
+        } => {
+            let mut h = if *clean {
+                "<p class=\"verdict ok\">clean run</p>\n".to_string()
+            } else {
+                "<p class=\"verdict bad\">NOT a clean run</p>\n".to_string()
+            };
+            if !reasons.is_empty() {
+                h += "<ul class=\"reasons\">";
+                for r in reasons {
+                    h += &format!("<li>{}</li>", esc(r));
+                }
+                h += "</ul>\n";
+            }
+            if !widened.is_empty() {
+                h += "<p>time budgets widened for this machine:</p><ul class=\"widened\">";
+                for w in widened {
+                    h += &format!("<li>{}</li>", esc(w));
+                }
+                h += "</ul>\n";
+            }
+            h += &format!(
+                "<p class=\"source\">verdict from <code>{}</code></p>\n",
+                esc(file)
+            );
+            h
+        }
+    }
+}
+
+pub fn page(
+    dir: &Path,
+    summary: Option<&serde_json::Value>,
+    verdict: &Verdict,
+    sections: &[Section],
+) -> String {
     let mut h = String::from(
         "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>rtcd run report</title>\n<style>\
 body{font-family:sans-serif;max-width:1250px;margin:1em auto;color:#222}\
 table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}\
 td:first-child{text-align:left}figure{margin:1em 0}img{max-width:100%;border:1px solid #ddd}\
-figcaption{color:#555}</style></head><body>\n",
+figcaption{color:#555}.verdict{font-size:1.8em;font-weight:bold;padding:.3em .6em;margin:.3em 0}\
+.verdict.ok{background:#d8f5d8;color:#145214}.verdict.bad{background:#fbd5d5;color:#8b0000}\
+.verdict.none{background:#eee;color:#444;font-size:1.2em}.reasons li{color:#8b0000;font-weight:bold}\
+.source{color:#777;font-size:.9em}</style></head><body>\n",
     );
+    h += "<h1>rtcd run report</h1>\n";
+    h += &verdict_html(verdict);
     h += &format!(
-        "<h1>rtcd run report</h1><p>trace folder: <code>{}</code></p>\n",
+        "<p>trace folder: <code>{}</code></p>\n",
         esc(&dir.display().to_string())
     );
     if let Some(s) = summary {
@@ -128,10 +183,31 @@ mod tests {
         };
         let summary = serde_json::json!({"instance": "i", "wall_s": 1.0, "plants": [
             {"plant": "conveyor", "cycles": 10, "closed_loop": {"count": 3, "p50_us": 1.5}}]});
-        let p = page(Path::new("/t"), Some(&summary), &[s]);
+        let p = page(
+            Path::new("/t"),
+            Some(&summary),
+            &Verdict::Absent,
+            std::slice::from_ref(&s),
+        );
         assert!(p.contains("<img src=\"f.png\""));
+        assert!(p.contains("no verdict (not a demo run)") && !p.contains("clean"));
         assert!(p.contains("a&lt;b") && p.contains("x &amp; y"));
         assert!(p.contains("<td>closed loop</td><td>3</td><td>1.5</td>"));
         assert!(p.contains("images-status"));
+
+        let dirty = Verdict::Read {
+            file: "v.json".into(),
+            clean: false,
+            reasons: vec!["srms: manoeuvre unfinished".into()],
+            widened: vec!["srms: stale_after_periods 5 -> 12".into()],
+        };
+        let p = page(Path::new("/t"), None, &dirty, &[s]);
+        let top = p.find("NOT a clean run").unwrap();
+        assert!(
+            top < p.find("trace folder").unwrap(),
+            "the verdict comes first"
+        );
+        assert!(p.contains("<li>srms: manoeuvre unfinished</li>"));
+        assert!(p.contains("stale_after_periods 5 -&gt; 12"));
     }
 }

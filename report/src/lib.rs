@@ -1,7 +1,8 @@
 //! rtcd-report: a run's trace folder turned into a page a person looks at.
 //!
 //! [`render`] reads `trace-<plant>.csv` of every servo plant (the daemon's per-cycle rows),
-//! `trace-sonar.csv` (the echoes of each ping) and `summary.json`, and writes `index.html` with
+//! `trace-sonar.csv` (the echoes of each ping), `summary.json` and the demo's `verdict.json`
+//! (in the trace folder or its parent), and writes `index.html`: the verdict at the top, then
 //! PNG charts: each plant's tracking errors (the conveyor's e(t) over its sensor's saturation),
 //! wake-up, compute and IPC latency histograms on log scales, overruns over time, and the sonar's
 //! echoes on a polar plot. The traces are streamed once; a long run costs no more memory than a
@@ -13,6 +14,7 @@ pub mod html;
 pub mod servo;
 pub mod sonar;
 pub mod trace;
+pub mod verdict;
 
 use std::path::{Path, PathBuf};
 
@@ -74,7 +76,8 @@ pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, String> {
         Err(_) => None,
     };
     let index = out.join("index.html");
-    let page = html::page(&dir, summary.as_ref(), &sections);
+    let verdict = verdict::find(&dir);
+    let page = html::page(&dir, summary.as_ref(), &verdict, &sections);
     std::fs::write(&index, page).map_err(|e| format!("{}: {e}", index.display()))?;
     let images = sections
         .iter()
