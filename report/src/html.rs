@@ -41,12 +41,13 @@ fn summary_html(s: &serde_json::Value) -> String {
             let name = p.get("plant").and_then(|v| v.as_str()).unwrap_or("?");
             let n = |k: &str| p.get(k).and_then(|v| v.as_u64()).unwrap_or(0);
             h += &format!(
-                "<h3>{}</h3><p>{} cycles, {} overruns, {} SafeStops; commands sent {}, received by the actuator {}, lost {}; sensor gaps {}</p>",
+                "<h3>{}</h3><p>{} cycles, {} overruns, {} SafeStops; law commands {}, safe commands {}, received by the actuator {}, lost {}; sensor gaps {}</p>",
                 esc(name),
                 n("cycles"),
                 n("overruns"),
                 n("safe_stops"),
-                n("commands_sent") + n("safe_commands_sent"),
+                n("commands_sent"),
+                n("safe_commands_sent"),
                 n("commands_received_by_actuator"),
                 n("commands_lost"),
                 n("sensor_gaps")
@@ -209,5 +210,14 @@ mod tests {
         );
         assert!(p.contains("<li>srms: manoeuvre unfinished</li>"));
         assert!(p.contains("stale_after_periods 5 -&gt; 12"));
+    }
+
+    #[test]
+    fn the_summary_counts_law_and_safe_commands_apart() {
+        let summary = serde_json::json!({"plants": [
+            {"plant": "srms", "commands_sent": 70, "safe_commands_sent": 30}]});
+        let p = page(Path::new("/t"), Some(&summary), &Verdict::Absent, &[]);
+        assert!(p.contains("law commands 70, safe commands 30"), "{p}");
+        assert!(!p.contains("commands sent"));
     }
 }
