@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use crate::charts::{self, Panel, Series};
+use crate::charts::{self, Panel, Series, Shade};
 use crate::trace::{for_each_row, header, Envelope, EnvelopePoints, LogHistogram};
 use crate::{Figure, Section};
 
@@ -221,6 +221,7 @@ impl Acc {
                         label: label.clone(),
                         points: pts,
                     }],
+                    log_y: false,
                 })
                 .collect();
             let sat = &self.sat_intervals;
@@ -229,8 +230,12 @@ impl Acc {
                 &out.join(&file),
                 &format!("{plant}: tracking error"),
                 &panels,
-                sat,
-                "sensor saturated",
+                &[Shade {
+                    label: "sensor saturated".into(),
+                    colour: charts::SATURATED_SHADE,
+                    spans: sat,
+                }],
+                None,
             )?;
             if self.saturated.is_some() {
                 facts.push(format!(
@@ -303,9 +308,10 @@ impl Acc {
                     label: "skipped periods in the second".into(),
                     points: &pts,
                 }],
+                log_y: false,
             }],
             &[],
-            "",
+            None,
         )?;
         add(
             file,
