@@ -4,9 +4,10 @@
 //! `trace-sonar.csv` (the echoes of each ping), `summary.json` and the demo's `verdict.json`
 //! (in the trace folder or its parent), and writes `index.html`: the verdict at the top, then
 //! PNG charts: each plant's tracking errors (the conveyor's e(t) over its sensor's saturation),
-//! wake-up, compute and IPC latency histograms on log scales, overruns over time, and the sonar's
-//! echoes on a polar plot. The traces are streamed once; a long run costs no more memory than a
-//! short one.
+//! setpoint beside actual, every command channel, sensor age and overruns over time with the
+//! SafeStops shaded, the lifecycle state as a band on the same time axis with each SafeStop's
+//! cause, wake-up, compute and IPC latency histograms on log scales, and the sonar's echoes on a
+//! polar plot. The traces are streamed once; a long run costs no more memory than a short one.
 
 pub mod charts;
 pub mod font;
@@ -54,6 +55,14 @@ pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, String> {
     .iter()
     .find_map(|p| std::fs::read_to_string(p).ok())
     .and_then(|t| trace::LogHistogram::from_cyclictest(&t));
+    let summary_path = dir.join("summary.json");
+    let summary = match std::fs::read_to_string(&summary_path) {
+        Ok(text) => Some(
+            serde_json::from_str::<serde_json::Value>(&text)
+                .map_err(|e| format!("{}: not JSON: {e}", summary_path.display()))?,
+        ),
+        Err(_) => None,
+    };
     let mut sections = Vec::new();
     for f in &files {
         let name = f.file_name().and_then(|n| n.to_str()).unwrap_or_default();
@@ -64,17 +73,17 @@ pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, String> {
         if plant == "sonar" {
             sections.push(sonar::section(f, &out)?);
         } else {
-            sections.push(servo::section(plant, f, &out, baseline.as_ref())?);
+            let entry = summary
+                .as_ref()
+                .and_then(|s| s.get("plants"))
+                .and_then(|p| p.as_array())
+                .and_then(|p| {
+                    p.iter()
+                        .find(|e| e.get("plant").and_then(|n| n.as_str()) == Some(plant))
+                });
+            sections.push(servo::section(plant, f, &out, baseline.as_ref(), entry)?);
         }
     }
-    let summary_path = dir.join("summary.json");
-    let summary = match std::fs::read_to_string(&summary_path) {
-        Ok(text) => Some(
-            serde_json::from_str::<serde_json::Value>(&text)
-                .map_err(|e| format!("{}: not JSON: {e}", summary_path.display()))?,
-        ),
-        Err(_) => None,
-    };
     let index = out.join("index.html");
     let verdict = verdict::find(&dir);
     let page = html::page(&dir, summary.as_ref(), &verdict, &sections);
