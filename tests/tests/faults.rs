@@ -172,6 +172,128 @@ fn a_stalled_plant_brings_safe_commands_and_its_return_resumes_driving() {
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
 }
 
+/// The plant process stopped (SIGSTOP) for 50 ms in the middle of the SRMS manoeuvre and
+/// continued: both plants SafeStop on stale sensors, both are re-armed once everything has been
+/// healthy for `rearm_after_ms`, and the arm still completes its manoeuvre (the simulated world
+/// kept wall time while the process was stopped, and the re-arm resumes from where the arm is).
+#[test]
+fn a_plant_stopped_mid_manoeuvre_brings_both_plants_back_and_the_arm_finishes() {
+    use rtcd_hal::wire::{command_mode, ActuatorCommand};
+    let _one = serial();
+    let b = Bench::new("sigstop");
+    // Budgets wide enough for debug builds of five processes on two cores, still well under the
+    // 50 ms stall.
+    b.write_config(&[
+        ("srms", "enabled", "true"),
+        ("srms.task", "stale_after_periods", "20"),
+        ("srms.actuator", "freshness_periods", "20"),
+        ("conveyor.task", "stale_after_periods", "20"),
+        ("conveyor.actuator", "freshness_periods", "20"),
+    ]);
+    let cfg = rtcd::config::Config::load(&b.config).unwrap();
+    let _act = b.start_actuator();
+    let stats = b.dir.join("actuator-srms.json");
+    let _act_srms = b.start(
+        "actuator-srms",
+        &[
+            "actuator",
+            "--plant",
+            "srms",
+            "--stats",
+            stats.to_str().unwrap(),
+        ],
+    );
+    let mut plant = b.start_plant();
+    let node = IpcNode::open(&b.instance, "test-observer").unwrap();
+    let mut conveyor = node
+        .subscriber::<ActuatorCommand>(Plant::Conveyor, Channel::Commands)
+        .unwrap();
+    let mut srms = node
+        .subscriber::<ActuatorCommand>(Plant::Srms, Channel::Commands)
+        .unwrap();
+    let mut d = b.start_daemon();
+    wait_for(&mut srms, Duration::from_secs(30), "the arm driven", |c| {
+        c.mode == command_mode::DRIVE
+    });
+    // Into the manoeuvre, where the arm moves fastest.
+    std::thread::sleep(Duration::from_secs(6));
+    plant.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(50));
+    plant.signal(libc::SIGCONT);
+    let continued_ns = monotonic_ns();
+    // The first command of the law after the stall, for each plant (both read in turn, so that
+    // neither's queue overflows while the other is awaited).
+    let mut back_ns: [Option<u64>; 2] = [None, None];
+    let mut safe_seen = [false; 2];
+    let t = Instant::now();
+    while back_ns.iter().any(Option::is_none) {
+        for (i, sub) in [&mut conveyor, &mut srms].into_iter().enumerate() {
+            while let Some(c) = sub.receive_one().unwrap() {
+                if c.mode == command_mode::SAFE && c.header.stamp_ns > continued_ns - 60_000_000 {
+                    safe_seen[i] = true;
+                }
+                if safe_seen[i] && back_ns[i].is_none() && c.mode == command_mode::DRIVE {
+                    back_ns[i] = Some(c.header.stamp_ns);
+                }
+            }
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "not re-armed within 20 s (safe seen {safe_seen:?}, back {back_ns:?}):\n{}",
+            d.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let rearm_ms = cfg.srms.task.rearm_after_ms;
+    let after_ms = back_ns.map(|t| t.unwrap().saturating_sub(continued_ns) as f64 * 1e-6);
+    println!(
+        "plant stopped 50 ms mid-manoeuvre: driving again {:.0} ms (conveyor) and {:.0} ms (arm) after it continued (re-arm hold {rearm_ms} ms, period 1 ms)",
+        after_ms[0], after_ms[1]
+    );
+    let log = d.log_text();
+    for plant in ["conveyor", "srms"] {
+        assert!(
+            log.contains(&format!("{plant}: Active -> SafeStop: stale sensors")),
+            "{plant}'s SafeStop names its cause:\n{log}"
+        );
+    }
+    // Re-armed once the hold has passed, not before; within a second of it (a loose bound: this
+    // is a debug build on a shared machine, the figure is printed above).
+    for ms in after_ms {
+        assert!(
+            ms >= rearm_ms as f64 - 60.0,
+            "re-armed before its hold: {ms} ms"
+        );
+        assert!(ms < rearm_ms as f64 + 1_000.0, "re-armed late: {ms} ms");
+    }
+    d.wait_for_log(
+        "srms: manoeuvre complete, holding the final pose",
+        Duration::from_secs(40),
+    );
+    d.signal(libc::SIGTERM);
+    assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    let s = b.json("trace/summary.json");
+    let arm = s["plants"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["plant"] == "srms")
+        .unwrap()
+        .clone();
+    let causes = arm["safe_stop_causes"].to_string();
+    assert!(
+        !causes.contains("fault"),
+        "no fault after the re-arm: {causes}"
+    );
+    assert!(
+        s["srms"]["trajectory_s"].as_f64().unwrap() >= cfg.srms.control.t_final_s,
+        "{}",
+        s["srms"]
+    );
+    plant.signal(libc::SIGTERM);
+    plant.wait_exit(Duration::from_secs(10));
+}
+
 /// An actuator killed (SIGKILL) while driving: the daemon finds its node dead (iceoryx2's
 /// dead-node detection), cleans its stale resources, commands the safe output, and drives again
 /// once a restarted actuator reports.
