@@ -15,6 +15,8 @@
 //! - [`service`]: the daemon process (signals, reload, systemd; [`peers`] watches the other
 //!   processes' liveness); [`procs`]: the simulated plant
 //!   and actuator processes; [`demo`]: all of it at once.
+//! - [`machine`]: `rtcd check-machine`, whether this PC's wake-up latency fits the configured
+//!   timing budgets, and what to change on it.
 
 pub mod backend;
 pub mod cli;
@@ -23,6 +25,7 @@ pub mod cyclictest;
 pub mod demo;
 pub mod drive;
 pub mod lifecycle;
+pub mod machine;
 pub mod peers;
 pub mod procs;
 pub mod ring;
