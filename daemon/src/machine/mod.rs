@@ -2,7 +2,7 @@
 //!
 //! For each servo rate of the enabled plants a thread at the task's SCHED_FIFO priority sleeps to
 //! absolute deadlines, as the daemon's ticker does, and its wake-up latency is recorded
-//!; cyclictest runs beside it when installed. What the kernel says about real-time
+//! ([`wakeup`]); cyclictest runs beside it when installed. What the kernel says about real-time
 //! fitness is read from /proc and /sys ([`probe`]).
 //!
 //! The budgets come from the configuration: a sensor sample is stale after
@@ -13,3 +13,4 @@
 //! maximum the worst seen.
 
 pub mod probe;
+pub mod wakeup;
