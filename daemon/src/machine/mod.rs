@@ -10,11 +10,13 @@
 //! missing after `actuator_timeout_ms`. A sample is late when the plant's wake-up is late, and the
 //! daemon looks at its own wake-up, so a budget covers the machine when
 //! `budget > period + measured`: with the measured p99.9 it covers normal operation, with the
-//! maximum the worst seen.
+//! maximum the worst seen. The daemon never changes a budget itself; [`widen_to_cover`] is for
+//! the demo, which runs on whatever machine it is given.
 
 pub mod probe;
 pub mod wakeup;
 
+use std::fmt;
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
 
@@ -54,6 +56,11 @@ pub const STEAL_ADVICE_PCT: f64 = 1.0;
 
 /// Idle states with a longer exit latency than this are worth disabling, us.
 pub const IDLE_ADVICE_US: u64 = 10;
+
+/// The largest values `Config::validate` accepts for the widened keys.
+const MAX_STALE_PERIODS: u64 = 10_000;
+const MAX_FRESHNESS_PERIODS: u64 = 1_000;
+const MAX_ACTUATOR_TIMEOUT_MS: u64 = 60_000;
 
 /// The unit of a budget's configured value.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -887,6 +894,113 @@ pub fn check(cfg: &Config, opts: &CheckOptions) -> MachineReport {
     report
 }
 
+/// One budget raised by [`widen_to_cover`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Widening {
+    pub plant: String,
+    /// The configuration key, e.g. "srms.task.stale_after_periods".
+    pub key: String,
+    pub old: u32,
+    pub new: u32,
+    pub unit: BudgetUnit,
+    /// The measured maximum wake-up latency that asked for it, ns, and the rate it was seen at.
+    pub measured_max_ns: u64,
+    pub rate_hz: f64,
+    /// The bound kept the budget below what the maximum needs: it still does not cover it.
+    pub capped: bool,
+    pub bound_ns: u64,
+}
+
+impl fmt::Display for Widening {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let key = self
+            .key
+            .strip_prefix(&format!("{}.", self.plant))
+            .unwrap_or(&self.key);
+        write!(
+            f,
+            "{}: {key} {} -> {} (measured max wake-up {} at {} Hz",
+            self.plant,
+            self.old,
+            self.new,
+            fmt_ns(self.measured_max_ns),
+            self.rate_hz
+        )?;
+        if self.capped {
+            write!(
+                f,
+                "; capped by the bound of {}: still does not cover it",
+                fmt_ns(self.bound_ns)
+            )?;
+        }
+        write!(f, ")")
+    }
+}
+
+/// Raises each plant's budgets in `cfg` so they cover the report's worst wake-up with a margin
+/// of 1.5: the smallest whole value with `budget >= 1.5 * (period + max)`, never below the
+/// configured value, and never a budget above `bound_ns` (nor beyond what the configuration
+/// accepts). The stale-sample, freshness and actuator-timeout budgets are raised by the same rule,
+/// so they stay consistent with each other. For the demo only: the daemon never widens anything.
+pub fn widen_to_cover(cfg: &mut Config, report: &MachineReport, bound_ns: u64) -> Vec<Widening> {
+    let mut out = Vec::new();
+    for v in report.plants.iter().filter(|v| v.wakeups > 0) {
+        let (task, fresh) = match v.plant.as_str() {
+            "conveyor" => (
+                &mut cfg.conveyor.task,
+                &mut cfg.conveyor.actuator.freshness_periods,
+            ),
+            "srms" => (&mut cfg.srms.task, &mut cfg.srms.actuator.freshness_periods),
+            _ => continue,
+        };
+        let period_ns = task.period_ns();
+        let cap_periods = bound_ns / period_ns.max(1);
+        let need_periods = periods_to_cover(period_ns, v.max_ns);
+        let mut raise = |key: &str, value: &mut u32, unit: BudgetUnit, need: u64, cap: u64| {
+            let old = *value as u64;
+            if need <= old {
+                return;
+            }
+            let capped = need > cap;
+            let new = need.min(cap).max(old);
+            *value = new as u32;
+            out.push(Widening {
+                plant: v.plant.clone(),
+                key: format!("{}.{key}", v.plant),
+                old: old as u32,
+                new: new as u32,
+                unit,
+                measured_max_ns: v.max_ns,
+                rate_hz: v.rate_hz,
+                capped,
+                bound_ns,
+            });
+        };
+        raise(
+            "task.stale_after_periods",
+            &mut task.stale_after_periods,
+            BudgetUnit::Periods,
+            need_periods,
+            cap_periods.min(MAX_STALE_PERIODS),
+        );
+        raise(
+            "actuator.freshness_periods",
+            fresh,
+            BudgetUnit::Periods,
+            need_periods,
+            cap_periods.min(MAX_FRESHNESS_PERIODS),
+        );
+        raise(
+            "task.actuator_timeout_ms",
+            &mut task.actuator_timeout_ms,
+            BudgetUnit::Ms,
+            ms_to_cover(period_ns, v.max_ns),
+            (bound_ns / 1_000_000).min(MAX_ACTUATOR_TIMEOUT_MS),
+        );
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::probe::*;
@@ -1112,6 +1226,94 @@ mod tests {
         assert_eq!(plans.len(), 2);
         assert_eq!((plans[0].priority, plans[1].priority), (80, 70));
         assert_eq!(plan_rates(&Config::parse("").unwrap()).len(), 1);
+    }
+
+    #[test]
+    fn widening_raises_respects_the_bound_never_lowers_and_stays_valid() {
+        let mut cfg = srms_config();
+        cfg.srms.task.stale_after_periods = 40;
+        let r = report_for(&cfg, poor_machine(), measured(1000.0, 500_000, 9_100_000));
+        let mut wide = cfg.clone();
+        let w = widen_to_cover(&mut wide, &r, 1_000_000_000);
+        wide.validate().expect("the widened configuration is valid");
+        assert_eq!(wide.conveyor.task.stale_after_periods, 16);
+        assert_eq!(wide.conveyor.actuator.freshness_periods, 16);
+        assert_eq!(wide.srms.actuator.freshness_periods, 16);
+        // Never lowered: 40 already covers it.
+        assert_eq!(wide.srms.task.stale_after_periods, 40);
+        assert!(!w.iter().any(|w| w.key == "srms.task.stale_after_periods"));
+        // 100 ms of actuator timeout covers 9.1 ms.
+        assert_eq!(wide.conveyor.task.actuator_timeout_ms, 100);
+        assert!(w.iter().all(|w| !w.capped && w.new > w.old));
+        let line = w
+            .iter()
+            .find(|w| w.key == "srms.actuator.freshness_periods")
+            .unwrap()
+            .to_string();
+        assert_eq!(
+            line,
+            "srms: actuator.freshness_periods 3 -> 16 (measured max wake-up 9.1 ms at 1000 Hz)"
+        );
+        // The widened budgets cover the report's maximum.
+        let again = report_for(&wide, poor_machine(), measured(1000.0, 500_000, 9_100_000));
+        assert!(again.covers_all(), "{}", again.render());
+
+        // A 10 ms bound: capped at 10 periods, and it says that it still does not cover.
+        let mut capped = cfg.clone();
+        let w = widen_to_cover(&mut capped, &r, 10_000_000);
+        capped.validate().unwrap();
+        assert_eq!(capped.conveyor.task.stale_after_periods, 10);
+        assert_eq!(capped.srms.task.stale_after_periods, 40, "never lowered");
+        let c = w
+            .iter()
+            .find(|w| w.key == "conveyor.task.stale_after_periods")
+            .unwrap();
+        assert!(c.capped);
+        assert!(c.to_string().contains("still does not cover"), "{c}");
+    }
+
+    #[test]
+    fn widening_a_huge_tail_stays_within_what_the_config_accepts() {
+        let mut cfg = srms_config();
+        let r = report_for(
+            &cfg,
+            poor_machine(),
+            measured(1000.0, 1_000_000, 90_000_000_000),
+        );
+        let w = widen_to_cover(&mut cfg, &r, u64::MAX);
+        cfg.validate().expect("within the accepted ranges");
+        assert_eq!(cfg.conveyor.task.stale_after_periods, 10_000);
+        assert_eq!(cfg.conveyor.actuator.freshness_periods, 1_000);
+        assert_eq!(cfg.conveyor.task.actuator_timeout_ms, 60_000);
+        assert!(w.iter().all(|w| w.capped));
+    }
+
+    #[test]
+    fn a_covered_budget_is_raised_only_to_the_margin() {
+        let mut cfg = srms_config();
+        let before = cfg.clone();
+        // Max 100 us: 1.5 * 1.1 ms needs 2 periods, which every budget has.
+        let r = report_for(
+            &cfg,
+            KernelFacts::default(),
+            measured(1000.0, 60_000, 100_000),
+        );
+        assert!(widen_to_cover(&mut cfg, &r, 1_000_000_000).is_empty());
+        assert_eq!(cfg, before);
+        // Max 400 us: covered (2 ms > 1.4 ms), but 1.5 * 1.4 ms needs 3 periods: only the
+        // conveyor's two-period stale budget lacks the margin.
+        let r = report_for(
+            &cfg,
+            KernelFacts::default(),
+            measured(1000.0, 60_000, 400_000),
+        );
+        assert!(r.covers_all());
+        let w = widen_to_cover(&mut cfg, &r, 1_000_000_000);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert_eq!(
+            w[0].to_string(),
+            "conveyor: task.stale_after_periods 2 -> 3 (measured max wake-up 400 us at 1000 Hz)"
+        );
     }
 
     #[test]
