@@ -1,5 +1,5 @@
-//! The rtcd binary: the daemon (`rtcd run`), the demo, the lockstep run, the config check, and
-//! the simulated plant and actuator processes the demo starts.
+//! The rtcd binary: the daemon (`rtcd run`), the demo, the lockstep run, the config and machine
+//! checks, and the simulated plant and actuator processes the demo starts.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -40,6 +40,20 @@ enum Cmd {
     Lockstep(rtcd::cli::LockstepArgs),
     /// Check a configuration file: exit 0 if valid, 78 with a one-line reason if not.
     CheckConfig { file: PathBuf },
+    /// Measure this machine's wake-up latency at the plants' rates and check the timing budgets
+    /// against it: exit 0 if they cover the worst wake-up seen, 1 if not, 78 for a bad config.
+    CheckMachine {
+        /// The configuration (default: /etc/rtcd/rtcd.toml if it exists, else the repository's
+        /// example).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// How long to measure, s (all rates at once).
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+        /// Print the whole report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// The simulated hardware: the conveyor cell, the sonar array, the SRMS arm (what rtcd-plant runs).
     Plant(rtcd::cli::PlantArgs),
     /// The actuator process of a plant (what rtcd-actuator runs).
@@ -91,6 +105,11 @@ fn main() -> ExitCode {
                 EXIT_CONFIG
             }
         },
+        Cmd::CheckMachine {
+            config,
+            seconds,
+            json,
+        } => rtcd::machine::cli(config.as_deref(), seconds, json),
         Cmd::Plant(a) => a.run(),
         Cmd::Actuator(a) => a.run(),
     };

@@ -18,11 +18,12 @@ pub mod wakeup;
 
 use std::fmt;
 use std::io::{IsTerminal, Write};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::config::{Config, TaskConfig};
+use crate::config::{Config, TaskConfig, DEFAULT_PATH, EXAMPLE, EXIT_CONFIG};
 use crate::cyclictest;
 use probe::{format_cpu_list, KernelFacts};
 use wakeup::{RateMeasurement, RatePlan};
@@ -999,6 +1000,58 @@ pub fn widen_to_cover(cfg: &mut Config, report: &MachineReport, bound_ns: u64) -
         );
     }
     out
+}
+
+/// `rtcd check-machine`: checks `config` (default: the installed file if there is one, else the
+/// repository's example) against this machine for `seconds`, prints the report (JSON with
+/// `json`), and returns the exit status: 0 when every budget covers the worst wake-up seen, 1 when
+/// one does not, 78 for an invalid configuration, 64 for a bad --seconds.
+pub fn cli(config: Option<&Path>, seconds: f64, json: bool) -> i32 {
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
+        eprintln!("rtcd check-machine: --seconds {seconds}: must be above 0 and at most 3600");
+        return 64;
+    }
+    let (loaded, source) = match config {
+        Some(p) => (Config::load(p), p.display().to_string()),
+        None if Path::new(DEFAULT_PATH).exists() => (
+            Config::load(Path::new(DEFAULT_PATH)),
+            DEFAULT_PATH.to_string(),
+        ),
+        None => (
+            Config::parse(EXAMPLE).map_err(|e| format!("the built-in example: {e}")),
+            format!("the repository's example config/rtcd.toml ({DEFAULT_PATH} does not exist)"),
+        ),
+    };
+    let cfg = match loaded {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("rtcd check-machine: {e}");
+            return EXIT_CONFIG;
+        }
+    };
+    let opts = CheckOptions {
+        seconds,
+        with_cyclictest: true,
+        progress: !json,
+    };
+    let mut report = check(&cfg, &opts);
+    report.config = Some(source);
+    if json {
+        match serde_json::to_string_pretty(&report) {
+            Ok(text) => println!("{text}"),
+            Err(e) => {
+                eprintln!("rtcd check-machine: cannot write the report: {e}");
+                return 70;
+            }
+        }
+    } else {
+        report.print();
+    }
+    if report.covers_all() {
+        0
+    } else {
+        1
+    }
 }
 
 #[cfg(test)]
