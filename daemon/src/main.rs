@@ -35,6 +35,10 @@ enum Cmd {
         /// Where the logs, traces and summaries go (default: a new folder in the temp dir).
         #[arg(long)]
         dir: Option<PathBuf>,
+        /// Keep the configuration's time budgets even where the machine check finds this
+        /// machine's wake-up tails beyond them (by default the demo widens its own run's).
+        #[arg(long)]
+        strict_budgets: bool,
     },
     /// Run the conveyor (and SRMS) task in lockstep against the simulated plant on a virtual clock.
     Lockstep(rtcd::cli::LockstepArgs),
@@ -87,12 +91,14 @@ fn main() -> ExitCode {
             json,
             config,
             dir,
+            strict_budgets,
         } => rtcd::demo::run(&rtcd::demo::DemoOptions {
             seconds,
             json,
             config,
             run_dir: dir,
             rtcd_exe: None,
+            strict_budgets,
         }),
         Cmd::Lockstep(a) => a.run(),
         Cmd::CheckConfig { file } => match rtcd::service::load_checked(&file) {

@@ -28,6 +28,9 @@ pub struct DemoOptions {
     pub run_dir: Option<PathBuf>,
     /// The rtcd binary that runs the processes (`rtcd run|plant|actuator`); None: this one.
     pub rtcd_exe: Option<PathBuf>,
+    /// Run with the configuration's time budgets as they are (the machine check still runs and
+    /// is reported; nothing is widened).
+    pub strict_budgets: bool,
 }
 
 struct Proc {
@@ -96,7 +99,7 @@ impl Proc {
 /// Builds the demo's configuration: the given file (or the repository's example, with the SRMS
 /// arm switched on: the demo shows every plant) with its own instance and trace folder, so that
 /// it never meets an installed daemon.
-fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(String, Config), String> {
+fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(toml::Table, Config), String> {
     let text = match base {
         Some(p) => std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
         None => EXAMPLE.to_string(),
@@ -117,7 +120,61 @@ fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(String, Config), Stri
     }
     let out = toml::to_string(&table).map_err(|e| e.to_string())?;
     let cfg = Config::parse(&out)?;
-    Ok((out, cfg))
+    Ok((table, cfg))
+}
+
+/// The most the demo widens a time budget to, ns: beyond it a machine's tails are not a
+/// simulated plant's to hide.
+pub const WIDEN_BOUND_NS: u64 = 50_000_000;
+
+/// How long the demo's machine check measures, s.
+pub const CHECK_SECONDS: f64 = 3.0;
+
+/// Sets `key` (dotted, "srms.task.stale_after_periods") in a configuration table.
+fn set_key(table: &mut toml::Table, key: &str, value: u32) -> Result<(), String> {
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts.pop().ok_or_else(|| format!("empty key {key:?}"))?;
+    let mut t = table;
+    for part in parts {
+        t = t
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(Default::default()))
+            .as_table_mut()
+            .ok_or_else(|| format!("{key}: {part} is not a table"))?;
+    }
+    t.insert(last.to_string(), toml::Value::Integer(value.into()));
+    Ok(())
+}
+
+/// The machine check before the run and, unless `strict`, the budgets of this run widened to
+/// cover what it measured (within [`WIDEN_BOUND_NS`]): the configuration table and the parsed
+/// configuration the processes get, the check's report, and one line per widening.
+fn fit_to_machine(
+    mut table: toml::Table,
+    cfg: Config,
+    strict: bool,
+    progress: bool,
+) -> Result<(String, Config, Value, Vec<String>), String> {
+    let report = crate::machine::check(
+        &cfg,
+        &crate::machine::CheckOptions {
+            seconds: CHECK_SECONDS,
+            with_cyclictest: false,
+            progress,
+        },
+    );
+    let mut widened = Vec::new();
+    let mut cfg = cfg;
+    if !strict {
+        for w in crate::machine::widen_to_cover(&mut cfg, &report, WIDEN_BOUND_NS) {
+            set_key(&mut table, &w.key, w.new)?;
+            widened.push(w.to_string());
+        }
+    }
+    let text = toml::to_string(&table).map_err(|e| e.to_string())?;
+    let parsed = Config::parse(&text)?;
+    let report = serde_json::to_value(&report).unwrap_or(Value::Null);
+    Ok((text, parsed, report, widened))
 }
 
 pub fn run(opts: &DemoOptions) -> i32 {
@@ -162,9 +219,19 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join(format!("rtcd-demo-{}", std::process::id())));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let (text, cfg) = demo_config(opts.config.as_deref(), &dir)?;
-    // Budgets the machine check widened for this run, one line each.
-    let widened: Vec<String> = Vec::new();
+    let (table, cfg) = demo_config(opts.config.as_deref(), &dir)?;
+    if !opts.json {
+        eprintln!(
+            "rtcd demo: measuring this machine's wake-up latency for {CHECK_SECONDS} s first ..."
+        );
+    }
+    let tty = std::io::stderr().is_terminal() && !opts.json;
+    let (text, cfg, machine_check, widened) = fit_to_machine(table, cfg, opts.strict_budgets, tty)?;
+    if !opts.json {
+        for w in &widened {
+            eprintln!("rtcd demo: widened for this run: {w}");
+        }
+    }
     // The tracking measures (38) are defined over the whole manoeuvre: with the arm, the demo
     // runs it through (and a little holding) unless told otherwise.
     let seconds_run = opts.seconds.unwrap_or(if cfg.srms.enabled {
@@ -178,6 +245,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         config: opts.config.clone(),
         run_dir: opts.run_dir.clone(),
         rtcd_exe: opts.rtcd_exe.clone(),
+        strict_budgets: opts.strict_budgets,
     };
     let opt_seconds = seconds_run;
     let cfg_path = dir.join("rtcd.toml");
@@ -261,7 +329,6 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
 
     // Run, with progress on a terminal.
     let start = Instant::now();
-    let tty = std::io::stderr().is_terminal() && !opts.json;
     let mut early_exit = None;
     let mut rss_start: Option<Vec<Option<u64>>> = None;
     let mut last_line = Instant::now();
@@ -484,6 +551,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         "baseline": versus,
         "srms": srms,
         "verdict": verdict_json,
+        "machine_check": machine_check,
         "widened": widened,
         "clean": clean,
     });
@@ -701,6 +769,28 @@ fn causes_line(p: &Value) -> Option<String> {
 
 /// The verdict, last: "clean run", or "NOT a clean run" and why, plant by plant.
 fn print_verdict(r: &Value) {
+    for m in r["machine_check"]["measurements"]
+        .as_array()
+        .into_iter()
+        .flatten()
+    {
+        let ms = |k: &str| {
+            m[k].as_f64()
+                .map_or("-".into(), |v| format!("{:.2}", v * 1e-6))
+        };
+        println!(
+            "machine check before the run ({:.0} s at {} Hz{}): wake-up p99.9 {} ms, max {} ms",
+            m["seconds"].as_f64().unwrap_or(0.0),
+            m["rate_hz"],
+            if m["sched_fifo"].as_bool() == Some(true) {
+                ", SCHED_FIFO"
+            } else {
+                ", normal priority"
+            },
+            ms("p999_ns"),
+            ms("max_ns")
+        );
+    }
     if let Some(w) = r["widened"].as_array().filter(|w| !w.is_empty()) {
         println!("budgets widened for this run by the machine check (the shipped configuration is unchanged):");
         for line in w {

@@ -216,6 +216,7 @@ fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: boo
         config,
         run_dir: dir,
         rtcd_exe: Some(rtcd_exe),
+        strict_budgets: false,
     };
     let report = match rtcd::demo::collect(&opts) {
         Ok(r) => r,
