@@ -480,6 +480,8 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         commands_sent: sent,
         commands_received: received,
         commands_lost: lost,
+        drive_refused: u(&actuator["commands_refused"]),
+        drive_clamped: u(&actuator["clamps"]),
         trace_records_dropped: dropped,
         kept_up: plant["keep_up"]["cannot_keep_up"].as_bool() != Some(true),
         tracks: conv["tracks"]
@@ -505,6 +507,8 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
             commands_sent: u(&srms["commands"]["sent"]),
             commands_received: u(&srms["commands"]["received"]),
             commands_lost: u(&srms["commands"]["lost"]),
+            drive_refused: u(&srms["actuator"]["commands_refused"]),
+            drive_clamped: u(&srms["actuator"]["clamps"]),
             trace_records_dropped: dropped,
             kept_up: srms["plant"]["keep_up"]["cannot_keep_up"].as_bool() != Some(true),
             tracks: Vec::new(),

@@ -22,6 +22,10 @@ pub struct PlantFacts {
     pub commands_sent: u64,
     pub commands_received: u64,
     pub commands_lost: u64,
+    /// Commands the drive refused (invalid) or clamped to its own limit: unsafe commands that
+    /// reached it.
+    pub drive_refused: u64,
+    pub drive_clamped: u64,
     pub trace_records_dropped: u64,
     /// The simulated plant kept up with wall time.
     pub kept_up: bool,
@@ -85,6 +89,15 @@ pub fn judge(plants: &[PlantFacts], exits: &[(&str, Option<i32>)]) -> Verdict {
                 format!(
                     "commands lost: sent {}, the drive received {}, saw {} missing",
                     p.commands_sent, p.commands_received, p.commands_lost
+                ),
+            );
+        }
+        if p.drive_refused > 0 || p.drive_clamped > 0 {
+            say(
+                name,
+                format!(
+                    "unsafe commands at the drive: {} refused, {} clamped to its limit",
+                    p.drive_refused, p.drive_clamped
                 ),
             );
         }
@@ -236,6 +249,13 @@ mod tests {
         let mut cell = conveyor();
         cell.trace_records_dropped = 3;
         assert!(!judge(&[cell], EXITS).clean);
+        let mut cell = conveyor();
+        cell.drive_clamped = 1;
+        let v = judge(&[cell], EXITS);
+        assert_eq!(
+            v.reasons[0].reason,
+            "unsafe commands at the drive: 0 refused, 1 clamped to its limit"
+        );
         assert!(!judge(&[], &[("daemon", Some(1))]).clean);
     }
 }

@@ -7,6 +7,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use serde::Serialize;
 
+mod series;
+
 #[derive(Parser)]
 #[command(
     name = "rtcd-lab",
@@ -63,6 +65,28 @@ enum Cmd {
         dir: Option<PathBuf>,
         #[arg(long)]
         json: bool,
+    },
+    /// The demo again and again with a load beside it (CPU-bound processes, or a SCHED_FIFO 95
+    /// burst), one row per run: its verdict and what it rests on.
+    DemoSeries {
+        /// What runs beside the demo.
+        #[arg(long, value_enum, default_value = "cpu")]
+        load: series::Load,
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// Where each run's files go (run-1, run-2, ...) and series.json.
+        #[arg(long)]
+        dir: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The load of a demo series, as a process of its own (started by demo-series).
+    #[command(hide = true)]
+    Load {
+        #[arg(value_enum)]
+        kind: series::Load,
+        #[arg(long, default_value_t = 0)]
+        cpu: usize,
     },
     /// Reproduce a paper's figures.
     Reproduce {
@@ -282,6 +306,13 @@ fn main() -> ExitCode {
             dir,
             json,
         } => soak(&duration, config, dir, json),
+        Cmd::DemoSeries {
+            load,
+            runs,
+            dir,
+            json,
+        } => series::series(load, runs, dir, json),
+        Cmd::Load { kind, cpu } => series::run_load(kind, cpu),
         Cmd::Hinf { rate_hz, json } => emit(rtcd_repro::conveyor::hinf_design(rate_hz), json),
         Cmd::Srms { what } => match what {
             Srms::Modes {
