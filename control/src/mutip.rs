@@ -219,40 +219,26 @@ impl MuTip {
         self.cfg.theta0_rad = theta0_rad;
     }
 
-    /// The time along (37), s in `[0, T]`, whose joint angles are nearest `theta_rad`: the
-    /// least-squares share of the whole move the joints have made, mapped back through (37)'s
-    /// monotone profile. Where a plant re-armed after a stop picks the manoeuvre up again: a
-    /// braked arm has gone on from where its reference paused.
+    /// The time along (37), s in `[0, T]`, whose joint angles are nearest `theta_rad`
+    /// ([`time_along`] of this law's manoeuvre).
     pub fn time_nearest(&self, theta_rad: &[f64; 6]) -> f64 {
-        let (th0, thf) = (&self.cfg.theta0_rad, &self.cfg.theta_final_rad);
-        let (mut num, mut den) = (0.0, 0.0);
-        for i in 0..6 {
-            let d = thf[i] - th0[i];
-            num += d * (theta_rad[i] - th0[i]);
-            den += d * d;
+        time_along(
+            &self.cfg.theta0_rad,
+            &self.cfg.theta_final_rad,
+            self.cfg.t_final_s,
+            theta_rad,
+        )
+    }
+
+    /// Plans the manoeuvre (37) anew: from `theta0_rad`, at rest, to the same final pose in
+    /// `t_final_s`. What a re-armed plant follows: the braked arm has left the path it was on.
+    pub fn replan(&mut self, theta0_rad: [f64; 6], t_final_s: f64) -> Result<(), String> {
+        if !(t_final_s.is_finite() && t_final_s > 0.0) {
+            return Err(format!("T must be > 0, got {t_final_s}"));
         }
-        let t_final = self.cfg.t_final_s;
-        if !(den > 0.0 && num.is_finite()) {
-            return 0.0;
-        }
-        let share = num / den;
-        if share <= 0.0 {
-            return 0.0;
-        }
-        if share >= 1.0 {
-            return t_final;
-        }
-        // (37)'s share of the move at t rises monotonically from 0 to 1 over [0, T].
-        let (mut lo, mut hi) = (0.0, t_final);
-        for _ in 0..60 {
-            let mid = 0.5 * (lo + hi);
-            if trajectory37(0.0, 1.0, t_final, mid).0 < share {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        0.5 * (lo + hi)
+        self.cfg.theta0_rad = theta0_rad;
+        self.cfg.t_final_s = t_final_s;
+        Ok(())
     }
 
     /// Gains `(K_p, K_d)` of (34) at the terminal pose (where both readings agree).
@@ -579,6 +565,52 @@ pub fn measure(plant: &Srms, q: &VecQ, qd: &VecQ) -> SrmsMeasurement {
     m
 }
 
+/// The share of the move from `theta0` to `theta_final` that `theta_rad` has made: the
+/// least-squares projection of its joints onto the move (0 at the start, 1 at the end; not
+/// clamped). 0 for a move of no length.
+pub fn share_of_move(theta0: &[f64; 6], theta_final: &[f64; 6], theta_rad: &[f64; 6]) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for i in 0..6 {
+        let d = theta_final[i] - theta0[i];
+        num += d * (theta_rad[i] - theta0[i]);
+        den += d * d;
+    }
+    if den > 0.0 && num.is_finite() {
+        num / den
+    } else {
+        0.0
+    }
+}
+
+/// The time along (37) from `theta0` to `theta_final` in `t_final_s`, s in `[0, T]`, whose
+/// joint angles are nearest `theta_rad`: its [`share_of_move`] mapped back through (37)'s
+/// monotone profile.
+pub fn time_along(
+    theta0: &[f64; 6],
+    theta_final: &[f64; 6],
+    t_final_s: f64,
+    theta_rad: &[f64; 6],
+) -> f64 {
+    let share = share_of_move(theta0, theta_final, theta_rad);
+    if share <= 0.0 {
+        return 0.0;
+    }
+    if share >= 1.0 {
+        return t_final_s;
+    }
+    // (37)'s share of the move at t rises monotonically from 0 to 1 over [0, T].
+    let (mut lo, mut hi) = (0.0, t_final_s);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if trajectory37(0.0, 1.0, t_final_s, mid).0 < share {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -601,6 +633,12 @@ mod tests {
         th[0] += 0.01;
         let t = c.time_nearest(&th);
         assert!(t > 10.0 && t < 10.5, "{t}");
+        // A plan from elsewhere ends at the same pose, at its own T.
+        let mut r = MuTip::new(MuTipConfig::default()).unwrap();
+        r.replan([0.1, 0.3, 0.2, 0.2, 0.25, 0.3], 4.0).unwrap();
+        assert_eq!(r.desired_joints(4.0).0, [0.4; 6]);
+        assert_eq!(r.desired_joints(0.0).0, [0.1, 0.3, 0.2, 0.2, 0.25, 0.3]);
+        assert!(r.replan([0.0; 6], 0.0).is_err());
     }
 
     #[test]

@@ -17,7 +17,7 @@
 use std::cell::Cell;
 use std::rc::Rc;
 
-use rtcd_control::mutip::{MuTip, MuTipConfig, TrackingFigures};
+use rtcd_control::mutip::{MuTip, TrackingFigures};
 use rtcd_hal::device::Sink;
 use rtcd_hal::wire::{
     actuator_state, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors,
@@ -39,10 +39,12 @@ use crate::tasks::srms::{build_law, SrmsTask, SrmsTaskParams, JOINTS};
 pub struct SimulatedArm {
     model: Srms,
     drive_loop: MuTip,
-    /// The joints' brakes: what holds the arm when the drives are not driving (safe output,
-    /// latched, or no drive at all — a brake is engaged unless powered off). Modelled as the
-    /// drives' joint-rate loop of FB(2,3), whatever law is configured.
-    brake: MuTip,
+    /// The joints' brakes, engaged whenever the drives are not driving (safe output, latched, or
+    /// no drive at all): each joint damped on its own, `-c_i theta'_i`, with `c_i` its locked
+    /// inertia at the initial pose over [`BRAKE_TIME_S`]. A 15 t payload moving at up to 1 m/s
+    /// is not stopped at once by any brake: it coasts on, and a re-armed task plans the rest
+    /// of its manoeuvre from where the arm then is.
+    brake_nm_s_per_rad: [f64; JOINTS],
     q: VecQ,
     qd: VecQ,
     ws: MidpointWorkspace,
@@ -62,15 +64,15 @@ impl SimulatedArm {
             q[i] = *th;
         }
         let period_s = cfg.srms.task.period_ns() as f64 * 1e-9;
-        let brake = MuTip::new(MuTipConfig {
-            feedback: true,
-            ..cfg.srms.control.mutip()
-        })
-        .map_err(|e| format!("srms.control: {e}"))?;
+        let m = model.mass_matrix(&q);
+        let mut brake_nm_s_per_rad = [0.0; JOINTS];
+        for (i, c) in brake_nm_s_per_rad.iter_mut().enumerate() {
+            *c = m[(i, i)] / BRAKE_TIME_S;
+        }
         Ok(Self {
             model,
             drive_loop: build_law(cfg)?,
-            brake,
+            brake_nm_s_per_rad,
             q,
             qd: VecQ::zeros(),
             ws: MidpointWorkspace::default(),
@@ -111,11 +113,8 @@ impl SimulatedArm {
         periods: u64,
     ) -> Result<(), String> {
         let outer = if driving { *outer_nm } else { [0.0; JOINTS] };
-        let drive_loop = if driving {
-            &self.drive_loop
-        } else {
-            &self.brake
-        };
+        let brake = self.brake_nm_s_per_rad;
+        let drive_loop = &self.drive_loop;
         for _ in 0..periods * self.substeps as u64 {
             self.model.step_midpoint_dyn(
                 &mut self.ws,
@@ -125,15 +124,21 @@ impl SimulatedArm {
                 &mut self.qd,
                 &mut |_, q, qd| {
                     let mut tau = outer;
-                    let mut th = [0.0; JOINTS];
-                    let mut thd = [0.0; JOINTS];
-                    for i in 0..JOINTS {
-                        th[i] = q[i];
-                        thd[i] = qd[i];
-                    }
-                    let inner = drive_loop.inner_rate_torque(&th, &thd);
-                    for i in 0..JOINTS {
-                        tau[i] += inner[i];
+                    if driving {
+                        let mut th = [0.0; JOINTS];
+                        let mut thd = [0.0; JOINTS];
+                        for i in 0..JOINTS {
+                            th[i] = q[i];
+                            thd[i] = qd[i];
+                        }
+                        let inner = drive_loop.inner_rate_torque(&th, &thd);
+                        for i in 0..JOINTS {
+                            tau[i] += inner[i];
+                        }
+                    } else {
+                        for i in 0..JOINTS {
+                            tau[i] = -brake[i] * qd[i];
+                        }
                     }
                     tau
                 },
@@ -163,6 +168,12 @@ impl SimulatedArm {
         self.qd.rows(0, JOINTS).amax()
     }
 }
+
+/// The joint brakes' time constant on the locked inertia outboard of each joint, s. Much
+/// shorter and the brake is stiffer than the implicit midpoint rule at 1 ms can damp: at 0.05 s
+/// the joints between the heavy payload and the light boom tips rang at the step's Nyquist
+/// rate (rates of 45 rad/s).
+pub const BRAKE_TIME_S: f64 = 0.5;
 
 /// The simulated side in lockstep: the arm and the drives.
 pub struct SrmsSim {
@@ -338,7 +349,7 @@ where
 {
     SrmsRunFigures {
         tracking: task.tracking(),
-        trajectory_s: task.clock().s,
+        trajectory_s: task.progress_s(),
         t_final_s: cfg.srms.control.t_final_s,
     }
 }
@@ -457,15 +468,21 @@ mod tests {
     }
 
     /// The plant silent for 50 ms in the middle of the manoeuvre (a stalled plant process, as
-    /// the real-time test does with SIGSTOP): one SafeStop for stale sensors, a re-arm after
-    /// the hold, and the manoeuvre completed with no other stop.
+    /// the real-time test does with SIGSTOP), twice: one SafeStop for stale sensors each, a
+    /// re-arm after the hold, and the manoeuvre completed with no other stop.
     #[test]
-    fn a_stall_mid_manoeuvre_is_one_safestop_and_the_arm_still_finishes() {
+    fn stalls_mid_manoeuvre_are_one_safestop_each_and_the_arm_still_finishes() {
         let cfg = cfg("");
         let mut ls = SrmsLockstep::new(&cfg, 1 << 16).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         let mut recs = Vec::new();
+        // Stalls at 6 s and at 11 s (the arm at its fastest): each a SafeStop and a re-arm.
         ls.run(6_000);
+        recs.extend(drain(&mut c));
+        ls.sim.mute_sensors = true;
+        ls.run(50);
+        ls.sim.mute_sensors = false;
+        ls.run(5_000);
         recs.extend(drain(&mut c));
         ls.sim.mute_sensors = true;
         ls.run(50);
@@ -475,7 +492,7 @@ mod tests {
         for _ in 0..40 {
             ls.run(1_000);
             recs.extend(drain(&mut c));
-            if ls.task.clock().s >= t_final + 0.5 {
+            if ls.task.progress_s() >= t_final && ls.task.mode() == mode::HOLDING {
                 break;
             }
         }
@@ -493,16 +510,16 @@ mod tests {
         let peak_rate = recs.iter().map(|r| r.signals[4]).fold(0.0, f64::max);
         eprintln!(
             "stall: stops {causes:?}, faults {faults:?}, peak joint rate {peak_rate:.3} rad/s, reached {:.2} s, {}",
-            ls.task.clock().s,
+            ls.task.progress_s(),
             figures(&ls.task, &cfg).line()
         );
         assert_eq!(
             causes,
-            vec![StopCause::StaleSensors as u8],
-            "one SafeStop, for the stall"
+            vec![StopCause::StaleSensors as u8; 2],
+            "one SafeStop for each stall"
         );
         assert!(faults.is_empty(), "no fault after the re-arm: {faults:?}");
-        assert!(ls.task.clock().s >= t_final, "the manoeuvre completed");
+        assert_eq!(ls.task.progress_s(), t_final, "the manoeuvre completed");
         assert_eq!(ls.task.state(), State::Active);
     }
 

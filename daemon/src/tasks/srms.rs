@@ -20,7 +20,9 @@
 //! within their limits, the torques finite and within the limit; stale sensors, a missing or
 //! latched actuator, or a stop request move the plant to SafeStop (0 N m).
 
-use rtcd_control::mutip::{MuTip, Reference, SrmsMeasurement, TrackingErrors, TrackingFigures};
+use rtcd_control::mutip::{
+    share_of_move, time_along, MuTip, Reference, SrmsMeasurement, TrackingErrors, TrackingFigures,
+};
 use rtcd_hal::device::{Absent, Sink, Source};
 use rtcd_hal::wire::{command_mode, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors};
 
@@ -163,6 +165,11 @@ pub struct SrmsTask<S, C, R, D = Absent> {
     armed_once: bool,
     /// The tip's position when the manoeuvre started, m (the trace's path measures).
     start_pos_m: Option<[f64; 3]>,
+    /// The manoeuvre as first armed: its start and length. A re-arm plans the rest anew
+    /// (`replanned_t_final_s`); progress is still measured along this one.
+    origin_rad: Option<[f64; JOINTS]>,
+    t_final_orig_s: f64,
+    replanned_t_final_s: Option<f64>,
     /// After a re-arm the law's torque is blended in over `stop_ramp_s` (0 -> 1): the braked arm
     /// may sit far from the reference, and a step of the feedback torque would spin the light
     /// wrist joints up past their rate limit within milliseconds.
@@ -228,6 +235,9 @@ where
             mode_since_ns: 0,
             armed_once: false,
             start_pos_m: None,
+            origin_rad: None,
+            t_final_orig_s: 0.0,
+            replanned_t_final_s: None,
             torque_blend: 1.0,
             clock: TrajectoryClock { s: 0.0, phase: 0.0 },
             tau_nm: [0.0; JOINTS],
@@ -248,6 +258,25 @@ where
     /// The trajectory's clock: where along (37) the reference is.
     pub fn clock(&self) -> TrajectoryClock {
         self.clock
+    }
+
+    /// How far along the manoeuvre as first armed the reference is, s in `[0, T]` (T once it
+    /// is complete): the trajectory's clock until a re-arm plans the rest anew, then the
+    /// original's time nearest the new plan's reference.
+    pub fn progress_s(&self) -> f64 {
+        let Some(origin) = self.origin_rad else {
+            return 0.0;
+        };
+        if self.replanned_t_final_s.is_none() {
+            return self.clock.s.min(self.t_final_orig_s);
+        }
+        let (theta_d, _) = self.p.law.desired_joints(self.clock.s);
+        time_along(
+            &origin,
+            &self.p.law.config().theta_final_rad,
+            self.t_final_orig_s,
+            &theta_d,
+        )
     }
 
     /// The tracking measures (38) so far, over the manoeuvre's part run (t <= T).
@@ -456,16 +485,33 @@ where
             if self.armed_once {
                 self.set_mode(mode::RESUMING, now);
                 self.torque_blend = 0.0;
-                // The braked arm went on from where its reference paused (a 15 t payload on
-                // flexible booms does not stop at once): the manoeuvre resumes from the point
-                // of (37) nearest where the joints are, not from where it paused.
+                // The braked arm went on from where its reference paused: a 15 t payload on
+                // flexible booms coasts, and its joints do not keep to the path. Pulling it
+                // back to the paused reference spun the wrist past its rate limit, so the rest
+                // of the manoeuvre is planned anew from where the joints are, at rest, over
+                // the original's time for the share of the move left (at least a quarter of
+                // it, which bounds the new plan's accelerations).
                 if self.clock.s < self.p.law.config().t_final_s {
-                    self.clock.s = self.p.law.time_nearest(&s.theta_rad);
+                    if let Some(origin) = self.origin_rad {
+                        let done = share_of_move(
+                            &origin,
+                            &self.p.law.config().theta_final_rad,
+                            &s.theta_rad,
+                        )
+                        .clamp(0.0, 1.0);
+                        let t = self.t_final_orig_s * (1.0 - done).max(0.25);
+                        if self.p.law.replan(s.theta_rad, t).is_ok() {
+                            self.replanned_t_final_s = Some(t);
+                            self.clock.s = 0.0;
+                        }
+                    }
                 }
             } else {
                 // The first arming starts the manoeuvre at once: (37) starts at rest.
                 self.armed_once = true;
                 self.start_pos_m = Some([m.rho[0], m.rho[1], m.rho[2]]);
+                self.origin_rad = Some(self.p.law.config().theta0_rad);
+                self.t_final_orig_s = self.p.law.config().t_final_s;
                 self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
                 self.set_mode(mode::MANOEUVRE, now);
             }
@@ -557,10 +603,13 @@ where
     }
 
     fn set_params(&mut self, p: SrmsTaskParams) {
-        // The manoeuvre keeps its start.
+        // The manoeuvre keeps its start (and a re-armed plant its new plan).
         let start = self.p.law.config().theta0_rad;
         self.guard.set_zone(p.zone);
         self.p = p;
         self.p.law.set_start(start);
+        if let Some(t) = self.replanned_t_final_s {
+            let _ = self.p.law.replan(start, t);
+        }
     }
 }
