@@ -153,6 +153,9 @@ pub struct MuTip {
     mt: Mat6,
     /// `P_t^T M_t P_t` at the terminal pose.
     g_terminal: Mat6,
+    /// The joint rates the manoeuvre starts with, rad/s: zero for (37) itself, the arm's own for
+    /// a plan made while it moves ([`MuTip::replan`]).
+    start_rate_rad_s: [f64; 6],
 }
 
 /// An angle wrapped into [-pi, pi) (rad).
@@ -206,6 +209,7 @@ impl MuTip {
             model,
             mt,
             g_terminal,
+            start_rate_rad_s: [0.0; 6],
         })
     }
 
@@ -217,6 +221,7 @@ impl MuTip {
     /// Starts the trajectory (37) from `theta0_rad` (where the arm is when it is armed).
     pub fn set_start(&mut self, theta0_rad: [f64; 6]) {
         self.cfg.theta0_rad = theta0_rad;
+        self.start_rate_rad_s = [0.0; 6];
     }
 
     /// The time along (37), s in `[0, T]`, whose joint angles are nearest `theta_rad`
@@ -230,13 +235,108 @@ impl MuTip {
         )
     }
 
-    /// Plans the manoeuvre (37) anew: from `theta0_rad`, at rest, to the same final pose in
-    /// `t_final_s`. What a re-armed plant follows: the braked arm has left the path it was on.
-    pub fn replan(&mut self, theta0_rad: [f64; 6], t_final_s: f64) -> Result<(), String> {
+    /// Where a manoeuvre planned while the arm moves must start for a bumpless transfer: the
+    /// joint angles whose rigid pose `F(theta)` is the law's own output `rho_mu` (36) of the
+    /// measurement `m`, `mu rho + (1 - mu) F(theta)`, and the joint rates whose rigid motion is
+    /// its rate `rho_mu'` (35). A plan from there starts with no error in the law's coordinates,
+    /// however far the booms are bent and however fast the payload coasts. Damped least
+    /// squares on the rigid kinematics from the measured joints: where the output is out of the
+    /// rigid arm's reach, the joints whose pose comes nearest. None only if the iteration breaks
+    /// down (a non-finite step).
+    pub fn bumpless_start(&self, m: &SrmsMeasurement) -> Option<([f64; 6], [f64; 6])> {
+        let mu = self.cfg.mu;
+        // The pose's difference, angles wrapped.
+        let diff = |a: &Pose, b: &Pose| {
+            let mut d = Vec6::zeros();
+            for i in 0..6 {
+                d[i] = if i < 3 {
+                    a[i] - b[i]
+                } else {
+                    wrap_angle(a[i] - b[i])
+                };
+            }
+            d
+        };
+        // d F / d theta by central differences (F's angles are Euler angles, which the
+        // geometric Jacobian of the chain is not).
+        let jacobian = |th: &[f64; 6]| {
+            let mut j = Mat6::zeros();
+            for c in 0..6 {
+                let (mut a, mut b) = (*th, *th);
+                a[c] += 1e-6;
+                b[c] -= 1e-6;
+                let col = diff(
+                    &self.model.rigid_kinematics(&a).0,
+                    &self.model.rigid_kinematics(&b).0,
+                ) / 2e-6;
+                j.set_column(c, &col);
+            }
+            j
+        };
+        // Damped least squares: near its straight, singular pose the arm has directions it
+        // cannot move in, and a plain Newton step there overshoots back and forth.
+        let dls = |j: &Mat6, e: &Vec6| {
+            let jt = j.transpose();
+            (jt * j + Mat6::identity() * 1e-4).lu().solve(&(jt * e))
+        };
+        let (f_now, _, _) = self.model.rigid_kinematics(&m.theta_rad);
+        let mut target = [0.0; 6];
+        let d = diff(&m.rho, &f_now);
+        for i in 0..6 {
+            target[i] = f_now[i] + mu * d[i];
+        }
+        let mut th = m.theta_rad;
+        for _ in 0..30 {
+            let e = diff(&target, &self.model.rigid_kinematics(&th).0);
+            if e.amax() < 1e-9 {
+                break;
+            }
+            let step = dls(&jacobian(&th), &e)?;
+            let n = step.amax();
+            let step = if n > 0.1 { step * (0.1 / n) } else { step };
+            let mut next = th;
+            for i in 0..6 {
+                next[i] += step[i];
+            }
+            if !next.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            if diff(&target, &self.model.rigid_kinematics(&next).0).amax() >= e.amax() {
+                // No better: the nearest the rigid arm comes.
+                break;
+            }
+            th = next;
+        }
+        let thd_now = Vec6::from_column_slice(&m.theta_dot_rad_s);
+        let rate = Vec6::from_column_slice(&m.rho_dot) * mu
+            + jacobian(&m.theta_rad) * thd_now * (1.0 - mu);
+        let thd = dls(&jacobian(&th), &rate)?;
+        let thd = [thd[0], thd[1], thd[2], thd[3], thd[4], thd[5]];
+        thd.iter().all(|v| v.is_finite()).then_some((th, thd))
+    }
+
+    /// Plans the manoeuvre anew: from `theta0_rad` moving at `theta0_rate_rad_s` to the same
+    /// final pose, at rest, in `t_final_s`: (37) from there plus a term that starts at the
+    /// given rate and vanishes, with its rate and acceleration, at both ends. What a re-armed
+    /// plant follows: the braked arm has left the path it was on, and still moves.
+    pub fn replan(
+        &mut self,
+        theta0_rad: [f64; 6],
+        theta0_rate_rad_s: [f64; 6],
+        t_final_s: f64,
+    ) -> Result<(), String> {
         if !(t_final_s.is_finite() && t_final_s > 0.0) {
             return Err(format!("T must be > 0, got {t_final_s}"));
         }
+        if !theta0_rate_rad_s
+            .iter()
+            .chain(&theta0_rad)
+            .all(|v| v.is_finite())
+        {
+            return Err("a non-finite start".into());
+        }
         self.cfg.theta0_rad = theta0_rad;
+        self.start_rate_rad_s = theta0_rate_rad_s;
         self.cfg.t_final_s = t_final_s;
         Ok(())
     }
@@ -298,6 +398,22 @@ impl MuTip {
             th[i] = d * g + self.cfg.theta0_rad[i];
             thd[i] = d * gd;
             thdd[i] = d * gdd;
+        }
+        if self.start_rate_rad_s.iter().any(|v| *v != 0.0) {
+            // b(tau) = tau - 6 tau^3 + 8 tau^4 - 3 tau^5: b'(0) = 1, b(0) = b''(0) = 0, and b,
+            // b', b'' all 0 at tau = 1.
+            let t_final = self.cfg.t_final_s;
+            let tau = (t / t_final).clamp(0.0, 1.0);
+            let (t2, t3, t4) = (tau * tau, tau * tau * tau, tau * tau * tau * tau);
+            let b = tau - 6.0 * t3 + 8.0 * t4 - 3.0 * t4 * tau;
+            let bd = 1.0 - 18.0 * t2 + 32.0 * t3 - 15.0 * t4;
+            let bdd = -36.0 * tau + 96.0 * t2 - 60.0 * t3;
+            for i in 0..6 {
+                let v0 = self.start_rate_rad_s[i];
+                th[i] += v0 * t_final * b;
+                thd[i] += v0 * bd;
+                thdd[i] += v0 * bdd / t_final;
+            }
         }
         (th, thd, thdd)
     }
@@ -635,10 +751,55 @@ mod tests {
         assert!(t > 10.0 && t < 10.5, "{t}");
         // A plan from elsewhere ends at the same pose, at its own T.
         let mut r = MuTip::new(MuTipConfig::default()).unwrap();
-        r.replan([0.1, 0.3, 0.2, 0.2, 0.25, 0.3], 4.0).unwrap();
-        assert_eq!(r.desired_joints(4.0).0, [0.4; 6]);
-        assert_eq!(r.desired_joints(0.0).0, [0.1, 0.3, 0.2, 0.2, 0.25, 0.3]);
-        assert!(r.replan([0.0; 6], 0.0).is_err());
+        let start = [0.1, 0.3, 0.2, 0.2, 0.25, 0.3];
+        let rate = [0.02, -0.01, 0.03, 0.0, 0.01, -0.02];
+        r.replan(start, rate, 4.0).unwrap();
+        let (end, end_rate) = r.desired_joints(4.0);
+        let (at0, rate0) = r.desired_joints(0.0);
+        for i in 0..6 {
+            assert!((end[i] - 0.4).abs() < 1e-12 && end_rate[i].abs() < 1e-12);
+            assert!((at0[i] - start[i]).abs() < 1e-12, "{at0:?}");
+        }
+        // The plan starts at the arm's rate (just inside, where (37)'s own rate is ~0).
+        let (_, rate_in) = r.desired_joints(1e-6);
+        for i in 0..6 {
+            assert!(
+                (rate_in[i] - rate[i]).abs() < 1e-6,
+                "{rate_in:?} vs {rate:?}"
+            );
+        }
+        let _ = rate0;
+        assert!(r.replan([0.0; 6], [0.0; 6], 0.0).is_err());
+    }
+
+    /// The joints found for a bent arm's output have that output as their rigid pose.
+    #[test]
+    fn a_bumpless_start_comes_near_the_law_output_of_a_bent_arm() {
+        let c = MuTip::new(MuTipConfig::default()).unwrap();
+        let plant = Srms::new(SrmsParams::default()).unwrap();
+        let mut q = VecQ::zeros();
+        let theta = [0.2, 0.25, 0.15, 0.2, 0.3, 0.18];
+        for i in 0..6 {
+            q[i] = theta[i];
+        }
+        // Booms bent: the tip away from F(theta).
+        for i in 6..18 {
+            q[i] = 0.01 * (i as f64 - 11.0);
+        }
+        let m = measure(&plant, &q, &VecQ::zeros());
+        let (th0, _) = c.bumpless_start(&m).expect("a finite answer");
+        let (f0, _, _) = plant.rigid_kinematics(&th0);
+        let (f_now, _, _) = plant.rigid_kinematics(&theta);
+        let mu = c.config().mu;
+        let (mut before, mut after) = (0.0f64, 0.0f64);
+        for i in 0..6 {
+            let want = mu * m.rho[i] + (1.0 - mu) * f_now[i];
+            before = before.max(wrap_angle(f_now[i] - want).abs());
+            after = after.max(wrap_angle(f0[i] - want).abs());
+        }
+        eprintln!("output from F(theta): {before:.3e}, from F(found): {after:.3e}");
+        // Far nearer the output than the measured joints' pose.
+        assert!(after < 0.2 * before, "{after} vs {before}");
     }
 
     #[test]

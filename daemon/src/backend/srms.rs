@@ -468,7 +468,7 @@ mod tests {
     }
 
     /// The plant silent for 50 ms in the middle of the manoeuvre (a stalled plant process, as
-    /// the real-time test does with SIGSTOP), twice: one SafeStop for stale sensors each, a
+    /// the real-time test does with SIGSTOP), three times: one SafeStop for stale sensors each, a
     /// re-arm after the hold, and the manoeuvre completed with no other stop.
     #[test]
     fn stalls_mid_manoeuvre_are_one_safestop_each_and_the_arm_still_finishes() {
@@ -476,17 +476,19 @@ mod tests {
         let mut ls = SrmsLockstep::new(&cfg, 1 << 16).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         let mut recs = Vec::new();
-        // Stalls at 6 s and at 11 s (the arm at its fastest): each a SafeStop and a re-arm.
+        // Stalls at 6 s, 11 s (the arm at its fastest) and 13.5 s: each a SafeStop and a re-arm.
         ls.run(6_000);
         recs.extend(drain(&mut c));
         ls.sim.mute_sensors = true;
         ls.run(50);
         ls.sim.mute_sensors = false;
-        ls.run(5_000);
-        recs.extend(drain(&mut c));
-        ls.sim.mute_sensors = true;
-        ls.run(50);
-        ls.sim.mute_sensors = false;
+        for cycles in [5_000, 2_000] {
+            ls.run(cycles);
+            recs.extend(drain(&mut c));
+            ls.sim.mute_sensors = true;
+            ls.run(50);
+            ls.sim.mute_sensors = false;
+        }
         let t_final = cfg.srms.control.t_final_s;
         // The rest of the manoeuvre, the re-arm's hold and ramp, and some holding.
         for _ in 0..40 {
@@ -515,7 +517,7 @@ mod tests {
         );
         assert_eq!(
             causes,
-            vec![StopCause::StaleSensors as u8; 2],
+            vec![StopCause::StaleSensors as u8; 3],
             "one SafeStop for each stall"
         );
         assert!(faults.is_empty(), "no fault after the re-arm: {faults:?}");

@@ -170,6 +170,7 @@ pub struct SrmsTask<S, C, R, D = Absent> {
     origin_rad: Option<[f64; JOINTS]>,
     t_final_orig_s: f64,
     replanned_t_final_s: Option<f64>,
+    start_rate_rad_s: [f64; JOINTS],
     /// After a re-arm the law's torque is blended in over `stop_ramp_s` (0 -> 1): the braked arm
     /// may sit far from the reference, and a step of the feedback torque would spin the light
     /// wrist joints up past their rate limit within milliseconds.
@@ -238,6 +239,7 @@ where
             origin_rad: None,
             t_final_orig_s: 0.0,
             replanned_t_final_s: None,
+            start_rate_rad_s: [0.0; JOINTS],
             torque_blend: 1.0,
             clock: TrajectoryClock { s: 0.0, phase: 0.0 },
             tau_nm: [0.0; JOINTS],
@@ -493,16 +495,22 @@ where
                 // it, which bounds the new plan's accelerations).
                 if self.clock.s < self.p.law.config().t_final_s {
                     if let Some(origin) = self.origin_rad {
-                        let done = share_of_move(
-                            &origin,
-                            &self.p.law.config().theta_final_rad,
-                            &s.theta_rad,
-                        )
-                        .clamp(0.0, 1.0);
+                        // From the joints whose rigid pose is where the law's output (the tip,
+                        // booms bent) stands: the new plan starts without an error to pull.
+                        let (start, start_rate) = self
+                            .p
+                            .law
+                            .bumpless_start(&m)
+                            .unwrap_or((s.theta_rad, [0.0; JOINTS]));
+                        let done =
+                            share_of_move(&origin, &self.p.law.config().theta_final_rad, &start)
+                                .clamp(0.0, 1.0);
                         let t = self.t_final_orig_s * (1.0 - done).max(0.25);
-                        if self.p.law.replan(s.theta_rad, t).is_ok() {
+                        if self.p.law.replan(start, start_rate, t).is_ok() {
                             self.replanned_t_final_s = Some(t);
-                            self.clock.s = 0.0;
+                            self.start_rate_rad_s = start_rate;
+                            // At full rate at once: the plan starts at the arm's own motion.
+                            self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
                         }
                     }
                 }
@@ -609,7 +617,7 @@ where
         self.p = p;
         self.p.law.set_start(start);
         if let Some(t) = self.replanned_t_final_s {
-            let _ = self.p.law.replan(start, t);
+            let _ = self.p.law.replan(start, self.start_rate_rad_s, t);
         }
     }
 }
