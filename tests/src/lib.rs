@@ -120,6 +120,21 @@ impl Bench {
         )
     }
 
+    /// The SRMS arm's drive process (`actuator-srms.log`, stats in `actuator-srms.json`).
+    pub fn start_srms_actuator(&self) -> Child {
+        let stats = self.dir.join("actuator-srms.json");
+        self.start(
+            "actuator-srms",
+            &[
+                "actuator",
+                "--plant",
+                "srms",
+                "--stats",
+                stats.to_str().unwrap(),
+            ],
+        )
+    }
+
     pub fn json(&self, file: &str) -> serde_json::Value {
         let p = self.dir.join(file);
         let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));

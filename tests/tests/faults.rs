@@ -192,17 +192,7 @@ fn a_plant_stopped_mid_manoeuvre_brings_both_plants_back_and_the_arm_finishes() 
     ]);
     let cfg = rtcd::config::Config::load(&b.config).unwrap();
     let _act = b.start_actuator();
-    let stats = b.dir.join("actuator-srms.json");
-    let _act_srms = b.start(
-        "actuator-srms",
-        &[
-            "actuator",
-            "--plant",
-            "srms",
-            "--stats",
-            stats.to_str().unwrap(),
-        ],
-    );
+    let _act_srms = b.start_srms_actuator();
     let mut plant = b.start_plant();
     let node = IpcNode::open(&b.instance, "test-observer").unwrap();
     let mut conveyor = node

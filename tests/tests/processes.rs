@@ -241,17 +241,7 @@ fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
         ),
     ]);
     let _act = b.start_actuator();
-    let stats = b.dir.join("actuator-srms.json");
-    let mut act_srms = b.start(
-        "actuator-srms",
-        &[
-            "actuator",
-            "--plant",
-            "srms",
-            "--stats",
-            stats.to_str().unwrap(),
-        ],
-    );
+    let mut act_srms = b.start_srms_actuator();
     let mut plant = b.start_plant();
     let mut d = b.start_daemon();
     // The supervisor logs the state it sees: Ready may be skipped over.

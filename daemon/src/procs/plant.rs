@@ -201,6 +201,31 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
     super::write_stats(stats_path, &stats)
 }
 
+/// The drives' newest report as the arm holds it: what they applied and whether they drive.
+#[derive(Default)]
+struct HeldReport {
+    applied: [f64; 6],
+    driving: bool,
+    seq: u64,
+}
+
+impl HeldReport {
+    /// Takes the newest report, if one came, counting what was read.
+    fn take(
+        &mut self,
+        reports: &mut rtcd_hal::ipc::IpcSubscriber<ActuatorReport>,
+        stats: &mut SrmsPlantStats,
+    ) {
+        if let Ok((Some(r), read)) = reports.read_latest() {
+            stats.reports_received += read.taken as u64;
+            stats.report_gaps += read.gaps;
+            self.seq = r.header.seq;
+            self.driving = r.state == actuator_state::DRIVING;
+            self.applied.copy_from_slice(&r.applied[..6]);
+        }
+    }
+}
+
 /// Most periods one tick of the simulated arm integrates to catch up with wall time (about
 /// 5 ms of work): a longer stall is caught up over the next ticks.
 const MAX_CATCH_UP_PERIODS: u64 = 200;
@@ -238,9 +263,7 @@ fn srms_arm(
     let mut cost = LatencyHistogram::default();
     let mut lag = LatencyHistogram::default();
     let mut keep_up = KeepUp::default();
-    let mut applied = [0.0; 6];
-    let mut driving = false;
-    let mut report_seq = 0;
+    let mut held = HeldReport::default();
     let mut faults = SensorFaults::new(cfg.srms.plant.faults);
     // The time the arm's physics stands at, ns (CLOCK_MONOTONIC): the first tick's deadline.
     let mut physics_ns: Option<u64> = None;
@@ -273,21 +296,15 @@ fn srms_arm(
         if due > 0 {
             // A late tick: the periods it missed pass for the arm too, with what the drives
             // report now (they kept running while this process did not).
-            if let Ok((Some(r), read)) = reports.read_latest() {
-                stats.reports_received += read.taken as u64;
-                stats.report_gaps += read.gaps;
-                report_seq = r.header.seq;
-                driving = r.state == actuator_state::DRIVING;
-                applied.copy_from_slice(&r.applied[..6]);
-            }
-            if !integrate(&mut arm, &applied, driving, due, &mut stats) {
+            held.take(&mut reports, &mut stats);
+            if !integrate(&mut arm, &held.applied, held.driving, due, &mut stats) {
                 break;
             }
             stats.periods_caught_up += due;
         }
         let at = at + due * period_ns;
         physics_ns = Some(at);
-        let mut sample = arm.sample(report_seq);
+        let mut sample = arm.sample(held.seq);
         if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
             sensors.repeat_last_seq();
         }
@@ -299,16 +316,10 @@ fn srms_arm(
         }
         // What the drives applied (computed from an earlier sample: the daemon has not answered
         // this one yet), held over the coming period.
-        if let Ok((Some(r), read)) = reports.read_latest() {
-            stats.reports_received += read.taken as u64;
-            stats.report_gaps += read.gaps;
-            report_seq = r.header.seq;
-            driving = r.state == actuator_state::DRIVING;
-            applied.copy_from_slice(&r.applied[..6]);
-        }
+        held.take(&mut reports, &mut stats);
         // The coming period, ahead of its tick, unless a stall is still being caught up.
         if owed == 0 {
-            failed = !integrate(&mut arm, &applied, driving, 1, &mut stats);
+            failed = !integrate(&mut arm, &held.applied, held.driving, 1, &mut stats);
             physics_ns = Some(at + period_ns);
         }
     }
