@@ -1,5 +1,5 @@
 //! Criterion benchmark: one 16-channel ping of 14,600 samples through the beam former
-//! (target in issue 4: at most 2 ms on one core).
+//! (target: at most 2 ms on one core).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use rtcd_control::beamformer::{Beamformer, BeamformerConfig, Detections, Method};

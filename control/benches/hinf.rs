@@ -1,4 +1,4 @@
-//! Criterion benchmarks of the conveyor's H-infinity controller (issue 3 targets: one controller
+//! Criterion benchmarks of the conveyor's H-infinity controller (targets: one controller
 //! step under 1 us; synthesis + discretisation at start-up under 50 ms), and of the predictive
 //! estimator's update.
 

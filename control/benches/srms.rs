@@ -1,4 +1,4 @@
-//! Criterion benchmarks of the SRMS arm and its mu-tip controller (issue 7 targets: one
+//! Criterion benchmarks of the SRMS arm and its mu-tip controller (targets: one
 //! controller evaluation in at most 2 us; the 20 s manoeuvre in at most 0.4 s of one core).
 //!
 //! * `mutip_torque`: one evaluation of the law (32) (reference and feedback) on a measured state

@@ -1,4 +1,4 @@
-//! Beam former for the airborne ultrasonic array (spec `shared/specs/sonar.md`, issue 4).
+//! Beam former for the airborne ultrasonic array (spec `shared/specs/sonar.md`).
 //!
 //! Finds each echo's range, bearing, strength and quality figures from one ping of an `N`-channel
 //! frame (`i16`, channel-major `[channel][sample]`), with elements 2 lambda or more apart and no

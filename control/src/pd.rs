@@ -1,5 +1,5 @@
 //! A PD law with a filtered derivative and a feed-forward term, for the conveyor table axis of the
-//! foundation (the H-infinity controller of issue 3 replaces it where configured).
+//! foundation (the H-infinity controller replaces it where configured).
 //!
 //! u = kp e + kd d/dt(e) filtered by 1/(tf s + 1), discretised by backward Euler at the task's
 //! period, plus a feed-forward computed by the caller. Allocation-free; the state is two numbers.

@@ -1,4 +1,4 @@
-//! The mu-tip law's trajectory-dependent parts checked along the whole Table II manoeuvre (issue 7):
+//! The mu-tip law's trajectory-dependent parts checked along the whole Table II manoeuvre:
 //! the feedforward against the rigid plant's inverse dynamics, the feedback at exact tracking, and
 //! the rigid Jacobian the feedback uses against finite differences of the rigid forward
 //! kinematics in the controller's own coordinates (position, 3-2-1 Euler angles).

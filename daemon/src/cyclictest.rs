@@ -16,7 +16,7 @@ pub struct CyclictestFigures {
     pub max_us: f64,
     /// Wake-ups beyond the histogram's range (counted, never dropped).
     pub overflows: u64,
-    /// Wake-ups later than 100 us (the 10 kHz comparison of issue 5).
+    /// Wake-ups later than 100 us (the 10 kHz comparison).
     pub later_than_100us: u64,
 }
 

@@ -27,6 +27,10 @@ pub struct Drive {
     last_fresh_ns: u64,
     gaps: GapCounter,
     report: ActuatorReport,
+    /// Commands refused because they were not valid (non-finite, bad mode or channel count):
+    /// what a drive must never get. The report's `commands_refused` also counts valid commands
+    /// of an arming epoch the drive does not follow (the latch protocol doing its job).
+    invalid: u64,
 }
 
 impl Drive {
@@ -42,7 +46,13 @@ impl Drive {
                 n_channels: channels,
                 ..Default::default()
             },
+            invalid: 0,
         }
+    }
+
+    /// Commands refused as invalid so far (see the field).
+    pub fn commands_invalid(&self) -> u64 {
+        self.invalid
     }
 
     pub fn state(&self) -> u32 {
@@ -72,6 +82,7 @@ impl Drive {
         self.report.command_gaps += self.gaps.record(cmd.header.seq);
         if cmd.validate(self.p.channels).is_err() {
             self.report.commands_refused += 1;
+            self.invalid += 1;
             return false;
         }
         self.last_fresh_ns = now_ns;
@@ -190,6 +201,7 @@ mod tests {
         assert_eq!(d.outputs(), [10.0]);
         assert_eq!(d.report().clamps, 1);
         assert_eq!(d.report().commands_refused, 2);
+        assert_eq!(d.commands_invalid(), 2);
     }
 
     #[test]

@@ -133,7 +133,7 @@ fn a_million_lying_conveyor_samples_publish_nothing_unsafe_and_each_fault_is_rep
 
 #[test]
 fn the_srms_arm_detects_each_lie_once_and_its_brakes_hold_it() {
-    // The arm holds its pose (no manoeuvre: the 1 kHz sampled law's transient, issue 7, is not
+    // The arm holds its pose (no manoeuvre: the 1 kHz sampled law's transient is not
     // under test here). Frozen readings are left out: a frozen reading of an arm at rest is a
     // still arm; `FrozenWatch` flags one whose rates say it moves (its unit test).
     let text = "[srms]\nenabled = true\n[srms.control]\ntheta_final_rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n[srms.plant.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = 2.0\nduration_ms = 20.0\n";

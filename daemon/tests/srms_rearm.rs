@@ -1,8 +1,8 @@
-//! A re-arm of the SRMS arm after a SafeStop, in lockstep: at t = 4.9 s the manoeuvre's
-//! transient has driven the arm far from its reference (issue 7); the sensors go silent for
-//! 10 ms, the plant stops, the drives brake, and 0.5 s later the plant is re-armed. The law's
-//! torque is blended in over `stop_ramp_s`: a step of the feedback torque at the re-arm spun the
-//! wrist joints past their rate limit within milliseconds, and the arm faulted at every re-arm.
+//! A re-arm of the SRMS arm after a SafeStop, in lockstep: at t = 4.9 s the sensors go silent
+//! for 10 ms, the plant stops, the brakes engage, and 0.5 s later the plant is re-armed. The
+//! law's torque is blended in over `stop_ramp_s` (a step of the feedback torque at the re-arm
+//! spun the wrist joints past their rate limit within milliseconds) and the rest of the
+//! manoeuvre is planned from where the arm is and how fast it moves.
 
 use rtcd::backend::srms::SrmsLockstep;
 use rtcd::config::Config;
@@ -41,6 +41,6 @@ fn a_re_arm_far_from_the_reference_resumes_without_a_fault() {
     );
     assert_eq!(faults, 0);
     assert_eq!(ls.task.state(), State::Active);
-    assert!(ls.task.clock().s > 5.5, "the manoeuvre goes on");
+    assert!(ls.task.progress_s() > 5.5, "the manoeuvre goes on");
     assert_eq!(ls.sim.step_errors, 0);
 }

@@ -1,4 +1,4 @@
-//! Diagnostics of Damaren's mu-tip controller on the exact SRMS model (issue 7).
+//! Diagnostics of Damaren's mu-tip controller on the exact SRMS model.
 //!
 //! `cargo run --release -p rtcd-repro --example srms_diag -- <subcommand>`:
 //!

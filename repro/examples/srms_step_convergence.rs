@@ -1,4 +1,4 @@
-//! How Table II's rows converge with the integration step (issue 7: the step is chosen with
+//! How Table II's rows converge with the integration step (the step is chosen with
 //! numbers). Each row of the paper's experiment (the law inside the implicit-midpoint integrator)
 //! is run at h = 0.25 ms as the reference and at 0.5, 1, 2 and 4 ms; printed: the largest relative
 //! change of any of the row's five entries, the wall time and the model evaluations per step.

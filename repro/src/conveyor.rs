@@ -1,4 +1,4 @@
-//! The conveyor tracking cell (shared/specs/conveyor.md, issue 3): H-infinity design report,
+//! The conveyor tracking cell (shared/specs/conveyor.md): H-infinity design report,
 //! settling time and peak error against belt speed for the baseline (raw saturated sensor) and the
 //! predictive method, Monte Carlo over the plant's uncertainty, the time-optimal catch-up under
 //! the voltage limit, and plots of e(t).
@@ -815,7 +815,7 @@ pub fn reproduce(
     progress("plots");
     let plots = plot_traces(out_dir, &traces)?;
 
-    // Checks against issue 3's targets.
+    // Checks against the spec's targets.
     let mut checks = Vec::new();
     let in_paper = |r: &SpeedRow| r.speed_cm_s >= 9.43 - 1e-9 && r.speed_cm_s <= 26.60 + 1e-9;
     let worst = |f: &dyn Fn(&SpeedRow) -> bool| {
@@ -1000,7 +1000,7 @@ impl fmt::Display for ConveyorReport {
             s(m.worst_baseline_settling_s),
             m.unsettled_baseline_runs
         )?;
-        writeln!(f, "Targets (issue 3):")?;
+        writeln!(f, "Targets (shared/specs/conveyor.md):")?;
         for c in &self.checks {
             writeln!(
                 f,

@@ -1,4 +1,4 @@
-//! Ultrasonic ADC array: scene simulation, location and the Monte Carlo of issue 4.
+//! Ultrasonic ADC array: scene simulation, location and its Monte Carlo against the spec's targets.
 //!
 //! * [`simulate`] renders the pings of a scene file into a directory;
 //! * [`locate`] runs the beam former on such a directory and compares with the truth;
@@ -559,7 +559,7 @@ pub struct ResolutionCell {
     pub resolved_fraction: f64,
 }
 
-/// A target of issue 4 beside what was measured.
+/// A target of the spec beside what was measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct TargetRow {
     pub name: String,
@@ -586,7 +586,7 @@ impl fmt::Display for SonarReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "sonar reproduction (issue 4); default method {}",
+            "sonar reproduction; default method {}",
             self.default_method
         )?;
         writeln!(f, "bearing Monte Carlo: bearings uniform in -60..60 deg, ranges 1..4 m, N = 16, 16-cycle burst Q 20")?;
@@ -633,7 +633,7 @@ impl fmt::Display for SonarReport {
             "mean processing time per ping (this run, wall clock): {:.2} ms",
             self.mean_process_ms
         )?;
-        writeln!(f, "targets (issue 4) beside measured:")?;
+        writeln!(f, "targets (shared/specs/sonar.md) beside measured:")?;
         for t in &self.targets {
             writeln!(
                 f,
@@ -702,7 +702,7 @@ fn array_config(spacing_wavelengths: f64, seed: u64) -> Result<SonarConfig, Stri
     )
 }
 
-/// Monte Carlo of issue 4; `trials_scale` scales every trial count (1.0: the full run).
+/// The Monte Carlo against the spec's targets; `trials_scale` scales every trial count (1.0: the full run).
 pub fn reproduce(
     out_dir: &Path,
     trials_scale: f64,

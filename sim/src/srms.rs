@@ -1829,7 +1829,7 @@ mod tests {
     }
 
     /// With tau = 0 at the Table II step (2 ms, `rtcd_repro::srms::STEP_S`) and at the daemon's
-    /// (1 ms): 2 s here; the full 20 s is the ignored test below.
+    /// (1 ms): 2 s here; the full 20 s is the ignored test below.
     #[test]
     fn hamiltonian_conserved_at_table_step() {
         let e = energy_drift(2e-3, 2.0, 0.04);

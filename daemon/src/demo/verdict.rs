@@ -22,9 +22,9 @@ pub struct PlantFacts {
     pub commands_sent: u64,
     pub commands_received: u64,
     pub commands_lost: u64,
-    /// Commands the drive refused (invalid) or clamped to its own limit: unsafe commands that
-    /// reached it.
-    pub drive_refused: u64,
+    /// Commands the drive refused as invalid or clamped to its own limit: unsafe commands that
+    /// reached it (not those of an old arming epoch, which the latch protocol refuses).
+    pub drive_invalid: u64,
     pub drive_clamped: u64,
     pub trace_records_dropped: u64,
     /// The simulated plant kept up with wall time.
@@ -92,12 +92,12 @@ pub fn judge(plants: &[PlantFacts], exits: &[(&str, Option<i32>)]) -> Verdict {
                 ),
             );
         }
-        if p.drive_refused > 0 || p.drive_clamped > 0 {
+        if p.drive_invalid > 0 || p.drive_clamped > 0 {
             say(
                 name,
                 format!(
-                    "unsafe commands at the drive: {} refused, {} clamped to its limit",
-                    p.drive_refused, p.drive_clamped
+                    "unsafe commands at the drive: {} invalid, {} clamped to its limit",
+                    p.drive_invalid, p.drive_clamped
                 ),
             );
         }
@@ -254,7 +254,7 @@ mod tests {
         let v = judge(&[cell], EXITS);
         assert_eq!(
             v.reasons[0].reason,
-            "unsafe commands at the drive: 0 refused, 1 clamped to its limit"
+            "unsafe commands at the drive: 0 invalid, 1 clamped to its limit"
         );
         assert!(!judge(&[], &[("daemon", Some(1))]).clean);
     }

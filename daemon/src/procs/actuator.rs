@@ -41,7 +41,11 @@ const HEARTBEAT_NS: u64 = 2_000_000;
 pub struct ActuatorStats {
     pub commands_received: u64,
     pub command_gaps: u64,
+    /// Commands refused: invalid ones, and valid ones of an arming epoch the drive does not
+    /// follow (sent before the daemon saw the latch).
     pub commands_refused: u64,
+    /// Of those, the invalid ones: commands no drive may get.
+    pub commands_invalid: u64,
     pub clamps: u64,
     pub latches: u64,
     pub reports_published: u64,
@@ -163,6 +167,7 @@ fn run_with(cfg: &Config, c: &Group, stats_path: Option<&Path>) -> Result<(), St
         commands_received: r.commands_received,
         command_gaps: r.command_gaps,
         commands_refused: r.commands_refused,
+        commands_invalid: drive.commands_invalid(),
         clamps: r.clamps,
         latches: r.latches,
         reports_published: reports.sent(),

@@ -2,7 +2,7 @@
 //!
 //! Modes: Waiting (the table holds home) -> Tracking (a workpiece passed the start mark: follow it
 //! on the relative sensor for `track_s`) -> Returning (back home on the table encoder) -> Waiting.
-//! The law is PD with belt-speed feed-forward (the H-infinity controller of issue 3 takes its
+//! The law is PD with belt-speed feed-forward (the H-infinity controller takes its
 //! place where configured). Safety: sensor values finite and in range, the table inside its
 //! travel, the command finite and within the voltage limit; stale sensors, a missing or latched
 //! actuator, or a stop request move the plant to SafeStop.

@@ -43,8 +43,9 @@ pub struct Row {
     pub workpieces: usize,
     pub workpieces_settled: usize,
     pub safe_stops: Vec<String>,
-    /// Commands the drives refused or clamped to their own limit (unsafe commands reaching them).
-    pub drive_refused: u64,
+    /// Commands the drives refused as invalid or clamped to their own limit (unsafe commands
+    /// reaching them).
+    pub drive_invalid: u64,
     pub drive_clamped: u64,
     pub daemon_wake_p99_us: Option<f64>,
     pub daemon_wake_max_us: Option<f64>,
@@ -120,7 +121,7 @@ pub fn row(run: usize, exit_code: i32, r: &Value) -> Row {
             .filter(|t| t["settling_s"].is_number())
             .count(),
         safe_stops,
-        drive_refused: sum("commands_refused"),
+        drive_invalid: sum("commands_invalid"),
         drive_clamped: sum("clamps"),
         daemon_wake_p99_us: f(&conv["wakeup_latency"]["p99_us"]),
         daemon_wake_max_us: f(&conv["wakeup_latency"]["max_us"]),
@@ -233,7 +234,7 @@ pub fn print_table(load: Load, rows: &[Row]) {
             opt(r.check_max_ms, |v| format!("{v:.1}ms")),
             opt(r.daemon_wake_p99_us, |v| format!("{v:.0}")),
             opt(r.daemon_wake_max_us, |v| format!("{v:.0}")),
-            r.drive_refused + r.drive_clamped,
+            r.drive_invalid + r.drive_clamped,
             if r.clean {
                 r.widened.join("; ")
             } else {

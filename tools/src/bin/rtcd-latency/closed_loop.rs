@@ -32,7 +32,7 @@ pub struct LoopArgs {
     json: bool,
 }
 
-/// The budget for the daemon's added compute per cycle, at p99, as a share of the period.
+/// The budget for the daemon's added compute per cycle, at p99, as a share of the period.
 const COMPUTE_BUDGET_OF_PERIOD: f64 = 0.01;
 
 /// The servo plants whose command and report services the tool subscribes to.

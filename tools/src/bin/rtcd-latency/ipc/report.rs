@@ -186,7 +186,7 @@ pub fn table(runs: &[&RunResult], ratios: &GroupRatios) -> String {
     s
 }
 
-/// The targets against the ratios, one line each.
+/// The targets against the ratios, one line each.
 pub fn targets(ratios: &[GroupRatios], flat: &[Flatness]) -> Vec<String> {
     let verdict = |ok: bool| if ok { "met" } else { "NOT met" };
     let mut out = Vec::new();
