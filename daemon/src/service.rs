@@ -642,7 +642,9 @@ fn task_thread<S: Stamped, T: Task, R>(
         }
     };
     let _ = ready.send(Ok(rt));
-    let mut ticker = RealTicker::new(t.period_ns());
+    // On the CLOCK_MONOTONIC grid of its period (phase 0): devices that tick on the same grid
+    // keep a fixed phase to the daemon's cycle.
+    let mut ticker = RealTicker::on_grid(t.period_ns(), 0);
     scheduler::run(
         &mut task,
         &mut ticker,

@@ -136,7 +136,9 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
     let mut reports = node.subscriber::<ActuatorReport>(Plant::Conveyor, Channel::Reports)?;
     let period_ns = c.task.period_ns();
     let dt_s = period_ns as f64 * 1e-9;
-    let mut ticker = RealTicker::new(period_ns);
+    // Half a period before the daemon's deadlines (both on the CLOCK_MONOTONIC grid): each
+    // sample is half a period old when the daemon reads it, whatever the wake-up jitter.
+    let mut ticker = RealTicker::on_grid(period_ns, period_ns / 2);
     let mut stats = PlantStats::default();
     let mut u_v = 0.0;
     let mut report_seq = 0;
@@ -258,7 +260,7 @@ fn srms_arm(
     let period_ns = t.period_ns();
     let mut rt = RtReport::default();
     setup_current_thread(t.priority.saturating_add(2).min(99), None, 0, &mut rt);
-    let mut ticker = RealTicker::new(period_ns);
+    let mut ticker = RealTicker::on_grid(period_ns, period_ns / 2);
     let mut stats = SrmsPlantStats::default();
     let mut cost = LatencyHistogram::default();
     let mut lag = LatencyHistogram::default();

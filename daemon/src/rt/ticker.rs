@@ -57,6 +57,31 @@ pub struct RealTicker {
 }
 
 impl RealTicker {
+    /// Ticks on the CLOCK_MONOTONIC grid `k * period + phase`, from the first grid point a
+    /// period or more after now. Processes that tick at the same rate on one grid keep a fixed
+    /// phase between them, whenever each started: a simulated plant sampling half a period
+    /// before the daemon's deadline hands it a sample half a period old every cycle, where two
+    /// free-running tickers that happened to start microseconds apart left the daemon without
+    /// a fresh sample in a quarter of its cycles (the sample landing on either side of its read).
+    pub fn on_grid(period_ns: u64, phase_ns: u64) -> Self {
+        let period_ns = period_ns.max(1);
+        let now = monotonic_ns();
+        let phase = phase_ns % period_ns;
+        // The first deadline: the first grid point at or after now + period.
+        let first = {
+            let t = now + period_ns;
+            let k = t.saturating_sub(phase).div_ceil(period_ns);
+            k * period_ns + phase
+        };
+        Self {
+            period_ns,
+            deadline_ns: first - period_ns,
+            cycle: 0,
+            overruns: 0,
+            started: false,
+        }
+    }
+
     /// The first tick falls one period after now.
     pub fn new(period_ns: u64) -> Self {
         Self {
@@ -218,5 +243,20 @@ mod tests {
         assert!(late.wake_ns >= late.deadline_ns);
         assert_eq!(t.overruns(), 1);
         assert_eq!(late.cycle, first.cycle + late.skipped + 1);
+    }
+
+    #[test]
+    fn tickers_on_one_grid_keep_their_phase_whenever_they_start() {
+        let (p, phase) = (1_000_000, 500_000);
+        let mut a = RealTicker::on_grid(p, phase);
+        std::thread::sleep(std::time::Duration::from_micros(1_337));
+        let mut b = RealTicker::on_grid(p, phase);
+        let mut c = RealTicker::on_grid(p, 0);
+        let (ta, tb, tc) = (a.wait(), b.wait(), c.wait());
+        for t in [ta, tb] {
+            assert_eq!(t.deadline_ns % p, phase, "{t:?}");
+        }
+        assert_eq!(tc.deadline_ns % p, 0);
+        assert!(tb.deadline_ns > ta.deadline_ns);
     }
 }
