@@ -7,10 +7,11 @@
 //!
 //! The budgets come from the configuration: a sensor sample is stale after
 //! `stale_after_periods` periods, the drive latches after `freshness_periods`, and a drive is
-//! missing after `actuator_timeout_ms`. A sample is late when the plant's wake-up is late, and the
-//! daemon looks at its own wake-up, so a budget covers the machine when
-//! `budget > period + measured`: with the measured p99.9 it covers normal operation, with the
-//! maximum the worst seen. The daemon never changes a budget itself; [`widen_to_cover`] is for
+//! missing after `actuator_timeout_ms`. Each budget spans two wake-ups that may both be late: a
+//! sample's age at use is the plant's lateness in sending it plus the daemon's in reading it; the
+//! gap between two commands at a drive is the daemon's lateness plus the drive's in taking them.
+//! So a budget covers the machine when `budget > period + 2 measured`: with the measured p99.9
+//! it covers normal operation, with the maximum the worst seen. The daemon never changes a budget itself; [`widen_to_cover`] is for
 //! the demo, which runs on whatever machine it is given.
 
 pub mod probe;
@@ -49,7 +50,7 @@ impl Default for CheckOptions {
     }
 }
 
-/// The margin the suggested and widened budgets keep over `period + max`.
+/// The margin the suggested and widened budgets keep over `period + 2 max`.
 pub const MARGIN: f64 = 1.5;
 
 /// Steal time above this share of the CPU time is the host's oversubscription, %.
@@ -81,11 +82,11 @@ pub struct Budget {
     pub value: u32,
     pub unit: BudgetUnit,
     pub budget_ns: u64,
-    /// budget > period + p99.9: covers normal operation.
+    /// budget > period + 2 p99.9: covers normal operation.
     pub covers_p999: bool,
-    /// budget > period + max: covers the worst wake-up seen.
+    /// budget > period + 2 max: covers the worst wake-up seen.
     pub covers_max: bool,
-    /// The smallest value whose budget is at least MARGIN times (period + max).
+    /// The smallest value whose budget is at least MARGIN times (period + 2 max).
     pub needed: u32,
 }
 
@@ -358,7 +359,7 @@ impl MachineReport {
         line(w, String::new());
         line(
             w,
-            "budgets (covered when budget > period + wake-up latency):".into(),
+            "budgets (covered when budget > period + 2 x wake-up latency: two processes wake for each):".into(),
         );
         line(
             w,
@@ -494,20 +495,20 @@ pub fn fmt_ns(ns: u64) -> String {
 
 /// The rule: a budget covers a wake-up latency when it exceeds one period plus that latency.
 pub fn covers(budget_ns: u64, period_ns: u64, measured_ns: u64) -> bool {
-    budget_ns > period_ns.saturating_add(measured_ns)
+    budget_ns > period_ns.saturating_add(measured_ns.saturating_mul(2))
 }
 
-/// The smallest number of periods whose span is at least MARGIN times (period + max).
+/// The smallest number of periods whose span is at least MARGIN times (period + 2 max).
 pub fn periods_to_cover(period_ns: u64, max_ns: u64) -> u64 {
     let period = period_ns.max(1) as u128;
-    // n * period >= 1.5 * (period + max), in integers: 2 n period >= 3 (period + max).
-    let need = 3 * (period + max_ns as u128);
+    // n * period >= 1.5 * (period + 2 max), in integers: 2 n period >= 3 (period + 2 max).
+    let need = 3 * (period + 2 * max_ns as u128);
     need.div_ceil(2 * period) as u64
 }
 
-/// The smallest number of milliseconds that is at least MARGIN times (period + max).
+/// The smallest number of milliseconds that is at least MARGIN times (period + 2 max).
 pub fn ms_to_cover(period_ns: u64, max_ns: u64) -> u64 {
-    let need = 3 * (period_ns as u128 + max_ns as u128);
+    let need = 3 * (period_ns as u128 + 2 * max_ns as u128);
     need.div_ceil(2_000_000) as u64
 }
 
@@ -1135,15 +1136,17 @@ mod tests {
     }
 
     #[test]
-    fn the_rule_is_budget_above_period_plus_measured() {
-        assert!(covers(2_000_001, 1_000_000, 1_000_000));
-        assert!(!covers(2_000_000, 1_000_000, 1_000_000));
-        // 1.5 * (1 ms + 9.1 ms) = 15.15 ms: 16 periods of 1 ms.
-        assert_eq!(periods_to_cover(1_000_000, 9_100_000), 16);
-        // Exactly on a period boundary: 1.5 * (1 + 1) = 3 periods.
-        assert_eq!(periods_to_cover(1_000_000, 1_000_000), 3);
-        assert_eq!(ms_to_cover(1_000_000, 9_100_000), 16);
+    fn the_rule_is_budget_above_period_plus_two_wake_ups() {
+        assert!(covers(3_000_001, 1_000_000, 1_000_000));
+        assert!(!covers(3_000_000, 1_000_000, 1_000_000));
+        // 1.5 * (1 ms + 2 x 9.1 ms) = 28.8 ms: 29 periods of 1 ms.
+        assert_eq!(periods_to_cover(1_000_000, 9_100_000), 29);
+        // 1.5 * (1 + 2 x 1) = 4.5: 5 periods.
+        assert_eq!(periods_to_cover(1_000_000, 1_000_000), 5);
+        assert_eq!(ms_to_cover(1_000_000, 9_100_000), 29);
         assert_eq!(ms_to_cover(1_000_000, 0), 2);
+        // On a period boundary: 1.5 * (1 + 2 x 0.5) = 3 periods exactly.
+        assert_eq!(periods_to_cover(1_000_000, 500_000), 3);
     }
 
     #[test]
@@ -1164,8 +1167,8 @@ mod tests {
     #[test]
     fn a_long_tail_is_not_covered_and_says_what_to_change() {
         let cfg = srms_config();
-        // p99.9 0.5 ms: normal operation covered; max 9.1 ms: not.
-        let r = report_for(&cfg, poor_machine(), measured(1000.0, 500_000, 9_100_000));
+        // p99.9 0.4 ms: normal operation covered (1 + 2 x 0.4 < 2 ms); max 9.1 ms: not.
+        let r = report_for(&cfg, poor_machine(), measured(1000.0, 400_000, 9_100_000));
         assert!(!r.covers_all());
         let conv = &r.plants[0];
         assert_eq!(conv.plant, "conveyor");
@@ -1173,17 +1176,17 @@ mod tests {
         assert_eq!(stale.key, "conveyor.task.stale_after_periods");
         assert_eq!(stale.budget_ns, 2_000_000);
         assert!(stale.covers_p999 && !stale.covers_max);
-        assert_eq!(stale.needed, 16);
+        assert_eq!(stale.needed, 29);
         // The actuator timeout (100 ms) covers it.
         assert!(conv.budgets[2].covers_max);
         let text = r.render();
         assert!(text.contains("NOT covered"), "{text}");
         assert!(
-            text.contains("conveyor.task.stale_after_periods = 16"),
+            text.contains("conveyor.task.stale_after_periods = 29"),
             "{text}"
         );
         assert!(
-            text.contains("srms.actuator.freshness_periods = 16"),
+            text.contains("srms.actuator.freshness_periods = 29"),
             "{text}"
         );
         for advice in [
@@ -1289,9 +1292,9 @@ mod tests {
         let mut wide = cfg.clone();
         let w = widen_to_cover(&mut wide, &r, 1_000_000_000);
         wide.validate().expect("the widened configuration is valid");
-        assert_eq!(wide.conveyor.task.stale_after_periods, 16);
-        assert_eq!(wide.conveyor.actuator.freshness_periods, 16);
-        assert_eq!(wide.srms.actuator.freshness_periods, 16);
+        assert_eq!(wide.conveyor.task.stale_after_periods, 29);
+        assert_eq!(wide.conveyor.actuator.freshness_periods, 29);
+        assert_eq!(wide.srms.actuator.freshness_periods, 29);
         // Never lowered: 40 already covers it.
         assert_eq!(wide.srms.task.stale_after_periods, 40);
         assert!(!w.iter().any(|w| w.key == "srms.task.stale_after_periods"));
@@ -1305,7 +1308,7 @@ mod tests {
             .to_string();
         assert_eq!(
             line,
-            "srms: actuator.freshness_periods 3 -> 16 (measured max wake-up 9.1 ms at 1000 Hz)"
+            "srms: actuator.freshness_periods 3 -> 29 (measured max wake-up 9.1 ms at 1000 Hz)"
         );
         // The widened budgets cover the report's maximum.
         let again = report_for(&wide, poor_machine(), measured(1000.0, 500_000, 9_100_000));
