@@ -25,6 +25,8 @@ pub struct Verdict {
     pub trace_records_missing: i64,
     /// (process, growth KiB) from the end of warm-up to the end of the run.
     pub rss_growth_kib: Vec<(String, i64)>,
+    /// Every process exited 0 when stopped. (Whether the plants did their job, SafeStops from
+    /// timing included, is the demo's verdict; a soak judges losses, gaps and growth.)
     pub clean_stop: bool,
     pub failures: Vec<String>,
 }
@@ -48,7 +50,9 @@ pub fn verdict(r: &Value) -> Verdict {
         report_gaps: u(&r["plant"]["report_gaps"]),
         sonar_frame_gaps: u(&r["daemon"]["sonar"]["frame_gaps"]),
         trace_records_dropped: u(&r["daemon"]["trace_records_dropped"]),
-        clean_stop: r["clean"].as_bool() == Some(true),
+        clean_stop: r["exit_codes"]
+            .as_object()
+            .is_some_and(|m| !m.is_empty() && m.values().all(|c| c.as_i64() == Some(0))),
         ..Default::default()
     };
     v.unaccounted_commands = u(&r["commands"]["sent"]) as i64
@@ -110,7 +114,7 @@ pub fn verdict(r: &Value) -> Verdict {
     }
     if !v.clean_stop {
         v.failures
-            .push("the run did not end clean (exit codes or command counts)".into());
+            .push(format!("a process did not exit 0: {}", r["exit_codes"]));
     }
     v
 }
@@ -160,7 +164,8 @@ mod tests {
     fn report() -> Value {
         json!({
             "seconds": 60.0,
-            "clean": true,
+            "clean": false,
+            "exit_codes": {"daemon": 0, "actuator": 0, "plant": 0},
             "commands": {"sent": 1000},
             "actuator": {"commands_received": 998, "command_gaps": 2},
             "plant": {"report_gaps": 0},
@@ -204,6 +209,13 @@ mod tests {
         assert_eq!(w.unaccounted_commands, 1, "{:?}", w.failures);
         assert_eq!(v.trace_records_missing, 1);
         assert_eq!(v.failures.len(), 3, "{:?}", v.failures);
+        // A process that did not exit 0 fails the soak; a run that was not clean for its
+        // SafeStops does not (that is the demo's verdict).
+        let mut killed = report();
+        killed["exit_codes"]["plant"] = Value::Null;
+        let k = verdict(&killed);
+        assert!(!k.clean_stop && k.failures.iter().any(|f| f.contains("did not exit 0")));
+        assert!(verdict(&report()).clean_stop);
         assert!(v.failures[2].contains("plant") && v.failures[2].contains("2000 KiB"));
     }
 

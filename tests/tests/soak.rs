@@ -12,8 +12,9 @@ fn a_minute_at_1_khz_loses_nothing_uncounted_and_does_not_grow() {
     let mut child = Command::new(rtcd_tests::rtcd_bin())
         .args(["demo", "--seconds", "60", "--json", "--dir"])
         .arg(&dir)
-        // The shipped configuration: the conveyor and the sonar (the demo's own default adds
-        // the SRMS arm, whose real-time manoeuvre is a separate, open problem).
+        // The shipped configuration: the conveyor and the sonar. The soak judges losses, gaps
+        // and growth, not the demo's verdict (a SafeStop from a late wake-up on a shared
+        // machine does not make it fail).
         .arg("--config")
         .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/rtcd.toml"))
         .stdout(Stdio::piped())
