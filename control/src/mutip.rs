@@ -224,17 +224,6 @@ impl MuTip {
         self.start_rate_rad_s = [0.0; 6];
     }
 
-    /// The time along (37), s in `[0, T]`, whose joint angles are nearest `theta_rad`
-    /// ([`time_along`] of this law's manoeuvre).
-    pub fn time_nearest(&self, theta_rad: &[f64; 6]) -> f64 {
-        time_along(
-            &self.cfg.theta0_rad,
-            &self.cfg.theta_final_rad,
-            self.cfg.t_final_s,
-            theta_rad,
-        )
-    }
-
     /// Where a manoeuvre planned while the arm moves must start for a bumpless transfer: the
     /// joint angles whose rigid pose `F(theta)` is the law's own output `rho_mu` (36) of the
     /// measurement `m`, `mu rho + (1 - mu) F(theta)`, and the joint rates whose rigid motion is
@@ -734,20 +723,23 @@ mod tests {
     #[test]
     fn the_time_nearest_a_pose_on_the_manoeuvre_is_its_own_time() {
         let c = MuTip::new(MuTipConfig::default()).unwrap();
-        let t_final = c.config().t_final_s;
+        let cfg = c.config();
+        let t_final = cfg.t_final_s;
+        let time_nearest =
+            |th: &[f64; 6]| time_along(&cfg.theta0_rad, &cfg.theta_final_rad, t_final, th);
         for t in [0.0, 0.7, 5.0, 10.0, 13.3, 19.9, t_final] {
             let th = c.desired_joints(t).0;
-            let back = c.time_nearest(&th);
+            let back = time_nearest(&th);
             // (37) is flat at its ends: the inverse is ill-conditioned there, to about 1e-4 s.
             assert!((back - t).abs() < 1e-3, "t {t}: {back}");
         }
         // Off the path, beyond its ends: clamped to them.
-        assert_eq!(c.time_nearest(&[-1.0; 6]), 0.0);
-        assert_eq!(c.time_nearest(&[2.0; 6]), t_final);
+        assert_eq!(time_nearest(&[-1.0; 6]), 0.0);
+        assert_eq!(time_nearest(&[2.0; 6]), t_final);
         // One joint off the line: the least-squares share, between its neighbours' times.
         let mut th = c.desired_joints(10.0).0;
         th[0] += 0.01;
-        let t = c.time_nearest(&th);
+        let t = time_nearest(&th);
         assert!(t > 10.0 && t < 10.5, "{t}");
         // A plan from elsewhere ends at the same pose, at its own T.
         let mut r = MuTip::new(MuTipConfig::default()).unwrap();
