@@ -482,7 +482,6 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         commands_lost: lost,
         drive_invalid: u(&actuator["commands_invalid"]),
         drive_clamped: u(&actuator["clamps"]),
-        trace_records_dropped: dropped,
         kept_up: plant["keep_up"]["cannot_keep_up"].as_bool() != Some(true),
         tracks: conv["tracks"]
             .as_array()
@@ -509,7 +508,6 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
             commands_lost: u(&srms["commands"]["lost"]),
             drive_invalid: u(&srms["actuator"]["commands_invalid"]),
             drive_clamped: u(&srms["actuator"]["clamps"]),
-            trace_records_dropped: dropped,
             kept_up: srms["plant"]["keep_up"]["cannot_keep_up"].as_bool() != Some(true),
             tracks: Vec::new(),
             manoeuvre: Some(Manoeuvre {
@@ -528,7 +526,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
     if let Some(code) = srms_act_code {
         exits.push(("actuator-srms", code));
     }
-    let verdict = judge(&facts, &exits);
+    let verdict = judge(&facts, &exits, dropped);
     let clean = verdict.clean;
     let verdict_json = serde_json::to_value(&verdict).unwrap_or(Value::Null);
     let mut verdict_file = verdict_json.clone();

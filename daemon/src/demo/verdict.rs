@@ -26,7 +26,6 @@ pub struct PlantFacts {
     /// reached it (not those of an old arming epoch, which the latch protocol refuses).
     pub drive_invalid: u64,
     pub drive_clamped: u64,
-    pub trace_records_dropped: u64,
     /// The simulated plant kept up with wall time.
     pub kept_up: bool,
     /// Conveyor: each workpiece's settling (None: never), and whether the run ended on it.
@@ -60,8 +59,13 @@ pub struct Verdict {
 /// The SafeStop cause of the demo's own stop at the end.
 const FINAL_STOP: &str = "stop requested";
 
-/// Judges a run from its plants and its processes' exit codes (None: killed or never exited).
-pub fn judge(plants: &[PlantFacts], exits: &[(&str, Option<i32>)]) -> Verdict {
+/// Judges a run from its plants, its processes' exit codes (None: killed or never exited) and
+/// the trace records the daemon had to drop (one count for all its plants' traces).
+pub fn judge(
+    plants: &[PlantFacts],
+    exits: &[(&str, Option<i32>)],
+    trace_records_dropped: u64,
+) -> Verdict {
     let mut reasons = Vec::new();
     let mut say = |plant: &str, reason: String| {
         reasons.push(Reason {
@@ -99,12 +103,6 @@ pub fn judge(plants: &[PlantFacts], exits: &[(&str, Option<i32>)]) -> Verdict {
                     "unsafe commands at the drive: {} invalid, {} clamped to its limit",
                     p.drive_invalid, p.drive_clamped
                 ),
-            );
-        }
-        if p.trace_records_dropped > 0 {
-            say(
-                name,
-                format!("{} trace records dropped", p.trace_records_dropped),
             );
         }
         if !p.kept_up {
@@ -153,6 +151,12 @@ pub fn judge(plants: &[PlantFacts], exits: &[(&str, Option<i32>)]) -> Verdict {
                 }
             }
         }
+    }
+    if trace_records_dropped > 0 {
+        say(
+            "run",
+            format!("{trace_records_dropped} trace records dropped"),
+        );
     }
     for (process, code) in exits {
         match code {
@@ -203,7 +207,7 @@ mod tests {
 
     #[test]
     fn a_run_that_did_its_job_is_clean_even_if_it_ended_during_a_track() {
-        let v = judge(&[conveyor(), srms()], EXITS);
+        let v = judge(&[conveyor(), srms()], EXITS, 0);
         assert_eq!(v.reasons, vec![]);
         assert!(v.clean);
     }
@@ -216,7 +220,7 @@ mod tests {
         let mut cell = conveyor();
         cell.tracks[0] = (None, false);
         cell.commands_received = 998;
-        let v = judge(&[cell, arm], &[("daemon", Some(0)), ("plant", None)]);
+        let v = judge(&[cell, arm], &[("daemon", Some(0)), ("plant", None)], 0);
         assert!(!v.clean);
         let text: Vec<String> = v
             .reasons
@@ -239,23 +243,24 @@ mod tests {
     fn tracking_worse_than_the_tolerance_or_a_plant_that_fell_behind_is_not_clean() {
         let mut arm = srms();
         arm.manoeuvre.as_mut().unwrap().e_t_rho = Some(2.7e-3);
-        let v = judge(&[arm.clone()], EXITS);
+        let v = judge(&[arm.clone()], EXITS, 0);
         assert!(!v.clean);
         assert!(v.reasons[0].reason.contains("x1.60"), "{:?}", v.reasons);
         arm.manoeuvre.as_mut().unwrap().e_t_rho = Some(2.5e-3);
-        assert!(judge(&[arm.clone()], EXITS).clean, "x1.48 is within 1.5");
+        assert!(judge(&[arm.clone()], EXITS, 0).clean, "x1.48 is within 1.5");
         arm.kept_up = false;
-        assert!(!judge(&[arm.clone()], EXITS).clean);
-        let mut cell = conveyor();
-        cell.trace_records_dropped = 3;
-        assert!(!judge(&[cell], EXITS).clean);
+        assert!(!judge(&[arm.clone()], EXITS, 0).clean);
+        let v = judge(&[conveyor()], EXITS, 3);
+        assert!(!v.clean);
+        assert_eq!(v.reasons[0].plant, "run");
+        assert_eq!(v.reasons[0].reason, "3 trace records dropped");
         let mut cell = conveyor();
         cell.drive_clamped = 1;
-        let v = judge(&[cell], EXITS);
+        let v = judge(&[cell], EXITS, 0);
         assert_eq!(
             v.reasons[0].reason,
             "unsafe commands at the drive: 0 invalid, 1 clamped to its limit"
         );
-        assert!(!judge(&[], &[("daemon", Some(1))]).clean);
+        assert!(!judge(&[], &[("daemon", Some(1))], 0).clean);
     }
 }
