@@ -42,6 +42,33 @@ pub struct Panel<'a> {
     pub log_y: bool,
 }
 
+impl<'a> Panel<'a> {
+    /// A panel of one series.
+    pub fn single(y_desc: &str, label: &str, points: &'a [(f64, f64, f64)], log_y: bool) -> Self {
+        Panel {
+            y_desc: y_desc.into(),
+            series: vec![Series {
+                label: label.into(),
+                points,
+            }],
+            log_y,
+        }
+    }
+}
+
+/// The series' legend in the upper right corner, as every chart of the page draws it.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)
+}
+
 /// Intervals shaded behind every panel of a time-series chart, with their legend entry.
 pub struct Shade<'a> {
     pub label: String,
@@ -202,13 +229,7 @@ where
             .label(s.label.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(err)
+    draw_legend(&mut chart)
 }
 
 /// The colour of a lifecycle state in the state band.
@@ -386,13 +407,7 @@ pub fn log_histograms(
             .label(legend(label, h))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(err)?;
+    draw_legend(&mut chart)?;
     root.present().map_err(err)
 }
 

@@ -460,14 +460,7 @@ impl Acc {
             let file = format!("{plant}_tracking.png");
             let panels: Vec<Panel<'_>> = envs
                 .iter()
-                .map(|(label, pts)| Panel {
-                    y_desc: label.clone(),
-                    series: vec![Series {
-                        label: label.clone(),
-                        points: pts,
-                    }],
-                    log_y: false,
-                })
+                .map(|(label, pts)| Panel::single(label, label, pts, false))
                 .collect();
             let sat = &self.sat_intervals;
             let sat_s: f64 = sat.iter().map(|(a, b)| b - a).sum();
@@ -552,14 +545,12 @@ impl Acc {
         charts::time_series(
             &out.join(&file),
             &format!("{plant}: sensor age at use"),
-            &[Panel {
-                y_desc: "sensor age (ms, log)".into(),
-                series: vec![Series {
-                    label: "wake_ns - sensor_stamp_ns".into(),
-                    points: &age,
-                }],
-                log_y: true,
-            }],
+            &[Panel::single(
+                "sensor age (ms, log)",
+                "wake_ns - sensor_stamp_ns",
+                &age,
+                true,
+            )],
             std::slice::from_ref(&safe_shade),
             Some(t_range),
         )?;
@@ -573,14 +564,12 @@ impl Acc {
         charts::time_series(
             &out.join(&file),
             &format!("{plant}: periods skipped per second"),
-            &[Panel {
-                y_desc: "skipped periods".into(),
-                series: vec![Series {
-                    label: "skipped periods in the second".into(),
-                    points: &pts,
-                }],
-                log_y: false,
-            }],
+            &[Panel::single(
+                "skipped periods",
+                "skipped periods in the second",
+                &pts,
+                false,
+            )],
             std::slice::from_ref(&safe_shade),
             Some(t_range),
         )?;

@@ -1410,7 +1410,7 @@ mod tests {
         }
     }
 
-    /// Issue 7: modes 8-11 miss Table III by 0.8-1.5 %, modes 1-7 and 12 agree within 0.1 %,
+    /// Modes 8-11 miss Table III by 0.8-1.5 %, modes 1-7 and 12 agree within 0.1 %,
     /// and no single model assumption varied explains the pattern: the best one-parameter fit
     /// leaves more than half of the residual.
     #[test]
@@ -1557,7 +1557,7 @@ mod tests {
         worst_eigenvalue(mu, beta, th, pose).unwrap()
     }
 
-    /// Issue 7: the linearised closed loop (33) + (32) at setpoints along the manoeuvre's
+    /// The linearised closed loop (33) + (32) at setpoints along the manoeuvre's
     /// diagonal `theta_n = th`, for several mu and beta_t (`--ignored --nocapture`).
     #[test]
     #[ignore]
@@ -1577,7 +1577,7 @@ mod tests {
         }
     }
 
-    /// Issue 7: with the gains fixed at the terminal pose, the mu = 0.99 loop linearised at rest
+    /// With the gains fixed at the terminal pose, the mu = 0.99 loop linearised at rest
     /// on theta_n = 0.2 with beta_t = 0.1 has an eigenvalue +2.07 +- j22.7 (the first boom mode),
     /// at theta_n = 0.4 it is stable (-0.95), and for beta_t = 1 near the start singularity
     /// (theta_n = 0.02) +0.40 +- j104. With the gains at the pose itself (the default) the first

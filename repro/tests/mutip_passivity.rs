@@ -1,4 +1,4 @@
-//! Issue 7: why FB(2,3) diverged for beta_t = 0.1 and 0.01 on the exact model with the gains (34)
+//! Why FB(2,3) diverged for beta_t = 0.1 and 0.01 on the exact model with the gains (34)
 //! fixed at the terminal pose ([`GainPose::Terminal`]). Not the trajectory, the reference or the
 //! simplifications (35)-(36): that loop with mu = 0.99 is unstable at rest, on the manoeuvre's own
 //! diagonal theta_n <= 0.2 rad, with the exact Jacobian too. Lemma 1 (passivity of

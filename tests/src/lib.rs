@@ -135,6 +135,16 @@ impl Bench {
         )
     }
 
+    /// One plant's entry of the daemon's `trace/summary.json`.
+    pub fn plant_summary(&self, plant: &str) -> serde_json::Value {
+        let s = self.json("trace/summary.json");
+        s["plants"]
+            .as_array()
+            .and_then(|ps| ps.iter().find(|p| p["plant"] == plant))
+            .cloned()
+            .unwrap_or_else(|| panic!("no plant {plant:?} in summary.json: {s}"))
+    }
+
     pub fn json(&self, file: &str) -> serde_json::Value {
         let p = self.dir.join(file);
         let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));

@@ -263,13 +263,7 @@ fn a_plant_stopped_mid_manoeuvre_brings_both_plants_back_and_the_arm_finishes() 
     d.signal(libc::SIGTERM);
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
     let s = b.json("trace/summary.json");
-    let arm = s["plants"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["plant"] == "srms")
-        .unwrap()
-        .clone();
+    let arm = b.plant_summary("srms");
     let causes = arm["safe_stop_causes"].to_string();
     assert!(
         !causes.contains("fault"),

@@ -277,14 +277,7 @@ fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
     assert_eq!(act_srms.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
     plant.signal(libc::SIGTERM);
     plant.wait_exit(Duration::from_secs(10));
-    let s = b.json("trace/summary.json");
-    let p = s["plants"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["plant"] == "srms")
-        .unwrap()
-        .clone();
+    let p = b.plant_summary("srms");
     assert!(p["protective_stops"].as_u64().unwrap() >= 1, "{p}");
     // The trace: the reference's clock halted during the stop and ran again after it.
     let trace = std::fs::read_to_string(b.dir.join("trace/trace-srms.csv")).unwrap();
