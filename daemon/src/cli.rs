@@ -1,74 +1,28 @@
-//! What the command-line front ends share: their argument sets (so that `rtcd plant` and
-//! `rtcd-plant`, `rtcd lockstep` and `rtcd-lab lockstep` take the same flags) and SIGPIPE.
+//! What the command-line front ends share: logging to stderr, exit codes for
+//! `std::process::ExitCode`, and SIGPIPE.
 
-use std::path::PathBuf;
-
-use crate::config::DEFAULT_PATH;
-
-/// `rtcd lockstep` and `rtcd-lab lockstep`.
-#[derive(Debug, clap::Args)]
-pub struct LockstepArgs {
-    /// Virtual time to run, s (default: 10 s of the conveyor; the SRMS manoeuvre and 2 s more).
-    #[arg(long)]
-    pub seconds: Option<f64>,
-    /// Only this plant: "conveyor" or "srms" (default: the conveyor, then the SRMS if enabled).
-    #[arg(long)]
-    pub plant: Option<String>,
-    #[arg(long)]
-    pub json: bool,
-    /// The configuration (default: the repository's config/rtcd.toml).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Write the traces (trace-conveyor.csv, trace-srms.csv) into this folder.
-    #[arg(long)]
-    pub trace: Option<PathBuf>,
-}
-
-impl LockstepArgs {
-    pub fn run(&self) -> i32 {
-        crate::backend::lockstep::cli(
-            self.seconds,
-            self.json,
-            self.config.as_deref(),
-            self.trace.as_deref(),
-            self.plant.as_deref(),
+/// Logs to stderr at `RUST_LOG`'s level (info by default), coloured only on a terminal.
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
-    }
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .init();
 }
 
-/// `rtcd plant` and `rtcd-plant`.
-#[derive(Debug, clap::Args)]
-pub struct PlantArgs {
-    #[arg(long, default_value = DEFAULT_PATH)]
-    pub config: PathBuf,
-    /// Write closing figures here as JSON.
-    #[arg(long)]
-    pub stats: Option<PathBuf>,
-}
-
-impl PlantArgs {
-    pub fn run(&self) -> i32 {
-        crate::procs::plant::run(&self.config, self.stats.as_deref())
-    }
-}
-
-/// `rtcd actuator` and `rtcd-actuator`.
-#[derive(Debug, clap::Args)]
-pub struct ActuatorArgs {
-    #[arg(long, default_value = DEFAULT_PATH)]
-    pub config: PathBuf,
-    /// The plant whose actuator group this is.
-    #[arg(long, default_value = "conveyor")]
-    pub plant: String,
-    /// Write closing figures here as JSON.
-    #[arg(long)]
-    pub stats: Option<PathBuf>,
-}
-
-impl ActuatorArgs {
-    pub fn run(&self) -> i32 {
-        crate::procs::actuator::run(&self.config, &self.plant, self.stats.as_deref())
-    }
+/// Prints clap's message for bad arguments (or the help asked for) and gives the exit code:
+/// EX_USAGE for an error, 0 for `--help` and `--version`.
+pub fn usage_error(e: clap::Error) -> std::process::ExitCode {
+    let _ = e.print();
+    exit_code(if e.use_stderr() {
+        crate::process::EXIT_USAGE
+    } else {
+        0
+    })
 }
 
 /// An exit code for `std::process::ExitCode`.

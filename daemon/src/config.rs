@@ -4,19 +4,11 @@
 //! the reason. The daemon exits with [`EXIT_CONFIG`] (EX_CONFIG, 78) on an invalid file; SIGHUP
 //! reloads it, and an invalid new file is refused while the running one stays in force.
 //!
-//! `config/rtcd.toml` in the repository documents every key; `rtcd demo` uses it.
+//! `config/rtcd.toml` in the repository documents every key; `rtcd-bench demo` uses it.
 
 use serde::Deserialize;
 
-pub use crate::sensor_faults::SensorFaultConfig;
 use std::path::Path;
-
-/// sysexits.h EX_CONFIG: the configuration is invalid.
-pub const EXIT_CONFIG: i32 = 78;
-/// sysexits.h EX_NOPERM: the real-time set-up was refused under policy `strict`.
-pub const EXIT_NOPERM: i32 = 77;
-/// sysexits.h EX_UNAVAILABLE: a process the daemon needs is missing, or another instance runs.
-pub const EXIT_UNAVAILABLE: i32 = 69;
 
 /// Where the daemon looks without `--config`.
 pub const DEFAULT_PATH: &str = "/etc/rtcd/rtcd.toml";
@@ -51,7 +43,6 @@ pub struct SrmsConfig {
     pub control: SrmsControl,
     pub limits: SrmsLimits,
     pub actuator: SrmsActuatorConfig,
-    pub plant: SrmsPlantConfig,
     /// The sonar-guarded zone of the arm (`brake_v_s_per_m` is the conveyor's and not read
     /// here: the arm's stop takes `srms.control.stop_ramp_s`).
     pub protective_zone: ProtectiveZone,
@@ -73,7 +64,6 @@ impl Default for SrmsConfig {
             control: SrmsControl::default(),
             limits: SrmsLimits::default(),
             actuator: SrmsActuatorConfig::default(),
-            plant: SrmsPlantConfig::default(),
             protective_zone: ProtectiveZone::default(),
         }
     }
@@ -99,8 +89,8 @@ pub enum SrmsController {
 pub struct SrmsControl {
     /// "fb23", "fb24", "ff13" or "ff23".
     pub controller: SrmsController,
-    /// The payload scale the designer knows of (Table II's beta_t; set `srms.plant.payload_scale`
-    /// alike to run its sweep).
+    /// The payload scale the designer knows of (Table II's beta_t; a bench runs its sweep by
+    /// scaling the simulated payload alike).
     pub beta_t: f64,
     pub mu: f64,
     /// Omega and zeta of the gains (34).
@@ -199,32 +189,7 @@ impl Default for SrmsActuatorConfig {
     }
 }
 
-/// The simulated arm of rtcd-plant and of the lockstep backend.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SrmsPlantConfig {
-    /// The payload's mass and inertia times this (Table II's beta_t on the plant side).
-    pub payload_scale: f64,
-    /// Joint angles at power-up, rad (at rest, booms undeflected).
-    pub theta_initial_rad: [f64; 6],
-    /// Implicit-midpoint steps per task period.
-    pub substeps: u32,
-    /// The simulated sensors' lies (`[srms.plant.faults]`; none by default).
-    pub faults: SensorFaultConfig,
-}
-
-impl Default for SrmsPlantConfig {
-    fn default() -> Self {
-        Self {
-            payload_scale: 1.0,
-            theta_initial_rad: [0.0; 6],
-            substeps: 1,
-            faults: SensorFaultConfig::default(),
-        }
-    }
-}
-
-/// The ultrasonic array's task (and the simulated array rtcd-plant renders).
+/// The ultrasonic array's task.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SonarConfig {
@@ -234,12 +199,6 @@ pub struct SonarConfig {
     /// SCHED_FIFO priority: below the servo tasks'.
     pub priority: u8,
     pub cpu: Option<usize>,
-    /// The simulated scene's fixed reflectors.
-    pub reflectors: Vec<ReflectorConfig>,
-    /// A TOML file of further reflectors (`[[reflectors]]` tables) that rtcd-plant re-reads at
-    /// every ping: put a reflector into the protective zone, or take it out, while running.
-    pub intruder_file: Option<String>,
-    pub seed: u64,
 }
 
 impl Default for SonarConfig {
@@ -249,24 +208,8 @@ impl Default for SonarConfig {
             ping_rate_hz: 25.0,
             priority: 40,
             cpu: None,
-            reflectors: vec![ReflectorConfig {
-                range_m: 3.5,
-                bearing_deg: -40.0,
-                strength: 150.0,
-            }],
-            intruder_file: None,
-            seed: 1,
         }
     }
-}
-
-/// One point reflector of the sonar scene.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ReflectorConfig {
-    pub range_m: f64,
-    pub bearing_deg: f64,
-    pub strength: f64,
 }
 
 /// The zone the sonar guards for the conveyor: an echo inside it brings the table to a
@@ -364,7 +307,7 @@ pub struct ConveyorConfig {
     pub control: ConveyorControl,
     pub limits: ConveyorLimits,
     pub actuator: ActuatorConfig,
-    pub plant: ConveyorPlantConfig,
+    pub model: ConveyorModel,
     pub protective_zone: ProtectiveZone,
 }
 
@@ -376,7 +319,7 @@ impl Default for ConveyorConfig {
             control: ConveyorControl::default(),
             limits: ConveyorLimits::default(),
             actuator: ActuatorConfig::default(),
-            plant: ConveyorPlantConfig::default(),
+            model: ConveyorModel::default(),
             protective_zone: ProtectiveZone::default(),
         }
     }
@@ -548,46 +491,45 @@ impl Default for ActuatorConfig {
     }
 }
 
-/// The simulated cell that rtcd-plant (and the lockstep backend) runs.
+/// What the controller knows of the conveyor cell: the servo model its H-infinity design and
+/// feed-forward are built on, and the scales of its sensors. The hardware's data sheet, not the
+/// world: a simulated cell has its own parameters in the bench's configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct ConveyorPlantConfig {
-    pub belt_speed_m_per_s: f64,
+pub struct ConveyorModel {
+    /// Servo gain K: table speed per volt at steady state, m/(V s).
     pub gain_m_per_v_s: f64,
+    /// Servo time constant tau, s.
     pub tau_s: f64,
+    /// Whether the relative sensor has a saturation output.
     pub sensor_has_flag: bool,
-    pub workpiece_period_s: f64,
-    pub seed: u64,
-    /// The simulated sensors' lies (`[conveyor.plant.faults]`; none by default).
-    pub faults: SensorFaultConfig,
+    /// Relative sensor resolution, m.
+    pub sensor_resolution_m: f64,
+    /// Belt encoder counts per pulley revolution and the pulley's diameter, m.
+    pub belt_counts_per_rev: u32,
+    pub belt_pulley_diameter_m: f64,
+    /// Table encoder count, m.
+    pub table_count_m: f64,
 }
 
-impl Default for ConveyorPlantConfig {
+impl Default for ConveyorModel {
     fn default() -> Self {
-        let p = rtcd_sim::conveyor::ConveyorParams::default();
         Self {
-            belt_speed_m_per_s: p.belt_speed_m_per_s,
-            gain_m_per_v_s: p.gain_m_per_v_s,
-            tau_s: p.tau_s,
-            sensor_has_flag: p.sensor_has_flag,
-            workpiece_period_s: p.workpiece_period_s,
-            seed: p.seed,
-            faults: SensorFaultConfig::default(),
+            gain_m_per_v_s: 0.10,
+            tau_s: 0.05,
+            sensor_has_flag: true,
+            sensor_resolution_m: 1e-6,
+            belt_counts_per_rev: 2048,
+            belt_pulley_diameter_m: 0.05,
+            table_count_m: 10e-6,
         }
     }
 }
 
-impl ConveyorPlantConfig {
-    pub fn params(&self) -> rtcd_sim::conveyor::ConveyorParams {
-        rtcd_sim::conveyor::ConveyorParams {
-            belt_speed_m_per_s: self.belt_speed_m_per_s,
-            gain_m_per_v_s: self.gain_m_per_v_s,
-            tau_s: self.tau_s,
-            sensor_has_flag: self.sensor_has_flag,
-            workpiece_period_s: self.workpiece_period_s,
-            seed: self.seed,
-            ..Default::default()
-        }
+impl ConveyorModel {
+    /// Belt travel per encoder count, m.
+    pub fn belt_count_m(&self) -> f64 {
+        core::f64::consts::PI * self.belt_pulley_diameter_m / self.belt_counts_per_rev as f64
     }
 }
 
@@ -617,7 +559,8 @@ pub fn retarget(text: &str, instance: &str, trace_dir: &Path) -> Result<toml::Ta
 impl Config {
     /// Parses and checks a TOML text. The error is one line: the key and the reason.
     pub fn parse(text: &str) -> Result<Self, String> {
-        let cfg: Config = toml::from_str(text).map_err(|e| one_line_toml_error(&e, text))?;
+        let cfg: Config =
+            toml::from_str(text).map_err(|e| with_world_hint(one_line_toml_error(&e, text)))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -708,18 +651,28 @@ impl Config {
             ));
         }
         finite_in("conveyor.actuator.output_limit", a.output_limit, 1e-3, 1e4)?;
-        let p = &c.plant;
-        c.plant
-            .params()
-            .validate()
-            .map_err(|e| format!("conveyor.plant.{e}"))?;
+        let m = &c.model;
+        finite_in("conveyor.model.gain_m_per_v_s", m.gain_m_per_v_s, 1e-6, 1e3)?;
+        finite_in("conveyor.model.tau_s", m.tau_s, 1e-5, 10.0)?;
         finite_in(
-            "conveyor.plant.belt_speed_m_per_s",
-            p.belt_speed_m_per_s,
-            0.0,
-            2.0,
+            "conveyor.model.sensor_resolution_m",
+            m.sensor_resolution_m,
+            1e-12,
+            1e-2,
         )?;
-        p.faults.validate("conveyor.plant.faults")?;
+        if !(1..=1 << 24).contains(&m.belt_counts_per_rev) {
+            return Err(format!(
+                "conveyor.model.belt_counts_per_rev: {} is outside 1..=16777216",
+                m.belt_counts_per_rev
+            ));
+        }
+        finite_in(
+            "conveyor.model.belt_pulley_diameter_m",
+            m.belt_pulley_diameter_m,
+            1e-4,
+            10.0,
+        )?;
+        finite_in("conveyor.model.table_count_m", m.table_count_m, 1e-12, 1e-1)?;
         validate_zone("conveyor.protective_zone", &c.protective_zone)?;
         self.validate_srms()
     }
@@ -763,18 +716,6 @@ impl Config {
             ));
         }
         finite_in("srms.actuator.torque_limit_nm", a.torque_limit_nm, 1.0, 1e8)?;
-        let p = &s.plant;
-        finite_in("srms.plant.payload_scale", p.payload_scale, 1e-4, 100.0)?;
-        for (i, v) in p.theta_initial_rad.iter().enumerate() {
-            finite_in(&format!("srms.plant.theta_initial_rad[{i}]"), *v, -3.0, 3.0)?;
-        }
-        if !(1..=100).contains(&p.substeps) {
-            return Err(format!(
-                "srms.plant.substeps: {} is outside 1..=100",
-                p.substeps
-            ));
-        }
-        p.faults.validate("srms.plant.faults")?;
         validate_zone("srms.protective_zone", &s.protective_zone)?;
         if s.protective_zone.brake_v_s_per_m != ProtectiveZone::default().brake_v_s_per_m {
             return Err(
@@ -824,12 +765,6 @@ fn validate_zone(key: &str, z: &ProtectiveZone) -> Result<(), String> {
     )
 }
 
-pub fn validate_reflector(key: &str, r: &ReflectorConfig) -> Result<(), String> {
-    finite_in(&format!("{key}.range_m"), r.range_m, 0.05, 20.0)?;
-    finite_in(&format!("{key}.bearing_deg"), r.bearing_deg, -89.0, 89.0)?;
-    finite_in(&format!("{key}.strength"), r.strength, 0.0, 1e6)
-}
-
 fn validate_task(key: &str, t: &TaskConfig) -> Result<(), String> {
     finite_in(&format!("{key}.rate_hz"), t.rate_hz, 1.0, 20_000.0)?;
     if !(1..=99).contains(&t.priority) {
@@ -871,7 +806,7 @@ fn validate_task(key: &str, t: &TaskConfig) -> Result<(), String> {
     Ok(())
 }
 
-fn finite_in(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
+pub fn finite_in(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
     if !v.is_finite() {
         return Err(format!("{key}: {v} is not a finite number"));
     }
@@ -881,8 +816,23 @@ fn finite_in(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
     Ok(())
 }
 
+/// Keys of the simulated world that older daemon configurations held: an error about one says
+/// where it belongs now.
+const WORLD_KEYS: [&str; 4] = ["plant", "reflectors", "intruder_file", "seed"];
+
+fn with_world_hint(msg: String) -> String {
+    if WORLD_KEYS
+        .iter()
+        .any(|k| msg.contains(&format!("unknown field `{k}`")))
+    {
+        format!("{msg}; the simulated world's settings belong in the bench's configuration (config/bench.toml)")
+    } else {
+        msg
+    }
+}
+
 /// toml's errors span several lines with a source excerpt; rtcd prints one line: where and why.
-fn one_line_toml_error(e: &toml::de::Error, text: &str) -> String {
+pub fn one_line_toml_error(e: &toml::de::Error, text: &str) -> String {
     let msg = e.message().replace('\n', " ");
     match e.span() {
         Some(span) => {
@@ -923,13 +873,16 @@ mod tests {
     }
 
     #[test]
-    fn lying_sensor_schedules_are_checked() {
-        let e = err("[conveyor.plant.faults]\nkinds = [\"gremlins\"]\n");
-        assert!(e.contains("line 2") && e.contains("gremlins"), "{e}");
-        let e = err("[srms.plant.faults]\nkinds = [\"nan\"]\nevery_s = 0.01\nduration_ms = 20.0\n");
-        assert!(e.starts_with("srms.plant.faults.duration_ms"), "{e}");
-        let c = Config::parse("[conveyor.plant.faults]\nkinds = [\"frozen\", \"jump\"]\n").unwrap();
-        assert_eq!(c.conveyor.plant.faults.kinds.as_slice().len(), 2);
+    fn the_simulated_worlds_keys_are_refused_with_where_they_belong() {
+        for text in [
+            "[conveyor.plant]\ntau_s = 0.05\n",
+            "[[sonar.reflectors]]\nrange_m = 1.0\nbearing_deg = 0.0\nstrength = 1.0\n",
+            "[srms.plant]\nsubsteps = 1\n",
+        ] {
+            let e = err(text);
+            assert!(e.contains("config/bench.toml"), "{e}");
+        }
+        assert!(!err("[conveyor.task]\nbogus = 1\n").contains("bench"));
     }
 
     #[test]
@@ -954,8 +907,8 @@ mod tests {
         assert!(e.contains("instance"), "{e}");
         let e = err("[conveyor.task]\nrate_hz = \"fast\"\n");
         assert!(e.contains("line 2"), "{e}");
-        let e = err("[conveyor.plant]\ntau_s = -1.0\n");
-        assert!(e.contains("conveyor.plant.tau_s"), "{e}");
+        let e = err("[conveyor.model]\ntau_s = -1.0\n");
+        assert!(e.contains("conveyor.model.tau_s"), "{e}");
         let e = err("[rt]\npolicy = \"maybe\"\n");
         assert!(e.contains("maybe") || e.contains("variant"), "{e}");
     }
@@ -973,7 +926,6 @@ mod tests {
             err("[srms.control]\ntheta_final_rad = [0.4, 0.4, 0.4, 0.4, 0.4, 3.5]\n")
                 .contains("theta_final_rad[5]")
         );
-        assert!(err("[srms.plant]\nsubsteps = 0\n").contains("srms.plant.substeps"));
         assert!(err("[srms.limits]\ntorque_limit_nm = -1.0\n").contains("torque_limit_nm"));
         assert!(err("[srms.protective_zone]\nbrake_v_s_per_m = 5.0\n").contains("stop_ramp_s"));
         assert!(err("[srms.protective_zone]\nrange_min_m = 3.0\n")

@@ -1,6 +1,8 @@
-//! What an actuator does with commands: the drive's side of the contract.
+//! What an actuator does with commands: the drive's side of the contract, apart from its output
+//! stage ([`rtcd_hal::drive::Drive`]).
 //!
-//! Shared by the rtcd-actuator process and the lockstep backend, so both behave alike:
+//! Shared by the actuator process ([`crate::actuator`]) and the bench's lockstep runs, so both
+//! behave alike:
 //! - a command is applied only if it is valid for the group (finite, right size, known mode);
 //! - outputs are clamped to the drive's own limit (counted);
 //! - no fresh command within the deadline: the safe output (zeros) is latched and reported, and
@@ -11,17 +13,17 @@ use rtcd_hal::device::GapCounter;
 use rtcd_hal::wire::{actuator_state, command_mode, ActuatorCommand, ActuatorReport, MAX_CHANNELS};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DriveParams {
+pub struct GuardParams {
     pub channels: u32,
     pub output_limit: f64,
     /// Freshness deadline, ns.
     pub deadline_ns: u64,
 }
 
-/// The drive's state machine. Allocation-free.
+/// The drive's state machine: which output a command leads to. Allocation-free.
 #[derive(Debug, Clone)]
-pub struct Drive {
-    p: DriveParams,
+pub struct CommandGuard {
+    p: GuardParams,
     state: u32,
     epoch: u32,
     last_fresh_ns: u64,
@@ -33,11 +35,11 @@ pub struct Drive {
     invalid: u64,
 }
 
-impl Drive {
-    pub fn new(p: DriveParams) -> Self {
+impl CommandGuard {
+    pub fn new(p: GuardParams) -> Self {
         let channels = p.channels.min(MAX_CHANNELS as u32);
         Self {
-            p: DriveParams { channels, ..p },
+            p: GuardParams { channels, ..p },
             state: actuator_state::UNARMED,
             epoch: 0,
             last_fresh_ns: 0,
@@ -146,7 +148,7 @@ mod tests {
     use super::*;
     use rtcd_hal::wire::Header;
 
-    const P: DriveParams = DriveParams {
+    const P: GuardParams = GuardParams {
         channels: 1,
         output_limit: 10.0,
         deadline_ns: 3_000_000,
@@ -166,7 +168,7 @@ mod tests {
 
     #[test]
     fn starts_safe_and_arms_on_the_first_epoch() {
-        let mut d = Drive::new(P);
+        let mut d = CommandGuard::new(P);
         assert_eq!(d.state(), actuator_state::UNARMED);
         assert_eq!(d.outputs(), [0.0]);
         assert!(!d.on_command(&cmd(1, 0, 5.0), 0));
@@ -176,7 +178,7 @@ mod tests {
 
     #[test]
     fn stale_commands_latch_and_only_a_new_epoch_rearms() {
-        let mut d = Drive::new(P);
+        let mut d = CommandGuard::new(P);
         d.on_command(&cmd(1, 1, 5.0), 1_000_000);
         assert!(!d.check_freshness(4_000_000));
         assert!(d.check_freshness(4_000_001));
@@ -193,7 +195,7 @@ mod tests {
 
     #[test]
     fn invalid_commands_are_refused_and_limits_clamp() {
-        let mut d = Drive::new(P);
+        let mut d = CommandGuard::new(P);
         assert!(!d.on_command(&cmd(1, 1, f64::NAN), 0));
         assert!(!d.on_command(&cmd(2, 1, f64::INFINITY), 0));
         assert_eq!(d.outputs(), [0.0]);
@@ -206,7 +208,7 @@ mod tests {
 
     #[test]
     fn commanded_safe_mode_zeros_at_once_and_gaps_are_counted() {
-        let mut d = Drive::new(P);
+        let mut d = CommandGuard::new(P);
         d.on_command(&cmd(1, 1, 3.0), 0);
         let mut safe = cmd(4, 1, 3.0);
         safe.mode = command_mode::SAFE;

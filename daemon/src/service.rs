@@ -19,9 +19,9 @@ use rtcd_hal::wire::{
 };
 use serde::Serialize;
 
-use crate::backend::srms::SrmsRunFigures;
-use crate::config::{Config, EXIT_CONFIG, EXIT_NOPERM, EXIT_UNAVAILABLE};
+use crate::config::Config;
 use crate::lifecycle::State;
+use crate::process::{EXIT_CANTCREAT, EXIT_CONFIG, EXIT_NOPERM, EXIT_UNAVAILABLE};
 use crate::ring::{ring, Consumer, Producer};
 use crate::rt::setup::{lock_memory, setup_current_thread, RtReport};
 use crate::rt::ticker::RealTicker;
@@ -29,6 +29,7 @@ use crate::scheduler::{self, Health, NoHooks};
 use crate::systemd;
 use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
 use crate::tasks::sonar::Locator;
+use crate::tasks::srms::SrmsRunFigures;
 use crate::tasks::srms::{SrmsTask, SrmsTaskParams};
 use crate::tasks::Task;
 use crate::telemetry::sonar_trace::{self, SonarRecord};
@@ -40,9 +41,6 @@ use crate::telemetry::Record;
 
 /// The role name of the daemon's iceoryx2 node.
 pub const ROLE: &str = "daemon";
-
-/// sysexits.h EX_CANTCREAT: the trace folder cannot be written.
-pub const EXIT_CANTCREAT: i32 = 73;
 
 /// What `summary.json` holds.
 #[derive(Debug, Clone, Serialize)]
@@ -325,10 +323,9 @@ fn run_with(
     // Dead peers seen at once (iceoryx2's dead-node detection), not only at the report timeout.
     let peers_stop = Arc::new(AtomicBool::new(false));
     let peers = {
-        let mut watched: Vec<crate::peers::Watched> =
-            vec![(crate::procs::actuator::ROLE, health.clone())];
+        let mut watched: Vec<crate::peers::Watched> = vec![(crate::actuator::ROLE, health.clone())];
         if let Some(r) = srms.as_ref() {
-            watched.push((crate::procs::actuator::ROLE_SRMS, r.health.clone()));
+            watched.push((crate::actuator::ROLE_SRMS, r.health.clone()));
         }
         crate::peers::spawn(cfg.instance.clone(), peers_stop.clone(), watched)
             .map_err(|e| {
@@ -559,8 +556,8 @@ fn restart_only_changes(old: &Config, new: &Config) -> Vec<&'static str> {
     if a.rate_hz != b.rate_hz || a.priority != b.priority || a.cpu != b.cpu {
         v.push("conveyor.task.rate_hz/priority/cpu");
     }
-    if old.conveyor.actuator != new.conveyor.actuator || old.conveyor.plant != new.conveyor.plant {
-        v.push("conveyor.actuator/plant (read by the other processes at their start)");
+    if old.conveyor.actuator != new.conveyor.actuator {
+        v.push("conveyor.actuator (read by the actuator process at its start)");
     }
     let (a, b) = (&old.srms, &new.srms);
     if a.enabled != b.enabled
@@ -570,8 +567,8 @@ fn restart_only_changes(old: &Config, new: &Config) -> Vec<&'static str> {
     {
         v.push("srms.enabled/task.rate_hz/priority/cpu");
     }
-    if a.actuator != b.actuator || a.plant != b.plant {
-        v.push("srms.actuator/plant (read by the other processes at their start)");
+    if a.actuator != b.actuator {
+        v.push("srms.actuator (read by the actuator process at its start)");
     }
     v
 }
@@ -691,7 +688,7 @@ fn srms_thread(
                 params, sensors, commands, reports, detections,
             ))
         },
-        |task| crate::backend::srms::figures(task, &cfg),
+        |task| crate::tasks::srms::figures(task, &cfg),
     )
 }
 

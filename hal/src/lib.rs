@@ -7,12 +7,14 @@
 //! - [`device`]: small device traits (read sensors, write commands) that the daemon's tasks use,
 //!   implemented by the iceoryx2 backend and by the in-process simulated backend alike.
 //! - [`ipc`]: the iceoryx2 backend.
+//! - [`drive`]: the output stage of an actuator process ([`drive::Drive`]).
 //! - [`clock`]: CLOCK_MONOTONIC in nanoseconds.
 //! - [`bytes`]: messages from raw bytes, for the fuzz targets and property tests.
 
 pub mod bytes;
 pub mod clock;
 pub mod device;
+pub mod drive;
 pub mod ipc;
 pub mod services;
 pub mod wire;

@@ -47,7 +47,7 @@ pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, String> {
     let (dir, files) = trace_files(trace)?;
     let out = out.map_or_else(|| dir.clone(), Path::to_path_buf);
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
-    // cyclictest's histogram from the same run (rtcd demo leaves it beside the trace folder).
+    // cyclictest's histogram from the same run (the demo leaves it beside the trace folder).
     let baseline = [
         dir.join("cyclictest.txt"),
         dir.join("..").join("cyclictest.txt"),

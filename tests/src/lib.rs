@@ -9,35 +9,48 @@ use std::process::{Command, ExitStatus, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-/// The rtcd binary of this build: next to the test executable's `deps` folder, built with
-/// `cargo build -p rtcd` first if it is not there (when only this crate's tests were asked for).
+/// A binary of this build: next to the test executable's `deps` folder, built with
+/// `cargo build -p <package> --bin <name>` first if it is not there (when only this crate's
+/// tests were asked for).
+fn built_bin(package: &str, name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let profile_dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("target/<profile>");
+    let bin = profile_dir.join(name);
+    if !bin.exists() {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.args(["build", "-p", package, "--bin", name]);
+        if profile_dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        let st = cmd.status().expect("running cargo build");
+        assert!(st.success(), "cargo build -p {package} failed");
+    }
+    bin
+}
+
+/// The daemon's binary, `rtcd`.
 pub fn rtcd_bin() -> &'static Path {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        let exe = std::env::current_exe().expect("test executable path");
-        let profile_dir = exe
-            .parent()
-            .and_then(|d| d.parent())
-            .expect("target/<profile>");
-        let bin = profile_dir.join("rtcd");
-        if !bin.exists() {
-            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-            let mut cmd = Command::new(cargo);
-            cmd.args(["build", "-p", "rtcd", "--bin", "rtcd"]);
-            if profile_dir.file_name().is_some_and(|n| n == "release") {
-                cmd.arg("--release");
-            }
-            let st = cmd.status().expect("running cargo build -p rtcd");
-            assert!(st.success(), "cargo build -p rtcd failed");
-        }
-        bin
-    })
+    BIN.get_or_init(|| built_bin("rtcd", "rtcd"))
+}
+
+/// The bench's binary, `rtcd-bench`: the simulated plant and drives, the demo, lockstep.
+pub fn bench_bin() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| built_bin("rtcd-bench", "rtcd-bench"))
 }
 
 /// A scratch folder with a configuration of its own instance.
 pub struct Bench {
     pub dir: PathBuf,
+    /// The daemon's configuration (rtcd.toml).
     pub config: PathBuf,
+    /// The simulated world's (bench.toml).
+    pub world: PathBuf,
     pub instance: String,
 }
 
@@ -51,17 +64,20 @@ impl Bench {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let config = dir.join("rtcd.toml");
+        let world = dir.join("bench.toml");
         let b = Self {
             dir,
             config,
+            world,
             instance,
         };
         b.write_config(&[]);
         b
     }
 
-    /// Writes the example configuration with this bench's instance and trace folder and the
-    /// given `(table, key, value)` overrides (values in TOML syntax).
+    /// Writes the example configurations, the daemon's with this bench's instance and trace
+    /// folder, and the given `(table, key, value)` overrides (values in TOML syntax). A table
+    /// path that starts with `world.` is the simulated world's (bench.toml): `world.conveyor.faults`.
     pub fn write_config(&self, set: &[(&str, &str, &str)]) {
         let mut table = rtcd::config::retarget(
             rtcd::config::EXAMPLE,
@@ -69,8 +85,12 @@ impl Bench {
             &self.dir.join("trace"),
         )
         .unwrap();
+        let mut world: toml::Table = rtcd_bench::config::EXAMPLE.parse().unwrap();
         for (path, key, value) in set {
-            let mut t = &mut table;
+            let (mut t, path) = match path.strip_prefix("world.") {
+                Some(rest) => (&mut world, rest),
+                None => (&mut table, *path),
+            };
             for part in path.split('.') {
                 t = t
                     .entry(part.to_string())
@@ -82,15 +102,23 @@ impl Bench {
             t.insert(key.to_string(), v["v"].clone());
         }
         std::fs::write(&self.config, toml::to_string(&table).unwrap()).unwrap();
+        std::fs::write(&self.world, toml::to_string(&world).unwrap()).unwrap();
     }
 
-    /// Starts `rtcd <args..>` with this bench's configuration; output goes to `<name>.log`.
+    /// Starts `rtcd <args..>` (`run`: the daemon) or `rtcd-bench <args..>` (any other command:
+    /// the simulated plant and drives) with this bench's configuration; output goes to
+    /// `<name>.log`.
     pub fn start(&self, name: &str, args: &[&str]) -> Child {
         let log = self.dir.join(format!("{name}.log"));
         let f = std::fs::File::create(&log).unwrap();
-        let child = Command::new(rtcd_bin())
-            .args(args)
-            .args(["--config", self.config.to_str().unwrap()])
+        let daemon = args.first() == Some(&"run");
+        let mut cmd = Command::new(if daemon { rtcd_bin() } else { bench_bin() });
+        cmd.args(args)
+            .args(["--config", self.config.to_str().unwrap()]);
+        if args.first() == Some(&"plant") {
+            cmd.args(["--world", self.world.to_str().unwrap()]);
+        }
+        let child = cmd
             .env("RUST_LOG", "info")
             .stdin(Stdio::null())
             .stdout(f.try_clone().unwrap())

@@ -355,12 +355,12 @@ fn lying_sensors_in_real_time_are_each_reported_once_and_nothing_unsafe_is_publi
     b.write_config(&[
         ("sonar", "enabled", "false"),
         (
-            "conveyor.plant.faults",
+            "world.conveyor.faults",
             "kinds",
             r#"["nan", "infinity", "out-of-range", "jump", "frozen", "stuck-sequence"]"#,
         ),
-        ("conveyor.plant.faults", "start_s", "1.0"),
-        ("conveyor.plant.faults", "every_s", "1.2"),
+        ("world.conveyor.faults", "start_s", "1.0"),
+        ("world.conveyor.faults", "every_s", "1.2"),
     ]);
     let cfg = rtcd::config::Config::load(&b.config).unwrap();
     let limit_v = cfg.conveyor.limits.voltage_limit_v;
@@ -418,7 +418,7 @@ fn lying_sensors_in_real_time_are_each_reported_once_and_nothing_unsafe_is_publi
             pair[0].as_str().unwrap(),
             pair[1].as_u64().unwrap() as usize,
         );
-        let kind = rtcd::sensor_faults::SensorFaultKind::ALL
+        let kind = rtcd_bench::sensor_faults::SensorFaultKind::ALL
             .into_iter()
             .find(|k| k.as_str() == name)
             .unwrap();

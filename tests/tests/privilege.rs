@@ -8,7 +8,7 @@ use std::os::unix::process::CommandExt;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use rtcd_tests::{rtcd_bin, Bench};
+use rtcd_tests::{bench_bin, Bench};
 
 const NOBODY: u32 = 65534;
 
@@ -28,8 +28,8 @@ fn a_process_of_another_user_cannot_open_the_command_service() {
     let dir = std::env::temp_dir().join(format!("rtcd-priv-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let exe = dir.join("rtcd");
-    std::fs::copy(rtcd_bin(), &exe).unwrap();
+    let exe = dir.join("rtcd-bench");
+    std::fs::copy(bench_bin(), &exe).unwrap();
     std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).unwrap();
     let cfg = dir.join("rtcd.toml");
     std::fs::copy(&b.config, &cfg).unwrap();

@@ -184,7 +184,7 @@ fn a_reflector_in_the_protective_zone_stops_the_conveyor_and_its_removal_resumes
     b.write_config(&[
         ("sonar", "enabled", "true"),
         (
-            "sonar",
+            "world.sonar",
             "intruder_file",
             &format!("{:?}", intruders.display().to_string()),
         ),
@@ -235,7 +235,7 @@ fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
         ("srms.task", "stale_after_periods", "50"),
         ("srms.actuator", "freshness_periods", "50"),
         (
-            "sonar",
+            "world.sonar",
             "intruder_file",
             &format!("{:?}", intruders.display().to_string()),
         ),

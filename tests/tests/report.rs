@@ -46,13 +46,13 @@ fn the_report_of_a_run_loads_every_image_in_chromium() {
     let dir = std::env::temp_dir().join(format!("rtcd-report-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let trace = dir.join("trace");
-    let st = Command::new(rtcd_tests::rtcd_bin())
+    let st = Command::new(rtcd_tests::bench_bin())
         .args(["lockstep", "--seconds", "4", "--json", "--trace"])
         .arg(&trace)
         .stdout(Stdio::null())
         .status()
         .unwrap();
-    assert!(st.success(), "rtcd lockstep failed: {st}");
+    assert!(st.success(), "rtcd-bench lockstep failed: {st}");
     sonar_trace(&trace);
 
     let out = dir.join("report");

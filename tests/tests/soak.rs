@@ -9,7 +9,7 @@ use std::time::Duration;
 fn a_minute_at_1_khz_loses_nothing_uncounted_and_does_not_grow() {
     let dir = std::env::temp_dir().join(format!("rtcd-soak-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut child = Command::new(rtcd_tests::rtcd_bin())
+    let mut child = Command::new(rtcd_tests::bench_bin())
         .args(["demo", "--seconds", "60", "--json", "--dir"])
         .arg(&dir)
         // The shipped configuration: the conveyor and the sonar. The soak judges losses, gaps
@@ -38,7 +38,7 @@ fn a_minute_at_1_khz_loses_nothing_uncounted_and_does_not_grow() {
     };
     let report: serde_json::Value = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("demo --json printed no report ({e}); see {}", dir.display()));
-    let v = rtcd::soak::verdict(&report);
+    let v = rtcd_bench::soak::verdict(&report);
     eprintln!(
         "soak: {} cycles, {} overruns, gaps counted: commands {} sensors {} reports {}; rss growth {:?}",
         v.cycles, v.overruns, v.command_gaps, v.sensor_gaps, v.report_gaps, v.rss_growth_kib

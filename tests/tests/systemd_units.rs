@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use rtcd_tests::rtcd_bin;
+use rtcd_tests::{bench_bin, rtcd_bin};
 
 const UNITS: [&str; 3] = [
     "rtcd.service",
@@ -42,21 +42,23 @@ fn units_pass_systemd_analyze_verify() {
     let dir = std::env::temp_dir().join(format!("rtcd-units-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let bin_dir = rtcd_bin().parent().unwrap();
-    // The tools' binaries are built by `cargo test --workspace`; fall back to rtcd itself.
+    // The tools' binaries are built by `cargo test --workspace`; fall back to rtcd-bench's
+    // subcommands of the same name.
     for unit in UNITS {
         let text = std::fs::read_to_string(src.join(unit)).unwrap();
         let mut fixed = text.clone();
-        for tool in ["rtcd-plant", "rtcd-actuator", "rtcd"] {
+        for (tool, fallback) in [
+            ("rtcd-plant", "plant"),
+            ("rtcd-actuator", "actuator"),
+            ("rtcd", "daemon"),
+        ] {
             let built = bin_dir.join(tool);
             let target = if built.exists() {
-                built
+                built.display().to_string()
             } else {
-                rtcd_bin().to_path_buf()
+                format!("{} {fallback}", bench_bin().display())
             };
-            fixed = fixed.replace(
-                &format!("/usr/local/bin/{tool} "),
-                &format!("{} ", target.display()),
-            );
+            fixed = fixed.replace(&format!("/usr/local/bin/{tool} "), &format!("{target} "));
         }
         assert_ne!(fixed, text, "{unit}: no ExecStart path replaced");
         std::fs::write(dir.join(unit), fixed).unwrap();

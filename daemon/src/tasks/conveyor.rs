@@ -18,8 +18,8 @@ use rtcd_hal::wire::{
 
 use super::Task;
 use crate::config::{
-    Config, ConveyorControl, ConveyorLaw, ConveyorLimits, HinfWeights, ProtectiveZone,
-    SaturationMode,
+    Config, ConveyorControl, ConveyorLaw, ConveyorLimits, ConveyorModel, HinfWeights,
+    ProtectiveZone, SaturationMode,
 };
 use crate::lifecycle::{Publish, Seen, State, Supervisor, Timing};
 use crate::rt::ticker::Tick;
@@ -44,19 +44,18 @@ pub const SIGNAL_NAMES: &[&str] = &[
     "in_mode_s",
 ];
 
-/// Encoder scale factors of the cell (the hardware's, not the law's).
+/// Encoder scale factors of the cell (the hardware's, from `[conveyor.model]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Encoders {
     pub belt_count_m: f64,
     pub table_count_m: f64,
 }
 
-impl Default for Encoders {
-    fn default() -> Self {
-        let p = rtcd_sim::conveyor::ConveyorParams::default();
+impl Encoders {
+    pub fn of(m: &ConveyorModel) -> Self {
         Self {
-            belt_count_m: p.belt_count_m(),
-            table_count_m: p.table_count_m,
+            belt_count_m: m.belt_count_m(),
+            table_count_m: m.table_count_m,
         }
     }
 }
@@ -86,13 +85,13 @@ impl ConveyorParams {
     pub fn from_config(cfg: &Config) -> Result<Self, String> {
         let c = &cfg.conveyor;
         let period_ns = c.task.period_ns();
-        let encoders = Encoders::default();
+        let encoders = Encoders::of(&c.model);
         let hinf = match c.control.law {
             ConveyorLaw::Pd => None,
             ConveyorLaw::Hinf => {
                 let cfg = ConveyorHinfConfig {
-                    gain_m_per_v_s: c.plant.gain_m_per_v_s,
-                    tau_s: c.plant.tau_s,
+                    gain_m_per_v_s: c.model.gain_m_per_v_s,
+                    tau_s: c.model.tau_s,
                     voltage_limit_v: c.limits.voltage_limit_v,
                     weights: match c.control.hinf_weights {
                         HinfWeights::Reference => ConveyorWeights::reference(),
@@ -113,8 +112,8 @@ impl ConveyorParams {
         let predictive = PredictiveConfig::new(
             mode,
             c.limits.sensor_range_m,
-            rtcd_sim::conveyor::ConveyorParams::default().sensor_resolution_m,
-            c.plant.sensor_has_flag,
+            c.model.sensor_resolution_m,
+            c.model.sensor_has_flag,
             encoders.belt_count_m,
             encoders.table_count_m,
         );
@@ -138,7 +137,7 @@ impl ConveyorParams {
             control: c.control,
             limits: c.limits,
             encoders,
-            model_gain_m_per_v_s: c.plant.gain_m_per_v_s,
+            model_gain_m_per_v_s: c.model.gain_m_per_v_s,
         })
     }
 }

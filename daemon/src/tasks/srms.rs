@@ -7,7 +7,7 @@
 //! tracks at 1 kHz runs the joint-rate part `-(1 - mu) J^T K_d J theta'` in the joint drives'
 //! fast rate loop and samples the rest here: this task publishes
 //! [`MuTip::outer_torque_to`], the drives add [`MuTip::inner_rate_torque`] (simulated as part of
-//! the drive in [`crate::backend::srms::SimulatedArm`]).
+//! the drive's own rate loop).
 //!
 //! Modes ([`mode`]): Waiting (not yet armed) -> Manoeuvre -> Holding (after T, the final pose).
 //! The protective stop ([`ZoneGuard`], `[srms.protective_zone]`): while the zone is intruded or
@@ -65,9 +65,7 @@ pub const JOINT_ANGLE_QUANTUM_RAD: f64 = 1e-7;
 /// The configured law (one place: the task, the lockstep backend and the simulated drives build
 /// it here).
 pub fn build_law(cfg: &Config) -> Result<MuTip, String> {
-    let mut law = MuTip::new(cfg.srms.control.mutip()).map_err(|e| format!("srms.control: {e}"))?;
-    law.set_start(cfg.srms.plant.theta_initial_rad);
-    Ok(law)
+    MuTip::new(cfg.srms.control.mutip()).map_err(|e| format!("srms.control: {e}"))
 }
 
 /// Everything the cycle needs, copied in (reloadable).
@@ -619,5 +617,47 @@ where
         if let Some(t) = self.replanned_t_final_s {
             let _ = self.p.law.replan(start, self.start_rate_rad_s, t);
         }
+    }
+}
+
+/// The SRMS figures of one run, as the daemon's summary, the lockstep run and the demo print
+/// them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct SrmsRunFigures {
+    /// (38) over the part of the manoeuvre that was run.
+    pub tracking: TrackingFigures,
+    /// How far along (37) the reference got, s (T when the manoeuvre was completed).
+    pub trajectory_s: f64,
+    pub t_final_s: f64,
+}
+
+impl SrmsRunFigures {
+    pub fn line(&self) -> String {
+        let t = &self.tracking;
+        format!(
+            "E_t rho {:.2e}  E_b rho {:.2e}  E_t rho' {:.2e}  E_b rho' {:.2e}  ||tau_cmd||_2 {:.1} kN m  (manoeuvre {:.1} of {:.1} s)",
+            t.e_t_pos,
+            t.e_b_pos,
+            t.e_t_rate,
+            t.e_b_rate,
+            t.tau_norm_knm,
+            self.trajectory_s.min(self.t_final_s),
+            self.t_final_s
+        )
+    }
+}
+
+/// The figures of a task, its manoeuvre configured by `cfg`.
+pub fn figures<S, C, R, D>(task: &SrmsTask<S, C, R, D>, cfg: &Config) -> SrmsRunFigures
+where
+    S: rtcd_hal::device::Source<SrmsSensors>,
+    C: Sink<ActuatorCommand>,
+    R: rtcd_hal::device::Source<ActuatorReport>,
+    D: rtcd_hal::device::Source<SonarDetections>,
+{
+    SrmsRunFigures {
+        tracking: task.tracking(),
+        trajectory_s: task.progress_s(),
+        t_final_s: cfg.srms.control.t_final_s,
     }
 }

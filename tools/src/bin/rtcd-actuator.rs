@@ -11,7 +11,7 @@ use std::process::ExitCode;
 )]
 struct Cli {
     #[command(flatten)]
-    args: rtcd::cli::ActuatorArgs,
+    args: rtcd_bench::cli::ActuatorArgs,
 }
 
 fn main() -> ExitCode {

@@ -11,7 +11,7 @@ use std::process::ExitCode;
 )]
 struct Cli {
     #[command(flatten)]
-    args: rtcd::cli::PlantArgs,
+    args: rtcd_bench::cli::PlantArgs,
 }
 
 fn main() -> ExitCode {

@@ -23,7 +23,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// The daemon's conveyor task in lockstep against the simulated cell (same code as real time).
-    Lockstep(rtcd::cli::LockstepArgs),
+    Lockstep(rtcd_bench::cli::LockstepArgs),
     /// The conveyor's H-infinity design: generalized plant, gamma and its optimum, the controller
     /// and its poles, the closed loop on the true plant, the synthesis time.
     Hinf {
@@ -218,7 +218,7 @@ fn out_dir(dir: &Path) -> Result<(), String> {
 }
 
 fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: bool) -> i32 {
-    let seconds = match rtcd::soak::parse_duration_s(duration) {
+    let seconds = match rtcd_bench::soak::parse_duration_s(duration) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("rtcd-lab soak: {e}");
@@ -226,35 +226,35 @@ fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: boo
         }
     };
     // The processes are the rtcd binary's subcommands: the one built beside this tool.
-    let rtcd_exe = std::env::current_exe()
-        .ok()
-        .and_then(|p| p.parent().map(|d| d.join("rtcd")))
-        .filter(|p| p.exists());
-    let Some(rtcd_exe) = rtcd_exe else {
-        eprintln!("rtcd-lab soak: no rtcd binary beside rtcd-lab (cargo build --release -p rtcd)");
-        return 69;
+    let exe = match rtcd_bench::demo::bench_exe_beside_me() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("rtcd-lab soak: {e}");
+            return rtcd::process::EXIT_UNAVAILABLE;
+        }
     };
-    let opts = rtcd::demo::DemoOptions {
+    let opts = rtcd_bench::demo::DemoOptions {
         seconds: Some(seconds),
         json,
         config,
+        world: None,
         run_dir: dir,
-        rtcd_exe: Some(rtcd_exe),
+        exe: Some(exe),
         strict_budgets: false,
     };
-    let report = match rtcd::demo::collect(&opts) {
+    let report = match rtcd_bench::demo::collect(&opts) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("rtcd-lab soak: {e}");
             return 1;
         }
     };
-    let v = rtcd::soak::verdict(&report);
+    let v = rtcd_bench::soak::verdict(&report);
     if json {
         let out = serde_json::json!({"verdict": v, "passed": v.passed(), "run": report});
         println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
     } else {
-        rtcd::demo::print_summary(&report);
+        rtcd_bench::demo::print_summary(&report);
         println!(
             "soak {:.0} s: {} cycles, {} overruns; gaps counted: commands {}, sensors {}, reports {}, sonar frames {}; unaccounted commands {}; trace records dropped {}, missing {}",
             v.seconds, v.cycles, v.overruns, v.command_gaps, v.sensor_gaps, v.report_gaps,
@@ -267,7 +267,7 @@ fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: boo
             .collect();
         println!(
             "resident memory growth (limit {} KiB): {}",
-            rtcd::soak::RSS_GROWTH_LIMIT_KIB,
+            rtcd_bench::soak::RSS_GROWTH_LIMIT_KIB,
             growth.join(", ")
         );
         if v.passed() {

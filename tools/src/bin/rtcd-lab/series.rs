@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use rtcd::process::EXIT_UNAVAILABLE;
 use serde::Serialize;
 use serde_json::Value;
 
@@ -56,7 +57,7 @@ fn f(v: &Value) -> Option<f64> {
     v.as_f64()
 }
 
-/// The row of one demo report (`rtcd demo --json`).
+/// The row of one demo report (`rtcd-bench demo --json`).
 pub fn row(run: usize, exit_code: i32, r: &Value) -> Row {
     let plants: Vec<&Value> = r["daemon"]["plants"]
         .as_array()
@@ -246,15 +247,12 @@ pub fn print_table(load: Load, rows: &[Row]) {
 
 /// Runs the demo `runs` times with `load` beside it; each run's files stay in `dir/run-N`.
 pub fn series(load: Load, runs: usize, dir: Option<PathBuf>, json: bool) -> i32 {
-    let rtcd_exe = std::env::current_exe()
-        .ok()
-        .and_then(|p| p.parent().map(|d| d.join("rtcd")))
-        .filter(|p| p.exists());
-    let Some(rtcd_exe) = rtcd_exe else {
-        eprintln!(
-            "rtcd-lab demo-series: no rtcd binary beside rtcd-lab (cargo build --release -p rtcd)"
-        );
-        return 69;
+    let rtcd_exe = match rtcd_bench::demo::bench_exe_beside_me() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("rtcd-lab demo-series: {e}");
+            return EXIT_UNAVAILABLE;
+        }
     };
     let dir = dir.unwrap_or_else(|| {
         std::env::temp_dir().join(format!("rtcd-series-{}", std::process::id()))

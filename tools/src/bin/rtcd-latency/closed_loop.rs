@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use clap::Args;
-use rtcd::config::EXIT_UNAVAILABLE;
+use rtcd::process::EXIT_UNAVAILABLE;
 use rtcd::telemetry::summary::{LatencyHistogram, Percentiles};
 use rtcd_hal::device::GapCounter;
 use rtcd_hal::ipc::{live_node_exists, IpcNode, IpcSubscriber};

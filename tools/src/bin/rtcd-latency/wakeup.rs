@@ -5,10 +5,10 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Args;
-use rtcd::cyclictest;
 use rtcd::rt::setup::{lock_memory, setup_current_thread, RtReport};
 use rtcd::rt::ticker::{RealTicker, Ticker};
 use rtcd::telemetry::summary::LatencyHistogram;
+use rtcd_bench::cyclictest;
 use rtcd_hal::clock::monotonic_ns;
 
 #[derive(Args)]

@@ -1,5 +1,5 @@
 //! Lying sensors, in lockstep: the simulated sensors take every fault mode of
-//! `[*.plant.faults]` in turn (NaN, infinity, out of range, a jump, a frozen reading, a stuck
+//! the world's `[*.faults]` in turn (NaN, infinity, out of range, a jump, a frozen reading, a stuck
 //! sequence number), episode after episode, and
 //!
 //! - no command the drive receives is non-finite or beyond the limit (checked at the drive, by
@@ -10,22 +10,23 @@
 //! million lying samples (`RTCD_LYING_CYCLES` changes the length); the SRMS arm's once of each
 //! kind while it holds its pose.
 
-use rtcd::backend::lockstep::ConveyorLockstep;
-use rtcd::backend::srms::SrmsLockstep;
 use rtcd::config::Config;
 use rtcd::lifecycle::State;
 use rtcd::ring::Consumer;
 use rtcd::safety::Fault;
-use rtcd::sensor_faults::SensorFaultKind;
 use rtcd::tasks::Task;
 use rtcd::telemetry::summary::SummaryBuilder;
 use rtcd::telemetry::Record;
+use rtcd_bench::config::World;
+use rtcd_bench::lockstep::conveyor::ConveyorLockstep;
+use rtcd_bench::lockstep::srms::SrmsLockstep;
+use rtcd_bench::sensor_faults::SensorFaultKind;
 
-fn faulted(plant: &str, every_s: f64, duration_ms: f64, extra: &str) -> Config {
-    let text = format!(
-        "{extra}\n[{plant}.plant.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"frozen\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = {every_s}\nduration_ms = {duration_ms}\n"
+fn faulted(plant: &str, every_s: f64, duration_ms: f64, extra: &str) -> (Config, World) {
+    let world = format!(
+        "[{plant}.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"frozen\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = {every_s}\nduration_ms = {duration_ms}\n"
     );
-    Config::parse(&text).unwrap()
+    (Config::parse(extra).unwrap(), World::parse(&world).unwrap())
 }
 
 /// What the run's faults should have been reported as: one episode per injected episode, by
@@ -79,8 +80,8 @@ fn a_million_lying_conveyor_samples_publish_nothing_unsafe_and_each_fault_is_rep
     // cycles) would make a million cycles take a minute instead of seconds.
     // Episodes of 0.9 s every 2 s: the 1.1 s between them is more than the 1 s that separates
     // two episodes of one kind in the report (NaN and infinity are both "non-finite").
-    let cfg = faulted("conveyor", 2.0, 900.0, "[sonar]\nenabled = false\n");
-    let mut ls = ConveyorLockstep::new(&cfg, 1 << 15).unwrap();
+    let (cfg, world) = faulted("conveyor", 2.0, 900.0, "[sonar]\nenabled = false\n");
+    let mut ls = ConveyorLockstep::new(&cfg, &world, 1 << 15).unwrap();
     let mut c = ls.take_telemetry().unwrap();
     let mut w = Watch::new("conveyor", cfg.conveyor.task.period_ns());
     let t0 = std::time::Instant::now();
@@ -136,9 +137,10 @@ fn the_srms_arm_detects_each_lie_once_and_its_brakes_hold_it() {
     // The arm holds its pose (no manoeuvre: the 1 kHz sampled law's transient is not
     // under test here). Frozen readings are left out: a frozen reading of an arm at rest is a
     // still arm; `FrozenWatch` flags one whose rates say it moves (its unit test).
-    let text = "[srms]\nenabled = true\n[srms.control]\ntheta_final_rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n[srms.plant.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = 2.0\nduration_ms = 20.0\n";
+    let text = "[srms]\nenabled = true\n[srms.control]\ntheta_final_rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n";
+    let world = "[srms.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = 2.0\nduration_ms = 20.0\n";
     let cfg = Config::parse(text).unwrap();
-    let mut ls = SrmsLockstep::new(&cfg, 1 << 15).unwrap();
+    let mut ls = SrmsLockstep::new(&cfg, &World::parse(world).unwrap(), 1 << 15).unwrap();
     let mut c = ls.take_telemetry().unwrap();
     let mut w = Watch::new("srms", cfg.srms.task.period_ns());
     for _ in 0..11 {

@@ -7,11 +7,12 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use rtcd::backend::lockstep::ConveyorLockstep;
 use rtcd::config::Config;
 use rtcd::lifecycle::State;
 use rtcd::tasks::conveyor::ConveyorParams;
 use rtcd::tasks::Task;
+use rtcd_bench::config::World;
+use rtcd_bench::lockstep::conveyor::ConveyorLockstep;
 
 struct Counting;
 
@@ -67,7 +68,7 @@ fn ten_thousand_lockstep_cycles_allocate_nothing_after_warm_up() {
         cfg.sonar.enabled,
         "the window is meant to include the sonar"
     );
-    let mut ls = ConveyorLockstep::new(&cfg, 1 << 15).unwrap();
+    let mut ls = ConveyorLockstep::new(&cfg, &World::default(), 1 << 15).unwrap();
     let mut telemetry = ls.take_telemetry().unwrap();
     // Warm-up: start-up, Init -> Ready -> Active, the first workpiece.
     ls.run(1_000);
@@ -96,8 +97,8 @@ fn ten_thousand_lockstep_cycles_allocate_nothing_after_warm_up() {
 
 #[test]
 fn srms_lockstep_cycles_allocate_nothing_after_warm_up() {
-    use rtcd::backend::srms::SrmsLockstep;
     use rtcd::tasks::srms::{mode, SrmsTaskParams};
+    use rtcd_bench::lockstep::srms::SrmsLockstep;
     use rtcd_sim::sonar::Reflector;
     let mut table: toml::Table = rtcd::config::EXAMPLE.parse().unwrap();
     table["srms"]
@@ -107,7 +108,7 @@ fn srms_lockstep_cycles_allocate_nothing_after_warm_up() {
     let cfg = Config::parse(&toml::to_string(&table).unwrap()).unwrap();
     assert!(cfg.srms.enabled);
     assert!(cfg.sonar.enabled && cfg.srms.protective_zone.enabled);
-    let mut ls = SrmsLockstep::new(&cfg, 1 << 13).unwrap();
+    let mut ls = SrmsLockstep::new(&cfg, &World::default(), 1 << 13).unwrap();
     let mut telemetry = ls.take_telemetry().unwrap();
     ls.run(100);
     assert_eq!(ls.task.state(), State::Active);
@@ -143,9 +144,9 @@ fn srms_lockstep_cycles_allocate_nothing_after_warm_up() {
 
 #[test]
 fn lying_sensors_and_their_detection_allocate_nothing() {
-    let text = "[conveyor.plant.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"frozen\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = 0.25\nduration_ms = 20.0\n";
-    let cfg = Config::parse(text).unwrap();
-    let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
+    let text = "[conveyor.faults]\nkinds = [\"nan\", \"infinity\", \"out-of-range\", \"jump\", \"frozen\", \"stuck-sequence\"]\nstart_s = 1.0\nevery_s = 0.25\nduration_ms = 20.0\n";
+    let cfg = Config::parse("").unwrap();
+    let mut ls = ConveyorLockstep::new(&cfg, &World::parse(text).unwrap(), 1 << 14).unwrap();
     let mut telemetry = ls.take_telemetry().unwrap();
     ls.run(900);
     let ((), n) = watched(|| ls.run(6_000));

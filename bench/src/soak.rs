@@ -37,7 +37,7 @@ impl Verdict {
     }
 }
 
-/// Judges a demo report (what `rtcd demo --json` prints).
+/// Judges a demo report (what `rtcd-bench demo --json` prints).
 pub fn verdict(r: &Value) -> Verdict {
     let u = |v: &Value| v.as_u64().unwrap_or(0);
     let c = &r["daemon"]["plants"][0];

@@ -9,9 +9,9 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::cyclictest::{self, CyclictestFigures};
-use crate::rt::setup::{setup_current_thread, RtReport};
-use crate::rt::ticker::{RealTicker, Ticker};
-use crate::telemetry::summary::{LatencyHistogram, Percentiles};
+use rtcd::rt::setup::{setup_current_thread, RtReport};
+use rtcd::rt::ticker::{RealTicker, Ticker};
+use rtcd::telemetry::summary::{LatencyHistogram, Percentiles};
 use rtcd_hal::clock::monotonic_ns;
 
 /// What to measure at one rate: the plants that run at it and the thread's settings.

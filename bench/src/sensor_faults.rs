@@ -50,8 +50,8 @@ impl SensorFaultKind {
     }
 
     /// The safety layer's name for what this lie must be detected as.
-    pub const fn detected_as(self) -> crate::safety::Fault {
-        use crate::safety::Fault;
+    pub const fn detected_as(self) -> rtcd::safety::Fault {
+        use rtcd::safety::Fault;
         match self {
             SensorFaultKind::Nan | SensorFaultKind::Infinity => Fault::NonFiniteSensor,
             SensorFaultKind::OutOfRange => Fault::SensorOutOfRange,
@@ -93,7 +93,7 @@ impl FaultKinds {
     }
 }
 
-/// `[conveyor.plant.faults]`, `[srms.plant.faults]`: the simulated sensors' lies (none by default).
+/// The world's `[conveyor.faults]`, `[srms.faults]`: the simulated sensors' lies (none by default).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorFaultConfig {

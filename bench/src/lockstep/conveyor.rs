@@ -9,79 +9,38 @@ use std::cell::Cell;
 use std::rc::Rc;
 
 use rtcd_hal::device::Sink;
-use rtcd_hal::wire::{
-    rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections,
-};
+use rtcd_hal::wire::{ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections};
 use rtcd_sim::conveyor::{ConveyorCell, ConveyorTruth};
 use rtcd_sim::sonar::Reflector;
 
+use super::audit::CommandAudit;
 use super::harness::Lockstep;
 use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
-use crate::config::Config;
-use crate::drive::{Drive, DriveParams};
-use crate::scheduler::CycleHooks;
+use super::sonar::SonarLockstep;
+use crate::config::World;
+use crate::hardware::cell::conveyor_sample;
 use crate::sensor_faults::{Send, SensorFaults};
-use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
+use rtcd::config::Config;
+use rtcd::drive::{CommandGuard, GuardParams};
+use rtcd::scheduler::CycleHooks;
+use rtcd::tasks::conveyor::{ConveyorParams, ConveyorTask};
 
 /// The simulated side: the cell and the drive.
 pub struct ConveyorSim {
     clock: VirtualClock,
     cell: ConveyorCell,
-    drive: Drive,
+    drive: CommandGuard,
     dt_s: f64,
     sensors_tx: MailSender<ConveyorSensors>,
     commands_rx: MailReceiver<ActuatorCommand>,
     reports_tx: MailSender<ActuatorReport>,
     report_seq: u64,
     sonar: Option<SonarLockstep>,
-    /// The sensors' lies (`[conveyor.plant.faults]`).
+    /// The sensors' lies (the world's `[conveyor.faults]`).
     pub faults: SensorFaults<ConveyorSensors>,
     /// What the drive was commanded, checked independently of the task.
     pub audit: CommandAudit,
     voltage_limit_v: f64,
-}
-
-/// Every command a simulated drive received, checked against its limit: the fault tests' proof
-/// that nothing unsafe was published. Allocation-free.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct CommandAudit {
-    pub commands: u64,
-    pub non_finite: u64,
-    pub over_limit: u64,
-    pub max_abs: f64,
-}
-
-impl CommandAudit {
-    /// Records one command's first `channels` values against +-`limit`.
-    pub fn check(&mut self, cmd: &ActuatorCommand, channels: usize, limit: f64) {
-        self.commands += 1;
-        for &v in cmd.values.iter().take(channels) {
-            if !v.is_finite() {
-                self.non_finite += 1;
-            } else {
-                if v.abs() > limit {
-                    self.over_limit += 1;
-                }
-                self.max_abs = self.max_abs.max(v.abs());
-            }
-        }
-    }
-
-    /// Commands that were unsafe (non-finite or beyond the limit).
-    pub fn unsafe_commands(&self) -> u64 {
-        self.non_finite + self.over_limit
-    }
-}
-
-/// The array and the sonar task in lockstep: a ping every `every` cycles, rendered and located.
-pub struct SonarLockstep {
-    array: crate::tasks::sonar::SimulatedArray,
-    locator: crate::tasks::sonar::Locator,
-    frame: Vec<i16>,
-    every: u64,
-    cycle: u64,
-    ping: u64,
-    tx: MailSender<SonarDetections>,
 }
 
 impl ConveyorSim {
@@ -94,75 +53,6 @@ impl ConveyorSim {
         if let Some(s) = self.sonar.as_mut() {
             s.set_intruders(intruders);
         }
-    }
-}
-
-/// A plant sample as rtcd-plant sends it: shared by the lockstep backend and the plant process.
-pub fn conveyor_sample(cell: &mut ConveyorCell, applied_report_seq: u64) -> ConveyorSensors {
-    let r = cell.sense();
-    let mut flags = 0;
-    if cell.params().sensor_has_flag {
-        flags |= rel_flags::FLAG_AVAILABLE;
-        if r.rel_saturated {
-            flags |= rel_flags::SATURATED;
-        }
-    }
-    ConveyorSensors {
-        belt_counts: r.belt_counts,
-        table_counts: r.table_counts,
-        rel_e_m: r.rel_e_m,
-        rel_flags: flags,
-        workpiece_count: r.workpiece_count,
-        applied_report_seq,
-        ..Default::default()
-    }
-}
-
-impl SonarLockstep {
-    /// The array and the beam former of `cfg.sonar` (None when it is disabled), pinging every
-    /// `1 / ping_rate_hz` of a task with period `period_ns`, detections into `tx`.
-    pub fn new(
-        cfg: &Config,
-        period_ns: u64,
-        tx: MailSender<SonarDetections>,
-    ) -> Result<Option<Self>, String> {
-        if !cfg.sonar.enabled {
-            return Ok(None);
-        }
-        let array = crate::tasks::sonar::SimulatedArray::new(&cfg.sonar)?;
-        let frame = vec![0i16; array.frame_len()];
-        Ok(Some(SonarLockstep {
-            array,
-            locator: crate::tasks::sonar::Locator::new()?,
-            frame,
-            every: ((1e9 / cfg.sonar.ping_rate_hz) as u64 / period_ns).max(1),
-            cycle: 0,
-            ping: 0,
-            tx,
-        }))
-    }
-
-    /// One cycle at `now_ns`: a ping rendered, located and published when one is due.
-    pub fn tick(&mut self, now_ns: u64) {
-        if self.cycle.is_multiple_of(self.every) {
-            if self.array.render(self.ping, &mut self.frame).is_ok() {
-                let mut msg = SonarDetections::default();
-                if self
-                    .locator
-                    .locate(self.ping, now_ns, &self.frame, &mut msg)
-                    .is_ok()
-                {
-                    let _ = self.tx.send(msg);
-                }
-            }
-            self.ping += 1;
-        }
-        self.cycle += 1;
-    }
-
-    /// Reflectors added to the fixed scene from the next ping on.
-    pub fn set_intruders(&mut self, intruders: &[Reflector]) {
-        self.array.set_intruders(intruders);
     }
 }
 
@@ -206,7 +96,7 @@ pub type ConveyorLockstep = Lockstep<LockstepTask, ConveyorSim>;
 impl Lockstep<LockstepTask, ConveyorSim> {
     /// Builds the task and the simulated cell from a configuration; `ring_records` bounds the
     /// telemetry kept between drains.
-    pub fn new(cfg: &Config, ring_records: usize) -> Result<Self, String> {
+    pub fn new(cfg: &Config, world: &World, ring_records: usize) -> Result<Self, String> {
         let c = &cfg.conveyor;
         let p = ConveyorParams::from_config(cfg)?;
         let clock: VirtualClock = Rc::new(Cell::new(0));
@@ -214,10 +104,10 @@ impl Lockstep<LockstepTask, ConveyorSim> {
         let (commands_tx, commands_rx) = mailbox::<ActuatorCommand>(&clock);
         let (reports_tx, reports_rx) = mailbox::<ActuatorReport>(&clock);
         let (detections_tx, detections_rx) = mailbox::<SonarDetections>(&clock);
-        let sonar = SonarLockstep::new(cfg, p.period_ns, detections_tx)?;
+        let sonar = SonarLockstep::new(cfg, &world.sonar, p.period_ns, detections_tx)?;
         let cell =
-            ConveyorCell::new(c.plant.params()).map_err(|e| format!("conveyor.plant: {e}"))?;
-        let drive = Drive::new(DriveParams {
+            ConveyorCell::new(world.conveyor.params()).map_err(|e| format!("conveyor: {e}"))?;
+        let drive = CommandGuard::new(GuardParams {
             channels: 1,
             output_limit: c.actuator.output_limit,
             deadline_ns: p.period_ns * c.actuator.freshness_periods as u64,
@@ -233,7 +123,7 @@ impl Lockstep<LockstepTask, ConveyorSim> {
             reports_tx,
             report_seq: 0,
             sonar,
-            faults: SensorFaults::new(c.plant.faults),
+            faults: SensorFaults::new(world.conveyor.faults),
             audit: CommandAudit::default(),
             voltage_limit_v: c.limits.voltage_limit_v,
         };
@@ -241,76 +131,20 @@ impl Lockstep<LockstepTask, ConveyorSim> {
     }
 }
 
-/// `rtcd lockstep`: runs `seconds` of virtual time of each plant asked for (`plant`: "conveyor"
-/// or "srms"; none: the conveyor, then the SRMS when it is enabled), prints each summary and the
-/// speed. Without `seconds`: 10 s of the conveyor, the whole SRMS manoeuvre and 2 s of holding.
 pub fn cli(
-    seconds: Option<f64>,
-    json: bool,
-    config: Option<&std::path::Path>,
-    trace_dir: Option<&std::path::Path>,
-    plant: Option<&str>,
-) -> i32 {
-    use crate::config::EXIT_CONFIG;
-
-    let cfg = match config {
-        Some(p) => Config::load(p),
-        None => Config::parse(crate::config::EXAMPLE),
-    };
-    let cfg = match cfg {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("rtcd lockstep: {e}");
-            return EXIT_CONFIG;
-        }
-    };
-    if let Some(seconds) = seconds {
-        if !(seconds.is_finite() && seconds > 0.0 && seconds <= 1e6) {
-            eprintln!("rtcd lockstep: --seconds {seconds}: must be above 0 and at most 1e6");
-            return EXIT_CONFIG;
-        }
-    }
-    if let Some(d) = trace_dir {
-        if let Err(e) = std::fs::create_dir_all(d) {
-            eprintln!("rtcd lockstep: {}: {e}", d.display());
-            return 73;
-        }
-    }
-    let (conveyor, srms) = match plant {
-        None => (true, cfg.srms.enabled),
-        Some("conveyor") => (true, false),
-        Some("srms") => (false, true),
-        Some(other) => {
-            eprintln!("rtcd lockstep: --plant {other}: must be 'conveyor' or 'srms'");
-            return EXIT_CONFIG;
-        }
-    };
-    if conveyor {
-        let code = conveyor_cli(&cfg, seconds.unwrap_or(10.0), json, trace_dir);
-        if code != 0 {
-            return code;
-        }
-    }
-    if srms {
-        let s = seconds.unwrap_or(cfg.srms.control.t_final_s + 2.0);
-        return super::srms::cli(&cfg, s, json, trace_dir);
-    }
-    0
-}
-
-fn conveyor_cli(
     cfg: &Config,
+    world: &World,
     seconds: f64,
     json: bool,
     trace_dir: Option<&std::path::Path>,
 ) -> i32 {
-    use crate::config::EXIT_CONFIG;
-    use crate::telemetry::writer::TraceWriter;
+    use rtcd::process::{EXIT_CANTCREAT, EXIT_CONFIG};
+    use rtcd::telemetry::writer::TraceWriter;
     let cfg = cfg.clone();
-    let mut ls = match ConveyorLockstep::new(&cfg, 1 << 16) {
+    let mut ls = match ConveyorLockstep::new(&cfg, world, 1 << 16) {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("rtcd lockstep: {e}");
+            eprintln!("rtcd-bench lockstep: {e}");
             return EXIT_CONFIG;
         }
     };
@@ -321,8 +155,8 @@ fn conveyor_cli(
     }) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("rtcd lockstep: {e}");
-            return 73;
+            eprintln!("rtcd-bench lockstep: {e}");
+            return EXIT_CANTCREAT;
         }
     };
     let speed = cycles as f64 / wall_s;
@@ -367,15 +201,15 @@ fn conveyor_cli(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::backend::harness::drain;
-    use crate::lifecycle::State;
-    use crate::tasks::Task;
+    use crate::lockstep::harness::drain;
+    use rtcd::lifecycle::State;
+    use rtcd::tasks::Task;
 
     #[test]
     fn two_runs_give_identical_traces() {
         let cfg = Config::parse("").unwrap();
         let run = || {
-            let mut ls = ConveyorLockstep::new(&cfg, 1 << 13).unwrap();
+            let mut ls = ConveyorLockstep::new(&cfg, &World::default(), 1 << 13).unwrap();
             let mut c = ls.take_telemetry().unwrap();
             ls.run(5_000);
             drain(&mut c)
@@ -388,14 +222,14 @@ mod tests {
     #[test]
     fn the_plant_becomes_active_and_tracks_a_workpiece() {
         let cfg = Config::parse("").unwrap();
-        let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
+        let mut ls = ConveyorLockstep::new(&cfg, &World::default(), 1 << 14).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         ls.run(1_900);
         let recs = drain(&mut c);
         assert_eq!(ls.task.state(), State::Active);
         assert!(recs
             .iter()
-            .any(|r| r.mode == crate::telemetry::summary::conveyor_mode::TRACKING));
+            .any(|r| r.mode == rtcd::telemetry::summary::conveyor_mode::TRACKING));
         // The first workpiece passes at 0.5 s and is followed for 1.5 s: at 1.9 s the table is on it.
         let tr = ls.sim.truth();
         assert!(tr.e_m.abs() < 0.5e-3, "true error {} m", tr.e_m);
@@ -409,7 +243,7 @@ mod tests {
     #[test]
     fn a_stop_request_publishes_safe_commands_then_shuts_down() {
         let cfg = Config::parse("").unwrap();
-        let mut ls = ConveyorLockstep::new(&cfg, 1 << 14).unwrap();
+        let mut ls = ConveyorLockstep::new(&cfg, &World::default(), 1 << 14).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         ls.run(1_000);
         ls.request_stop();
@@ -432,9 +266,9 @@ mod tests {
 
     #[test]
     fn an_echo_in_the_zone_stops_the_table_and_a_clear_zone_resumes_it() {
-        use crate::telemetry::summary::conveyor_mode;
+        use rtcd::telemetry::summary::conveyor_mode;
         let cfg = Config::parse("[sonar]\nenabled = true\n").unwrap();
-        let mut ls = ConveyorLockstep::new(&cfg, 1 << 15).unwrap();
+        let mut ls = ConveyorLockstep::new(&cfg, &World::default(), 1 << 15).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         // Tracking the first workpiece (0.5 s) at 0.2 m/s.
         ls.run(900);

@@ -4,15 +4,16 @@
 //! spun the wrist joints past their rate limit within milliseconds) and the rest of the
 //! manoeuvre is planned from where the arm is and how fast it moves.
 
-use rtcd::backend::srms::SrmsLockstep;
 use rtcd::config::Config;
 use rtcd::lifecycle::State;
 use rtcd::tasks::Task;
+use rtcd_bench::config::World;
+use rtcd_bench::lockstep::srms::SrmsLockstep;
 
 #[test]
 fn a_re_arm_far_from_the_reference_resumes_without_a_fault() {
     let cfg = Config::parse("[srms]\nenabled = true\n[sonar]\nenabled = false\n").unwrap();
-    let mut ls = SrmsLockstep::new(&cfg, 1 << 15).unwrap();
+    let mut ls = SrmsLockstep::new(&cfg, &World::default(), 1 << 15).unwrap();
     let mut c = ls.take_telemetry().unwrap();
     ls.run(4_900);
     while c.pop().is_some() {}

@@ -1,4 +1,4 @@
-//! `rtcd demo`: the plant, the actuator and the daemon as separate processes in real time on
+//! `rtcd-bench demo`: the plant, the actuator and the daemon as separate processes in real time on
 //! simulated hardware, stopped cleanly, with a summary (and cyclictest beside it when installed).
 
 use std::io::{IsTerminal, Write};
@@ -8,26 +8,38 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use crate::config::{Config, EXAMPLE};
 use crate::cyclictest;
+use rtcd::config::{Config, EXAMPLE};
 
 pub mod verdict;
 
 use verdict::{judge, Manoeuvre, PlantFacts};
 
-/// Exit status of a run that was not clean (a run that could not be made at all exits 2).
-pub const EXIT_NOT_CLEAN: i32 = 1;
-/// Exit status of a demo that could not run (bad options, a process that would not start).
-pub const EXIT_DEMO_FAILED: i32 = 2;
+pub use rtcd::process::{EXIT_DEMO_FAILED, EXIT_NOT_CLEAN};
+
+/// The rtcd-bench binary beside the running one (a tool of rtcd-tools starting the demo's
+/// processes), or a one-line error saying how to build it.
+pub fn bench_exe_beside_me() -> Result<PathBuf, String> {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.join("rtcd-bench")))
+        .filter(|p| p.exists())
+        .ok_or_else(|| {
+            "no rtcd-bench binary beside this one (cargo build --release -p rtcd-bench)".to_string()
+        })
+}
 
 pub struct DemoOptions {
     /// None: 10 s, or with the SRMS the whole manoeuvre and 3 s more.
     pub seconds: Option<f64>,
     pub json: bool,
     pub config: Option<PathBuf>,
+    /// The simulated world (bench.toml); None: the repository's example.
+    pub world: Option<PathBuf>,
     pub run_dir: Option<PathBuf>,
-    /// The rtcd binary that runs the processes (`rtcd run|plant|actuator`); None: this one.
-    pub rtcd_exe: Option<PathBuf>,
+    /// The rtcd-bench binary that runs the processes (`rtcd-bench daemon|plant|actuator`);
+    /// None: this one.
+    pub exe: Option<PathBuf>,
     /// Run with the configuration's time budgets as they are (the machine check still runs and
     /// is reported; nothing is widened).
     pub strict_budgets: bool,
@@ -104,7 +116,7 @@ fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(toml::Table, Config),
         Some(p) => std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
         None => EXAMPLE.to_string(),
     };
-    let mut table = crate::config::retarget(
+    let mut table = rtcd::config::retarget(
         &text,
         &format!("demo-{}", std::process::id()),
         &dir.join("trace"),
@@ -195,7 +207,7 @@ pub fn run(opts: &DemoOptions) -> i32 {
             }
         }
         Err(e) => {
-            eprintln!("rtcd demo: {e}");
+            eprintln!("rtcd-bench demo: {e}");
             EXIT_DEMO_FAILED
         }
     }
@@ -222,14 +234,14 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
     let (table, cfg) = demo_config(opts.config.as_deref(), &dir)?;
     if !opts.json {
         eprintln!(
-            "rtcd demo: measuring this machine's wake-up latency for {CHECK_SECONDS} s first ..."
+            "rtcd-bench demo: measuring this machine's wake-up latency for {CHECK_SECONDS} s first ..."
         );
     }
     let tty = std::io::stderr().is_terminal() && !opts.json;
     let (text, cfg, machine_check, widened) = fit_to_machine(table, cfg, opts.strict_budgets, tty)?;
     if !opts.json {
         for w in &widened {
-            eprintln!("rtcd demo: widened for this run: {w}");
+            eprintln!("rtcd-bench demo: widened for this run: {w}");
         }
     }
     // The tracking measures (38) are defined over the whole manoeuvre: with the arm, the demo
@@ -243,14 +255,29 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         seconds: Some(seconds_run),
         json: opts.json,
         config: opts.config.clone(),
+        world: opts.world.clone(),
         run_dir: opts.run_dir.clone(),
-        rtcd_exe: opts.rtcd_exe.clone(),
+        exe: opts.exe.clone(),
         strict_budgets: opts.strict_budgets,
     };
     let opt_seconds = seconds_run;
     let cfg_path = dir.join("rtcd.toml");
     std::fs::write(&cfg_path, text).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
-    let exe = match &opts.rtcd_exe {
+    let world_text = match &opts.world {
+        Some(p) => {
+            std::fs::read_to_string(p).map_err(|e| format!("{}: cannot read: {e}", p.display()))?
+        }
+        None => crate::config::EXAMPLE.to_string(),
+    };
+    let world = crate::config::World::parse(&world_text).map_err(|e| match &opts.world {
+        Some(p) => format!("{}: {e}", p.display()),
+        None => e,
+    })?;
+    let world_path = dir.join("bench.toml");
+    std::fs::write(&world_path, &world_text)
+        .map_err(|e| format!("{}: {e}", world_path.display()))?;
+    let worlds = world_path.display().to_string();
+    let exe = match &opts.exe {
         Some(p) => p.clone(),
         None => std::env::current_exe().map_err(|e| format!("cannot find my own binary: {e}"))?,
     };
@@ -268,7 +295,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         }
     };
     say(&format!(
-        "rtcd demo: conveyor cell at {} Hz{} for {} s, instance '{}', files in {}",
+        "rtcd-bench demo: conveyor cell at {} Hz{} for {} s, instance '{}', files in {}",
         cfg.conveyor.task.rate_hz,
         if cfg.srms.enabled {
             format!(" and the SRMS arm at {} Hz", cfg.srms.task.rate_hz)
@@ -291,7 +318,9 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         Proc::spawn(
             "plant",
             &exe,
-            &["plant", "--config", &cfgs, "--stats", &p_stats],
+            &[
+                "plant", "--config", &cfgs, "--world", &worlds, "--stats", &p_stats,
+            ],
             &dir,
         )?,
     ];
@@ -309,7 +338,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
     procs.push(Proc::spawn(
         "daemon",
         &exe,
-        &["run", "--config", &cfgs],
+        &["daemon", "--config", &cfgs],
         &dir,
     )?);
     let daemon_ix = procs.len() - 1;
@@ -323,7 +352,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
                 .map_err(|e| e.to_string())?,
         )
     } else {
-        say("rtcd demo: cyclictest is not installed (apt-get install rt-tests): no baseline in this run");
+        say("rtcd-bench demo: cyclictest is not installed (apt-get install rt-tests): no baseline in this run");
         None
     };
 
@@ -341,7 +370,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         if !tty && !opts.json && last_line.elapsed() >= Duration::from_secs(60) {
             last_line = Instant::now();
             eprintln!(
-                "rtcd demo: {:.0} / {} s",
+                "rtcd-bench demo: {:.0} / {} s",
                 start.elapsed().as_secs_f64(),
                 opt_seconds
             );
@@ -447,8 +476,8 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         } else {
             rt_traj.max(0.01) + 0.003
         };
-        say("rtcd demo: the same manoeuvre in lockstep for comparison ...");
-        let (lock, wall, failures) = crate::backend::srms::run_for(&cfg, virtual_s)?;
+        say("rtcd-bench demo: the same manoeuvre in lockstep for comparison ...");
+        let (lock, wall, failures) = crate::lockstep::srms::run_for(&cfg, &world, virtual_s)?;
         json!({
             "real_time": daemon["srms"],
             "lockstep": lock,
@@ -644,7 +673,7 @@ fn us(v: &Value) -> String {
 pub fn print_summary(r: &Value) {
     let c = &r["daemon"]["plants"][0];
     println!(
-        "rtcd demo summary ({} s, files in {})",
+        "rtcd-bench demo summary ({} s, files in {})",
         r["seconds"],
         r["run_dir"].as_str().unwrap_or("")
     );

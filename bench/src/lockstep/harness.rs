@@ -5,12 +5,12 @@
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-use crate::ring::{ring, Consumer, Producer};
-use crate::rt::ticker::VirtualTicker;
-use crate::scheduler::{self, CycleHooks, Health};
-use crate::tasks::Task;
-use crate::telemetry::writer::{TraceWriter, WriterResult};
-use crate::telemetry::Record;
+use rtcd::ring::{ring, Consumer, Producer};
+use rtcd::rt::ticker::VirtualTicker;
+use rtcd::scheduler::{self, CycleHooks, Health};
+use rtcd::tasks::Task;
+use rtcd::telemetry::writer::{TraceWriter, WriterResult};
+use rtcd::telemetry::Record;
 
 /// A task and its simulated hardware in one thread, cycle by cycle on a virtual clock.
 pub struct Lockstep<T: Task, H: CycleHooks> {

@@ -1,12 +1,4 @@
-//! The simulated SRMS arm (what rtcd-plant runs) and the SRMS task in lockstep against it.
-//!
-//! [`SimulatedArm`] integrates the full nonlinear model (1) by the implicit midpoint rule, one
-//! or more steps a task period. The joint drives are modelled with it: each applies the torque
-//! its actuator process reports (held over the period) plus its own fast joint-rate loop, the
-//! part `-(1 - mu) J^T K_d J theta'` of the mu-tip law that a 1 kHz sampled loop cannot run (see
-//! [`crate::tasks::srms`]). That loop is evaluated inside the integrator, as an analogue or
-//! drive-firmware velocity loop acts continuously; it runs only while the actuator reports
-//! DRIVING (its safe output is 0 N m, loop included).
+//! The SRMS task in lockstep against the simulated arm ([`SimulatedArm`]).
 //!
 //! Lockstep, each cycle at virtual time t_k: the arm's sample at t_k goes to the task; the task
 //! runs read -> control -> safety -> publish; the drive logic takes the command and reports; the
@@ -17,169 +9,30 @@
 use std::cell::Cell;
 use std::rc::Rc;
 
-use rtcd_control::mutip::{MuTip, TrackingFigures};
+use rtcd_control::mutip::TrackingFigures;
 use rtcd_hal::device::Sink;
 use rtcd_hal::wire::{
     actuator_state, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors,
 };
 use rtcd_sim::sonar::Reflector;
-use rtcd_sim::srms::{MidpointWorkspace, Srms, SrmsParams, VecQ, N_ELASTIC};
 
+use super::audit::CommandAudit;
 use super::harness::Lockstep;
 use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
-use super::lockstep::{CommandAudit, SonarLockstep};
-use crate::config::Config;
-use crate::drive::{Drive, DriveParams};
-use crate::scheduler::CycleHooks;
+use super::sonar::SonarLockstep;
+use crate::config::World;
+use crate::hardware::arm::SimulatedArm;
 use crate::sensor_faults::{Send, SensorFaults};
-use crate::tasks::srms::{build_law, SrmsTask, SrmsTaskParams, JOINTS};
-
-/// The arm, its state and the drives' rate loop. Stepping allocates nothing (an integrator
-/// failure's message aside).
-pub struct SimulatedArm {
-    model: Srms,
-    drive_loop: MuTip,
-    /// The joints' brakes, engaged whenever the drives are not driving (safe output, latched, or
-    /// no drive at all): each joint damped on its own, `-c_i theta'_i`, with `c_i` its locked
-    /// inertia at the initial pose over [`BRAKE_TIME_S`]. A 15 t payload moving at up to 1 m/s
-    /// is not stopped at once by any brake: it coasts on, and a re-armed task plans the rest
-    /// of its manoeuvre from where the arm then is.
-    brake_nm_s_per_rad: [f64; JOINTS],
-    q: VecQ,
-    qd: VecQ,
-    ws: MidpointWorkspace,
-    t_s: f64,
-    h_s: f64,
-    substeps: u32,
-}
-
-impl SimulatedArm {
-    /// The arm of `cfg.srms.plant`, at rest at its initial joint angles, stepping `period_s`.
-    pub fn new(cfg: &Config) -> Result<Self, String> {
-        let p = &cfg.srms.plant;
-        let model = Srms::new(SrmsParams::with_payload_scale(p.payload_scale))
-            .map_err(|e| format!("srms.plant: {e}"))?;
-        let mut q = VecQ::zeros();
-        for (i, th) in p.theta_initial_rad.iter().enumerate() {
-            q[i] = *th;
-        }
-        let period_s = cfg.srms.task.period_ns() as f64 * 1e-9;
-        let m = model.mass_matrix(&q);
-        let mut brake_nm_s_per_rad = [0.0; JOINTS];
-        for (i, c) in brake_nm_s_per_rad.iter_mut().enumerate() {
-            *c = m[(i, i)] / BRAKE_TIME_S;
-        }
-        Ok(Self {
-            model,
-            drive_loop: build_law(cfg)?,
-            brake_nm_s_per_rad,
-            q,
-            qd: VecQ::zeros(),
-            ws: MidpointWorkspace::default(),
-            t_s: 0.0,
-            h_s: period_s / p.substeps as f64,
-            substeps: p.substeps,
-        })
-    }
-
-    /// The sensors' sample now (exact: the simulated sensors have no noise).
-    pub fn sample(&self, applied_report_seq: u64) -> SrmsSensors {
-        let (rho, rho_dot) = self.model.ee_state(&self.q, &self.qd);
-        let mut s = SrmsSensors {
-            ee_pose_m_rad: rho,
-            ee_rate_m_s_rad_s: rho_dot,
-            applied_report_seq,
-            ..Default::default()
-        };
-        for i in 0..JOINTS {
-            s.theta_rad[i] = self.q[i];
-            s.theta_dot_rad_s[i] = self.qd[i];
-        }
-        for i in 0..N_ELASTIC {
-            s.elastic_m_rad[i] = self.q[JOINTS + i];
-        }
-        s
-    }
-
-    /// Integrates `periods` task periods with the drives applying `outer_nm` held and, when
-    /// `driving`, their rate loop; otherwise the brakes hold the joints (no outer torque). A
-    /// free arm is not a safe one: with 0 N m the booms' strain energy spins the joints up to
-    /// several rad/s within a second. A one-line error if the integrator fails (the state is
-    /// then not to be trusted).
-    pub fn step(
-        &mut self,
-        outer_nm: &[f64; JOINTS],
-        driving: bool,
-        periods: u64,
-    ) -> Result<(), String> {
-        let outer = if driving { *outer_nm } else { [0.0; JOINTS] };
-        let brake = self.brake_nm_s_per_rad;
-        let drive_loop = &self.drive_loop;
-        for _ in 0..periods * self.substeps as u64 {
-            self.model.step_midpoint_dyn(
-                &mut self.ws,
-                self.t_s,
-                self.h_s,
-                &mut self.q,
-                &mut self.qd,
-                &mut |_, q, qd| {
-                    let mut tau = outer;
-                    if driving {
-                        let mut th = [0.0; JOINTS];
-                        let mut thd = [0.0; JOINTS];
-                        for i in 0..JOINTS {
-                            th[i] = q[i];
-                            thd[i] = qd[i];
-                        }
-                        let inner = drive_loop.inner_rate_torque(&th, &thd);
-                        for i in 0..JOINTS {
-                            tau[i] += inner[i];
-                        }
-                    } else {
-                        for i in 0..JOINTS {
-                            tau[i] = -brake[i] * qd[i];
-                        }
-                    }
-                    tau
-                },
-            )?;
-            self.t_s += self.h_s;
-        }
-        Ok(())
-    }
-
-    /// Simulated time, s.
-    pub fn time_s(&self) -> f64 {
-        self.t_s
-    }
-
-    /// Model evaluations so far (the integrator's cost).
-    pub fn model_evals(&self) -> u64 {
-        self.ws.evals
-    }
-
-    /// Largest |elastic coordinate| now.
-    pub fn elastic_max(&self) -> f64 {
-        self.q.rows(JOINTS, N_ELASTIC).amax()
-    }
-
-    /// Largest |joint rate| now, rad/s.
-    pub fn joint_rate_max(&self) -> f64 {
-        self.qd.rows(0, JOINTS).amax()
-    }
-}
-
-/// The joint brakes' time constant on the locked inertia outboard of each joint, s. Much
-/// shorter and the brake is stiffer than the implicit midpoint rule at 1 ms can damp: at 0.05 s
-/// the joints between the heavy payload and the light boom tips rang at the step's Nyquist
-/// rate (rates of 45 rad/s).
-pub const BRAKE_TIME_S: f64 = 0.5;
+use rtcd::config::Config;
+use rtcd::drive::{CommandGuard, GuardParams};
+use rtcd::scheduler::CycleHooks;
+use rtcd::tasks::srms::{figures, SrmsRunFigures, SrmsTask, SrmsTaskParams, JOINTS};
 
 /// The simulated side in lockstep: the arm and the drives.
 pub struct SrmsSim {
     clock: VirtualClock,
     pub arm: SimulatedArm,
-    pub drive: Drive,
+    pub drive: CommandGuard,
     sensors_tx: MailSender<SrmsSensors>,
     commands_rx: MailReceiver<ActuatorCommand>,
     reports_tx: MailSender<ActuatorReport>,
@@ -192,7 +45,7 @@ pub struct SrmsSim {
     pub step_errors: u64,
     /// A plant that stopped publishing (fault injection).
     pub mute_sensors: bool,
-    /// The sensors' lies (`[srms.plant.faults]`).
+    /// The sensors' lies (the world's `[srms.faults]`).
     pub faults: SensorFaults<SrmsSensors>,
     /// What the drives were commanded, checked against the daemon's torque limit.
     pub audit: CommandAudit,
@@ -252,16 +105,16 @@ type LockstepTask = SrmsTask<
 pub type SrmsLockstep = Lockstep<LockstepTask, SrmsSim>;
 
 impl Lockstep<LockstepTask, SrmsSim> {
-    pub fn new(cfg: &Config, ring_records: usize) -> Result<Self, String> {
+    pub fn new(cfg: &Config, world: &World, ring_records: usize) -> Result<Self, String> {
         let p = SrmsTaskParams::from_config(cfg)?;
         let clock: VirtualClock = Rc::new(Cell::new(0));
         let (sensors_tx, sensors_rx) = mailbox::<SrmsSensors>(&clock);
         let (commands_tx, commands_rx) = mailbox::<ActuatorCommand>(&clock);
         let (reports_tx, reports_rx) = mailbox::<ActuatorReport>(&clock);
         let (detections_tx, detections_rx) = mailbox::<SonarDetections>(&clock);
-        let sonar = SonarLockstep::new(cfg, p.period_ns, detections_tx)?;
+        let sonar = SonarLockstep::new(cfg, &world.sonar, p.period_ns, detections_tx)?;
         let a = &cfg.srms.actuator;
-        let drive = Drive::new(DriveParams {
+        let drive = CommandGuard::new(GuardParams {
             channels: JOINTS as u32,
             output_limit: a.torque_limit_nm,
             deadline_ns: p.period_ns * a.freshness_periods as u64,
@@ -269,7 +122,7 @@ impl Lockstep<LockstepTask, SrmsSim> {
         let task = SrmsTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx);
         let sim = SrmsSim {
             clock,
-            arm: SimulatedArm::new(cfg)?,
+            arm: SimulatedArm::new(cfg, &world.srms)?,
             drive,
             sensors_tx,
             commands_rx,
@@ -280,7 +133,7 @@ impl Lockstep<LockstepTask, SrmsSim> {
             sonar,
             step_errors: 0,
             mute_sensors: false,
-            faults: SensorFaults::new(cfg.srms.plant.faults),
+            faults: SensorFaults::new(world.srms.faults),
             audit: CommandAudit::default(),
             torque_limit_nm: cfg.srms.limits.torque_limit_nm,
         };
@@ -293,38 +146,15 @@ impl Lockstep<LockstepTask, SrmsSim> {
     }
 }
 
-/// The SRMS figures of one run, as `rtcd lockstep`, the daemon's summary and the demo print
-/// them.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
-pub struct SrmsRunFigures {
-    /// (38) over the part of the manoeuvre that was run.
-    pub tracking: TrackingFigures,
-    /// How far along (37) the reference got, s (T when the manoeuvre was completed).
-    pub trajectory_s: f64,
-    pub t_final_s: f64,
-}
-
-impl SrmsRunFigures {
-    pub fn line(&self) -> String {
-        let t = &self.tracking;
-        format!(
-            "E_t rho {:.2e}  E_b rho {:.2e}  E_t rho' {:.2e}  E_b rho' {:.2e}  ||tau_cmd||_2 {:.1} kN m  (manoeuvre {:.1} of {:.1} s)",
-            t.e_t_pos,
-            t.e_b_pos,
-            t.e_t_rate,
-            t.e_b_rate,
-            t.tau_norm_knm,
-            self.trajectory_s.min(self.t_final_s),
-            self.t_final_s
-        )
-    }
-}
-
 /// Runs the SRMS task in lockstep for `seconds` of virtual time with `cfg` (trace-less) and
-/// returns its figures, the wall time and the integrator failures: what `rtcd lockstep` prints
+/// returns its figures, the wall time and the integrator failures: what `rtcd-bench lockstep` prints
 /// and what the demo compares its real-time run with.
-pub fn run_for(cfg: &Config, seconds: f64) -> Result<(SrmsRunFigures, f64, u64), String> {
-    let mut ls = SrmsLockstep::new(cfg, 1 << 12)?;
+pub fn run_for(
+    cfg: &Config,
+    world: &World,
+    seconds: f64,
+) -> Result<(SrmsRunFigures, f64, u64), String> {
+    let mut ls = SrmsLockstep::new(cfg, world, 1 << 12)?;
     let mut telemetry = ls.take_telemetry().ok_or("no telemetry")?;
     let cycles = (seconds * 1e9 / cfg.srms.task.period_ns() as f64).round() as u64;
     let t0 = std::time::Instant::now();
@@ -339,30 +169,21 @@ pub fn run_for(cfg: &Config, seconds: f64) -> Result<(SrmsRunFigures, f64, u64),
     Ok((figures(&ls.task, cfg), wall_s, ls.sim.step_errors))
 }
 
-/// The figures of a task.
-pub fn figures<S, C, R, D>(task: &SrmsTask<S, C, R, D>, cfg: &Config) -> SrmsRunFigures
-where
-    S: rtcd_hal::device::Source<SrmsSensors>,
-    C: Sink<ActuatorCommand>,
-    R: rtcd_hal::device::Source<ActuatorReport>,
-    D: rtcd_hal::device::Source<SonarDetections>,
-{
-    SrmsRunFigures {
-        tracking: task.tracking(),
-        trajectory_s: task.progress_s(),
-        t_final_s: cfg.srms.control.t_final_s,
-    }
-}
-
-/// `rtcd lockstep --plant srms`: `seconds` of virtual time, the trace, the figures (38) and the
+/// `rtcd-bench lockstep --plant srms`: `seconds` of virtual time, the trace, the figures (38) and the
 /// speed.
-pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path::Path>) -> i32 {
-    use crate::config::EXIT_CONFIG;
-    use crate::telemetry::writer::TraceWriter;
-    let mut ls = match SrmsLockstep::new(cfg, 1 << 16) {
+pub fn cli(
+    cfg: &Config,
+    world: &World,
+    seconds: f64,
+    json: bool,
+    trace_dir: Option<&std::path::Path>,
+) -> i32 {
+    use rtcd::process::{EXIT_CANTCREAT, EXIT_CONFIG};
+    use rtcd::telemetry::writer::TraceWriter;
+    let mut ls = match SrmsLockstep::new(cfg, world, 1 << 16) {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("rtcd lockstep: {e}");
+            eprintln!("rtcd-bench lockstep: {e}");
             return EXIT_CONFIG;
         }
     };
@@ -372,8 +193,8 @@ pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path:
     }) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("rtcd lockstep: {e}");
-            return 73;
+            eprintln!("rtcd-bench lockstep: {e}");
+            return EXIT_CANTCREAT;
         }
     };
     let fig = figures(&ls.task, cfg);
@@ -417,10 +238,10 @@ pub fn cli(cfg: &Config, seconds: f64, json: bool, trace_dir: Option<&std::path:
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::backend::harness::drain;
-    use crate::lifecycle::{State, StopCause};
-    use crate::tasks::srms::mode;
-    use crate::tasks::Task;
+    use crate::lockstep::harness::drain;
+    use rtcd::lifecycle::{State, StopCause};
+    use rtcd::tasks::srms::mode;
+    use rtcd::tasks::Task;
     use rtcd_hal::wire::command_mode;
 
     fn cfg(extra: &str) -> Config {
@@ -433,11 +254,11 @@ mod tests {
     #[ignore]
     fn whole_manoeuvre() {
         let cfg = cfg("");
-        let mut ls = SrmsLockstep::new(&cfg, 1 << 16).unwrap();
+        let mut ls = SrmsLockstep::new(&cfg, &World::default(), 1 << 16).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         let t0 = std::time::Instant::now();
         let mut peak = [0.0f64; 8];
-        let mut cost = crate::telemetry::summary::LatencyHistogram::default();
+        let mut cost = rtcd::telemetry::summary::LatencyHistogram::default();
         let mut worst = (0u64, 0usize);
         for k in 0..11 {
             for j in 0..2000 {
@@ -473,7 +294,7 @@ mod tests {
     #[test]
     fn stalls_mid_manoeuvre_are_one_safestop_each_and_the_arm_still_finishes() {
         let cfg = cfg("");
-        let mut ls = SrmsLockstep::new(&cfg, 1 << 16).unwrap();
+        let mut ls = SrmsLockstep::new(&cfg, &World::default(), 1 << 16).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         let mut recs = Vec::new();
         // Stalls at 6 s, 11 s (the arm at its fastest) and 13.5 s: each a SafeStop and a re-arm.
@@ -529,7 +350,7 @@ mod tests {
     fn two_runs_give_identical_traces() {
         let cfg = cfg("");
         let run = || {
-            let mut ls = SrmsLockstep::new(&cfg, 1 << 12).unwrap();
+            let mut ls = SrmsLockstep::new(&cfg, &World::default(), 1 << 12).unwrap();
             let mut c = ls.take_telemetry().unwrap();
             ls.run(1_500);
             (drain(&mut c), ls.tracking())
@@ -543,7 +364,7 @@ mod tests {
 
     #[test]
     fn the_arm_follows_the_manoeuvre_and_a_stale_sensor_gives_safe_stop() {
-        let mut ls = SrmsLockstep::new(&cfg(""), 1 << 12).unwrap();
+        let mut ls = SrmsLockstep::new(&cfg(""), &World::default(), 1 << 12).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         ls.run(1_000);
         assert_eq!(ls.task.state(), State::Active);
@@ -579,7 +400,7 @@ mod tests {
 
     #[test]
     fn an_intruder_stops_the_arm_smoothly_and_a_clear_zone_resumes_the_manoeuvre() {
-        let mut ls = SrmsLockstep::new(&cfg(""), 1 << 13).unwrap();
+        let mut ls = SrmsLockstep::new(&cfg(""), &World::default(), 1 << 13).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         ls.run(1_200);
         let before = drain(&mut c);

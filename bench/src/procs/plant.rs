@@ -15,15 +15,19 @@ use rtcd_hal::wire::{
 use rtcd_sim::conveyor::ConveyorCell;
 use serde::Serialize;
 
-use super::keep_up::{periods_due, KeepUp, Verdict};
-use crate::backend::lockstep::conveyor_sample;
-use crate::backend::srms::SimulatedArm;
-use crate::config::{Config, EXIT_CONFIG, EXIT_UNAVAILABLE};
-use crate::rt::setup::{setup_current_thread, RtReport};
-use crate::rt::ticker::{RealTicker, Ticker};
-use crate::sensor_faults::{Send, SensorFaults};
-use crate::telemetry::summary::{LatencyHistogram, Percentiles};
+use rtcd::config::Config;
+use rtcd::process::{EXIT_CONFIG, EXIT_UNAVAILABLE};
+use rtcd::rt::setup::{setup_current_thread, RtReport};
+use rtcd::rt::ticker::{RealTicker, Ticker};
+use rtcd::telemetry::summary::{LatencyHistogram, Percentiles};
 use rtcd_hal::clock::monotonic_ns;
+
+use super::keep_up::{periods_due, KeepUp, Verdict};
+use crate::config::{SonarScene, SrmsWorld, World};
+use crate::hardware::arm::SimulatedArm;
+use crate::hardware::cell::conveyor_sample;
+use crate::hardware::sonar::{read_intruders, SimulatedArray};
+use crate::sensor_faults::{Send, SensorFaults};
 
 pub const ROLE: &str = "plant-conveyor";
 
@@ -40,7 +44,7 @@ pub struct PlantStats {
     pub sonar_errors: u64,
     /// The simulated arm (with [srms] enabled).
     pub srms: Option<SrmsPlantStats>,
-    /// Episodes of lying sensors begun, by kind (`[conveyor.plant.faults]`).
+    /// Episodes of lying sensors begun, by kind (the world's `[conveyor.faults]`).
     pub faults_injected: Vec<(String, u64)>,
     /// The cell's simulation cost against wall time.
     pub keep_up: KeepUp,
@@ -75,19 +79,21 @@ pub struct SrmsPlantStats {
     pub keep_up: KeepUp,
     pub final_theta_rad: [f64; 6],
     pub simulated_s: f64,
-    /// Episodes of lying sensors begun, by kind (`[srms.plant.faults]`).
+    /// Episodes of lying sensors begun, by kind (the world's `[srms.faults]`).
     pub faults_injected: Vec<(String, u64)>,
 }
 
-pub fn run(config_path: &Path, stats_path: Option<&Path>) -> i32 {
-    let cfg = match Config::load(config_path) {
+pub fn run(config_path: &Path, world_path: Option<&Path>, stats_path: Option<&Path>) -> i32 {
+    let loaded =
+        Config::load(config_path).and_then(|c| Ok((c, World::load_or_example(world_path)?)));
+    let (cfg, world) = match loaded {
         Ok(c) => c,
         Err(e) => {
             eprintln!("rtcd-plant: {e}");
             return EXIT_CONFIG;
         }
     };
-    match run_with(&cfg, stats_path) {
+    match run_with(&cfg, &world, stats_path) {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("rtcd-plant: {e}");
@@ -96,14 +102,14 @@ pub fn run(config_path: &Path, stats_path: Option<&Path>) -> i32 {
     }
 }
 
-fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
-    let stop = super::stop_flag()?;
+fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<(), String> {
+    let stop = rtcd::process::stop_flag()?;
     let sonar = if cfg.sonar.enabled {
-        let (cfg, stop) = (cfg.clone(), stop.clone());
+        let (cfg, world, stop) = (cfg.clone(), world.clone(), stop.clone());
         let (tx, rx) = std::sync::mpsc::channel();
         let h = std::thread::Builder::new()
             .name("plant-sonar".into())
-            .spawn(move || sonar_array(&cfg, &stop, tx))
+            .spawn(move || sonar_array(&cfg, &world.sonar, &stop, tx))
             .map_err(|e| format!("cannot start the sonar array: {e}"))?;
         rx.recv()
             .map_err(|_| "the sonar array ended during start-up".to_string())??;
@@ -112,11 +118,11 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
         None
     };
     let srms = if cfg.srms.enabled {
-        let (cfg, stop) = (cfg.clone(), stop.clone());
+        let (cfg, world, stop) = (cfg.clone(), world.srms, stop.clone());
         let (tx, rx) = std::sync::mpsc::channel();
         let h = std::thread::Builder::new()
             .name("plant-srms".into())
-            .spawn(move || srms_arm(&cfg, &stop, tx))
+            .spawn(move || srms_arm(&cfg, &world, &stop, tx))
             .map_err(|e| format!("cannot start the SRMS arm: {e}"))?;
         rx.recv()
             .map_err(|_| "the SRMS arm ended during start-up".to_string())??;
@@ -126,7 +132,7 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
     };
     let c = &cfg.conveyor;
     let mut cell =
-        ConveyorCell::new(c.plant.params()).map_err(|e| format!("conveyor.plant: {e}"))?;
+        ConveyorCell::new(world.conveyor.params()).map_err(|e| format!("conveyor: {e}"))?;
     // Simulated hardware runs above the daemon and the drive: real hardware is not preempted by
     // the controller it serves.
     let mut rt = RtReport::default();
@@ -142,7 +148,7 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
     let mut stats = PlantStats::default();
     let mut u_v = 0.0;
     let mut report_seq = 0;
-    let mut faults = SensorFaults::new(c.plant.faults);
+    let mut faults = SensorFaults::new(world.conveyor.faults);
     let mut last_wake_ns: Option<u64> = None;
     let mut keep_up = KeepUp::default();
     while !stop.load(Ordering::Relaxed) {
@@ -200,7 +206,7 @@ fn run_with(cfg: &Config, stats_path: Option<&Path>) -> Result<(), String> {
     if let Some(h) = srms {
         stats.srms = h.join().ok();
     }
-    super::write_stats(stats_path, &stats)
+    rtcd::process::write_stats(stats_path, &stats)
 }
 
 /// The drives' newest report as the arm holds it: what they applied and whether they drive.
@@ -238,11 +244,12 @@ const MAX_CATCH_UP_PERIODS: u64 = 200;
 /// the physics stands at, and the next period integrated ahead.
 fn srms_arm(
     cfg: &Config,
+    world: &SrmsWorld,
     stop: &std::sync::atomic::AtomicBool,
     ready: std::sync::mpsc::Sender<Result<(), String>>,
 ) -> SrmsPlantStats {
     let setup = (|| {
-        let arm = SimulatedArm::new(cfg)?;
+        let arm = SimulatedArm::new(cfg, world)?;
         let node = IpcNode::open(&cfg.instance, "plant-srms")?;
         let sensors = node.publisher::<SrmsSensors>(Plant::Srms, Channel::Sensors)?;
         let reports = node.subscriber::<ActuatorReport>(Plant::Srms, Channel::Reports)?;
@@ -266,7 +273,7 @@ fn srms_arm(
     let mut lag = LatencyHistogram::default();
     let mut keep_up = KeepUp::default();
     let mut held = HeldReport::default();
-    let mut faults = SensorFaults::new(cfg.srms.plant.faults);
+    let mut faults = SensorFaults::new(world.faults);
     // The time the arm's physics stands at, ns (CLOCK_MONOTONIC): the first tick's deadline.
     let mut physics_ns: Option<u64> = None;
     let mut failed = false;
@@ -341,11 +348,12 @@ fn srms_arm(
 /// at the ping rate, with the configured reflectors and those of the intruder file.
 fn sonar_array(
     cfg: &Config,
+    scene: &SonarScene,
     stop: &std::sync::atomic::AtomicBool,
     ready: std::sync::mpsc::Sender<Result<(), String>>,
 ) -> (u64, u64) {
     let setup = (|| {
-        let array = crate::tasks::sonar::SimulatedArray::new(&cfg.sonar)?;
+        let array = SimulatedArray::new(scene)?;
         if array.frame_len() != SONAR_CHANNELS * SONAR_SAMPLES_PER_CHANNEL {
             return Err(format!(
                 "sonar: the array renders {} samples, a frame holds {}",
@@ -367,11 +375,7 @@ fn sonar_array(
     let _ = ready.send(Ok(()));
     let mut rt = RtReport::default();
     setup_current_thread(cfg.sonar.priority, None, 0, &mut rt);
-    let intruder_file = cfg
-        .sonar
-        .intruder_file
-        .as_ref()
-        .map(std::path::PathBuf::from);
+    let intruder_file = scene.intruder_file.as_ref().map(std::path::PathBuf::from);
     let mut ticker = RealTicker::new((1e9 / cfg.sonar.ping_rate_hz) as u64);
     let (mut sent, mut errors) = (0u64, 0u64);
     let mut ping = 0u64;
@@ -379,7 +383,7 @@ fn sonar_array(
     while !stop.load(Ordering::Relaxed) {
         ticker.wait();
         if let Some(path) = &intruder_file {
-            match crate::tasks::sonar::read_intruders(path) {
+            match read_intruders(path) {
                 Ok(list) => {
                     if last_intruders.as_ref() != Some(&list.len()) {
                         eprintln!(

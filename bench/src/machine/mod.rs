@@ -1,4 +1,4 @@
-//! `rtcd check-machine`: does this PC meet the configured plants' timing budgets?
+//! `rtcd-bench check-machine`: does this PC meet the configured plants' timing budgets?
 //!
 //! For each servo rate of the enabled plants a thread at the task's SCHED_FIFO priority sleeps to
 //! absolute deadlines, as the daemon's ticker does, and its wake-up latency is recorded
@@ -24,9 +24,10 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::config::{Config, TaskConfig, DEFAULT_PATH, EXAMPLE, EXIT_CONFIG};
 use crate::cyclictest;
 use probe::{format_cpu_list, KernelFacts};
+use rtcd::config::{Config, TaskConfig, DEFAULT_PATH, EXAMPLE};
+use rtcd::process::{EXIT_CONFIG, EXIT_SOFTWARE, EXIT_USAGE};
 use wakeup::{RateMeasurement, RatePlan};
 
 /// What [`check`] does.
@@ -155,7 +156,7 @@ impl MachineReport {
         line(
             w,
             format!(
-                "rtcd check-machine: {:.1} s at {}; config: {}",
+                "rtcd-bench check-machine: {:.1} s at {}; config: {}",
                 self.seconds,
                 rates.join(" and "),
                 self.config.as_deref().unwrap_or("given by the caller")
@@ -750,7 +751,7 @@ pub fn machine_advice(f: &KernelFacts, ms: &[RateMeasurement]) -> Vec<String> {
     }
     let l = &f.limits;
     if l.cap_ipc_lock != Some(true) {
-        if let Some(why) = crate::rt::setup::memlock_refusal(l.euid, l.memlock_bytes) {
+        if let Some(why) = rtcd::rt::setup::memlock_refusal(l.euid, l.memlock_bytes) {
             a.push(format!(
                 "the daemon will not lock its memory (rt.mlockall): {why}"
             ));
@@ -1003,14 +1004,16 @@ pub fn widen_to_cover(cfg: &mut Config, report: &MachineReport, bound_ns: u64) -
     out
 }
 
-/// `rtcd check-machine`: checks `config` (default: the installed file if there is one, else the
+/// `rtcd-bench check-machine`: checks `config` (default: the installed file if there is one, else the
 /// repository's example) against this machine for `seconds`, prints the report (JSON with
 /// `json`), and returns the exit status: 0 when every budget covers the worst wake-up seen, 1 when
 /// one does not, 78 for an invalid configuration, 64 for a bad --seconds.
 pub fn cli(config: Option<&Path>, seconds: f64, json: bool) -> i32 {
     if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
-        eprintln!("rtcd check-machine: --seconds {seconds}: must be above 0 and at most 3600");
-        return 64;
+        eprintln!(
+            "rtcd-bench check-machine: --seconds {seconds}: must be above 0 and at most 3600"
+        );
+        return EXIT_USAGE;
     }
     let (loaded, source) = match config {
         Some(p) => (Config::load(p), p.display().to_string()),
@@ -1026,7 +1029,7 @@ pub fn cli(config: Option<&Path>, seconds: f64, json: bool) -> i32 {
     let cfg = match loaded {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("rtcd check-machine: {e}");
+            eprintln!("rtcd-bench check-machine: {e}");
             return EXIT_CONFIG;
         }
     };
@@ -1041,8 +1044,8 @@ pub fn cli(config: Option<&Path>, seconds: f64, json: bool) -> i32 {
         match serde_json::to_string_pretty(&report) {
             Ok(text) => println!("{text}"),
             Err(e) => {
-                eprintln!("rtcd check-machine: cannot write the report: {e}");
-                return 70;
+                eprintln!("rtcd-bench check-machine: cannot write the report: {e}");
+                return EXIT_SOFTWARE;
             }
         }
     } else {

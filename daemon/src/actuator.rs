@@ -1,6 +1,8 @@
-//! rtcd-actuator: stands where a drive would. Sleeps on the command event (or spins, if the
-//! config asks), applies valid fresh commands within its limit, latches the safe output when
-//! commands stop coming, and reports what it applied.
+//! The actuator process of one plant's actuator group: sleeps on the command event (or spins, if
+//! the config asks), applies valid fresh commands within its limit, latches the safe output when
+//! commands stop coming, and reports what it applied. What it applies goes to a [`Drive`], the
+//! output stage: a DAC, a fieldbus, or the bench's simulated drive. A drive of one's own is a
+//! type implementing [`Drive`] and a `main` that calls [`run_group`] with it.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -9,20 +11,23 @@ use std::time::Duration;
 
 use rtcd_hal::clock::monotonic_ns;
 use rtcd_hal::device::Sink;
+use rtcd_hal::drive::Drive;
 use rtcd_hal::ipc::IpcNode;
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{ActuatorCommand, ActuatorReport};
 use serde::Serialize;
 
-use crate::config::{Config, EXIT_CONFIG, EXIT_UNAVAILABLE};
-use crate::drive::{Drive, DriveParams};
+use crate::config::Config;
+use crate::drive::{CommandGuard, GuardParams};
+use crate::process::{EXIT_CONFIG, EXIT_UNAVAILABLE};
 use crate::rt::setup::{setup_current_thread, RtReport};
 
 pub const ROLE: &str = "actuator-conveyor";
 pub const ROLE_SRMS: &str = "actuator-srms";
 
 /// One actuator group: the plant's drives and their settings.
-struct Group {
+#[derive(Debug, Clone)]
+pub struct Group {
     plant: Plant,
     role: &'static str,
     priority: u8,
@@ -53,53 +58,86 @@ pub struct ActuatorStats {
     pub final_output: f64,
 }
 
-pub fn run(config_path: &Path, plant: &str, stats_path: Option<&Path>) -> i32 {
-    let cfg = match Config::load(config_path) {
-        Ok(c) => c,
+impl Group {
+    /// The actuator group of `plant` ("conveyor" or "srms") as `cfg` sets it up.
+    pub fn of(cfg: &Config, plant: &str) -> Result<Self, String> {
+        if plant == Plant::Conveyor.as_str() {
+            let c = &cfg.conveyor;
+            Ok(Group {
+                plant: Plant::Conveyor,
+                role: ROLE,
+                priority: c.task.priority,
+                period_ns: c.task.period_ns(),
+                channels: 1,
+                output_limit: c.actuator.output_limit,
+                freshness_periods: c.actuator.freshness_periods,
+                busy_poll: c.actuator.busy_poll,
+            })
+        } else if plant == Plant::Srms.as_str() {
+            let s = &cfg.srms;
+            Ok(Group {
+                plant: Plant::Srms,
+                role: ROLE_SRMS,
+                priority: s.task.priority,
+                period_ns: s.task.period_ns(),
+                channels: crate::tasks::srms::JOINTS as u32,
+                output_limit: s.actuator.torque_limit_nm,
+                freshness_periods: s.actuator.freshness_periods,
+                busy_poll: s.actuator.busy_poll,
+            })
+        } else {
+            Err(format!("--plant {plant}: must be 'conveyor' or 'srms'"))
+        }
+    }
+
+    /// Output channels of the group.
+    pub fn channels(&self) -> u32 {
+        self.channels
+    }
+}
+
+/// The whole actuator process for the group of `plant` in the configuration at `config_path`,
+/// outputting through the drive `make_drive` builds for it; `name` starts its error lines.
+/// Returns the process's exit code.
+pub fn run<D: Drive>(
+    name: &str,
+    config_path: &Path,
+    plant: &str,
+    stats_path: Option<&Path>,
+    make_drive: impl FnOnce(&Group) -> Result<D, String>,
+) -> i32 {
+    let setup = Config::load(config_path).and_then(|cfg| {
+        let group = Group::of(&cfg, plant)?;
+        Ok((cfg, group))
+    });
+    let (cfg, group) = match setup {
+        Ok(s) => s,
         Err(e) => {
-            eprintln!("rtcd-actuator: {e}");
+            eprintln!("{name}: {e}");
             return EXIT_CONFIG;
         }
     };
-    let group = if plant == Plant::Conveyor.as_str() {
-        let c = &cfg.conveyor;
-        Group {
-            plant: Plant::Conveyor,
-            role: ROLE,
-            priority: c.task.priority,
-            period_ns: c.task.period_ns(),
-            channels: 1,
-            output_limit: c.actuator.output_limit,
-            freshness_periods: c.actuator.freshness_periods,
-            busy_poll: c.actuator.busy_poll,
-        }
-    } else if plant == Plant::Srms.as_str() {
-        let s = &cfg.srms;
-        Group {
-            plant: Plant::Srms,
-            role: ROLE_SRMS,
-            priority: s.task.priority,
-            period_ns: s.task.period_ns(),
-            channels: crate::tasks::srms::JOINTS as u32,
-            output_limit: s.actuator.torque_limit_nm,
-            freshness_periods: s.actuator.freshness_periods,
-            busy_poll: s.actuator.busy_poll,
-        }
-    } else {
-        eprintln!("rtcd-actuator: --plant {plant}: must be 'conveyor' or 'srms'");
-        return EXIT_CONFIG;
-    };
-    match run_with(&cfg, &group, stats_path) {
+    let result =
+        make_drive(&group).and_then(|mut drive| run_group(&cfg, &group, &mut drive, stats_path));
+    match result {
         Ok(()) => 0,
         Err(e) => {
-            eprintln!("rtcd-actuator: {e}");
+            eprintln!("{name}: {e}");
             EXIT_UNAVAILABLE
         }
     }
 }
 
-fn run_with(cfg: &Config, c: &Group, stats_path: Option<&Path>) -> Result<(), String> {
-    let stop = super::stop_flag()?;
+/// The actuator loop of group `c` until SIGTERM or SIGINT, its outputs through `drive`. An
+/// output stage that fails ends the loop with its error, after one last try at the safe output:
+/// the daemon then sees the drive gone and stops the plant.
+pub fn run_group<D: Drive>(
+    cfg: &Config,
+    c: &Group,
+    drive: &mut D,
+    stats_path: Option<&Path>,
+) -> Result<(), String> {
+    let stop = crate::process::stop_flag()?;
     let mut rt = RtReport::default();
     // Above the daemon: a drive is not preempted by the controller it serves.
     setup_current_thread(c.priority.saturating_add(1).min(99), None, 0, &mut rt);
@@ -107,7 +145,8 @@ fn run_with(cfg: &Config, c: &Group, stats_path: Option<&Path>) -> Result<(), St
     let mut commands = node.subscriber::<ActuatorCommand>(c.plant, Channel::Commands)?;
     let mut reports = node.publisher::<ActuatorReport>(c.plant, Channel::Reports)?;
     let deadline_ns = c.period_ns * c.freshness_periods as u64;
-    let mut drive = Drive::new(DriveParams {
+    drive.safe().map_err(|e| e.to_string())?;
+    let mut guard = CommandGuard::new(GuardParams {
         channels: c.channels,
         output_limit: c.output_limit,
         deadline_ns,
@@ -121,10 +160,10 @@ fn run_with(cfg: &Config, c: &Group, stats_path: Option<&Path>) -> Result<(), St
     while !stop.load(Ordering::Relaxed) {
         let now = monotonic_ns();
         alarm_at.store(
-            drive.deadline_at_ns().unwrap_or(u64::MAX),
+            guard.deadline_at_ns().unwrap_or(u64::MAX),
             Ordering::Release,
         );
-        let wake_at = drive
+        let wake_at = guard
             .deadline_at_ns()
             .unwrap_or(u64::MAX)
             .min(last_report_ns + HEARTBEAT_NS);
@@ -142,38 +181,60 @@ fn run_with(cfg: &Config, c: &Group, stats_path: Option<&Path>) -> Result<(), St
             .receive_one()
             .map_err(|e| format!("receiving commands: {e}"))?
         {
-            drive.on_command(&cmd, now);
+            guard.on_command(&cmd, now);
             got = true;
         }
-        let latched = drive.check_freshness(monotonic_ns());
+        let latched = guard.check_freshness(monotonic_ns());
+        if got || latched {
+            if let Err(e) = output(drive, &guard) {
+                let _ = drive.safe();
+                return Err(e.to_string());
+            }
+        }
         if got || latched || now.saturating_sub(last_report_ns) >= HEARTBEAT_NS {
             reports
-                .send(drive.report())
+                .send(guard.report())
                 .map_err(|e| format!("publishing the report: {e}"))?;
             last_report_ns = now;
         }
-        let r = drive.report();
+        let r = guard.report();
         if latched && r.latches > latched_logged {
             latched_logged = r.latches;
             eprintln!(
-                "rtcd-actuator: no fresh command within {:.1} ms: safe output latched until the daemon re-arms",
+                "{}: no fresh command within {:.1} ms: safe output latched until the daemon re-arms",
+                c.role,
                 deadline_ns as f64 * 1e-6
             );
         }
     }
     let _ = alarm.join();
-    let r = drive.report();
+    let at_exit = drive.safe();
+    let r = guard.report();
     let stats = ActuatorStats {
         commands_received: r.commands_received,
         command_gaps: r.command_gaps,
         commands_refused: r.commands_refused,
-        commands_invalid: drive.commands_invalid(),
+        commands_invalid: guard.commands_invalid(),
         clamps: r.clamps,
         latches: r.latches,
         reports_published: reports.sent(),
-        final_output: drive.outputs().iter().fold(0.0, |a: f64, v| a.max(v.abs())),
+        final_output: guard.outputs().iter().fold(0.0, |a: f64, v| a.max(v.abs())),
     };
-    super::write_stats(stats_path, &stats)
+    crate::process::write_stats(stats_path, &stats)?;
+    at_exit.map_err(|e| format!("at exit: {e}"))
+}
+
+/// What the guard decided, through the output stage: its outputs while driving, the safe output
+/// otherwise (unarmed, latched, commanded safe).
+fn output<D: Drive>(
+    drive: &mut D,
+    guard: &CommandGuard,
+) -> Result<(), rtcd_hal::drive::DriveError> {
+    if guard.state() == rtcd_hal::wire::actuator_state::DRIVING {
+        drive.output(guard.outputs())
+    } else {
+        drive.safe()
+    }
 }
 
 /// The alarm: sleeps to the deadline the loop last published (absolute CLOCK_MONOTONIC) and

@@ -1,0 +1,239 @@
+//! The bench's configuration: the simulated world (bench.toml). The daemon's own configuration
+//! (rtcd.toml) says how the world is controlled; this one says what the world is.
+
+use std::path::Path;
+
+use rtcd::config::{finite_in, one_line_toml_error};
+use rtcd_sim::sonar::Reflector;
+use serde::Deserialize;
+
+pub use crate::sensor_faults::SensorFaultConfig;
+
+/// The repository's example, which is also every default.
+pub const EXAMPLE: &str = include_str!("../../config/bench.toml");
+
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct World {
+    pub conveyor: ConveyorWorld,
+    pub sonar: SonarScene,
+    pub srms: SrmsWorld,
+}
+
+/// The simulated conveyor cell's true parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConveyorWorld {
+    pub belt_speed_m_per_s: f64,
+    pub gain_m_per_v_s: f64,
+    pub tau_s: f64,
+    pub sensor_has_flag: bool,
+    pub workpiece_period_s: f64,
+    pub seed: u64,
+    /// The simulated sensors' lies (`[conveyor.faults]`; none by default).
+    pub faults: SensorFaultConfig,
+}
+
+impl Default for ConveyorWorld {
+    fn default() -> Self {
+        let p = rtcd_sim::conveyor::ConveyorParams::default();
+        Self {
+            belt_speed_m_per_s: p.belt_speed_m_per_s,
+            gain_m_per_v_s: p.gain_m_per_v_s,
+            tau_s: p.tau_s,
+            sensor_has_flag: p.sensor_has_flag,
+            workpiece_period_s: p.workpiece_period_s,
+            seed: p.seed,
+            faults: SensorFaultConfig::default(),
+        }
+    }
+}
+
+impl ConveyorWorld {
+    pub fn params(&self) -> rtcd_sim::conveyor::ConveyorParams {
+        rtcd_sim::conveyor::ConveyorParams {
+            belt_speed_m_per_s: self.belt_speed_m_per_s,
+            gain_m_per_v_s: self.gain_m_per_v_s,
+            tau_s: self.tau_s,
+            sensor_has_flag: self.sensor_has_flag,
+            workpiece_period_s: self.workpiece_period_s,
+            seed: self.seed,
+            ..Default::default()
+        }
+    }
+}
+
+/// The scene the simulated ultrasonic array renders.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SonarScene {
+    /// The scene's fixed reflectors.
+    pub reflectors: Vec<ReflectorConfig>,
+    /// A TOML file of further reflectors (`[[reflectors]]` tables) that the plant re-reads at
+    /// every ping: put a reflector into the protective zone, or take it out, while running.
+    pub intruder_file: Option<String>,
+    pub seed: u64,
+}
+
+impl Default for SonarScene {
+    fn default() -> Self {
+        Self {
+            reflectors: vec![ReflectorConfig {
+                range_m: 3.5,
+                bearing_deg: -40.0,
+                strength: 150.0,
+            }],
+            intruder_file: None,
+            seed: 1,
+        }
+    }
+}
+
+/// One point reflector of the sonar scene.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReflectorConfig {
+    pub range_m: f64,
+    pub bearing_deg: f64,
+    pub strength: f64,
+}
+
+impl ReflectorConfig {
+    pub fn reflector(&self) -> Reflector {
+        Reflector {
+            range_m: self.range_m,
+            bearing_rad: self.bearing_deg.to_radians(),
+            strength: self.strength,
+        }
+    }
+}
+
+/// The simulated SRMS arm.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SrmsWorld {
+    /// The payload's mass and inertia times this (Table II's beta_t on the plant side).
+    pub payload_scale: f64,
+    /// Joint angles at power-up, rad (at rest, booms undeflected).
+    pub theta_initial_rad: [f64; 6],
+    /// Implicit-midpoint steps per task period.
+    pub substeps: u32,
+    /// The simulated sensors' lies (`[srms.faults]`; none by default).
+    pub faults: SensorFaultConfig,
+}
+
+impl Default for SrmsWorld {
+    fn default() -> Self {
+        Self {
+            payload_scale: 1.0,
+            theta_initial_rad: [0.0; 6],
+            substeps: 1,
+            faults: SensorFaultConfig::default(),
+        }
+    }
+}
+
+impl World {
+    /// Parses and checks a TOML text. The error is one line: the key and the reason.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let w: World = toml::from_str(text).map_err(|e| one_line_toml_error(&e, text))?;
+        w.validate()?;
+        Ok(w)
+    }
+
+    /// Reads, parses and checks a file; the error names the file.
+    pub fn load(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        Self::parse(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// The given file, or the repository's example when there is none.
+    pub fn load_or_example(path: Option<&Path>) -> Result<Self, String> {
+        match path {
+            Some(p) => Self::load(p),
+            None => Self::parse(EXAMPLE),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        let c = &self.conveyor;
+        c.params().validate().map_err(|e| format!("conveyor.{e}"))?;
+        finite_in(
+            "conveyor.belt_speed_m_per_s",
+            c.belt_speed_m_per_s,
+            0.0,
+            2.0,
+        )?;
+        c.faults.validate("conveyor.faults")?;
+        for (i, r) in self.sonar.reflectors.iter().enumerate() {
+            validate_reflector(&format!("sonar.reflectors[{i}]"), r)?;
+        }
+        let s = &self.srms;
+        finite_in("srms.payload_scale", s.payload_scale, 1e-4, 100.0)?;
+        for (i, v) in s.theta_initial_rad.iter().enumerate() {
+            finite_in(&format!("srms.theta_initial_rad[{i}]"), *v, -3.0, 3.0)?;
+        }
+        if !(1..=100).contains(&s.substeps) {
+            return Err(format!("srms.substeps: {} is outside 1..=100", s.substeps));
+        }
+        s.faults.validate("srms.faults")
+    }
+}
+
+pub fn validate_reflector(key: &str, r: &ReflectorConfig) -> Result<(), String> {
+    finite_in(&format!("{key}.range_m"), r.range_m, 0.05, 20.0)?;
+    finite_in(&format!("{key}.bearing_deg"), r.bearing_deg, -89.0, 89.0)?;
+    finite_in(&format!("{key}.strength"), r.strength, 0.0, 1e6)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> String {
+        let e = World::parse(text).unwrap_err();
+        assert!(!e.contains('\n'), "not one line: {e}");
+        e
+    }
+
+    #[test]
+    fn the_example_is_valid_and_is_the_defaults() {
+        assert_eq!(World::parse(EXAMPLE).unwrap(), World::default());
+        assert_eq!(World::parse("").unwrap(), World::default());
+    }
+
+    #[test]
+    fn the_daemons_default_model_is_the_simulated_cells_truth() {
+        // The demo's controller is designed on what the simulated cell really is.
+        let m = rtcd::config::ConveyorModel::default();
+        let p = rtcd_sim::conveyor::ConveyorParams::default();
+        assert_eq!(m.gain_m_per_v_s, p.gain_m_per_v_s);
+        assert_eq!(m.tau_s, p.tau_s);
+        assert_eq!(m.sensor_has_flag, p.sensor_has_flag);
+        assert_eq!(m.sensor_resolution_m, p.sensor_resolution_m);
+        assert_eq!(m.belt_count_m(), p.belt_count_m());
+        assert_eq!(m.table_count_m, p.table_count_m);
+    }
+
+    #[test]
+    fn lying_sensor_schedules_are_checked() {
+        let e = err("[conveyor.faults]\nkinds = [\"gremlins\"]\n");
+        assert!(e.contains("line 2") && e.contains("gremlins"), "{e}");
+        let e = err("[srms.faults]\nkinds = [\"nan\"]\nevery_s = 0.01\nduration_ms = 20.0\n");
+        assert!(e.starts_with("srms.faults.duration_ms"), "{e}");
+        let c = World::parse("[conveyor.faults]\nkinds = [\"frozen\", \"jump\"]\n").unwrap();
+        assert_eq!(c.conveyor.faults.kinds.as_slice().len(), 2);
+    }
+
+    #[test]
+    fn bad_values_name_the_key() {
+        assert!(err("[conveyor]\ntau_s = -1.0\n").contains("conveyor.tau_s"));
+        assert!(err("[srms]\nsubsteps = 0\n").contains("srms.substeps"));
+        assert!(
+            err("[[sonar.reflectors]]\nrange_m = 1.0\nbearing_deg = 95.0\nstrength = 1.0\n")
+                .contains("sonar.reflectors[0].bearing_deg")
+        );
+        assert!(err("[conveyor]\nbogus = 1\n").contains("bogus"));
+    }
+}

@@ -1,0 +1,73 @@
+//! The simulated ultrasonic array: the scene's reflectors (and intruders) rendered into ADC
+//! frames, for the plant process and the lockstep runs.
+
+use rtcd_sim::sonar::{Reflector, Scene, SonarSim};
+
+use crate::config::{validate_reflector, ReflectorConfig, SonarScene};
+
+/// The simulated array and its scene: the configured reflectors plus intruders.
+pub struct SimulatedArray {
+    sim: SonarSim,
+    scene: Scene,
+    fixed: usize,
+}
+
+impl SimulatedArray {
+    pub fn new(scene: &SonarScene) -> Result<Self, String> {
+        let sim = SonarSim::new(rtcd_sim::sonar::SonarConfig {
+            seed: scene.seed,
+            ..Default::default()
+        })
+        .map_err(|e| format!("sonar: {e}"))?;
+        let reflectors: Vec<Reflector> = scene
+            .reflectors
+            .iter()
+            .map(ReflectorConfig::reflector)
+            .collect();
+        let fixed = reflectors.len();
+        Ok(Self {
+            sim,
+            scene: Scene { reflectors },
+            fixed,
+        })
+    }
+
+    pub fn frame_len(&self) -> usize {
+        self.sim.frame_len()
+    }
+
+    pub fn set_intruders(&mut self, intruders: &[Reflector]) {
+        self.scene.reflectors.truncate(self.fixed);
+        self.scene.reflectors.extend_from_slice(intruders);
+    }
+
+    pub fn render(&mut self, ping: u64, out: &mut [i16]) -> Result<(), String> {
+        self.sim.render(&self.scene, ping, out).map(|_| ())
+    }
+}
+
+/// Reads an intruder file: `[[reflectors]]` tables with `range_m`, `bearing_deg`, `strength`.
+/// A missing file is an empty list; a malformed one is an error naming the file.
+pub fn read_intruders(path: &std::path::Path) -> Result<Vec<Reflector>, String> {
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct File {
+        #[serde(default)]
+        reflectors: Vec<ReflectorConfig>,
+    }
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(format!("{}: {e}", path.display())),
+    };
+    let f: File =
+        toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))?;
+    f.reflectors
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            validate_reflector(&format!("{}: reflectors[{i}]", path.display()), r)?;
+            Ok(r.reflector())
+        })
+        .collect()
+}

@@ -1,0 +1,45 @@
+//! What rtcd's processes share: their exit codes (one table, sysexits.h's where one fits), the
+//! stop flag that SIGTERM and SIGINT set, and closing figures written as JSON.
+
+use std::path::Path;
+
+/// The job was done (the demo: a clean run).
+pub const EXIT_OK: i32 = 0;
+/// The demo ran, but the run was not clean (its verdict says why); `check-machine`: the budgets
+/// do not cover this machine's wake-up latency.
+pub const EXIT_NOT_CLEAN: i32 = 1;
+/// The demo could not run (a process failed to start, its folder could not be written).
+pub const EXIT_DEMO_FAILED: i32 = 2;
+/// sysexits.h EX_USAGE: a command-line argument is wrong.
+pub const EXIT_USAGE: i32 = 64;
+/// sysexits.h EX_UNAVAILABLE: a process the daemon needs is missing, or another instance runs.
+pub const EXIT_UNAVAILABLE: i32 = 69;
+/// sysexits.h EX_SOFTWARE: an internal error (a measurement thread failed).
+pub const EXIT_SOFTWARE: i32 = 70;
+/// sysexits.h EX_CANTCREAT: an output (the trace folder, a stats file) cannot be written.
+pub const EXIT_CANTCREAT: i32 = 73;
+/// sysexits.h EX_NOPERM: the real-time set-up was refused under policy `strict`.
+pub const EXIT_NOPERM: i32 = 77;
+/// sysexits.h EX_CONFIG: the configuration is invalid.
+pub const EXIT_CONFIG: i32 = 78;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// A flag set by SIGTERM or SIGINT.
+pub fn stop_flag() -> Result<Arc<AtomicBool>, String> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, stop.clone())
+            .map_err(|e| format!("cannot install the handler of signal {sig}: {e}"))?;
+    }
+    Ok(stop)
+}
+
+/// Writes a process's closing figures as JSON, if a path was given.
+pub fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<(), String> {
+    if let Some(p) = path {
+        let json = serde_json::to_string_pretty(stats).map_err(|e| e.to_string())?;
+        std::fs::write(p, json).map_err(|e| format!("{}: cannot write: {e}", p.display()))?;
+    }
+    Ok(())
+}
