@@ -217,7 +217,7 @@ impl Lie for SrmsSensors {
 
 /// What the sender must do with the altered sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Send {
+pub enum Delivery {
     /// Send it as usual.
     Normal,
     /// Send it with the previous sample's sequence number (a stuck publisher).
@@ -258,10 +258,10 @@ impl<T: Lie> SensorFaults<T> {
     }
 
     /// Alters `sample` (taken at `now_ns`) when an episode is under way.
-    pub fn apply(&mut self, now_ns: u64, sample: &mut T) -> Send {
+    pub fn apply(&mut self, now_ns: u64, sample: &mut T) -> Delivery {
         let kinds = self.kinds.as_slice();
         if kinds.is_empty() {
-            return Send::Normal;
+            return Delivery::Normal;
         }
         let t0 = *self.t0_ns.get_or_insert(now_ns);
         let episode = now_ns
@@ -270,7 +270,7 @@ impl<T: Lie> SensorFaults<T> {
             .and_then(|t| (t % self.every_ns < self.duration_ns).then_some(t / self.every_ns));
         let Some(ep) = episode else {
             self.episode = None;
-            return Send::Normal;
+            return Delivery::Normal;
         };
         let kind = kinds[(ep % kinds.len() as u64) as usize];
         self.lying_samples += 1;
@@ -288,9 +288,9 @@ impl<T: Lie> SensorFaults<T> {
             SensorFaultKind::OutOfRange => sample.set_out_of_range(ep),
             SensorFaultKind::Jump => sample.jump(ep),
             SensorFaultKind::Frozen => sample.freeze_to(&first),
-            SensorFaultKind::StuckSequence => return Send::RepeatSequence,
+            SensorFaultKind::StuckSequence => return Delivery::RepeatSequence,
         }
-        Send::Normal
+        Delivery::Normal
     }
 
     /// Samples sent during episodes so far (a frozen episode's first sample included).
@@ -347,7 +347,7 @@ mod tests {
             let lied = s.rel_e_m != 1e-4
                 || s.table_counts != 50
                 || s.belt_counts != 100 + ms as i64
-                || send == Send::RepeatSequence;
+                || send == Delivery::RepeatSequence;
             // The frozen episode (at 500 ms) repeats its first sample: that one is still true.
             let in_episode = ms >= 100 && (ms % 100) < 5 && ms != 500;
             assert_eq!(lied, in_episode, "at {ms} ms");
@@ -361,7 +361,7 @@ mod tests {
         assert!(seen[1].0.rel_e_m.is_infinite());
         assert!(seen[2].0.rel_e_m.abs() > 0.1);
         assert_eq!((seen[3].0.table_counts - 50).abs(), 2_000);
-        assert_eq!(seen[5].1, Send::RepeatSequence);
+        assert_eq!(seen[5].1, Delivery::RepeatSequence);
     }
 
     #[test]
@@ -389,7 +389,7 @@ mod tests {
         let mut f = SensorFaults::<SrmsSensors>::new(SensorFaultConfig::default());
         let mut s = SrmsSensors::default();
         for ms in 0..5_000 {
-            assert_eq!(f.apply(ms * MS, &mut s), Send::Normal);
+            assert_eq!(f.apply(ms * MS, &mut s), Delivery::Normal);
         }
         assert_eq!(s, SrmsSensors::default());
         assert!(!f.enabled());

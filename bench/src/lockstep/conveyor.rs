@@ -19,7 +19,7 @@ use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use super::sonar::SonarLockstep;
 use crate::config::World;
 use crate::hardware::cell::conveyor_sample;
-use crate::sensor_faults::{Send, SensorFaults};
+use crate::sensor_faults::{Delivery, SensorFaults};
 use rtcd::config::Config;
 use rtcd::drive::{CommandGuard, GuardParams};
 use rtcd::scheduler::CycleHooks;
@@ -63,7 +63,7 @@ impl CycleHooks for ConveyorSim {
             so.tick(now_ns);
         }
         let mut s = conveyor_sample(&mut self.cell, self.report_seq);
-        if self.faults.apply(now_ns, &mut s) == Send::RepeatSequence {
+        if self.faults.apply(now_ns, &mut s) == Delivery::RepeatSequence {
             self.sensors_tx.repeat_last_seq();
         }
         let _ = self.sensors_tx.send(s);

@@ -22,7 +22,7 @@ use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use super::sonar::SonarLockstep;
 use crate::config::World;
 use crate::hardware::arm::SimulatedArm;
-use crate::sensor_faults::{Send, SensorFaults};
+use crate::sensor_faults::{Delivery, SensorFaults};
 use rtcd::config::Config;
 use rtcd::drive::{CommandGuard, GuardParams};
 use rtcd::scheduler::CycleHooks;
@@ -69,7 +69,7 @@ impl CycleHooks for SrmsSim {
         }
         if !self.mute_sensors {
             let mut s = self.arm.sample(self.report_seq);
-            if self.faults.apply(now_ns, &mut s) == Send::RepeatSequence {
+            if self.faults.apply(now_ns, &mut s) == Delivery::RepeatSequence {
                 self.sensors_tx.repeat_last_seq();
             }
             let _ = self.sensors_tx.send(s);

@@ -27,7 +27,7 @@ use crate::config::{SonarScene, SrmsWorld, World};
 use crate::hardware::arm::SimulatedArm;
 use crate::hardware::cell::conveyor_sample;
 use crate::hardware::sonar::{read_intruders, SimulatedArray};
-use crate::sensor_faults::{Send, SensorFaults};
+use crate::sensor_faults::{Delivery, SensorFaults};
 
 pub const ROLE: &str = "plant-conveyor";
 
@@ -171,7 +171,7 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
             eprintln!("rtcd-plant: conveyor: the simulated cell cannot keep up with wall time: {cost_ratio:.2} s of work per simulated second, sustained; this run's figures are not valid");
         }
         let mut sample = conveyor_sample(&mut cell, report_seq);
-        if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
+        if faults.apply(tick.wake_ns, &mut sample) == Delivery::RepeatSequence {
             sensors.repeat_last_seq();
         }
         if sensors.send_sampled_at(sample, tick.wake_ns).is_ok() {
@@ -314,7 +314,7 @@ fn srms_arm(
         let at = at + due * period_ns;
         physics_ns = Some(at);
         let mut sample = arm.sample(held.seq);
-        if faults.apply(tick.wake_ns, &mut sample) == Send::RepeatSequence {
+        if faults.apply(tick.wake_ns, &mut sample) == Delivery::RepeatSequence {
             sensors.repeat_last_seq();
         }
         // Stamped with the time its physics stands at: the deadline when caught up, earlier
