@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use rtcd::config::{finite_in, one_line_toml_error};
+use rtcd::config::{finite_in, load_with, one_line_toml_error, ConfigError};
 use rtcd_sim::sonar::Reflector;
 use serde::Deserialize;
 
@@ -135,21 +135,20 @@ impl Default for SrmsWorld {
 
 impl World {
     /// Parses and checks a TOML text. The error is one line: the key and the reason.
-    pub fn parse(text: &str) -> Result<Self, String> {
-        let w: World = toml::from_str(text).map_err(|e| one_line_toml_error(&e, text))?;
-        w.validate()?;
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        let w: World =
+            toml::from_str(text).map_err(|e| ConfigError::Parse(one_line_toml_error(&e, text)))?;
+        w.validate().map_err(ConfigError::Invalid)?;
         Ok(w)
     }
 
     /// Reads, parses and checks a file; the error names the file.
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        Self::parse(&text).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        load_with(path, Self::parse)
     }
 
     /// The given file, or the repository's example when there is none.
-    pub fn load_or_example(path: Option<&Path>) -> Result<Self, String> {
+    pub fn load_or_example(path: Option<&Path>) -> Result<Self, ConfigError> {
         match path {
             Some(p) => Self::load(p),
             None => Self::parse(EXAMPLE),
@@ -192,7 +191,7 @@ mod tests {
     use super::*;
 
     fn err(text: &str) -> String {
-        let e = World::parse(text).unwrap_err();
+        let e = World::parse(text).unwrap_err().to_string();
         assert!(!e.contains('\n'), "not one line: {e}");
         e
     }

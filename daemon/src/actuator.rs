@@ -106,11 +106,10 @@ pub fn run<D: Drive>(
     stats_path: Option<&Path>,
     make_drive: impl FnOnce(&Group) -> Result<D, String>,
 ) -> i32 {
-    let setup = Config::load(config_path).and_then(|cfg| {
-        let group = Group::of(&cfg, plant)?;
-        Ok((cfg, group))
-    });
-    let (cfg, group) = match setup {
+    let setup = Config::load(config_path)
+        .map_err(String::from)
+        .and_then(|cfg| Ok((Group::of(&cfg, plant)?, cfg)));
+    let (group, cfg) = match setup {
         Ok(s) => s,
         Err(e) => {
             eprintln!("{name}: {e}");

@@ -8,7 +8,7 @@
 
 use serde::Deserialize;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Where the daemon looks without `--config`.
 pub const DEFAULT_PATH: &str = "/etc/rtcd/rtcd.toml";
@@ -533,13 +533,64 @@ impl ConveyorModel {
     }
 }
 
+/// Why a configuration was refused. Its text is one line: where, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ConfigError {
+    /// The file could not be read.
+    Read { path: PathBuf, reason: String },
+    /// Not TOML, or a key or type the schema does not have (the line and the reason).
+    Parse(String),
+    /// A value out of its range or inconsistent with another (the key and the reason).
+    Invalid(String),
+    /// One of the above, in this file.
+    InFile {
+        path: PathBuf,
+        error: Box<ConfigError>,
+    },
+}
+
+impl std::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ConfigError::Read { path, reason } => {
+                write!(f, "{}: cannot read: {reason}", path.display())
+            }
+            ConfigError::Parse(why) | ConfigError::Invalid(why) => f.write_str(why),
+            ConfigError::InFile { path, error } => write!(f, "{}: {error}", path.display()),
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+impl From<ConfigError> for String {
+    fn from(e: ConfigError) -> Self {
+        e.to_string()
+    }
+}
+
+/// Reads the file at `path` and parses it with `parse`; errors name the file.
+pub fn load_with<T>(
+    path: &Path,
+    parse: impl FnOnce(&str) -> Result<T, ConfigError>,
+) -> Result<T, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    parse(&text).map_err(|e| ConfigError::InFile {
+        path: path.to_path_buf(),
+        error: Box::new(e),
+    })
+}
+
 /// A configuration text as a TOML table with its `instance` and `telemetry.trace_dir` replaced:
 /// how the demo and the test benches run the example beside an installed daemon without meeting
 /// it. The caller may change more keys before checking the result with [`Config::parse`].
-pub fn retarget(text: &str, instance: &str, trace_dir: &Path) -> Result<toml::Table, String> {
+pub fn retarget(text: &str, instance: &str, trace_dir: &Path) -> Result<toml::Table, ConfigError> {
     let mut table: toml::Table = text
         .parse()
-        .map_err(|e: toml::de::Error| one_line_toml_error(&e, text))?;
+        .map_err(|e: toml::de::Error| ConfigError::Parse(one_line_toml_error(&e, text)))?;
     table.insert("instance".into(), toml::Value::String(instance.to_string()));
     let tele = table
         .entry("telemetry")
@@ -552,24 +603,22 @@ pub fn retarget(text: &str, instance: &str, trace_dir: &Path) -> Result<toml::Ta
             );
             Ok(table)
         }
-        None => Err("telemetry: must be a table".into()),
+        None => Err(ConfigError::Invalid("telemetry: must be a table".into())),
     }
 }
 
 impl Config {
     /// Parses and checks a TOML text. The error is one line: the key and the reason.
-    pub fn parse(text: &str) -> Result<Self, String> {
-        let cfg: Config =
-            toml::from_str(text).map_err(|e| with_world_hint(one_line_toml_error(&e, text)))?;
-        cfg.validate()?;
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Config = toml::from_str(text)
+            .map_err(|e| ConfigError::Parse(with_world_hint(one_line_toml_error(&e, text))))?;
+        cfg.validate().map_err(ConfigError::Invalid)?;
         Ok(cfg)
     }
 
     /// Reads, parses and checks a file; the error names the file.
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        Self::parse(&text).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        load_with(path, Self::parse)
     }
 
     pub fn validate(&self) -> Result<(), String> {
@@ -867,7 +916,7 @@ mod tests {
     }
 
     fn err(text: &str) -> String {
-        let e = Config::parse(text).unwrap_err();
+        let e = Config::parse(text).unwrap_err().to_string();
         assert!(!e.contains('\n'), "not one line: {e}");
         e
     }
@@ -943,7 +992,7 @@ mod tests {
         #[test]
         fn no_input_panics_and_errors_are_one_line(text in "\\PC{0,200}") {
             if let Err(e) = Config::parse(&text) {
-                proptest::prop_assert!(!e.contains('\n'));
+                proptest::prop_assert!(!e.to_string().contains('\n'));
             }
         }
 
@@ -952,7 +1001,10 @@ mod tests {
             let text = format!("[conveyor.task]\nrate_hz = {rate:?}\n");
             match Config::parse(&text) {
                 Ok(c) => proptest::prop_assert!(c.conveyor.task.rate_hz >= 1.0),
-                Err(e) => proptest::prop_assert!(e.contains("rate_hz") || e.contains("line")),
+                Err(e) => {
+                    let e = e.to_string();
+                    proptest::prop_assert!(e.contains("rate_hz") || e.contains("line"))
+                }
             }
         }
     }

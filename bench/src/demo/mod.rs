@@ -263,16 +263,15 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
     let opt_seconds = seconds_run;
     let cfg_path = dir.join("rtcd.toml");
     std::fs::write(&cfg_path, text).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+    // The world the plant runs is a copy in the run's folder, checked before anything starts.
     let world_text = match &opts.world {
-        Some(p) => {
-            std::fs::read_to_string(p).map_err(|e| format!("{}: cannot read: {e}", p.display()))?
-        }
+        Some(p) => rtcd::config::load_with(p, |t| {
+            crate::config::World::parse(t)?;
+            Ok(t.to_string())
+        })?,
         None => crate::config::EXAMPLE.to_string(),
     };
-    let world = crate::config::World::parse(&world_text).map_err(|e| match &opts.world {
-        Some(p) => format!("{}: {e}", p.display()),
-        None => e,
-    })?;
+    let world = crate::config::World::parse(&world_text)?;
     let world_path = dir.join("bench.toml");
     std::fs::write(&world_path, &world_text)
         .map_err(|e| format!("{}: {e}", world_path.display()))?;

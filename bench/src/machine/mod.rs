@@ -26,7 +26,7 @@ use serde::Serialize;
 
 use crate::cyclictest;
 use probe::{format_cpu_list, KernelFacts};
-use rtcd::config::{Config, TaskConfig, DEFAULT_PATH, EXAMPLE};
+use rtcd::config::{Config, ConfigError, TaskConfig, DEFAULT_PATH, EXAMPLE};
 use rtcd::process::{EXIT_CONFIG, EXIT_SOFTWARE, EXIT_USAGE};
 use wakeup::{RateMeasurement, RatePlan};
 
@@ -1022,7 +1022,8 @@ pub fn cli(config: Option<&Path>, seconds: f64, json: bool) -> i32 {
             DEFAULT_PATH.to_string(),
         ),
         None => (
-            Config::parse(EXAMPLE).map_err(|e| format!("the built-in example: {e}")),
+            Config::parse(EXAMPLE)
+                .map_err(|e| ConfigError::Invalid(format!("the built-in example: {e}"))),
             format!("the repository's example config/rtcd.toml ({DEFAULT_PATH} does not exist)"),
         ),
     };
