@@ -1,7 +1,7 @@
 //! Device traits: what a task needs from its hardware, not how the hardware is reached.
 //!
 //! A task reads the newest sensor sample and writes one command a cycle. The iceoryx2 backend
-//! ([`crate::ipc`]) and the daemon's in-process simulated backend implement the same traits, so
+//! ([`crate::ipc`]) and the in-process backend ([`crate::inproc`]) implement the same traits, so
 //! the control code is the same in both.
 
 use crate::wire::Stamped;

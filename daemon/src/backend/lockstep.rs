@@ -9,6 +9,7 @@ use std::cell::Cell;
 use std::rc::Rc;
 
 use rtcd_hal::device::Sink;
+use rtcd_hal::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use rtcd_hal::wire::{
     rel_flags, ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections,
 };
@@ -16,7 +17,6 @@ use rtcd_sim::conveyor::{ConveyorCell, ConveyorTruth};
 use rtcd_sim::sonar::Reflector;
 
 use super::harness::Lockstep;
-use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use crate::config::Config;
 use crate::drive::{Drive, DriveParams};
 use crate::scheduler::CycleHooks;

@@ -19,6 +19,7 @@ use std::rc::Rc;
 
 use rtcd_control::mutip::{MuTip, TrackingFigures};
 use rtcd_hal::device::Sink;
+use rtcd_hal::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use rtcd_hal::wire::{
     actuator_state, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors,
 };
@@ -26,7 +27,6 @@ use rtcd_sim::sonar::Reflector;
 use rtcd_sim::srms::{MidpointWorkspace, Srms, SrmsParams, VecQ, N_ELASTIC};
 
 use super::harness::Lockstep;
-use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use super::lockstep::{CommandAudit, SonarLockstep};
 use crate::config::Config;
 use crate::drive::{Drive, DriveParams};

@@ -6,8 +6,8 @@
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
 
-use rtcd_hal::device::{GapCounter, PortError, ReadStats, Sink, Source};
-use rtcd_hal::wire::{Header, Stamped};
+use crate::device::{GapCounter, PortError, ReadStats, Sink, Source};
+use crate::wire::{Header, Stamped};
 
 /// Samples a mailbox holds before the oldest is overwritten (and counted as a gap by the reader).
 const CAPACITY: usize = 8;
@@ -115,7 +115,7 @@ impl<T: Stamped> Source<T> for MailReceiver<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rtcd_hal::wire::ActuatorCommand;
+    use crate::wire::ActuatorCommand;
 
     #[test]
     fn stamps_with_the_virtual_clock_and_counts_overwritten_samples() {
