@@ -4,7 +4,7 @@
 //! ([`crate::ipc`]) and the in-process backend ([`crate::inproc`]) implement the same traits, so
 //! the control code is the same in both.
 
-use crate::wire::Stamped;
+use crate::wire::{Header, Stamped, ZeroValid};
 
 /// Why a port call failed. Carries no heap data: it is built on the cycle path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -39,16 +39,36 @@ pub struct ReadStats {
     pub gaps: u64,
 }
 
-/// Reads the newest sample of a stream, counting what it skipped.
+/// Reads a stream: the newest sample (what a cycle wants), or every sample in order (what an
+/// actuator applying each command wants), counting what was lost from the sequence numbers.
 pub trait Source<T: Stamped> {
     /// Drains the port; returns the newest sample if any arrived since the last call.
     fn read_latest(&mut self) -> Result<(Option<T>, ReadStats), PortError>;
+
+    /// Drains the port like [`Source::read_latest`] but hands the newest sample to `f` where it
+    /// lies, without copying it out (a sonar frame is too large for the stack).
+    fn read_latest_with<R>(
+        &mut self,
+        f: impl FnOnce(&T) -> R,
+    ) -> Result<(Option<R>, ReadStats), PortError>;
+
+    /// The oldest pending sample: called until `None`, every sample in send order.
+    fn read_oldest(&mut self) -> Result<Option<T>, PortError>;
+
+    /// Every sample taken off the port since it opened, and the sequence gaps among them.
+    fn totals(&self) -> GapCounter;
 }
 
-/// Sends samples, stamping each with the next sequence number and CLOCK_MONOTONIC.
+/// Sends samples, stamping each with the next sequence number and the backend's clock.
 pub trait Sink<T: Stamped> {
     /// Sends `value` with its header filled in; returns the header that was sent.
-    fn send(&mut self, value: T) -> Result<crate::wire::Header, PortError>;
+    fn send(&mut self, value: T) -> Result<Header, PortError>;
+
+    /// Takes the port's next slot, zeroes it, lets `fill` write the sample in place, stamps and
+    /// sends it: for payloads too large to build on the stack (a sonar frame). Nothing is copied.
+    fn send_in_place(&mut self, fill: impl FnOnce(&mut T)) -> Result<Header, PortError>
+    where
+        T: ZeroValid;
 }
 
 /// A source that never delivers: a port that is not configured (the sonar of a plant without
@@ -59,6 +79,21 @@ pub struct Absent;
 impl<T: Stamped> Source<T> for Absent {
     fn read_latest(&mut self) -> Result<(Option<T>, ReadStats), PortError> {
         Ok((None, ReadStats::default()))
+    }
+
+    fn read_latest_with<R>(
+        &mut self,
+        _: impl FnOnce(&T) -> R,
+    ) -> Result<(Option<R>, ReadStats), PortError> {
+        Ok((None, ReadStats::default()))
+    }
+
+    fn read_oldest(&mut self) -> Result<Option<T>, PortError> {
+        Ok(None)
+    }
+
+    fn totals(&self) -> GapCounter {
+        GapCounter::default()
     }
 }
 

@@ -1,21 +1,74 @@
 //! The in-process backend: mailboxes instead of shared memory, stamped with a virtual clock.
 //!
-//! Single-threaded by construction (lockstep): the mailboxes are `Rc<RefCell<..>>` with a fixed
-//! capacity, so a send or a read allocates nothing and never waits.
+//! Single-threaded by construction (lockstep): a mailbox is a ring of slots behind an
+//! `Rc<RefCell<..>>`, allocated when the mailbox is made, so a send or a read allocates nothing
+//! and never waits. When the ring is full a send overwrites the oldest sample, and the reader
+//! counts it as a gap from the sequence numbers.
 
+use core::mem::MaybeUninit;
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
 
 use crate::device::{GapCounter, PortError, ReadStats, Sink, Source};
-use crate::wire::{Header, Stamped};
+use crate::wire::{Header, Stamped, ZeroValid};
 
-/// Samples a mailbox holds before the oldest is overwritten (and counted as a gap by the reader).
+/// Samples a [`mailbox`] holds before the oldest is overwritten (and counted as a gap by the
+/// reader).
 const CAPACITY: usize = 8;
 
-struct Inner<T> {
-    slots: [Option<T>; CAPACITY],
+/// A ring of samples: the `len` slots from `head` on (wrapping) hold the pending ones, oldest
+/// first.
+struct Ring<T> {
+    slots: Box<[MaybeUninit<T>]>,
     head: usize,
     len: usize,
+}
+
+impl<T: Stamped> Ring<T> {
+    /// A ring of `capacity` slots, left uninitialised (a sonar frame is never built to fill it).
+    fn new(capacity: usize) -> Self {
+        assert!(capacity > 0, "a mailbox holds at least one sample");
+        Self {
+            slots: Box::new_uninit_slice(capacity),
+            head: 0,
+            len: 0,
+        }
+    }
+
+    /// The slot of a new newest sample: the one after the newest, which is the oldest's when the
+    /// ring is full (that sample is lost). The caller must initialise it before the next read.
+    fn push_slot(&mut self) -> &mut MaybeUninit<T> {
+        let capacity = self.slots.len();
+        let tail = (self.head + self.len) % capacity;
+        if self.len == capacity {
+            self.head = (self.head + 1) % capacity;
+        } else {
+            self.len += 1;
+        }
+        &mut self.slots[tail]
+    }
+
+    /// Takes the oldest pending sample off the ring and returns its slot. The slot keeps the
+    /// sample until the next push.
+    fn pop(&mut self) -> Option<usize> {
+        if self.len == 0 {
+            return None;
+        }
+        let slot = self.head;
+        self.head = (slot + 1) % self.slots.len();
+        self.len -= 1;
+        Some(slot)
+    }
+
+    /// The sample in `slot`.
+    ///
+    /// # Safety
+    /// `slot` was returned by [`Ring::pop`] and nothing was pushed since.
+    unsafe fn sample(&self, slot: usize) -> &T {
+        // SAFETY: a popped slot was pending, so a push initialised it, and no push has reused it
+        // since (the caller's promise).
+        unsafe { self.slots[slot].assume_init_ref() }
+    }
 }
 
 /// The virtual clock the mailboxes stamp with.
@@ -23,31 +76,28 @@ pub type VirtualClock = Rc<Cell<u64>>;
 
 /// The sending end of a mailbox.
 pub struct MailSender<T: Stamped> {
-    inner: Rc<RefCell<Inner<T>>>,
+    ring: Rc<RefCell<Ring<T>>>,
     clock: VirtualClock,
     seq: u64,
 }
 
 /// The receiving end.
 pub struct MailReceiver<T: Stamped> {
-    inner: Rc<RefCell<Inner<T>>>,
+    ring: Rc<RefCell<Ring<T>>>,
     gaps: GapCounter,
 }
 
+/// A connected sender and receiver that stamp with `clock` and hold 8 samples.
 pub fn mailbox<T: Stamped>(clock: &VirtualClock) -> (MailSender<T>, MailReceiver<T>) {
-    let inner = Rc::new(RefCell::new(Inner {
-        slots: [None; CAPACITY],
-        head: 0,
-        len: 0,
-    }));
+    let ring = Rc::new(RefCell::new(Ring::new(CAPACITY)));
     (
         MailSender {
-            inner: inner.clone(),
+            ring: ring.clone(),
             clock: clock.clone(),
             seq: 0,
         },
         MailReceiver {
-            inner,
+            ring,
             gaps: GapCounter::default(),
         },
     )
@@ -58,24 +108,39 @@ impl<T: Stamped> MailSender<T> {
     pub fn repeat_last_seq(&mut self) {
         self.seq = self.seq.saturating_sub(1);
     }
+
+    fn next_header(&mut self) -> Header {
+        self.seq += 1;
+        Header {
+            seq: self.seq,
+            stamp_ns: self.clock.get(),
+        }
+    }
 }
 
 impl<T: Stamped> Sink<T> for MailSender<T> {
     fn send(&mut self, mut value: T) -> Result<Header, PortError> {
-        self.seq += 1;
-        let header = Header {
-            seq: self.seq,
-            stamp_ns: self.clock.get(),
-        };
+        let header = self.next_header();
         *value.header_mut() = header;
-        let mut q = self.inner.borrow_mut();
-        let tail = (q.head + q.len) % CAPACITY;
-        q.slots[tail] = Some(value);
-        if q.len == CAPACITY {
-            q.head = (q.head + 1) % CAPACITY;
-        } else {
-            q.len += 1;
-        }
+        self.ring.borrow_mut().push_slot().write(value);
+        Ok(header)
+    }
+
+    fn send_in_place(&mut self, fill: impl FnOnce(&mut T)) -> Result<Header, PortError>
+    where
+        T: ZeroValid,
+    {
+        let header = self.next_header();
+        let mut ring = self.ring.borrow_mut();
+        let slot = ring.push_slot();
+        // SAFETY: all-zero bytes are a valid T (ZeroValid), so the slot is initialised once
+        // zeroed; it is exclusively borrowed here.
+        let value = unsafe {
+            core::ptr::write_bytes(slot.as_mut_ptr(), 0, 1);
+            slot.assume_init_mut()
+        };
+        fill(value);
+        *value.header_mut() = header;
         Ok(header)
     }
 }
@@ -83,32 +148,48 @@ impl<T: Stamped> Sink<T> for MailSender<T> {
 impl<T: Stamped> MailReceiver<T> {
     /// The oldest pending sample.
     pub fn receive_one(&mut self) -> Option<T> {
-        let mut q = self.inner.borrow_mut();
-        if q.len == 0 {
-            return None;
-        }
-        let head = q.head;
-        let v = q.slots[head].take();
-        q.head = (q.head + 1) % CAPACITY;
-        q.len -= 1;
-        if let Some(v) = &v {
-            self.gaps.record(v.header().seq);
-        }
-        v
+        let mut ring = self.ring.borrow_mut();
+        let slot = ring.pop()?;
+        // SAFETY: popped just now.
+        let v = *unsafe { ring.sample(slot) };
+        self.gaps.record(v.header().seq);
+        Some(v)
     }
 }
 
 impl<T: Stamped> Source<T> for MailReceiver<T> {
     fn read_latest(&mut self) -> Result<(Option<T>, ReadStats), PortError> {
+        self.read_latest_with(|v| *v)
+    }
+
+    fn read_latest_with<R>(
+        &mut self,
+        f: impl FnOnce(&T) -> R,
+    ) -> Result<(Option<R>, ReadStats), PortError> {
         let before = self.gaps.gaps;
-        let mut latest = None;
         let mut stats = ReadStats::default();
-        while let Some(v) = self.receive_one() {
+        // Held while `f` reads the newest sample in its slot: a send from inside `f` would
+        // overwrite it, and panics on the borrow instead.
+        let mut ring = self.ring.borrow_mut();
+        let mut newest = None;
+        while let Some(slot) = ring.pop() {
+            // SAFETY: popped just now.
+            self.gaps.record(unsafe { ring.sample(slot) }.header().seq);
             stats.taken += 1;
-            latest = Some(v);
+            newest = Some(slot);
         }
         stats.gaps = self.gaps.gaps - before;
-        Ok((latest, stats))
+        // SAFETY: the last slot popped, with no push since (the ring is borrowed throughout).
+        let out = newest.map(|slot| f(unsafe { ring.sample(slot) }));
+        Ok((out, stats))
+    }
+
+    fn read_oldest(&mut self) -> Result<Option<T>, PortError> {
+        Ok(self.receive_one())
+    }
+
+    fn totals(&self) -> GapCounter {
+        self.gaps
     }
 }
 

@@ -427,6 +427,13 @@ impl<T: Stamped> Sink<T> for IpcPublisher<T> {
         // with `rtcd-latency ipc`).
         self.send_stamped(value, monotonic_ns)
     }
+
+    fn send_in_place(&mut self, fill: impl FnOnce(&mut T)) -> Result<Header, PortError>
+    where
+        T: ZeroValid,
+    {
+        IpcPublisher::send_in_place(self, fill)
+    }
 }
 
 /// Receives one wire type; counts sequence gaps; can sleep on the paired event.
@@ -470,18 +477,7 @@ impl<T: Stamped> IpcSubscriber<T> {
     /// Drops all but the newest pending sample and hands that one to `f` in place (shared
     /// memory, no copy); the samples skipped count as superseded, gaps as gaps.
     pub fn with_latest<R>(&mut self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, PortError> {
-        let mut latest = None;
-        loop {
-            match self.subscriber.receive() {
-                Ok(Some(sample)) => {
-                    self.gaps.record(Stamped::header(&*sample).seq);
-                    latest = Some(sample);
-                }
-                Ok(None) => break,
-                Err(_) => return Err(PortError::Receive),
-            }
-        }
-        Ok(latest.map(|s| f(&*s)))
+        self.read_latest_with(f).map(|(r, _)| r)
     }
 
     pub fn gap_counter(&self) -> &GapCounter {
@@ -501,5 +497,36 @@ impl<T: Stamped> Source<T> for IpcSubscriber<T> {
         // Samples taken but not returned are not lost: they were superseded by a newer one.
         stats.gaps = self.gaps.gaps - gaps_before;
         Ok((latest, stats))
+    }
+
+    fn read_latest_with<R>(
+        &mut self,
+        f: impl FnOnce(&T) -> R,
+    ) -> Result<(Option<R>, ReadStats), PortError> {
+        let mut latest = None;
+        let mut stats = ReadStats::default();
+        let gaps_before = self.gaps.gaps;
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    self.gaps.record(Stamped::header(&*sample).seq);
+                    stats.taken += 1;
+                    // The previous sample goes back to the publisher's pool here.
+                    latest = Some(sample);
+                }
+                Ok(None) => break,
+                Err(_) => return Err(PortError::Receive),
+            }
+        }
+        stats.gaps = self.gaps.gaps - gaps_before;
+        Ok((latest.map(|s| f(&*s)), stats))
+    }
+
+    fn read_oldest(&mut self) -> Result<Option<T>, PortError> {
+        self.receive_one()
+    }
+
+    fn totals(&self) -> GapCounter {
+        self.gaps
     }
 }
