@@ -4,12 +4,19 @@
 //! `Rc<RefCell<..>>`, allocated when the mailbox is made, so a send or a read allocates nothing
 //! and never waits. When the ring is full a send overwrites the oldest sample, and the reader
 //! counts it as a gap from the sequence numbers.
+//!
+//! [`mailbox`] makes a connected pair of 8 samples; an [`InProcEndpoint`] opens the two ends of a
+//! plant's channel apart, each holding what [`Channel::subscriber_buffer`] says as iceoryx2 does,
+//! for [`InProcBackend`].
 
 use core::mem::MaybeUninit;
+use std::any::Any;
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
 
+use crate::backend::{Backend, BackendError};
 use crate::device::{GapCounter, PortError, ReadStats, Sink, Source};
+use crate::services::{Channel, Plant};
 use crate::wire::{Header, Stamped, ZeroValid};
 
 /// Samples a [`mailbox`] holds before the oldest is overwritten (and counted as a gap by the
@@ -22,6 +29,9 @@ struct Ring<T> {
     slots: Box<[MaybeUninit<T>]>,
     head: usize,
     len: usize,
+    /// Whether a sender, and a receiver, are attached: an endpoint hands out one of each.
+    sender: bool,
+    receiver: bool,
 }
 
 impl<T: Stamped> Ring<T> {
@@ -32,6 +42,8 @@ impl<T: Stamped> Ring<T> {
             slots: Box::new_uninit_slice(capacity),
             head: 0,
             len: 0,
+            sender: false,
+            receiver: false,
         }
     }
 
@@ -74,33 +86,160 @@ impl<T: Stamped> Ring<T> {
 /// The virtual clock the mailboxes stamp with.
 pub type VirtualClock = Rc<Cell<u64>>;
 
+type SharedRing<T> = Rc<RefCell<Ring<T>>>;
+
 /// The sending end of a mailbox.
 pub struct MailSender<T: Stamped> {
-    ring: Rc<RefCell<Ring<T>>>,
+    ring: SharedRing<T>,
     clock: VirtualClock,
     seq: u64,
 }
 
 /// The receiving end.
 pub struct MailReceiver<T: Stamped> {
-    ring: Rc<RefCell<Ring<T>>>,
+    ring: SharedRing<T>,
     gaps: GapCounter,
+}
+
+impl<T: Stamped> MailSender<T> {
+    fn attach(ring: SharedRing<T>, clock: &VirtualClock) -> Self {
+        ring.borrow_mut().sender = true;
+        Self {
+            ring,
+            clock: clock.clone(),
+            seq: 0,
+        }
+    }
+}
+
+impl<T: Stamped> MailReceiver<T> {
+    fn attach(ring: SharedRing<T>) -> Self {
+        ring.borrow_mut().receiver = true;
+        Self {
+            ring,
+            gaps: GapCounter::default(),
+        }
+    }
+}
+
+impl<T: Stamped> Drop for MailSender<T> {
+    fn drop(&mut self) {
+        self.ring.borrow_mut().sender = false;
+    }
+}
+
+impl<T: Stamped> Drop for MailReceiver<T> {
+    fn drop(&mut self) {
+        self.ring.borrow_mut().receiver = false;
+    }
 }
 
 /// A connected sender and receiver that stamp with `clock` and hold 8 samples.
 pub fn mailbox<T: Stamped>(clock: &VirtualClock) -> (MailSender<T>, MailReceiver<T>) {
     let ring = Rc::new(RefCell::new(Ring::new(CAPACITY)));
     (
-        MailSender {
-            ring: ring.clone(),
-            clock: clock.clone(),
-            seq: 0,
-        },
-        MailReceiver {
-            ring,
-            gaps: GapCounter::default(),
-        },
+        MailSender::attach(ring.clone(), clock),
+        MailReceiver::attach(ring),
     )
+}
+
+/// One plant's channel: its mailbox, of the message type it was first opened with.
+struct Stream {
+    plant: Plant,
+    channel: Channel,
+    ring: Rc<dyn Any>,
+}
+
+/// Opens the ends of in-process mailboxes by plant and channel, as an [`crate::ipc::IpcNode`]
+/// opens iceoryx2 ports: the first open of a stream makes its mailbox, the other end connects
+/// to it. A stream has one sender and one receiver; every sender stamps with the endpoint's
+/// clock.
+pub struct InProcEndpoint {
+    clock: VirtualClock,
+    streams: RefCell<Vec<Stream>>,
+}
+
+impl InProcEndpoint {
+    pub fn new(clock: VirtualClock) -> Self {
+        Self {
+            clock,
+            streams: RefCell::new(Vec::new()),
+        }
+    }
+
+    /// The clock every sender of this endpoint stamps with; the caller moves it on.
+    pub fn clock(&self) -> &VirtualClock {
+        &self.clock
+    }
+
+    /// The mailbox of a plant's channel, made on first use with the channel's buffer size.
+    fn ring<T: Stamped>(
+        &self,
+        plant: Plant,
+        channel: Channel,
+    ) -> Result<SharedRing<T>, BackendError> {
+        let mut streams = self.streams.borrow_mut();
+        match streams
+            .iter()
+            .find(|s| s.plant == plant && s.channel == channel)
+        {
+            Some(stream) => stream
+                .ring
+                .clone()
+                .downcast::<RefCell<Ring<T>>>()
+                .map_err(|_| BackendError::TypeMismatch { plant, channel }),
+            None => {
+                let ring = Rc::new(RefCell::new(Ring::new(channel.subscriber_buffer())));
+                streams.push(Stream {
+                    plant,
+                    channel,
+                    ring: ring.clone(),
+                });
+                Ok(ring)
+            }
+        }
+    }
+}
+
+/// The in-process backend as one type: mailboxes opened on an [`InProcEndpoint`], stamped with
+/// its virtual clock.
+#[derive(Debug, Clone, Copy)]
+pub struct InProcBackend;
+
+impl Backend for InProcBackend {
+    type Endpoint = InProcEndpoint;
+    type Source<T: Stamped> = MailReceiver<T>;
+    type Sink<T: Stamped> = MailSender<T>;
+
+    fn now_ns(ep: &InProcEndpoint) -> u64 {
+        ep.clock.get()
+    }
+
+    /// The receiver of a plant's channel; a second one while the first lives is refused.
+    fn source<T: Stamped>(
+        ep: &InProcEndpoint,
+        plant: Plant,
+        channel: Channel,
+    ) -> Result<MailReceiver<T>, BackendError> {
+        let ring = ep.ring::<T>(plant, channel)?;
+        if ring.borrow().receiver {
+            return Err(BackendError::SourceTaken { plant, channel });
+        }
+        Ok(MailReceiver::attach(ring))
+    }
+
+    /// The sender of a plant's channel; a second one while the first lives is refused.
+    fn sink<T: Stamped>(
+        ep: &InProcEndpoint,
+        plant: Plant,
+        channel: Channel,
+    ) -> Result<MailSender<T>, BackendError> {
+        let ring = ep.ring::<T>(plant, channel)?;
+        if ring.borrow().sender {
+            return Err(BackendError::SinkTaken { plant, channel });
+        }
+        Ok(MailSender::attach(ring, &ep.clock))
+    }
 }
 
 impl<T: Stamped> MailSender<T> {

@@ -1,5 +1,6 @@
 //! The iceoryx2 backend: nodes, publishers and subscribers of rtcd's wire types, each paired with
-//! an event so that a receiver can sleep until a sample arrives.
+//! an event so that a receiver can sleep until a sample arrives. [`IpcBackend`] names it as one
+//! [`Backend`] type.
 //!
 //! Every node is built with `SignalHandlingMode::Disabled`: rtcd handles SIGTERM, SIGINT and
 //! SIGHUP through signal-hook, and iceoryx2's own handlers would replace those. Ports of
@@ -8,12 +9,18 @@
 use core::time::Duration;
 
 use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::listener::{Listener, ListenerCreateError};
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError};
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::service_name::ServiceNameError;
 
+use crate::backend::{Backend, BackendError};
 use crate::clock::monotonic_ns;
 use crate::device::{GapCounter, PortError, ReadStats, Sink, Source};
 use crate::services::{node_name, service_name, service_prefix, Channel, Plant, MAX_NODES};
@@ -185,6 +192,124 @@ pub fn live_node_exists(instance: &str, role: &str) -> Result<bool, String> {
     Ok(found)
 }
 
+/// The step of opening an iceoryx2 port that failed, with iceoryx2's reason.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IpcOpenError {
+    ServiceName(ServiceNameError),
+    Service(PublishSubscribeOpenOrCreateError),
+    EventService(EventOpenOrCreateError),
+    Publisher(PublisherCreateError),
+    Subscriber(SubscriberCreateError),
+    Notifier(NotifierCreateError),
+    Listener(ListenerCreateError),
+}
+
+impl IpcOpenError {
+    /// What failed, in words that the service's name completes ("cannot publish on").
+    pub fn what(&self) -> &'static str {
+        match self {
+            IpcOpenError::ServiceName(_) => "invalid service name",
+            IpcOpenError::Service(_) => "cannot open service",
+            IpcOpenError::EventService(_) => "cannot open event service",
+            IpcOpenError::Publisher(_) => "cannot publish on",
+            IpcOpenError::Subscriber(_) => "cannot subscribe to",
+            IpcOpenError::Notifier(_) => "cannot notify on",
+            IpcOpenError::Listener(_) => "cannot listen on",
+        }
+    }
+
+    /// iceoryx2's reason.
+    pub fn reason(&self) -> &dyn core::fmt::Debug {
+        match self {
+            IpcOpenError::ServiceName(e) => e,
+            IpcOpenError::Service(e) => e,
+            IpcOpenError::EventService(e) => e,
+            IpcOpenError::Publisher(e) => e,
+            IpcOpenError::Subscriber(e) => e,
+            IpcOpenError::Notifier(e) => e,
+            IpcOpenError::Listener(e) => e,
+        }
+    }
+}
+
+/// The iceoryx2 backend as one type: ports open on an [`IpcNode`] and stamp with
+/// CLOCK_MONOTONIC.
+#[derive(Debug, Clone, Copy)]
+pub struct IpcBackend;
+
+impl Backend for IpcBackend {
+    type Endpoint = IpcNode;
+    type Source<T: Stamped> = IpcSubscriber<T>;
+    type Sink<T: Stamped> = IpcPublisher<T>;
+
+    fn now_ns(_: &IpcNode) -> u64 {
+        monotonic_ns()
+    }
+
+    fn source<T: Stamped>(
+        node: &IpcNode,
+        plant: Plant,
+        channel: Channel,
+    ) -> Result<IpcSubscriber<T>, BackendError> {
+        let fail = failed(plant, channel);
+        let name = service_name(&node.instance, plant, channel);
+        let subscriber = node
+            .pubsub::<T>(&name, plant, channel)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| fail(IpcOpenError::Subscriber(e)))?;
+        let listener = node
+            .event(&name, plant, channel)?
+            .listener_builder()
+            .create()
+            .map_err(|e| fail(IpcOpenError::Listener(e)))?;
+        Ok(IpcSubscriber {
+            subscriber,
+            listener,
+            gaps: GapCounter::default(),
+        })
+    }
+
+    /// The only publisher of a plant's channel; a second one is [`BackendError::SinkTaken`].
+    fn sink<T: Stamped>(
+        node: &IpcNode,
+        plant: Plant,
+        channel: Channel,
+    ) -> Result<IpcPublisher<T>, BackendError> {
+        let fail = failed(plant, channel);
+        let name = service_name(&node.instance, plant, channel);
+        let service = node.pubsub::<T>(&name, plant, channel)?;
+        let publisher = service.publisher_builder().create().map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                BackendError::SinkTaken { plant, channel }
+            }
+            e => fail(IpcOpenError::Publisher(e)),
+        })?;
+        let notifier = node
+            .event(&name, plant, channel)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| fail(IpcOpenError::Notifier(e)))?;
+        Ok(IpcPublisher {
+            publisher,
+            notifier,
+            seq: 0,
+        })
+    }
+}
+
+/// The error of a failed step of opening a plant's channel.
+fn failed(plant: Plant, channel: Channel) -> impl Fn(IpcOpenError) -> BackendError {
+    move |cause| BackendError::Ipc {
+        plant,
+        channel,
+        cause,
+    }
+}
+
+type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>;
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
+
 /// One process role's view of one rtcd instance.
 pub struct IpcNode {
     node: Node<Ipc>,
@@ -218,20 +343,13 @@ impl IpcNode {
 
     fn pubsub<T: Stamped>(
         &self,
+        name: &str,
         plant: Plant,
         channel: Channel,
-    ) -> Result<
-        (
-            String,
-            iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
-        ),
-        String,
-    > {
-        let name = service_name(&self.instance, plant, channel);
-        let sname =
-            ServiceName::new(&name).map_err(|e| format!("invalid service name '{name}': {e:?}"))?;
-        let service = self
-            .node
+    ) -> Result<PubSubFactory<T>, BackendError> {
+        let fail = failed(plant, channel);
+        let sname = ServiceName::new(name).map_err(|e| fail(IpcOpenError::ServiceName(e)))?;
+        self.node
             .service_builder(&sname)
             .publish_subscribe::<T>()
             .max_publishers(channel.max_publishers())
@@ -241,16 +359,22 @@ impl IpcNode {
             .enable_safe_overflow(true)
             .max_nodes(MAX_NODES)
             .open_or_create()
-            .map_err(|e| format!("cannot open service '{name}': {e:?}"))?;
-        Ok((name, service))
+            .map_err(|e| match e {
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IncompatibleTypes,
+                ) => BackendError::TypeMismatch { plant, channel },
+                e => fail(IpcOpenError::Service(e)),
+            })
     }
 
     fn event(
         &self,
         name: &str,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, String> {
-        let sname =
-            ServiceName::new(name).map_err(|e| format!("invalid service name '{name}': {e:?}"))?;
+        plant: Plant,
+        channel: Channel,
+    ) -> Result<EventFactory, BackendError> {
+        let fail = failed(plant, channel);
+        let sname = ServiceName::new(name).map_err(|e| fail(IpcOpenError::ServiceName(e)))?;
         self.node
             .service_builder(&sname)
             .event()
@@ -258,7 +382,34 @@ impl IpcNode {
             .max_listeners(4)
             .max_nodes(MAX_NODES)
             .open_or_create()
-            .map_err(|e| format!("cannot open event service '{name}': {e:?}"))
+            .map_err(|e| fail(IpcOpenError::EventService(e)))
+    }
+
+    /// An open failure as the openers that return text describe it: with the whole service
+    /// name, and for a second publisher the likely reason.
+    fn describe(&self, e: BackendError) -> String {
+        match e {
+            BackendError::SinkTaken { plant, channel } => format!(
+                "another process already publishes on '{}': is a second instance '{}' running?",
+                service_name(&self.instance, plant, channel),
+                self.instance
+            ),
+            BackendError::TypeMismatch { plant, channel } => format!(
+                "cannot open service '{}': it carries another message type (a binary of another version?)",
+                service_name(&self.instance, plant, channel)
+            ),
+            BackendError::Ipc {
+                plant,
+                channel,
+                cause,
+            } => format!(
+                "{} '{}': {:?}",
+                cause.what(),
+                service_name(&self.instance, plant, channel),
+                cause.reason()
+            ),
+            e => e.to_string(),
+        }
     }
 
     /// The only publisher of a plant's channel. A second one (a second daemon, plant or actuator
@@ -268,24 +419,7 @@ impl IpcNode {
         plant: Plant,
         channel: Channel,
     ) -> Result<IpcPublisher<T>, String> {
-        let (name, service) = self.pubsub::<T>(plant, channel)?;
-        let publisher = service.publisher_builder().create().map_err(|e| match e {
-            PublisherCreateError::ExceedsMaxSupportedPublishers => format!(
-                "another process already publishes on '{name}': is a second instance '{}' running?",
-                self.instance
-            ),
-            e => format!("cannot publish on '{name}': {e:?}"),
-        })?;
-        let notifier = self
-            .event(&name)?
-            .notifier_builder()
-            .create()
-            .map_err(|e| format!("cannot notify on '{name}': {e:?}"))?;
-        Ok(IpcPublisher {
-            publisher,
-            notifier,
-            seq: 0,
-        })
+        IpcBackend::sink(self, plant, channel).map_err(|e| self.describe(e))
     }
 
     pub fn subscriber<T: Stamped>(
@@ -293,21 +427,7 @@ impl IpcNode {
         plant: Plant,
         channel: Channel,
     ) -> Result<IpcSubscriber<T>, String> {
-        let (name, service) = self.pubsub::<T>(plant, channel)?;
-        let subscriber = service
-            .subscriber_builder()
-            .create()
-            .map_err(|e| format!("cannot subscribe to '{name}': {e:?}"))?;
-        let listener = self
-            .event(&name)?
-            .listener_builder()
-            .create()
-            .map_err(|e| format!("cannot listen on '{name}': {e:?}"))?;
-        Ok(IpcSubscriber {
-            subscriber,
-            listener,
-            gaps: GapCounter::default(),
-        })
+        IpcBackend::source(self, plant, channel).map_err(|e| self.describe(e))
     }
 }
 
@@ -334,7 +454,8 @@ impl IpcNode {
     pub fn waker(&self, plant: Plant, channel: Channel) -> Result<IpcWaker, String> {
         let name = service_name(&self.instance, plant, channel);
         let notifier = self
-            .event(&name)?
+            .event(&name, plant, channel)
+            .map_err(|e| self.describe(e))?
             .notifier_builder()
             .create()
             .map_err(|e| format!("cannot create a waker on '{name}': {e:?}"))?;

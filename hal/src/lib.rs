@@ -4,14 +4,20 @@
 //!   `type_name` so that separately built binaries agree, each with a sequence number and a
 //!   CLOCK_MONOTONIC stamp in nanoseconds.
 //! - [`services`]: the one place that names every service and sets its quality of service.
-//! - [`device`]: small device traits (read sensors, write commands) that the daemon's tasks use,
-//!   implemented by the iceoryx2 backend and by the in-process simulated backend alike.
-//! - [`ipc`]: the iceoryx2 backend.
-//! - [`inproc`]: the in-process backend: mailboxes stamped with a virtual clock, for lockstep
-//!   runs in one thread.
+//! - [`device`]: the port traits, [`device::Source`] and [`device::Sink`], that the daemon's tasks
+//!   read sensors and write commands through: the newest sample or every one in order, with the
+//!   samples lost counted from the sequence numbers; large frames written and read in place.
+//! - [`backend`]: [`backend::Backend`], one type that names a whole transport (its sources,
+//!   sinks and the endpoint that opens them) so that code generic over it runs on either
+//!   backend; `tests/conformance.rs` runs one suite against both.
+//! - [`ipc`]: the iceoryx2 backend, [`ipc::IpcBackend`]: ports on an [`ipc::IpcNode`], stamped
+//!   with CLOCK_MONOTONIC.
+//! - [`inproc`]: the in-process backend, [`inproc::InProcBackend`]: mailboxes on an
+//!   [`inproc::InProcEndpoint`], stamped with a virtual clock, for lockstep runs in one thread.
 //! - [`clock`]: CLOCK_MONOTONIC in nanoseconds.
 //! - [`bytes`]: messages from raw bytes, for the fuzz targets and property tests.
 
+pub mod backend;
 pub mod bytes;
 pub mod clock;
 pub mod device;
