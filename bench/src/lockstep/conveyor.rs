@@ -15,7 +15,6 @@ use rtcd_sim::sonar::Reflector;
 
 use super::audit::CommandAudit;
 use super::harness::Lockstep;
-use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use super::sonar::SonarLockstep;
 use crate::config::World;
 use crate::hardware::cell::conveyor_sample;
@@ -24,6 +23,7 @@ use rtcd::config::Config;
 use rtcd::drive::{CommandGuard, GuardParams};
 use rtcd::scheduler::CycleHooks;
 use rtcd::tasks::conveyor::{ConveyorParams, ConveyorTask};
+use rtcd_hal::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 
 /// The simulated side: the cell and the drive.
 pub struct ConveyorSim {

@@ -1,5 +1,5 @@
 //! Lockstep runs: a daemon task against its simulated plant and drive in one thread, on a
-//! virtual clock, through the in-process mailboxes ([`inproc`]) instead of shared memory:
+//! virtual clock, through the in-process mailboxes (`rtcd_hal::inproc`) instead of shared memory:
 //! deterministic, no sleeping, faster than real time. The task code is the daemon's own; only
 //! the ports and the clock differ. One [`harness::Lockstep`] for every plant ([`conveyor`]: the
 //! cell, [`srms`]: the arm); [`sonar`] renders and locates pings for the guarded tasks; [`audit`]
@@ -8,7 +8,7 @@
 pub mod audit;
 pub mod conveyor;
 pub mod harness;
-pub mod inproc;
+
 pub mod sonar;
 pub mod srms;
 

@@ -5,9 +5,9 @@ use rtcd_hal::device::Sink;
 use rtcd_hal::wire::SonarDetections;
 use rtcd_sim::sonar::Reflector;
 
-use super::inproc::MailSender;
 use rtcd::config::Config;
 use rtcd::tasks::sonar::Locator;
+use rtcd_hal::inproc::MailSender;
 
 use crate::config::SonarScene;
 use crate::hardware::sonar::SimulatedArray;

@@ -11,6 +11,7 @@ use std::rc::Rc;
 
 use rtcd_control::mutip::TrackingFigures;
 use rtcd_hal::device::Sink;
+use rtcd_hal::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use rtcd_hal::wire::{
     actuator_state, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors,
 };
@@ -18,7 +19,6 @@ use rtcd_sim::sonar::Reflector;
 
 use super::audit::CommandAudit;
 use super::harness::Lockstep;
-use super::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
 use super::sonar::SonarLockstep;
 use crate::config::World;
 use crate::hardware::arm::SimulatedArm;
