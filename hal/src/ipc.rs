@@ -16,7 +16,10 @@ use iceoryx2::prelude::*;
 
 use crate::clock::monotonic_ns;
 use crate::device::{GapCounter, PortError, ReadStats, Sink, Source};
-use crate::services::{node_name, service_name, service_prefix, Channel, Plant, MAX_NODES};
+use crate::services::{
+    node_name, service_name, service_prefix, Channel, Plant, EVENT_MAX_LISTENERS,
+    EVENT_MAX_NOTIFIERS, HISTORY_SIZE, MAX_NODES, SAFE_OVERFLOW,
+};
 use crate::wire::{Header, Stamped, ZeroValid};
 
 /// The iceoryx2 service flavour rtcd uses between processes.
@@ -237,8 +240,8 @@ impl IpcNode {
             .max_publishers(channel.max_publishers())
             .max_subscribers(channel.max_subscribers())
             .subscriber_max_buffer_size(channel.subscriber_buffer())
-            .history_size(0)
-            .enable_safe_overflow(true)
+            .history_size(HISTORY_SIZE)
+            .enable_safe_overflow(SAFE_OVERFLOW)
             .max_nodes(MAX_NODES)
             .open_or_create()
             .map_err(|e| format!("cannot open service '{name}': {e:?}"))?;
@@ -254,8 +257,8 @@ impl IpcNode {
         self.node
             .service_builder(&sname)
             .event()
-            .max_notifiers(4)
-            .max_listeners(4)
+            .max_notifiers(EVENT_MAX_NOTIFIERS)
+            .max_listeners(EVENT_MAX_LISTENERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
             .map_err(|e| format!("cannot open event service '{name}': {e:?}"))

@@ -84,6 +84,21 @@ impl Channel {
 /// Most nodes on one service: the three processes, tools, and a test harness.
 pub const MAX_NODES: usize = 16;
 
+/// Samples a subscriber is given from before it connected: none; it reads what is published
+/// after it connected.
+pub const HISTORY_SIZE: usize = 0;
+
+/// A subscriber whose buffer is full loses its oldest sample to the newest one (counted through
+/// the sequence numbers); the publisher never blocks.
+pub const SAFE_OVERFLOW: bool = true;
+
+/// Notifiers on the event service paired with each publish-subscribe service: the publisher's
+/// and the wakers of the subscribers' processes ([`crate::ipc::IpcNode::waker`]).
+pub const EVENT_MAX_NOTIFIERS: usize = 4;
+
+/// Listeners on the event service paired with each publish-subscribe service: one a subscriber.
+pub const EVENT_MAX_LISTENERS: usize = 4;
+
 /// Instance names are restricted so that they are safe in service names and file names.
 pub fn validate_instance(instance: &str) -> Result<(), String> {
     if instance.is_empty() || instance.len() > 48 {
