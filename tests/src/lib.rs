@@ -86,17 +86,23 @@ impl Bench {
 
     /// Starts `rtcd <args..>` with this bench's configuration; output goes to `<name>.log`.
     pub fn start(&self, name: &str, args: &[&str]) -> Child {
+        let mut cmd = Command::new(rtcd_bin());
+        cmd.args(args)
+            .args(["--config", self.config.to_str().unwrap()])
+            .env("RUST_LOG", "info");
+        self.spawn(name, cmd)
+    }
+
+    /// Starts `cmd` (a process of another language, say) with its output in `<name>.log`.
+    pub fn spawn(&self, name: &str, mut cmd: Command) -> Child {
         let log = self.dir.join(format!("{name}.log"));
         let f = std::fs::File::create(&log).unwrap();
-        let child = Command::new(rtcd_bin())
-            .args(args)
-            .args(["--config", self.config.to_str().unwrap()])
-            .env("RUST_LOG", "info")
+        let child = cmd
             .stdin(Stdio::null())
             .stdout(f.try_clone().unwrap())
             .stderr(f)
             .spawn()
-            .expect("starting rtcd");
+            .unwrap_or_else(|e| panic!("starting {:?}: {e}", cmd.get_program()));
         Child {
             child: Some(child),
             log,
