@@ -9,13 +9,14 @@
 
 use std::path::PathBuf;
 use std::process::Command;
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use rtcd_hal::clock::monotonic_ns;
-use rtcd_hal::device::Source;
+use rtcd_hal::device::{Sink, Source};
 use rtcd_hal::ipc::{live_node_exists, IpcNode, IpcSubscriber};
 use rtcd_hal::services::{Channel, Plant};
-use rtcd_hal::wire::{actuator_state, ActuatorCommand, ActuatorReport, Header};
+use rtcd_hal::wire::{actuator_state, command_mode, ActuatorCommand, ActuatorReport, Header};
 use rtcd_tests::{wait_for, Bench, Child};
 
 const START: Duration = Duration::from_secs(20);
@@ -23,6 +24,27 @@ const START: Duration = Duration::from_secs(20);
 const ACTIVE: &str = "-> Active";
 /// The role the daemon's death watch looks for (daemon/src/peers.rs).
 const ROLE: &str = "actuator-conveyor";
+
+/// One bench at a time. iceoryx2 removes every dead node's resources whenever a node is created
+/// (its `cleanup_dead_nodes_on_creation`), so another test's processes starting between a kill
+/// and the next daemon's start would clean the killed daemon's node before that daemon can.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A bench whose budgets are generous: these tests are about the drive's protocol, and debug
+/// builds of several processes on two shared cores have tails of several milliseconds (the
+/// shipped 2 ms sensor and 3 ms drive budgets would send the plant to SafeStop now and then).
+fn bench(name: &str) -> Bench {
+    let b = Bench::new(name);
+    b.write_config(&[
+        ("conveyor.task", "stale_after_periods", "50"),
+        ("conveyor.actuator", "freshness_periods", "50"),
+    ]);
+    b
+}
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -202,7 +224,8 @@ fn c_type_name_macro(rust: &str) -> String {
 
 #[test]
 fn sigterm_during_motion_with_the_python_drive_stops_safely_exits_zero_and_leaves_nothing() {
-    let b = Bench::new("py-sigterm");
+    let _serial = serial();
+    let b = bench("py-sigterm");
     let mut act = start_python_drive(&b);
     let mut plant = b.start_plant();
     let mut d = b.start_daemon();
@@ -259,7 +282,8 @@ fn sigterm_during_motion_with_the_python_drive_stops_safely_exits_zero_and_leave
 
 #[test]
 fn a_killed_daemon_leaves_the_python_drive_latched_at_its_safe_output() {
-    let b = Bench::new("py-sigkill");
+    let _serial = serial();
+    let b = bench("py-sigkill");
     let mut act = start_python_drive(&b);
     let _plant = b.start_plant();
     let mut d = b.start_daemon();
@@ -281,7 +305,8 @@ fn a_killed_daemon_leaves_the_python_drive_latched_at_its_safe_output() {
 
 #[test]
 fn a_daemon_restarted_after_a_crash_cleans_up_and_re_arms_the_python_drive() {
-    let b = Bench::new("py-restart");
+    let _serial = serial();
+    let b = bench("py-restart");
     let mut act = start_python_drive(&b);
     let _plant = b.start_plant();
     let mut d = b.start_daemon();
@@ -318,4 +343,100 @@ fn a_daemon_restarted_after_a_crash_cleans_up_and_re_arms_the_python_drive() {
     assert_eq!(a["final_output"].as_f64(), Some(0.0), "{a}");
     assert!(a["latches"].as_u64().unwrap() >= 1, "{a}");
     assert_eq!(a["commands_invalid"].as_u64(), Some(0), "{a}");
+}
+
+#[test]
+fn the_python_drive_refuses_invalid_commands_clamps_and_follows_the_arming_epoch() {
+    // The test stands in for the daemon: it publishes the commands and reads the reports.
+    let _serial = serial();
+    let b = bench("py-contract");
+    let mut act = start_python_drive(&b);
+    let node = IpcNode::open(&b.instance, "test-daemon").unwrap();
+    let mut commands = node
+        .publisher::<ActuatorCommand>(Plant::Conveyor, Channel::Commands)
+        .unwrap();
+    let mut reports = node
+        .subscriber::<ActuatorReport>(Plant::Conveyor, Channel::Reports)
+        .unwrap();
+    let unarmed = wait_for(&mut reports, START, "from the drive", |_| true);
+    assert_eq!(unarmed.state, actuator_state::UNARMED, "{unarmed:?}");
+    assert_eq!(unarmed.n_channels, 1, "{unarmed:?}");
+    let command = |mode: u32, epoch: u32, values: &[f64]| {
+        let mut c = ActuatorCommand {
+            mode,
+            arm_epoch: epoch,
+            n_channels: values.len() as u32,
+            ..Default::default()
+        };
+        c.values[..values.len()].copy_from_slice(values);
+        c
+    };
+    let drive = command_mode::DRIVE;
+    // Epoch 0 does not arm; a non-finite value, two channels and an unknown mode are invalid.
+    for c in [
+        command(drive, 0, &[1.0]),
+        command(drive, 1, &[f64::NAN]),
+        command(drive, 1, &[1.0, 1.0]),
+        command(7, 1, &[1.0]),
+    ] {
+        commands.send(c).unwrap();
+    }
+    let refused = wait_for(&mut reports, START, "counting 4 refused", |r| {
+        r.commands_refused == 4
+    });
+    assert_eq!(refused.state, actuator_state::UNARMED, "{refused:?}");
+    assert_eq!(refused.applied[0], 0.0, "{refused:?}");
+    // Epoch 1 arms it; 50 V is clamped to the 10 V limit.
+    commands.send(command(drive, 1, &[50.0])).unwrap();
+    let driving = wait_for(&mut reports, START, "driving", |r| {
+        r.state == actuator_state::DRIVING
+    });
+    assert_eq!(
+        (driving.applied[0], driving.clamps),
+        (10.0, 1),
+        "{driving:?}"
+    );
+    assert_eq!((driving.arm_epoch, driving.cmd_seq), (1, 5), "{driving:?}");
+    // No command within the deadline: latched at 0 V under epoch 1.
+    let latched = wait_for(&mut reports, START, "latched", |r| {
+        r.state == actuator_state::LATCHED
+    });
+    assert_eq!(latched.applied[0], 0.0, "{latched:?}");
+    assert_eq!((latched.arm_epoch, latched.latches), (1, 1), "{latched:?}");
+    act.wait_for_log("safe output latched", START);
+    // Epoch 1 again is refused; epoch 2 re-arms it.
+    commands.send(command(drive, 1, &[2.0])).unwrap();
+    let still = wait_for(&mut reports, START, "counting a 5th refusal", |r| {
+        r.commands_refused == 5
+    });
+    assert_eq!(still.state, actuator_state::LATCHED, "{still:?}");
+    commands.send(command(drive, 2, &[-3.0])).unwrap();
+    let rearmed = wait_for(&mut reports, START, "re-armed", |r| {
+        r.state == actuator_state::DRIVING
+    });
+    assert_eq!(
+        (rearmed.applied[0], rearmed.arm_epoch),
+        (-3.0, 2),
+        "{rearmed:?}"
+    );
+    // A safe command gives 0 V at once, whatever its values.
+    commands
+        .send(command(command_mode::SAFE, 2, &[4.0]))
+        .unwrap();
+    let safe = wait_for(&mut reports, START, "safe commanded", |r| {
+        r.state == actuator_state::SAFE_COMMANDED
+    });
+    assert_eq!(safe.applied[0], 0.0, "{safe:?}");
+    assert_eq!(safe.commands_received, 8, "{safe:?}");
+    assert_eq!(safe.command_gaps, 0, "{safe:?}");
+    act.signal(libc::SIGTERM);
+    let (st, _) = act.wait_exit(Duration::from_secs(5));
+    assert_eq!(st.code(), Some(0), "{}", act.log_text());
+    let a = b.json("actuator.json");
+    assert_eq!(a["commands_received"].as_u64(), Some(8), "{a}");
+    assert_eq!(a["commands_invalid"].as_u64(), Some(3), "{a}");
+    assert_eq!(a["commands_refused"].as_u64(), Some(5), "{a}");
+    assert_eq!(a["clamps"].as_u64(), Some(1), "{a}");
+    assert!(a["latches"].as_u64().unwrap() >= 1, "{a}");
+    assert_eq!(a["final_output"].as_f64(), Some(0.0), "{a}");
 }
