@@ -109,8 +109,6 @@ impl Bench {
     /// the simulated plant and drives) with this bench's configuration; output goes to
     /// `<name>.log`.
     pub fn start(&self, name: &str, args: &[&str]) -> Child {
-        let log = self.dir.join(format!("{name}.log"));
-        let f = std::fs::File::create(&log).unwrap();
         let daemon = args.first() == Some(&"run");
         let mut cmd = Command::new(if daemon { rtcd_bin() } else { bench_bin() });
         cmd.args(args)
@@ -118,13 +116,20 @@ impl Bench {
         if args.first() == Some(&"plant") {
             cmd.args(["--world", self.world.to_str().unwrap()]);
         }
+        cmd.env("RUST_LOG", "info");
+        self.spawn(name, cmd)
+    }
+
+    /// Starts `cmd` (a process of another language, say) with its output in `<name>.log`.
+    pub fn spawn(&self, name: &str, mut cmd: Command) -> Child {
+        let log = self.dir.join(format!("{name}.log"));
+        let f = std::fs::File::create(&log).unwrap();
         let child = cmd
-            .env("RUST_LOG", "info")
             .stdin(Stdio::null())
             .stdout(f.try_clone().unwrap())
             .stderr(f)
             .spawn()
-            .expect("starting rtcd");
+            .unwrap_or_else(|e| panic!("starting {:?}: {e}", cmd.get_program()));
         Child {
             child: Some(child),
             log,
