@@ -1,0 +1,167 @@
+//! The model itself: [`Srms`], built once from the parameters into lumped boom sections, the
+//! bodies' inertias and the constant stiffness and damping matrices.
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::coords::{MatQ, VecQ, BOOM_OFFSET, N_SECTIONS};
+use super::params::SrmsParams;
+use super::quadrature::gauss_legendre;
+use super::shapes::{bending_mode, BETA_L};
+
+#[derive(Clone, Copy, Debug)]
+pub(super) struct BoomData {
+    pub(super) length_m: f64,
+    /// Per section: position along the boom, mass, torsional inertia, phi1, phi2, sin(pi x / 2L).
+    pub(super) x: [f64; N_SECTIONS],
+    pub(super) m: [f64; N_SECTIONS],
+    pub(super) j: [f64; N_SECTIONS],
+    pub(super) shape: [[f64; 3]; N_SECTIONS],
+    /// phi1(L), phi2(L), phi1'(L), phi2'(L).
+    pub(super) tip: [f64; 4],
+}
+
+/// The SRMS model. Construct once with [`Srms::new`]; every method afterwards is heap-free.
+#[derive(Clone, Copy, Debug)]
+pub struct Srms {
+    pub(super) params: SrmsParams,
+    pub(super) booms: [BoomData; 2],
+    /// Centre-of-mass inertia of link 1, 4, 5, 6 and the payload, in their frames.
+    pub(super) body_mass: [f64; 5],
+    pub(super) body_j: [Matrix3<f64>; 5],
+    pub(super) body_cm: [f64; 5],
+    pub(super) k: MatQ,
+    pub(super) d: MatQ,
+    /// Diagonals of `K` and `D` (both diagonal).
+    pub(super) k_diag: VecQ,
+    pub(super) d_diag: VecQ,
+}
+
+const LINK_OF_BODY: [usize; 4] = [0, 3, 4, 5];
+
+impl Srms {
+    /// Builds the model; a one-line error on invalid parameters.
+    pub fn new(params: SrmsParams) -> Result<Self, String> {
+        params.validate()?;
+        let (gx, gw) = gauss_legendre::<N_SECTIONS>();
+        let mut booms = [BoomData {
+            length_m: 0.0,
+            x: [0.0; N_SECTIONS],
+            m: [0.0; N_SECTIONS],
+            j: [0.0; N_SECTIONS],
+            shape: [[0.0; 3]; N_SECTIONS],
+            tip: [0.0; 4],
+        }; 2];
+        let mut k = MatQ::zeros();
+        for (b, boom) in booms.iter_mut().enumerate() {
+            let link = &params.links[b + 1];
+            let l = link.length_m;
+            boom.length_m = l;
+            for i in 0..N_SECTIONS {
+                let x = 0.5 * l * (gx[i] + 1.0);
+                let w = 0.5 * l * gw[i];
+                boom.x[i] = x;
+                boom.m[i] = link.mass_kg / l * w;
+                boom.j[i] = link.j_roll_kgm2 / l * w;
+                boom.shape[i] = [
+                    bending_mode(0, l, x).0,
+                    bending_mode(1, l, x).0,
+                    (std::f64::consts::PI * x / (2.0 * l)).sin(),
+                ];
+            }
+            let (p1, d1) = bending_mode(0, l, l);
+            let (p2, d2) = bending_mode(1, l, l);
+            boom.tip = [p1, p2, d1, d2];
+            let st = &params.booms[b];
+            let o = BOOM_OFFSET + 6 * b;
+            let kb = |j: usize| st.ei_nm2 * (BETA_L[j] / l).powi(4) * l;
+            let axial = (std::f64::consts::PI / (2.0 * l)).powi(2) * l / 2.0;
+            k[(o, o)] = kb(0);
+            k[(o + 1, o + 1)] = kb(1);
+            k[(o + 2, o + 2)] = kb(0);
+            k[(o + 3, o + 3)] = kb(1);
+            k[(o + 4, o + 4)] = st.ea_n * axial;
+            k[(o + 5, o + 5)] = st.gj_nm2 * axial;
+        }
+        let mut body_mass = [0.0; 5];
+        let mut body_j = [Matrix3::zeros(); 5];
+        let mut body_cm = [0.0; 5];
+        for (bi, &li) in LINK_OF_BODY.iter().enumerate() {
+            let l = &params.links[li];
+            let md2 = l.mass_kg * l.length_m * l.length_m / 4.0;
+            body_mass[bi] = l.mass_kg;
+            body_cm[bi] = l.length_m / 2.0;
+            body_j[bi] = Matrix3::from_diagonal(&Vector3::new(
+                l.j_roll_kgm2,
+                l.j_pitch_kgm2 - md2,
+                l.j_yaw_kgm2 - md2,
+            ));
+        }
+        let p = &params.payload;
+        let s = params.payload_scale;
+        let md2 = p.mass_kg * p.cm_offset_m * p.cm_offset_m;
+        body_mass[4] = p.mass_kg * s;
+        body_cm[4] = p.cm_offset_m;
+        body_j[4] = Matrix3::from_diagonal(&Vector3::new(
+            p.j_roll_kgm2 * s,
+            (p.j_pitch_kgm2 - md2) * s,
+            (p.j_yaw_kgm2 - md2) * s,
+        ));
+        let d = k * params.stiffness_damping_s;
+        let k_diag = k.diagonal();
+        let d_diag = d.diagonal();
+        Ok(Srms {
+            params,
+            booms,
+            body_mass,
+            body_j,
+            body_cm,
+            k,
+            d,
+            k_diag,
+            d_diag,
+        })
+    }
+
+    /// The parameters the model was built from.
+    pub fn params(&self) -> &SrmsParams {
+        &self.params
+    }
+
+    /// The stiffness matrix `K = diag(0, K_ee)` (constant).
+    pub fn stiffness(&self) -> &MatQ {
+        &self.k
+    }
+
+    /// The damping matrix `D = diag(0, D_ee)` (constant).
+    pub fn damping(&self) -> &MatQ {
+        &self.d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::srms::test_support::model;
+
+    #[test]
+    fn quadrature_integrates_mode_shapes() {
+        let m = model();
+        for bd in &m.booms {
+            let mu = bd.m.iter().sum::<f64>() / bd.length_m;
+            let mut int = [[0.0; 3]; 3];
+            for i in 0..N_SECTIONS {
+                for a in 0..3 {
+                    for b in 0..3 {
+                        int[a][b] += bd.m[i] * bd.shape[i][a] * bd.shape[i][b] / mu;
+                    }
+                }
+            }
+            let l = bd.length_m;
+            assert!((int[0][0] / l - 1.0).abs() < 1e-9, "{:?}", int);
+            assert!((int[1][1] / l - 1.0).abs() < 1e-6, "{:?}", int);
+            assert!((int[0][1] / l).abs() < 1e-8, "{:?}", int);
+            assert!((int[2][2] / l - 0.5).abs() < 1e-12, "{:?}", int);
+            assert!((bd.tip[0].abs() - 2.0).abs() < 1e-9);
+        }
+    }
+}
