@@ -9,7 +9,8 @@
 //! Hamiltonian eigenvalue on the imaginary axis); the loop is then checked on the exact plant.
 
 use super::discretise::{tustin, zoh, DiscreteController};
-use super::synthesis::{central_controller, gamma_optimal, GeneralizedPlant, HinfSolution};
+use super::plant::GeneralizedPlant;
+use super::synthesis::{central_controller, gamma_optimal, HinfSolution};
 use super::{eigenvalues, spectral_abscissa, spectral_radius, StateSpace};
 use nalgebra::{Complex, DMatrix};
 

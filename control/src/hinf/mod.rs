@@ -13,13 +13,15 @@
 pub mod conveyor;
 pub mod discretise;
 pub mod norm;
+pub mod plant;
 pub mod riccati;
 pub mod synthesis;
 
 pub use discretise::{tustin, zoh, DiscreteController, MAX_ORDER};
-pub use norm::{closed_loop, hinf_norm_sweep, NormEstimate};
+pub use norm::{hinf_norm_sweep, NormEstimate};
+pub use plant::{closed_loop, GeneralizedPlant};
 pub use riccati::{care, care_residual, lyapunov};
-pub use synthesis::{central_controller, gamma_optimal, GeneralizedPlant, HinfSolution};
+pub use synthesis::{central_controller, gamma_optimal, HinfSolution};
 
 use nalgebra::{Complex, DMatrix};
 

@@ -1,41 +1,10 @@
-//! The closed loop F_l(G, K) and an H-infinity norm computed without any Riccati equation: a
-//! logarithmic frequency sweep of the largest singular value, then golden-section refinement
-//! around the largest samples. It is a lower bound that converges to the norm; independent of the
-//! synthesis code, so tests can hold the synthesis to it.
+//! An H-infinity norm computed without any Riccati equation: a logarithmic frequency sweep of the
+//! largest singular value, then golden-section refinement around the largest samples. It is a
+//! lower bound that converges to the norm; independent of the synthesis code, so tests can hold
+//! the synthesis to it.
 
-use super::synthesis::GeneralizedPlant;
-use super::{spectral_abscissa, StateSpace};
-use nalgebra::{Complex, DMatrix};
-
-/// Lower fractional transformation of a generalized plant (D22 = 0) with a controller y -> u.
-pub fn closed_loop(g: &GeneralizedPlant, k: &StateSpace) -> Result<StateSpace, String> {
-    if k.inputs() != g.ny || k.outputs() != g.nu {
-        return Err(format!(
-            "controller is {}x{} (out x in), the plant needs {}x{}",
-            k.outputs(),
-            k.inputs(),
-            g.nu,
-            g.ny
-        ));
-    }
-    let (n, nk) = (g.n(), k.order());
-    let (a, b1, b2, c1, c2) = (&g.ss.a, g.b1(), g.b2(), g.c1(), g.c2());
-    let (d11, d12, d21) = (g.d11(), g.d12(), g.d21());
-    let mut acl = DMatrix::zeros(n + nk, n + nk);
-    acl.view_mut((0, 0), (n, n))
-        .copy_from(&(a + &b2 * &k.d * &c2));
-    acl.view_mut((0, n), (n, nk)).copy_from(&(&b2 * &k.c));
-    acl.view_mut((n, 0), (nk, n)).copy_from(&(&k.b * &c2));
-    acl.view_mut((n, n), (nk, nk)).copy_from(&k.a);
-    let mut bcl = DMatrix::zeros(n + nk, g.nw);
-    bcl.rows_mut(0, n).copy_from(&(&b1 + &b2 * &k.d * &d21));
-    bcl.rows_mut(n, nk).copy_from(&(&k.b * &d21));
-    let mut ccl = DMatrix::zeros(g.nz, n + nk);
-    ccl.columns_mut(0, n).copy_from(&(&c1 + &d12 * &k.d * &c2));
-    ccl.columns_mut(n, nk).copy_from(&(&d12 * &k.c));
-    let dcl = &d11 + &d12 * &k.d * &d21;
-    StateSpace::new(acl, bcl, ccl, dcl)
-}
+use super::{spectral_abscissa, spectral_radius, StateSpace};
+use nalgebra::Complex;
 
 /// The estimate: the norm and the frequency where it is attained.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,7 +36,7 @@ pub fn hinf_norm_sweep(
 ) -> Result<NormEstimate, String> {
     let stable = match discrete_dt_s {
         None => spectral_abscissa(&ss.a) < 0.0,
-        Some(_) => super::spectral_radius(&ss.a) < 1.0,
+        Some(_) => spectral_radius(&ss.a) < 1.0,
     };
     if !stable {
         return Err("system is unstable: its H-infinity norm is infinite".into());
@@ -149,6 +118,7 @@ pub fn hinf_norm_sweep(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::DMatrix;
 
     #[test]
     fn first_and_second_order_peaks() {

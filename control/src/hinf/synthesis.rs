@@ -1,5 +1,5 @@
-//! The generalized plant, the two-Riccati test at one gamma, the central controller and the
-//! gamma iteration (bisection).
+//! The two-Riccati test at one gamma, the central controller and the gamma iteration
+//! (bisection).
 //!
 //! Generalized plant (D22 = 0 required):
 //!   x' = A x + B1 w + B2 u,   z = C1 x + D11 w + D12 u,   y = C2 x + D21 w.
@@ -9,79 +9,10 @@
 //! D12 to [0; I] and D21 to [0, I]; then the general-D11 formulas (Zhou, Doyle, Glover, "Robust and
 //! Optimal Control", theorem 17.1) give the central controller, which is mapped back.
 
+use super::plant::GeneralizedPlant;
 use super::riccati::care;
-use super::{spectral_abscissa, spectral_radius, StateSpace};
+use super::{spectral_radius, StateSpace};
 use nalgebra::DMatrix;
-
-/// A generalized plant: `ss` with inputs [w (nw); u (nu)] and outputs [z (nz); y (ny)].
-#[derive(Debug, Clone, PartialEq)]
-pub struct GeneralizedPlant {
-    pub ss: StateSpace,
-    pub nw: usize,
-    pub nu: usize,
-    pub nz: usize,
-    pub ny: usize,
-}
-
-impl GeneralizedPlant {
-    pub fn new(ss: StateSpace, nw: usize, nu: usize, nz: usize, ny: usize) -> Result<Self, String> {
-        if ss.inputs() != nw + nu || ss.outputs() != nz + ny {
-            return Err(format!(
-                "generalized plant has {} inputs and {} outputs, not nw+nu = {} and nz+ny = {}",
-                ss.inputs(),
-                ss.outputs(),
-                nw + nu,
-                nz + ny
-            ));
-        }
-        if nu == 0 || ny == 0 || nw < ny || nz < nu {
-            return Err(format!(
-                "need nu, ny >= 1, nw >= ny, nz >= nu; got nw {nw}, nu {nu}, nz {nz}, ny {ny}"
-            ));
-        }
-        let g = Self { ss, nw, nu, nz, ny };
-        if g.d22().iter().any(|v| *v != 0.0) {
-            return Err("D22 must be zero (y must not feed through from u)".into());
-        }
-        Ok(g)
-    }
-    pub fn n(&self) -> usize {
-        self.ss.order()
-    }
-    pub fn b1(&self) -> DMatrix<f64> {
-        self.ss.b.columns(0, self.nw).into_owned()
-    }
-    pub fn b2(&self) -> DMatrix<f64> {
-        self.ss.b.columns(self.nw, self.nu).into_owned()
-    }
-    pub fn c1(&self) -> DMatrix<f64> {
-        self.ss.c.rows(0, self.nz).into_owned()
-    }
-    pub fn c2(&self) -> DMatrix<f64> {
-        self.ss.c.rows(self.nz, self.ny).into_owned()
-    }
-    pub fn d11(&self) -> DMatrix<f64> {
-        self.ss.d.view((0, 0), (self.nz, self.nw)).into_owned()
-    }
-    pub fn d12(&self) -> DMatrix<f64> {
-        self.ss
-            .d
-            .view((0, self.nw), (self.nz, self.nu))
-            .into_owned()
-    }
-    pub fn d21(&self) -> DMatrix<f64> {
-        self.ss
-            .d
-            .view((self.nz, 0), (self.ny, self.nw))
-            .into_owned()
-    }
-    pub fn d22(&self) -> DMatrix<f64> {
-        self.ss
-            .d
-            .view((self.nz, self.nw), (self.ny, self.nu))
-            .into_owned()
-    }
-}
 
 /// Everything the test at one gamma produced.
 #[derive(Debug, Clone)]
@@ -402,12 +333,6 @@ pub fn gamma_optimal(g: &GeneralizedPlant, rel_tol: f64) -> Result<(f64, usize),
         }
     }
     Ok((hi, tests))
-}
-
-/// Spectral abscissa of the closed loop of the generalized plant with a controller (for checks).
-pub fn closed_loop_abscissa(g: &GeneralizedPlant, k: &StateSpace) -> Result<f64, String> {
-    let cl = super::norm::closed_loop(g, k)?;
-    Ok(spectral_abscissa(&cl.a))
 }
 
 #[cfg(test)]
