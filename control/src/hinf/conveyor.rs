@@ -10,8 +10,8 @@
 
 use super::discretise::{tustin, zoh, DiscreteController};
 use super::plant::GeneralizedPlant;
+use super::state_space::{eigenvalues, spectral_abscissa, spectral_radius, StateSpace};
 use super::synthesis::{central_controller, gamma_optimal, HinfSolution};
-use super::{eigenvalues, spectral_abscissa, spectral_radius, StateSpace};
 use nalgebra::{Complex, DMatrix};
 
 /// A first-order weight (num[0] s + num[1]) / (den[0] s + den[1]) (den[0] may be 0 only with

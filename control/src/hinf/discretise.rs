@@ -5,7 +5,7 @@
 //! warped: 1.3 % at 200 rad/s and 1 kHz); it is the choice for the controller. `zoh` (exact for
 //! a held input) is what the plant sees from a DAC, used for the sampled closed loop.
 
-use super::StateSpace;
+use super::state_space::{spectral_radius, StateSpace};
 use nalgebra::DMatrix;
 
 /// Largest controller order [`DiscreteController`] holds.
@@ -189,7 +189,7 @@ fn predictor_gain(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<Vec<f64>, String
     let s = (c * &p * c.transpose())[(0, 0)] + r;
     let h = a * &p * c.transpose() / s;
     let ahc = a - &h * c;
-    if super::spectral_radius(&ahc) >= 1.0 || !h.iter().all(|v| v.is_finite()) {
+    if spectral_radius(&ahc) >= 1.0 || !h.iter().all(|v| v.is_finite()) {
         return Err("anti-windup gain: (A, C) not detectable".into());
     }
     Ok(h.iter().copied().collect())

@@ -3,7 +3,7 @@
 //! lower bound that converges to the norm; independent of the synthesis code, so tests can hold
 //! the synthesis to it.
 
-use super::{spectral_abscissa, spectral_radius, StateSpace};
+use super::state_space::{spectral_abscissa, spectral_radius, StateSpace};
 use nalgebra::Complex;
 
 /// The estimate: the norm and the frequency where it is attained.

@@ -1,7 +1,7 @@
 //! The generalized plant, with inputs [w; u] and outputs [z; y], its partition into the blocks
 //! of A, B, C, D, and its closed loop F_l(G, K) with a controller.
 
-use super::{spectral_abscissa, StateSpace};
+use super::state_space::{spectral_abscissa, StateSpace};
 use nalgebra::DMatrix;
 
 /// A generalized plant: `ss` with inputs [w (nw); u (nu)] and outputs [z (nz); y (ny)].

@@ -9,7 +9,7 @@
 //! Failure to converge means eigenvalues of H on (or too near) the imaginary axis: no stabilising
 //! solution. The caller checks stability of A - RX (returned) and the sign of X.
 
-use super::spectral_abscissa;
+use super::state_space::spectral_abscissa;
 use nalgebra::DMatrix;
 
 /// Result of a Riccati solve.

@@ -11,7 +11,7 @@
 
 use super::plant::GeneralizedPlant;
 use super::riccati::care;
-use super::{spectral_radius, StateSpace};
+use super::state_space::{spectral_radius, StateSpace};
 use nalgebra::DMatrix;
 
 /// Everything the test at one gamma produced.
