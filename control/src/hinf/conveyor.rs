@@ -9,8 +9,9 @@
 //! Hamiltonian eigenvalue on the imaginary axis); the loop is then checked on the exact plant.
 
 use super::discretise::{tustin, zoh, DiscreteController};
-use super::synthesis::{central_controller, gamma_optimal, GeneralizedPlant, HinfSolution};
-use super::{eigenvalues, spectral_abscissa, spectral_radius, StateSpace};
+use super::plant::GeneralizedPlant;
+use super::state_space::{eigenvalues, spectral_abscissa, spectral_radius, StateSpace};
+use super::synthesis::{central_controller, gamma_optimal, HinfSolution};
 use nalgebra::{Complex, DMatrix};
 
 /// A first-order weight (num[0] s + num[1]) / (den[0] s + den[1]) (den[0] may be 0 only with
