@@ -22,8 +22,7 @@ use crate::drive::{CommandGuard, GuardParams};
 use crate::process::{EXIT_CONFIG, EXIT_UNAVAILABLE};
 use crate::rt::setup::{setup_current_thread, RtReport};
 
-pub const ROLE: &str = "actuator-conveyor";
-pub const ROLE_SRMS: &str = "actuator-srms";
+pub use rtcd_hal::services::{ACTUATOR_CONVEYOR_ROLE as ROLE, ACTUATOR_SRMS_ROLE as ROLE_SRMS};
 
 /// One actuator group: the plant's drives and their settings.
 #[derive(Debug, Clone)]
@@ -38,9 +37,7 @@ pub struct Group {
     busy_poll: bool,
 }
 
-/// An idle drive (unarmed or latched) still reports this often, so the daemon sees it present
-/// (a driving one reports every command): often enough for an actuator timeout of 10 ms.
-const HEARTBEAT_NS: u64 = 2_000_000;
+use rtcd_hal::services::ACTUATOR_HEARTBEAT_NS as HEARTBEAT_NS;
 
 #[derive(Debug, Default, Serialize)]
 pub struct ActuatorStats {

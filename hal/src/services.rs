@@ -127,6 +127,18 @@ pub fn service_name(instance: &str, plant: Plant, channel: Channel) -> String {
     format!("{}{plant}/{}", service_prefix(instance), channel.as_str())
 }
 
+/// The node role of the daemon: one live node of this name per instance.
+pub const DAEMON_ROLE: &str = "daemon";
+/// The node roles of the actuator processes: the daemon's death watch looks for these names, so
+/// a drive of one's own opens its node under its group's.
+pub const ACTUATOR_CONVEYOR_ROLE: &str = "actuator-conveyor";
+pub const ACTUATOR_SRMS_ROLE: &str = "actuator-srms";
+
+/// An idle drive (unarmed or latched) still reports this often, ns, so that the daemon sees it
+/// present (a driving one reports every command); well inside the daemon's actuator timeout
+/// (100 ms by default, `actuator_timeout_ms`).
+pub const ACTUATOR_HEARTBEAT_NS: u64 = 2_000_000;
+
 /// The iceoryx2 node name of a process role, for `Node::list` and diagnostics.
 pub fn node_name(instance: &str, role: &str) -> String {
     format!("rtcd.{instance}.{role}")
