@@ -260,7 +260,7 @@ fn spawn_alarm(
                     (w, node)
                 }
                 Err(e) => {
-                    let _ = ready_tx.send(Err(e));
+                    let _ = ready_tx.send(Err(e.to_string()));
                     return;
                 }
             };

@@ -147,7 +147,7 @@ fn run_with(
     }
 
     // Start-up hygiene: the resources of killed processes, and a second daemon.
-    let (cleaned, failed) = clean_dead_nodes().map_err(|e| (EXIT_UNAVAILABLE, e))?;
+    let (cleaned, failed) = clean_dead_nodes().map_err(|e| (EXIT_UNAVAILABLE, e.into()))?;
     if cleaned > 0 || failed > 0 {
         tracing::warn!(
             "cleaned the stale iceoryx2 resources of {cleaned} dead process(es){}",
@@ -158,7 +158,7 @@ fn run_with(
             }
         );
     }
-    if live_node_exists(&cfg.instance, ROLE).map_err(|e| (EXIT_UNAVAILABLE, e))? {
+    if live_node_exists(&cfg.instance, ROLE).map_err(|e| (EXIT_UNAVAILABLE, e.into()))? {
         return Err((
             EXIT_UNAVAILABLE,
             format!(

@@ -40,7 +40,7 @@ pub fn init_logging() {
 
 /// Removes the resources of dead iceoryx2 nodes (processes killed before they could clean up).
 /// Returns how many dead nodes were cleaned and how many could not be (no permission).
-pub fn clean_dead_nodes() -> Result<(u64, u64), String> {
+pub fn clean_dead_nodes() -> Result<(u64, u64), IpcError> {
     init_logging();
     let mut cleaned = 0;
     let mut failed = 0;
@@ -62,7 +62,7 @@ pub fn clean_dead_nodes() -> Result<(u64, u64), String> {
 fn for_each_node_of(
     instance: &str,
     mut f: impl FnMut(&str, NodeState<Ipc>) -> CallbackProgression,
-) -> Result<(), String> {
+) -> Result<(), IpcError> {
     let prefix = node_name(instance, "");
     Node::<Ipc>::list(Config::global_config(), |state| {
         let details = match &state {
@@ -84,7 +84,7 @@ fn for_each_node_of(
 /// Removes the resources of this instance's dead nodes and calls `on_dead` with each one's role.
 /// iceoryx2 sees a node dead as soon as its process has died: the process's lock on the node's
 /// monitor is released by the kernel. Returns the number of dead nodes found.
-pub fn reap_dead_nodes(instance: &str, mut on_dead: impl FnMut(&str)) -> Result<u64, String> {
+pub fn reap_dead_nodes(instance: &str, mut on_dead: impl FnMut(&str)) -> Result<u64, IpcError> {
     // Told first, cleaned in a second pass: the cleaning takes milliseconds a node, and the
     // first dead node's plant must not wait for the others' cleaning.
     let mut found = 0;
@@ -107,7 +107,7 @@ pub fn reap_dead_nodes(instance: &str, mut on_dead: impl FnMut(&str)) -> Result<
 }
 
 /// The nodes of this instance: the live ones' roles and process ids, and how many are dead.
-pub fn instance_nodes(instance: &str) -> Result<(Vec<(String, i32)>, u64), String> {
+pub fn instance_nodes(instance: &str) -> Result<(Vec<(String, i32)>, u64), IpcError> {
     let mut alive = Vec::new();
     let mut dead = 0;
     for_each_node_of(instance, |role, state| {
@@ -127,7 +127,7 @@ pub fn instance_nodes(instance: &str) -> Result<(Vec<(String, i32)>, u64), Strin
 
 /// What of this instance is left in iceoryx2's registry: its nodes (alive or dead) and its
 /// services. Both zero once every process of the instance has ended cleanly.
-pub fn instance_resources(instance: &str) -> Result<(u64, u64), String> {
+pub fn instance_resources(instance: &str) -> Result<(u64, u64), IpcError> {
     let mut nodes = 0;
     for_each_node_of(instance, |_, _| {
         nodes += 1;
@@ -145,16 +145,78 @@ pub fn instance_resources(instance: &str) -> Result<(u64, u64), String> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| format!("cannot list iceoryx2 services: {e:?}"))?;
+    .map_err(|e| IpcError::List(format!("cannot list iceoryx2 services: {e:?}")))?;
     Ok((nodes, services))
 }
 
-fn list_error(e: &iceoryx2::node::NodeListFailure) -> String {
-    match e {
+fn list_error(e: &iceoryx2::node::NodeListFailure) -> IpcError {
+    IpcError::List(match e {
         iceoryx2::node::NodeListFailure::InsufficientPermissions => {
             "cannot list iceoryx2 nodes: insufficient permissions (iceoryx2's folder, /tmp/iceoryx2 by default, belongs to another user: run as that user or set up iceoryx2 for several users)".to_string()
         }
         e => format!("cannot list iceoryx2 nodes: {e:?}"),
+    })
+}
+
+/// Why iceoryx2 could not be used. Its text is one line naming the node or service.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum IpcError {
+    /// iceoryx2's registry of nodes or services could not be read.
+    List(String),
+    /// The process's node could not be created.
+    Node { name: String, reason: String },
+    /// A port of instance `instance` could not be opened.
+    Port {
+        instance: String,
+        error: BackendError,
+    },
+    /// A waker could not be made on a service.
+    Waker { service: String, reason: String },
+}
+
+impl core::fmt::Display for IpcError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            IpcError::List(why) => f.write_str(why),
+            IpcError::Node { name, reason } => {
+                write!(f, "cannot create iceoryx2 node '{name}': {reason}")
+            }
+            IpcError::Port { instance, error } => match *error {
+                BackendError::SinkTaken { plant, channel } => write!(
+                    f,
+                    "another process already publishes on '{}': is a second instance '{instance}' running?",
+                    service_name(instance, plant, channel)
+                ),
+                BackendError::TypeMismatch { plant, channel } => write!(
+                    f,
+                    "cannot open service '{}': it carries another message type (a binary of another version?)",
+                    service_name(instance, plant, channel)
+                ),
+                BackendError::Ipc {
+                    plant,
+                    channel,
+                    cause,
+                } => write!(
+                    f,
+                    "{} '{}': {:?}",
+                    cause.what(),
+                    service_name(instance, plant, channel),
+                    cause.reason()
+                ),
+                e => write!(f, "{e}"),
+            },
+            IpcError::Waker { service, reason } => {
+                write!(f, "cannot create a waker on '{service}': {reason}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for IpcError {}
+
+impl From<IpcError> for String {
+    fn from(e: IpcError) -> Self {
+        e.to_string()
     }
 }
 
@@ -182,7 +244,7 @@ pub fn no_access_to_root() -> Option<String> {
 }
 
 /// Whether a live node of this name exists (another process of the same role and instance).
-pub fn live_node_exists(instance: &str, role: &str) -> Result<bool, String> {
+pub fn live_node_exists(instance: &str, role: &str) -> Result<bool, IpcError> {
     init_logging();
     let mut found = false;
     for_each_node_of(instance, |r, state| {
@@ -321,18 +383,20 @@ pub struct IpcNode {
 
 impl IpcNode {
     /// Opens a node named after the role (e.g. "daemon", "plant", "actuator-conveyor").
-    pub fn open(instance: &str, role: &str) -> Result<Self, String> {
+    pub fn open(instance: &str, role: &str) -> Result<Self, IpcError> {
         init_logging();
         let name = node_name(instance, role);
-        let node_name =
-            NodeName::new(&name).map_err(|e| format!("invalid node name '{name}': {e:?}"))?;
+        let node_name = NodeName::new(&name).map_err(|e| IpcError::Node {
+            name: name.clone(),
+            reason: format!("not a valid node name: {e:?}"),
+        })?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| match no_access_to_root() {
-                Some(why) => format!("cannot create iceoryx2 node '{name}': {why}"),
-                None => format!("cannot create iceoryx2 node '{name}': {e:?}"),
+            .map_err(|e| IpcError::Node {
+                name: name.clone(),
+                reason: no_access_to_root().unwrap_or_else(|| format!("{e:?}")),
             })?;
         Ok(Self {
             node,
@@ -388,30 +452,10 @@ impl IpcNode {
             .map_err(|e| fail(IpcOpenError::EventService(e)))
     }
 
-    /// An open failure as the openers that return text describe it: with the whole service
-    /// name, and for a second publisher the likely reason.
-    fn describe(&self, e: BackendError) -> String {
-        match e {
-            BackendError::SinkTaken { plant, channel } => format!(
-                "another process already publishes on '{}': is a second instance '{}' running?",
-                service_name(&self.instance, plant, channel),
-                self.instance
-            ),
-            BackendError::TypeMismatch { plant, channel } => format!(
-                "cannot open service '{}': it carries another message type (a binary of another version?)",
-                service_name(&self.instance, plant, channel)
-            ),
-            BackendError::Ipc {
-                plant,
-                channel,
-                cause,
-            } => format!(
-                "{} '{}': {:?}",
-                cause.what(),
-                service_name(&self.instance, plant, channel),
-                cause.reason()
-            ),
-            e => e.to_string(),
+    fn port_error(&self, error: BackendError) -> IpcError {
+        IpcError::Port {
+            instance: self.instance.clone(),
+            error,
         }
     }
 
@@ -421,16 +465,16 @@ impl IpcNode {
         &self,
         plant: Plant,
         channel: Channel,
-    ) -> Result<IpcPublisher<T>, String> {
-        IpcBackend::sink(self, plant, channel).map_err(|e| self.describe(e))
+    ) -> Result<IpcPublisher<T>, IpcError> {
+        IpcBackend::sink(self, plant, channel).map_err(|e| self.port_error(e))
     }
 
     pub fn subscriber<T: Stamped>(
         &self,
         plant: Plant,
         channel: Channel,
-    ) -> Result<IpcSubscriber<T>, String> {
-        IpcBackend::source(self, plant, channel).map_err(|e| self.describe(e))
+    ) -> Result<IpcSubscriber<T>, IpcError> {
+        IpcBackend::source(self, plant, channel).map_err(|e| self.port_error(e))
     }
 }
 
@@ -454,14 +498,17 @@ impl IpcWaker {
 impl IpcNode {
     /// A waker for the subscribers of a plant's channel in this process (it notifies the event
     /// the channel's publisher notifies; a spurious wake-up is harmless to every reader).
-    pub fn waker(&self, plant: Plant, channel: Channel) -> Result<IpcWaker, String> {
+    pub fn waker(&self, plant: Plant, channel: Channel) -> Result<IpcWaker, IpcError> {
         let name = service_name(&self.instance, plant, channel);
         let notifier = self
             .event(&name, plant, channel)
-            .map_err(|e| self.describe(e))?
+            .map_err(|e| self.port_error(e))?
             .notifier_builder()
             .create()
-            .map_err(|e| format!("cannot create a waker on '{name}': {e:?}"))?;
+            .map_err(|e| IpcError::Waker {
+                service: name.clone(),
+                reason: format!("{e:?}"),
+            })?;
         Ok(IpcWaker { notifier })
     }
 }

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use clap::Args;
-use rtcd::process::EXIT_UNAVAILABLE;
+use rtcd::process::{EXIT_UNAVAILABLE, EXIT_USAGE};
 use rtcd::telemetry::summary::{LatencyHistogram, Percentiles};
 use rtcd_hal::device::GapCounter;
 use rtcd_hal::ipc::{live_node_exists, IpcNode, IpcSubscriber};
@@ -187,11 +187,12 @@ pub fn run(a: LoopArgs) -> ExitCode {
 
 fn measure(a: &LoopArgs) -> Result<(), (u8, String)> {
     let unavailable = |m: String| (EXIT_UNAVAILABLE as u8, m);
+    let ipc = |e: rtcd_hal::ipc::IpcError| (EXIT_UNAVAILABLE as u8, e.to_string());
     if a.duration == 0 {
-        return Err((64, "--duration must be at least 1 s".into()));
+        return Err((EXIT_USAGE as u8, "--duration must be at least 1 s".into()));
     }
-    rtcd_hal::services::validate_instance(&a.instance).map_err(|e| (64, e))?;
-    match live_node_exists(&a.instance, "daemon") {
+    rtcd_hal::services::validate_instance(&a.instance).map_err(|e| (EXIT_USAGE as u8, e))?;
+    match live_node_exists(&a.instance, rtcd_hal::services::DAEMON_ROLE) {
         Ok(true) => {}
         Ok(false) => {
             return Err(unavailable(format!(
@@ -199,25 +200,21 @@ fn measure(a: &LoopArgs) -> Result<(), (u8, String)> {
                 a.instance
             )))
         }
-        Err(e) => return Err(unavailable(e)),
+        Err(e) => return Err(ipc(e)),
     }
-    let node = IpcNode::open(&a.instance, "latency-loop").map_err(unavailable)?;
+    let node = IpcNode::open(&a.instance, "latency-loop").map_err(ipc)?;
     let mut servos = Vec::new();
     for plant in SERVO_PLANTS {
         servos.push(Servo {
             plant,
-            commands: node
-                .subscriber(plant, Channel::Commands)
-                .map_err(unavailable)?,
-            reports: node
-                .subscriber(plant, Channel::Reports)
-                .map_err(unavailable)?,
+            commands: node.subscriber(plant, Channel::Commands).map_err(ipc)?,
+            reports: node.subscriber(plant, Channel::Reports).map_err(ipc)?,
             stats: LoopStats::default(),
         });
     }
     let mut sonar = node
         .subscriber::<SonarDetections>(Plant::Sonar, Channel::Detections)
-        .map_err(unavailable)?;
+        .map_err(ipc)?;
     let mut sonar_hist = LatencyHistogram::default();
     let (mut pings, mut detections) = (0u64, 0u64);
 
