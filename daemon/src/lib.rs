@@ -26,6 +26,7 @@ pub mod peers;
 pub mod process;
 pub mod ring;
 pub mod rt;
+pub mod runner;
 pub mod safety;
 pub mod scheduler;
 pub mod service;
