@@ -1,7 +1,9 @@
 //! The periodic tasks: one a plant, each read -> control -> safety -> publish.
 //!
-//! A task has one time-critical method, [`Task::cycle`], and no-op defaults for the rest. The
-//! runner ([`crate::scheduler`]) owns the ticker, the telemetry ring and the stop flag.
+//! A task has one time-critical method, [`Task::cycle`], and no-op defaults for the rest.
+//! [`crate::scheduler`] runs a task on its ticker and owns the telemetry ring and the stop flag.
+//! The actuated plants' tasks (conveyor, SRMS) are a [`crate::runner::Runner`] around the
+//! plant's own law; the sonar's is a beam former a frame, run by the daemon on the frame's event.
 
 pub mod conveyor;
 pub mod sonar;

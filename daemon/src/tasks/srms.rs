@@ -10,11 +10,11 @@
 //! the drive's own rate loop).
 //!
 //! Modes ([`mode`]): Waiting (not yet armed) -> Manoeuvre -> Holding (after T, the final pose).
-//! The protective stop ([`ZoneGuard`], `[srms.protective_zone]`): while the zone is intruded or
-//! the sonar is silent, the trajectory's clock slows to a halt over `stop_ramp_s` (the reference
-//! decelerates smoothly, never jumps) and the controller holds the pose it stopped at; once the
-//! zone has been clear for `clear_ms` the clock ramps back to speed (Resuming) and the manoeuvre
-//! continues from where it paused. A re-arm after a SafeStop resumes the same way.
+//! The protective stop ([`crate::safety::ZoneGuard`], `[srms.protective_zone]`): while the zone
+//! is intruded or the sonar is silent, the trajectory's clock slows to a halt over `stop_ramp_s`
+//! (the reference decelerates smoothly, never jumps) and the controller holds the pose it stopped
+//! at; once the zone has been clear for `clear_ms` the clock ramps back to speed (Resuming) and
+//! the manoeuvre continues from where it paused. A re-arm after a SafeStop resumes the same way.
 //!
 //! Safety: sensor values finite, joints within their travel, joint rates and elastic deflections
 //! within their limits, the torques finite and within the limit; stale sensors, a missing or
@@ -23,16 +23,14 @@
 use rtcd_control::mutip::{
     share_of_move, time_along, MuTip, Reference, SrmsMeasurement, TrackingErrors, TrackingFigures,
 };
-use rtcd_hal::device::{Absent, Sink, Source};
-use rtcd_hal::wire::{command_mode, ActuatorCommand, ActuatorReport, SonarDetections, SrmsSensors};
+use rtcd_hal::device::Absent;
+use rtcd_hal::wire::SrmsSensors;
 
-use super::Task;
-use crate::config::{Config, ProtectiveZone, SrmsLimits};
-use crate::lifecycle::{Publish, Seen, State, Supervisor, Timing};
+use crate::config::{Config, SrmsLimits};
+use crate::lifecycle::State;
 use crate::rt::ticker::Tick;
-use crate::safety::{
-    check_range, jumped, limit_command, sample_interval_s, Fault, FrozenWatch, ZoneGuard,
-};
+use crate::runner::{Cycle, PlantLaw, Runner, RunnerParams};
+use crate::safety::{check_range, jumped, sample_interval_s, Fault, FrozenWatch};
 pub use crate::telemetry::summary::srms_mode as mode;
 use crate::telemetry::Record;
 
@@ -72,36 +70,28 @@ pub fn build_law(cfg: &Config) -> Result<MuTip, String> {
 #[derive(Debug, Clone, Copy)]
 pub struct SrmsTaskParams {
     pub period_ns: u64,
-    pub stale_after_ns: u64,
-    pub actuator_timeout_ns: u64,
-    pub timing: Timing,
+    /// Freshness, actuator timeout, lifecycle timing, the sonar-guarded zone, the torque limit.
+    pub runner: RunnerParams,
     pub law: MuTip,
     pub limits: SrmsLimits,
     pub stop_ramp_s: f64,
-    /// The sonar-guarded zone (enabled only when the sonar is).
-    pub zone: ProtectiveZone,
 }
 
 impl SrmsTaskParams {
     /// Builds the law (gains (34) at the terminal pose: start-up or reload, never the cycle).
     pub fn from_config(cfg: &Config) -> Result<Self, String> {
         let s = &cfg.srms;
-        let period_ns = s.task.period_ns();
         Ok(Self {
-            period_ns,
-            stale_after_ns: period_ns * s.task.stale_after_periods as u64,
-            actuator_timeout_ns: s.task.actuator_timeout_ms as u64 * 1_000_000,
-            timing: Timing {
-                rearm_after_ns: s.task.rearm_after_ms as u64 * 1_000_000,
-                safe_stop_ns: s.task.safe_stop_ms as u64 * 1_000_000,
-            },
+            period_ns: s.task.period_ns(),
+            runner: RunnerParams::of(
+                &s.task,
+                &s.protective_zone,
+                cfg.sonar.enabled,
+                s.limits.torque_limit_nm,
+            ),
             law: build_law(cfg)?,
             limits: s.limits,
             stop_ramp_s: s.control.stop_ramp_s,
-            zone: ProtectiveZone {
-                enabled: s.protective_zone.enabled && cfg.sonar.enabled,
-                ..s.protective_zone
-            },
         })
     }
 }
@@ -144,22 +134,36 @@ impl TrajectoryClock {
     }
 }
 
-pub struct SrmsTask<S, C, R, D = Absent> {
-    sensors: S,
-    commands: C,
-    reports: R,
-    detections: D,
-    guard: ZoneGuard,
+/// The SRMS arm's task: the [`Runner`] around [`SrmsPlantLaw`].
+pub type SrmsTask<S, C, R, D = Absent> = Runner<SrmsPlantLaw, S, C, R, D>;
+
+impl<S, C, R, D> SrmsTask<S, C, R, D> {
+    /// A task whose arm stops under control while the sonar sees an echo in the zone.
+    pub fn guarded(p: SrmsTaskParams, sensors: S, commands: C, reports: R, detections: D) -> Self {
+        Runner::new(SrmsPlantLaw::new(p), sensors, commands, reports, detections)
+    }
+
+    /// The trajectory's clock: where along (37) the reference is.
+    pub fn clock(&self) -> TrajectoryClock {
+        self.law().clock
+    }
+
+    /// See [`SrmsPlantLaw::progress_s`].
+    pub fn progress_s(&self) -> f64 {
+        self.law().progress_s()
+    }
+
+    /// The tracking measures (38) so far, over the manoeuvre's part run (t <= T).
+    pub fn tracking(&self) -> TrackingFigures {
+        self.law().errors.figures()
+    }
+}
+
+/// What is the arm's own in its cycle: the manoeuvre (its reference, its clock, re-arming and
+/// the torque blend), the mu-tip law, the sensor checks, the tracking measures and the signals.
+pub struct SrmsPlantLaw {
     p: SrmsTaskParams,
-    life: Supervisor,
-    stop_requested: bool,
-    last: SrmsSensors,
-    last_rx_ns: u64,
-    sensor_gaps: u64,
-    report: ActuatorReport,
-    report_rx_ns: u64,
     mode: u8,
-    mode_since_ns: u64,
     armed_once: bool,
     /// The tip's position when the manoeuvre started, m (the trace's path measures).
     start_pos_m: Option<[f64; 3]>,
@@ -174,23 +178,13 @@ pub struct SrmsTask<S, C, R, D = Absent> {
     /// wrist joints up past their rate limit within milliseconds.
     torque_blend: f64,
     clock: TrajectoryClock,
-    tau_nm: [f64; JOINTS],
+    /// This cycle's reference, the clock's time it was taken at and the clock's rate.
+    reference: Reference,
+    s_now: f64,
+    rate: f64,
     errors: TrackingErrors,
     /// The joint angles must move while their rates say so.
     theta_watch: FrozenWatch<[f64; JOINTS]>,
-    /// The newest sample that passed every check: what a jump is measured from.
-    last_good: SrmsSensors,
-}
-
-impl<S, C, R> SrmsTask<S, C, R, Absent>
-where
-    S: Source<SrmsSensors>,
-    C: Sink<ActuatorCommand>,
-    R: Source<ActuatorReport>,
-{
-    pub fn new(p: SrmsTaskParams, sensors: S, commands: C, reports: R) -> Self {
-        SrmsTask::guarded(p, sensors, commands, reports, Absent)
-    }
 }
 
 fn measurement(s: &SrmsSensors) -> SrmsMeasurement {
@@ -207,31 +201,11 @@ fn amax(v: &[f64]) -> f64 {
     v.iter().fold(0.0f64, |a, x| a.max(x.abs()))
 }
 
-impl<S, C, R, D> SrmsTask<S, C, R, D>
-where
-    S: Source<SrmsSensors>,
-    C: Sink<ActuatorCommand>,
-    R: Source<ActuatorReport>,
-    D: Source<SonarDetections>,
-{
-    /// A task whose arm stops under control while the sonar sees an echo in the zone.
-    pub fn guarded(p: SrmsTaskParams, sensors: S, commands: C, reports: R, detections: D) -> Self {
+impl SrmsPlantLaw {
+    pub fn new(p: SrmsTaskParams) -> Self {
         Self {
-            sensors,
-            commands,
-            reports,
-            detections,
-            guard: ZoneGuard::new(p.zone),
             p,
-            life: Supervisor::default(),
-            stop_requested: false,
-            last: SrmsSensors::default(),
-            last_rx_ns: 0,
-            sensor_gaps: 0,
-            report: ActuatorReport::default(),
-            report_rx_ns: 0,
             mode: mode::WAITING,
-            mode_since_ns: 0,
             armed_once: false,
             start_pos_m: None,
             origin_rad: None,
@@ -240,24 +214,12 @@ where
             start_rate_rad_s: [0.0; JOINTS],
             torque_blend: 1.0,
             clock: TrajectoryClock { s: 0.0, phase: 0.0 },
-            tau_nm: [0.0; JOINTS],
+            reference: Reference::default(),
+            s_now: 0.0,
+            rate: 0.0,
             errors: TrackingErrors::default(),
             theta_watch: FrozenWatch::default(),
-            last_good: SrmsSensors::default(),
         }
-    }
-
-    pub fn epoch(&self) -> u32 {
-        self.life.epoch()
-    }
-
-    pub fn mode(&self) -> u8 {
-        self.mode
-    }
-
-    /// The trajectory's clock: where along (37) the reference is.
-    pub fn clock(&self) -> TrajectoryClock {
-        self.clock
     }
 
     /// How far along the manoeuvre as first armed the reference is, s in `[0, T]` (T once it
@@ -279,20 +241,24 @@ where
         )
     }
 
-    /// The tracking measures (38) so far, over the manoeuvre's part run (t <= T).
-    pub fn tracking(&self) -> TrackingFigures {
-        self.errors.figures()
+    /// The time this cycle covers, s (skipped periods included).
+    fn dt_s(&self, tick: &Tick) -> f64 {
+        self.p.period_ns as f64 * 1e-9 * (1 + tick.skipped) as f64
     }
+}
 
-    fn set_mode(&mut self, m: u8, now_ns: u64) {
-        if self.mode != m {
-            self.mode = m;
-            self.mode_since_ns = now_ns;
-        }
+impl PlantLaw for SrmsPlantLaw {
+    type Sensors = SrmsSensors;
+    type Params = SrmsTaskParams;
+    /// The joint drives: a torque channel a joint.
+    const CHANNELS: usize = JOINTS;
+
+    fn runner_params(&self) -> RunnerParams {
+        self.p.runner
     }
 
     /// Safety on the sample (`prev`: the newest sample that passed).
-    fn check_sensors(&mut self, s: &SrmsSensors, prev: &SrmsSensors) -> Fault {
+    fn check(&mut self, s: &SrmsSensors, prev: &SrmsSensors) -> Fault {
         if s.validate().is_err() {
             return Fault::NonFiniteSensor;
         }
@@ -347,69 +313,25 @@ where
         ) {
             return Fault::FrozenSensor;
         }
-        self.last_good = *s;
         Fault::None
     }
-}
 
-impl<S, C, R, D> Task for SrmsTask<S, C, R, D>
-where
-    S: Source<SrmsSensors>,
-    C: Sink<ActuatorCommand>,
-    R: Source<ActuatorReport>,
-    D: Source<SonarDetections>,
-{
-    type Params = SrmsTaskParams;
-
-    fn cycle(&mut self, tick: &Tick, rec: &mut Record) {
-        let now = tick.wake_ns;
-        let dt_s = self.p.period_ns as f64 * 1e-9 * (1 + tick.skipped) as f64;
-        // Read.
-        let mut fault = Fault::None;
-        let mut fresh = false;
-        if let Ok((Some(s), stats)) = self.sensors.read_latest() {
-            self.sensor_gaps += stats.gaps;
-            if s.header.seq != self.last.header.seq {
-                fresh = true;
-                self.last = s;
-                self.last_rx_ns = now;
-            } else if s.header.stamp_ns != self.last.header.stamp_ns {
-                fault = Fault::StuckSequence;
-            }
-        }
-        // A report that does not validate is not the drives' word (see the conveyor task).
-        if let Ok((Some(r), _)) = self.reports.read_latest() {
-            if r.validate(JOINTS as u32).is_ok() {
-                self.report = r;
-                self.report_rx_ns = now;
-            }
-        }
-        let s = self.last;
-        if fresh && fault == Fault::None {
-            let good = self.last_good;
-            fault = self.check_sensors(&s, &good);
-        }
-        let sensors_fresh = self.last_rx_ns != 0
-            && now.saturating_sub(self.last.header.stamp_ns) <= self.p.stale_after_ns;
-        let m = measurement(&s);
-        if fresh && fault == Fault::None && !self.armed_once {
+    fn control(&mut self, cx: &Cycle<'_, SrmsSensors>, raw: &mut [f64]) {
+        let s = cx.sample;
+        let dt_s = self.dt_s(cx.tick);
+        if cx.sample_ok() && !self.armed_once {
             // The manoeuvre starts where the arm is when it is first armed.
             self.p.law.set_start(s.theta_rad);
         }
 
-        // The sonar's verdict on the protective zone.
-        let detections = match self.detections.read_latest() {
-            Ok((msg, _)) => msg,
-            Err(_) => None,
-        };
-        let zone_occupied = self.guard.must_stop(now, detections.as_ref());
-
         // The reference: the trajectory's clock runs only while Active.
-        let s_now = self.clock.s;
-        let (rate, rate_dot) = if self.life.state() == State::Active {
-            let rr = self.clock.advance(dt_s, self.p.stop_ramp_s, !zone_occupied);
+        self.s_now = self.clock.s;
+        let (rate, rate_dot) = if cx.state == State::Active {
+            let rr = self
+                .clock
+                .advance(dt_s, self.p.stop_ramp_s, !cx.zone_occupied);
             let t_final = self.p.law.config().t_final_s;
-            let next_mode = if zone_occupied {
+            let next_mode = if cx.zone_occupied {
                 mode::PROTECTIVE_STOP
             } else if self.clock.rate() < 1.0 {
                 mode::RESUMING
@@ -418,161 +340,113 @@ where
             } else {
                 mode::MANOEUVRE
             };
-            self.set_mode(next_mode, now);
+            self.mode = next_mode;
             rr
         } else {
             (0.0, 0.0)
         };
-        let reference: Reference = self.p.law.reference(s_now, rate, rate_dot);
+        self.rate = rate;
+        self.reference = self.p.law.reference(self.s_now, rate, rate_dot);
 
-        // Control: a new sample gives a new torque; a missed one holds the last (a zero-order
-        // hold; a sample stale past the limit stops the plant below).
-        if fresh && fault == Fault::None {
-            self.tau_nm = self.p.law.outer_torque_to(&reference, &m);
-        } else if fault != Fault::None {
-            self.tau_nm = [0.0; JOINTS];
+        // A new sample gives a new torque; a missed one holds the last (a zero-order hold; a
+        // sample stale past the limit stops the plant).
+        if cx.sample_ok() {
+            raw.copy_from_slice(&self.p.law.outer_torque_to(&self.reference, &measurement(s)));
+        } else if cx.fault != Fault::None {
+            raw.fill(0.0);
         }
-        // Safety on the command.
-        let mut tau = [0.0; JOINTS];
-        for (out, raw) in tau.iter_mut().zip(self.tau_nm) {
-            match limit_command(raw, self.p.limits.torque_limit_nm) {
-                Ok(v) => *out = v,
-                Err(f) => {
-                    fault = f;
-                }
-            }
-        }
-        if fault == Fault::NonFiniteCommand {
-            tau = [0.0; JOINTS];
-            self.tau_nm = tau;
-        }
+    }
 
-        // The manoeuvre's tracking measures (38), over t <= T while the arm is driven.
-        if self.life.state() == State::Active
-            && fresh
-            && fault == Fault::None
-            && s_now <= self.p.law.config().t_final_s
+    /// The manoeuvre's tracking measures (38), over t <= T while the arm is driven.
+    fn limited(&mut self, cx: &Cycle<'_, SrmsSensors>, cmd: &[f64]) {
+        if cx.state == State::Active
+            && cx.sample_ok()
+            && self.s_now <= self.p.law.config().t_final_s
         {
+            let m = measurement(cx.sample);
+            let mut tau = [0.0; JOINTS];
+            tau.copy_from_slice(cmd);
             self.errors.add(
-                dt_s,
+                self.dt_s(cx.tick),
                 &m.rho,
                 &m.rho_dot,
-                &reference.rho_d,
-                &reference.rho_d_dot,
+                &self.reference.rho_d,
+                &self.reference.rho_d_dot,
                 &tau,
             );
         }
+    }
 
-        // Lifecycle.
-        let step = self.life.step(
-            now,
-            &Seen {
-                sensors_fresh,
-                report: &self.report,
-                report_rx_ns: self.report_rx_ns,
-                actuator_timeout_ns: self.p.actuator_timeout_ns,
-                fault: fault != Fault::None,
-                stop_requested: self.stop_requested,
-            },
-            &self.p.timing,
-        );
-        if let Some(cause) = step.stop_cause {
-            rec.stop_cause = cause as u8;
-            // The reference waits where it was; a re-arm ramps it back to speed.
-            self.clock.phase = 0.0;
-        }
-        if step.armed() {
-            if self.armed_once {
-                self.set_mode(mode::RESUMING, now);
-                self.torque_blend = 0.0;
-                // The braked arm went on from where its reference paused: a 15 t payload on
-                // flexible booms coasts, and its joints do not keep to the path. Pulling it
-                // back to the paused reference spun the wrist past its rate limit, so the rest
-                // of the manoeuvre is planned anew from where the joints are, at rest, over
-                // the original's time for the share of the move left (at least a quarter of
-                // it, which bounds the new plan's accelerations).
-                if self.clock.s < self.p.law.config().t_final_s {
-                    if let Some(origin) = self.origin_rad {
-                        // From the joints whose rigid pose is where the law's output (the tip,
-                        // booms bent) stands: the new plan starts without an error to pull.
-                        let (start, start_rate) = self
-                            .p
-                            .law
-                            .bumpless_start(&m)
-                            .unwrap_or((s.theta_rad, [0.0; JOINTS]));
-                        let done =
-                            share_of_move(&origin, &self.p.law.config().theta_final_rad, &start)
-                                .clamp(0.0, 1.0);
-                        let t = self.t_final_orig_s * (1.0 - done).max(0.25);
-                        if self.p.law.replan(start, start_rate, t).is_ok() {
-                            self.replanned_t_final_s = Some(t);
-                            self.start_rate_rad_s = start_rate;
-                            // At full rate at once: the plan starts at the arm's own motion.
-                            self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
-                        }
+    fn on_stopped(&mut self, _cx: &Cycle<'_, SrmsSensors>) {
+        // The reference waits where it was; a re-arm ramps it back to speed.
+        self.clock.phase = 0.0;
+    }
+
+    fn on_armed(&mut self, cx: &Cycle<'_, SrmsSensors>) {
+        let s = cx.sample;
+        let m = measurement(s);
+        if self.armed_once {
+            self.mode = mode::RESUMING;
+            self.torque_blend = 0.0;
+            // The braked arm went on from where its reference paused: a 15 t payload on
+            // flexible booms coasts, and its joints do not keep to the path. Pulling it
+            // back to the paused reference spun the wrist past its rate limit, so the rest
+            // of the manoeuvre is planned anew from where the joints are, at rest, over
+            // the original's time for the share of the move left (at least a quarter of
+            // it, which bounds the new plan's accelerations).
+            if self.clock.s < self.p.law.config().t_final_s {
+                if let Some(origin) = self.origin_rad {
+                    // From the joints whose rigid pose is where the law's output (the tip,
+                    // booms bent) stands: the new plan starts without an error to pull.
+                    let (start, start_rate) = self
+                        .p
+                        .law
+                        .bumpless_start(&m)
+                        .unwrap_or((s.theta_rad, [0.0; JOINTS]));
+                    let done = share_of_move(&origin, &self.p.law.config().theta_final_rad, &start)
+                        .clamp(0.0, 1.0);
+                    let t = self.t_final_orig_s * (1.0 - done).max(0.25);
+                    if self.p.law.replan(start, start_rate, t).is_ok() {
+                        self.replanned_t_final_s = Some(t);
+                        self.start_rate_rad_s = start_rate;
+                        // At full rate at once: the plan starts at the arm's own motion.
+                        self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
                     }
                 }
-            } else {
-                // The first arming starts the manoeuvre at once: (37) starts at rest.
-                self.armed_once = true;
-                self.start_pos_m = Some([m.rho[0], m.rho[1], m.rho[2]]);
-                self.origin_rad = Some(self.p.law.config().theta0_rad);
-                self.t_final_orig_s = self.p.law.config().t_final_s;
-                self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
-                self.set_mode(mode::MANOEUVRE, now);
             }
+        } else {
+            // The first arming starts the manoeuvre at once: (37) starts at rest.
+            self.armed_once = true;
+            self.start_pos_m = Some([m.rho[0], m.rho[1], m.rho[2]]);
+            self.origin_rad = Some(self.p.law.config().theta0_rad);
+            self.t_final_orig_s = self.p.law.config().t_final_s;
+            self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
+            self.mode = mode::MANOEUVRE;
         }
+    }
 
-        // Publish.
-        let publish = self.life.state().publishes();
-        let drive = publish == Publish::Drive;
-        if drive && self.torque_blend < 1.0 {
+    /// Blends the law's torque in after a re-arm.
+    fn drive(&mut self, cx: &Cycle<'_, SrmsSensors>, tau: &mut [f64]) {
+        if self.torque_blend < 1.0 {
             let b = TrajectoryClock::rate_of(self.torque_blend);
             for t in tau.iter_mut() {
                 *t *= b;
             }
-            self.torque_blend = (self.torque_blend + dt_s / self.p.stop_ramp_s).min(1.0);
+            self.torque_blend =
+                (self.torque_blend + self.dt_s(cx.tick) / self.p.stop_ramp_s).min(1.0);
         }
-        if publish != Publish::Nothing {
-            let mut cmd = ActuatorCommand {
-                mode: if drive {
-                    command_mode::DRIVE
-                } else {
-                    command_mode::SAFE
-                },
-                arm_epoch: self.life.epoch(),
-                n_channels: JOINTS as u32,
-                sensor_seq: s.header.seq,
-                sensor_stamp_ns: s.header.stamp_ns,
-                cycle_deadline_ns: tick.deadline_ns,
-                cycle_wake_ns: tick.wake_ns,
-                ..Default::default()
-            };
-            if drive {
-                cmd.values[..JOINTS].copy_from_slice(&tau);
-            }
-            if let Ok(h) = self.commands.send(cmd) {
-                rec.cmd_seq = h.seq;
-                rec.cmd_stamp_ns = h.stamp_ns;
-            }
-        }
+    }
 
+    fn record(&self, cx: &Cycle<'_, SrmsSensors>, commanded: &[f64], rec: &mut Record) {
+        let s = cx.sample;
+        let m = measurement(s);
+        let reference = &self.reference;
         let mut e_pos = 0.0;
         let mut e_att = 0.0;
         for i in 0..3 {
             e_pos += (m.rho[i] - reference.rho_d[i]).powi(2);
             e_att += rtcd_control::mutip::wrap_angle(m.rho[3 + i] - reference.rho_d[3 + i]).powi(2);
         }
-        rec.state = self.life.state() as u8;
-        rec.fault = fault as u8;
-        rec.mode = self.mode;
-        rec.sensor_fresh = fresh;
-        rec.sensor_seq = s.header.seq;
-        rec.sensor_stamp_ns = s.header.stamp_ns;
-        rec.sensor_gaps = self.sensor_gaps;
-        rec.note_report(&self.report);
-        rec.arm_epoch = self.life.epoch();
-        let commanded = if drive { tau } else { [0.0; JOINTS] };
         let mut path_d = 0.0;
         let mut path = 0.0;
         if let Some(p0) = self.start_pos_m {
@@ -582,36 +456,27 @@ where
             }
         }
         rec.signals[..8].copy_from_slice(&[
-            s_now,
-            rate,
+            self.s_now,
+            self.rate,
             e_pos.sqrt(),
             e_att.sqrt(),
             amax(&s.theta_dot_rad_s),
-            amax(&commanded),
+            amax(commanded),
             amax(&s.elastic_m_rad),
-            amax(&self.report.applied[..JOINTS]),
+            amax(&cx.report.applied[..JOINTS]),
         ]);
-        rec.signals[8..8 + JOINTS].copy_from_slice(&commanded);
+        rec.signals[8..8 + JOINTS].copy_from_slice(commanded);
         rec.signals[8 + JOINTS] = path_d.sqrt();
         rec.signals[9 + JOINTS] = path.sqrt();
     }
 
-    fn state(&self) -> State {
-        self.life.state()
-    }
-
-    fn request_stop(&mut self) {
-        self.stop_requested = true;
-    }
-
-    fn note_actuator_gone(&mut self, gone_ns: u64) {
-        self.life.note_actuator_gone(gone_ns);
+    fn mode(&self) -> u8 {
+        self.mode
     }
 
     fn set_params(&mut self, p: SrmsTaskParams) {
         // The manoeuvre keeps its start (and a re-armed plant its new plan).
         let start = self.p.law.config().theta0_rad;
-        self.guard.set_zone(p.zone);
         self.p = p;
         self.p.law.set_start(start);
         if let Some(t) = self.replanned_t_final_s {
@@ -648,13 +513,7 @@ impl SrmsRunFigures {
 }
 
 /// The figures of a task, its manoeuvre configured by `cfg`.
-pub fn figures<S, C, R, D>(task: &SrmsTask<S, C, R, D>, cfg: &Config) -> SrmsRunFigures
-where
-    S: rtcd_hal::device::Source<SrmsSensors>,
-    C: Sink<ActuatorCommand>,
-    R: rtcd_hal::device::Source<ActuatorReport>,
-    D: rtcd_hal::device::Source<SonarDetections>,
-{
+pub fn figures<S, C, R, D>(task: &SrmsTask<S, C, R, D>, cfg: &Config) -> SrmsRunFigures {
     SrmsRunFigures {
         tracking: task.tracking(),
         trajectory_s: task.progress_s(),
