@@ -36,7 +36,7 @@ use crate::telemetry::sonar_trace::{self, SonarRecord};
 use crate::telemetry::summary::{
     conveyor_mode, srms_mode, LatencyHistogram, Percentiles, PlantSummary,
 };
-use crate::telemetry::writer::TraceWriter;
+use crate::telemetry::writer::{TraceWriter, WriterResult};
 use crate::telemetry::Record;
 
 /// The role name of the daemon's iceoryx2 node.
@@ -111,15 +111,151 @@ pub fn run(config_path: &Path) -> i32 {
 
 type Failure = (i32, String);
 
-/// The SRMS task's thread, its trace writer and what the supervisor watches of it.
-struct SrmsRun {
-    task: std::thread::JoinHandle<Option<SrmsRunFigures>>,
-    writer: std::thread::JoinHandle<Result<crate::telemetry::writer::WriterResult, String>>,
-    writer_done: Arc<AtomicBool>,
-    health: Arc<Health>,
-    params_tx: Producer<SrmsTaskParams>,
+/// The flags the signal handlers set: SIGTERM and SIGINT `stop`, SIGHUP `reload`.
+struct Signals {
+    stop: Arc<AtomicBool>,
+    reload: Arc<AtomicBool>,
 }
 
+/// A plant task's thread, its trace writer and what the supervisor watches of it; `F` is what
+/// the task's thread returns at its end.
+struct PlantRun<P: Copy + Send, F> {
+    task: std::thread::JoinHandle<F>,
+    writer: std::thread::JoinHandle<Result<WriterResult, String>>,
+    writer_done: Arc<AtomicBool>,
+    health: Arc<Health>,
+    params_tx: Producer<P>,
+}
+
+/// What a plant's threads are named, and what its start-up errors call them.
+struct PlantThreads {
+    task: &'static str,
+    writer: &'static str,
+    task_what: &'static str,
+    writer_what: &'static str,
+}
+
+const CONVEYOR_THREADS: PlantThreads = PlantThreads {
+    task: "rtcd-conveyor",
+    writer: "rtcd-trace",
+    task_what: "conveyor task",
+    writer_what: "trace writer",
+};
+
+const SRMS_THREADS: PlantThreads = PlantThreads {
+    task: "rtcd-srms",
+    writer: "rtcd-trace-srms",
+    task_what: "SRMS task",
+    writer_what: "SRMS trace writer",
+};
+
+/// The channel on which a task's thread reports its start-up: its real-time set-up, or why it
+/// could not start.
+type Ready = mpsc::Receiver<Result<RtReport, Failure>>;
+
+impl<P: Copy + Send + 'static, F: Send + 'static> PlantRun<P, F> {
+    /// Starts the plant's trace writer (`writer` of the task's telemetry), then the task's
+    /// thread (`thread` with the configuration and `params`), which reports on the returned
+    /// channel once it runs.
+    fn start(
+        names: &PlantThreads,
+        cfg: &Config,
+        params: P,
+        writer: impl FnOnce(Consumer<Record>) -> TraceWriter,
+        stop: &Arc<AtomicBool>,
+        thread: fn(Config, P, TaskLinks<P>) -> F,
+    ) -> Result<(Self, Ready), Failure> {
+        let (telemetry, consumer) = ring::<Record>(cfg.telemetry.ring_records as usize);
+        let (params_tx, params_rx) = ring::<P>(4);
+        let health = Arc::new(Health::default());
+        let writer_done = Arc::new(AtomicBool::new(false));
+        let writer = {
+            let w = writer(consumer);
+            let done = writer_done.clone();
+            std::thread::Builder::new()
+                .name(names.writer.into())
+                .spawn(move || w.run(done))
+                .map_err(|e| (1, format!("cannot start the {}: {e}", names.writer_what)))?
+        };
+        let (ready, ready_rx) = mpsc::channel::<Result<RtReport, Failure>>();
+        let task = {
+            let (cfg, stop, health) = (cfg.clone(), stop.clone(), health.clone());
+            std::thread::Builder::new()
+                .name(names.task.into())
+                .spawn(move || {
+                    let links = TaskLinks {
+                        ready,
+                        telemetry,
+                        params_rx,
+                        stop,
+                        health,
+                    };
+                    thread(cfg, params, links)
+                })
+                .map_err(|e| (1, format!("cannot start the {}: {e}", names.task_what)))?
+        };
+        let run = Self {
+            task,
+            writer,
+            writer_done,
+            health,
+            params_tx,
+        };
+        Ok((run, ready_rx))
+    }
+
+    /// A start-up that failed after the task and its writer were started: stops and joins both
+    /// (the other tasks follow the same stop flag), and hands the failure on.
+    fn abandon(self, stop: &AtomicBool, failure: Failure) -> Failure {
+        stop.store(true, Ordering::Relaxed);
+        let _ = self.task.join();
+        self.writer_done.store(true, Ordering::Release);
+        let _ = self.writer.join();
+        failure
+    }
+
+    /// Waits for the task's end, then for its writer to drain the telemetry.
+    fn finish(
+        self,
+    ) -> (
+        std::thread::Result<F>,
+        std::thread::Result<Result<WriterResult, String>>,
+    ) {
+        let end = self.task.join();
+        self.writer_done.store(true, Ordering::Release);
+        (end, self.writer.join())
+    }
+}
+
+/// The daemon's tasks, started: the conveyor's, the sonar's and the SRMS's (as configured), and
+/// the flag that stops them.
+struct Tasks {
+    stop: Arc<AtomicBool>,
+    conveyor: PlantRun<ConveyorParams, ()>,
+    sonar: Option<std::thread::JoinHandle<SonarSummary>>,
+    srms: Option<PlantRun<SrmsTaskParams, Option<SrmsRunFigures>>>,
+}
+
+/// What the supervision leaves for the summary.
+struct Supervised {
+    /// The configuration in force at the end (the last reload applied).
+    cfg: Config,
+    reloads_applied: u64,
+    reloads_refused: u64,
+    stop_at: Option<Instant>,
+}
+
+/// What the tasks leave at their end.
+struct Ended {
+    conveyor: WriterResult,
+    srms: Option<WriterResult>,
+    srms_figures: Option<SrmsRunFigures>,
+    sonar: Option<SonarSummary>,
+    stop_to_exit_ms: Option<f64>,
+}
+
+/// The daemon's run: signals, start-up hygiene, the trace folder, the tasks, their supervision
+/// until the conveyor's task ends, the shutdown and the run's summary.
 fn run_with(
     cfg: Config,
     params: ConveyorParams,
@@ -128,6 +264,77 @@ fn run_with(
 ) -> Result<(), Failure> {
     let started = Instant::now();
     // Signals first, so a SIGTERM during start-up is not lost.
+    let signals = install_signal_flags()?;
+    let mut rt = RtReport::default();
+    if cfg.rt.mlockall {
+        lock_memory(&mut rt);
+    }
+    let cleaned = clean_stale_and_check_instance(&cfg)?;
+    let trace_dir = create_trace_dir(&cfg)?;
+    if !cfg.conveyor.enabled {
+        return Err((
+            EXIT_CONFIG,
+            "no plant is enabled (conveyor.enabled = false)".into(),
+        ));
+    }
+    let mut tasks = start_tasks(&cfg, params, srms_params, &trace_dir, &mut rt)?;
+    tracing::info!(
+        "rtcd instance '{}' running: conveyor at {} Hz{} (config {})",
+        cfg.instance,
+        cfg.conveyor.task.rate_hz,
+        if cfg.srms.enabled {
+            format!(", srms at {} Hz", cfg.srms.task.rate_hz)
+        } else {
+            String::new()
+        },
+        config_path.display()
+    );
+    let peers_stop = Arc::new(AtomicBool::new(false));
+    let peers = watch_peers(&cfg.instance, &tasks, &peers_stop);
+    let supervised = supervise(&mut tasks, &signals, cfg, config_path);
+    let ended = shut_down(tasks, &peers_stop, peers, supervised.stop_at)?;
+    let summary = RunSummary {
+        instance: supervised.cfg.instance.clone(),
+        wall_s: started.elapsed().as_secs_f64(),
+        rt: rt
+            .outcomes
+            .iter()
+            .map(|o| (o.what.clone(), o.failure.clone()))
+            .collect(),
+        plants: std::iter::once(ended.conveyor.summary)
+            .chain(ended.srms.as_ref().map(|w| w.summary.clone()))
+            .collect(),
+        trace_records_written: ended.conveyor.records_written
+            + ended.srms.as_ref().map_or(0, |w| w.records_written),
+        trace_records_dropped: ended.conveyor.records_dropped
+            + ended.srms.as_ref().map_or(0, |w| w.records_dropped),
+        stale_nodes_cleaned: cleaned,
+        reloads_applied: supervised.reloads_applied,
+        reloads_refused: supervised.reloads_refused,
+        stop_to_exit_ms: ended.stop_to_exit_ms,
+        sonar: ended.sonar,
+        srms: ended.srms_figures,
+    };
+    let path = write_summary(&summary, &trace_dir)?;
+    tracing::info!(
+        "stopped: {} cycles, {} overruns, trace {} ({} records, {} dropped), summary {}",
+        summary.plants[0].cycles,
+        summary.plants[0].overruns,
+        ended
+            .conveyor
+            .trace_path
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default(),
+        summary.trace_records_written,
+        summary.trace_records_dropped,
+        path.display()
+    );
+    Ok(())
+}
+
+/// Installs the handlers of SIGTERM, SIGINT (stop) and SIGHUP (reload).
+fn install_signal_flags() -> Result<Signals, Failure> {
     let stop = Arc::new(AtomicBool::new(false));
     let reload = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
@@ -140,13 +347,12 @@ fn run_with(
     }
     signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone())
         .map_err(|e| (1, format!("cannot install the SIGHUP handler: {e}")))?;
+    Ok(Signals { stop, reload })
+}
 
-    let mut rt = RtReport::default();
-    if cfg.rt.mlockall {
-        lock_memory(&mut rt);
-    }
-
-    // Start-up hygiene: the resources of killed processes, and a second daemon.
+/// Start-up hygiene: cleans the iceoryx2 resources of killed processes, and refuses to start
+/// beside a running daemon of the same instance. Returns the dead processes cleaned.
+fn clean_stale_and_check_instance(cfg: &Config) -> Result<u64, Failure> {
     let (cleaned, failed) = clean_dead_nodes().map_err(|e| (EXIT_UNAVAILABLE, e))?;
     if cleaned > 0 || failed > 0 {
         tracing::warn!(
@@ -167,7 +373,11 @@ fn run_with(
             ),
         ));
     }
+    Ok(cleaned)
+}
 
+/// The folder of the traces and the summary, created if missing.
+fn create_trace_dir(cfg: &Config) -> Result<PathBuf, Failure> {
     let trace_dir = PathBuf::from(&cfg.telemetry.trace_dir);
     std::fs::create_dir_all(&trace_dir).map_err(|e| {
         (
@@ -178,212 +388,135 @@ fn run_with(
             ),
         )
     })?;
+    Ok(trace_dir)
+}
 
-    if !cfg.conveyor.enabled {
-        return Err((
-            EXIT_CONFIG,
-            "no plant is enabled (conveyor.enabled = false)".into(),
-        ));
-    }
-    let (telemetry, consumer) = ring::<Record>(cfg.telemetry.ring_records as usize);
-    let (mut params_tx, params_rx) = ring::<ConveyorParams>(4);
-    let task_stop = Arc::new(AtomicBool::new(false));
-    let health = Arc::new(Health::default());
-
-    // The trace writer.
-    let writer_done = Arc::new(AtomicBool::new(false));
-    let writer = {
-        let w = TraceWriter::conveyor(consumer, &cfg, Some(&trace_dir));
-        let done = writer_done.clone();
-        std::thread::Builder::new()
-            .name("rtcd-trace".into())
-            .spawn(move || w.run(done))
-            .map_err(|e| (1, format!("cannot start the trace writer: {e}")))?
-    };
-
-    // The conveyor task.
-    let (ready_tx, ready_rx) = mpsc::channel::<Result<RtReport, Failure>>();
-    let task = {
-        let cfg = cfg.clone();
-        let stop = task_stop.clone();
-        let health = health.clone();
-        std::thread::Builder::new()
-            .name("rtcd-conveyor".into())
-            .spawn(move || {
-                let links = TaskLinks {
-                    ready: ready_tx,
-                    telemetry,
-                    params_rx,
-                    stop,
-                    health,
-                };
-                conveyor_thread(cfg, params, links)
-            })
-            .map_err(|e| (1, format!("cannot start the conveyor task: {e}")))?
-    };
+/// Starts the tasks, each with its trace writer, and waits until every one runs: the sonar's
+/// and the SRMS's (as configured), then the conveyor's. Their real-time set-up goes into `rt`,
+/// which then has to meet the configured policy. A start-up that fails stops what was started.
+fn start_tasks(
+    cfg: &Config,
+    params: ConveyorParams,
+    srms_params: SrmsTaskParams,
+    trace_dir: &Path,
+    rt: &mut RtReport,
+) -> Result<Tasks, Failure> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let (conveyor, conveyor_ready) = PlantRun::start(
+        &CONVEYOR_THREADS,
+        cfg,
+        params,
+        |consumer| TraceWriter::conveyor(consumer, cfg, Some(trace_dir)),
+        &stop,
+        conveyor_thread,
+    )?;
     let sonar = if cfg.sonar.enabled {
         let (tx, rx) = mpsc::channel::<Result<RtReport, Failure>>();
         let c = cfg.clone();
-        let stop = task_stop.clone();
-        let sonar_dir = trace_dir.clone();
+        let sonar_stop = stop.clone();
+        let sonar_path = sonar_trace::path(trace_dir);
         let handle = std::thread::Builder::new()
             .name("rtcd-sonar".into())
-            .spawn(move || sonar_thread(c, tx, stop, sonar_trace::path(&sonar_dir)))
+            .spawn(move || sonar_thread(c, tx, sonar_stop, sonar_path))
             .map_err(|e| (1, format!("cannot start the sonar task: {e}")))?;
         match rx.recv() {
             Ok(Ok(r)) => {
                 rt.outcomes.extend(r.outcomes);
                 Some(handle)
             }
-            Ok(Err(failure)) => {
-                return Err(abandon(&task_stop, task, &writer_done, writer, failure))
-            }
+            Ok(Err(failure)) => return Err(conveyor.abandon(&stop, failure)),
             Err(_) => return Err((1, "the sonar task ended during start-up".into())),
         }
     } else {
         None
     };
     let srms = if cfg.srms.enabled {
-        let (telemetry, consumer) = ring::<Record>(cfg.telemetry.ring_records as usize);
-        let (params_tx, params_rx) = ring::<SrmsTaskParams>(4);
-        let health = Arc::new(Health::default());
-        let writer_done = Arc::new(AtomicBool::new(false));
-        let srms_writer = {
-            let w = TraceWriter::srms(consumer, &cfg, Some(&trace_dir));
-            let done = writer_done.clone();
-            std::thread::Builder::new()
-                .name("rtcd-trace-srms".into())
-                .spawn(move || w.run(done))
-                .map_err(|e| (1, format!("cannot start the SRMS trace writer: {e}")))?
-        };
-        let (tx, rx) = mpsc::channel::<Result<RtReport, Failure>>();
-        let handle = {
-            let (c, stop, health) = (cfg.clone(), task_stop.clone(), health.clone());
-            std::thread::Builder::new()
-                .name("rtcd-srms".into())
-                .spawn(move || {
-                    let links = TaskLinks {
-                        ready: tx,
-                        telemetry,
-                        params_rx,
-                        stop,
-                        health,
-                    };
-                    srms_thread(c, srms_params, links)
-                })
-                .map_err(|e| (1, format!("cannot start the SRMS task: {e}")))?
-        };
-        match rx.recv() {
+        let (srms, ready) = PlantRun::start(
+            &SRMS_THREADS,
+            cfg,
+            srms_params,
+            |consumer| TraceWriter::srms(consumer, cfg, Some(trace_dir)),
+            &stop,
+            srms_thread,
+        )?;
+        match ready.recv() {
             Ok(Ok(r)) => rt.outcomes.extend(r.outcomes),
             Ok(Err(failure)) => {
-                writer_done.store(true, Ordering::Release);
-                let _ = handle.join();
-                let _ = srms_writer.join();
-                return Err(abandon(&task_stop, task, &writer_done, writer, failure));
+                let failure = srms.abandon(&stop, failure);
+                return Err(conveyor.abandon(&stop, failure));
             }
             Err(_) => return Err((1, "the SRMS task ended during start-up".into())),
         }
-        Some(SrmsRun {
-            task: handle,
-            writer: srms_writer,
-            writer_done,
-            health,
-            params_tx,
-        })
+        Some(srms)
     } else {
         None
     };
-    let thread_rt = match ready_rx.recv() {
-        Ok(Ok(r)) => r,
-        Ok(Err(failure)) => return Err(abandon(&task_stop, task, &writer_done, writer, failure)),
+    match conveyor_ready.recv() {
+        Ok(Ok(r)) => rt.outcomes.extend(r.outcomes),
+        Ok(Err(failure)) => return Err(conveyor.abandon(&stop, failure)),
         Err(_) => return Err((1, "the conveyor task ended during start-up".into())),
-    };
-    rt.outcomes.extend(thread_rt.outcomes);
+    }
     rt.log();
     if let Err(e) = rt.enforce(cfg.rt.policy) {
-        return Err(abandon(
-            &task_stop,
-            task,
-            &writer_done,
-            writer,
-            (EXIT_NOPERM, e),
-        ));
+        return Err(conveyor.abandon(&stop, (EXIT_NOPERM, e)));
     }
-    tracing::info!(
-        "rtcd instance '{}' running: conveyor at {} Hz{} (config {})",
-        cfg.instance,
-        cfg.conveyor.task.rate_hz,
-        if cfg.srms.enabled {
-            format!(", srms at {} Hz", cfg.srms.task.rate_hz)
-        } else {
-            String::new()
-        },
-        config_path.display()
-    );
-    // Dead peers seen at once (iceoryx2's dead-node detection), not only at the report timeout.
-    let peers_stop = Arc::new(AtomicBool::new(false));
-    let peers = {
-        let mut watched: Vec<crate::peers::Watched> = vec![(crate::actuator::ROLE, health.clone())];
-        if let Some(r) = srms.as_ref() {
-            watched.push((crate::actuator::ROLE_SRMS, r.health.clone()));
-        }
-        crate::peers::spawn(cfg.instance.clone(), peers_stop.clone(), watched)
-            .map_err(|e| {
-                tracing::warn!(
-                    "cannot start the peer watch: {e} (the report timeout still applies)"
-                )
-            })
-            .ok()
-    };
-    let mut srms = srms;
-    let mut srms_last_mode = 0u8;
+    Ok(Tasks {
+        stop,
+        conveyor,
+        sonar,
+        srms,
+    })
+}
 
-    // Supervise.
-    let mut running_cfg = cfg;
-    let mut reloads_applied = 0;
-    let mut reloads_refused = 0;
+/// Watches the plants' actuator processes, so a dead one is seen at once (iceoryx2's dead-node
+/// detection), not only at the report timeout. None if the watch cannot start.
+fn watch_peers(
+    instance: &str,
+    tasks: &Tasks,
+    stop: &Arc<AtomicBool>,
+) -> Option<std::thread::JoinHandle<()>> {
+    let mut watched: Vec<crate::peers::Watched> =
+        vec![(crate::actuator::ROLE, tasks.conveyor.health.clone())];
+    if let Some(r) = tasks.srms.as_ref() {
+        watched.push((crate::actuator::ROLE_SRMS, r.health.clone()));
+    }
+    crate::peers::spawn(instance.to_string(), stop.clone(), watched)
+        .map_err(|e| {
+            tracing::warn!("cannot start the peer watch: {e} (the report timeout still applies)")
+        })
+        .ok()
+}
+
+/// Supervises the tasks until the conveyor's ends: passes a stop request on, applies reloads,
+/// tells systemd (ready, watchdog, status) and logs what the operator must know of the plants'
+/// modes.
+fn supervise(tasks: &mut Tasks, signals: &Signals, cfg: Config, config_path: &Path) -> Supervised {
+    let health = tasks.conveyor.health.clone();
+    let mut s = Supervised {
+        cfg,
+        reloads_applied: 0,
+        reloads_refused: 0,
+        stop_at: None,
+    };
     let mut ready_sent = false;
-    let mut stop_at: Option<Instant> = None;
     let watchdog_every = systemd::watchdog_interval().map(|d| d / 2);
     let mut last_watchdog = Instant::now();
     let mut last_status = Instant::now();
     let mut last_cycles = 0u64;
     let mut last_overruns = 0u64;
     let mut last_mode = 0u8;
+    let mut srms_last_mode = 0u8;
     let mut init_warned = false;
-    while !task.is_finished() {
+    while !tasks.conveyor.task.is_finished() {
         std::thread::sleep(Duration::from_millis(2));
-        if stop.load(Ordering::Relaxed) && stop_at.is_none() {
-            stop_at = Some(Instant::now());
+        if signals.stop.load(Ordering::Relaxed) && s.stop_at.is_none() {
+            s.stop_at = Some(Instant::now());
             tracing::info!("stop requested: SafeStop, then shutdown");
             systemd::stopping();
-            task_stop.store(true, Ordering::Relaxed);
+            tasks.stop.store(true, Ordering::Relaxed);
         }
-        if reload.swap(false, Ordering::Relaxed) {
-            match load_checked(config_path) {
-                Ok((new, new_params, new_srms)) => {
-                    for note in restart_only_changes(&running_cfg, &new) {
-                        tracing::warn!("reload: {note} changed; it takes effect at the next start");
-                    }
-                    let srms_ok = srms.as_mut().is_none_or(|r| r.params_tx.push(new_srms));
-                    if params_tx.push(new_params) && srms_ok {
-                        reloads_applied += 1;
-                        tracing::info!("reload: {} applied", config_path.display());
-                        running_cfg = new;
-                    } else {
-                        reloads_refused += 1;
-                        tracing::warn!(
-                            "reload: refused, the task has not taken the previous one yet"
-                        );
-                    }
-                }
-                Err(e) => {
-                    reloads_refused += 1;
-                    tracing::error!(
-                        "reload refused, the running configuration stays in force: {e}"
-                    );
-                }
-            }
+        if signals.reload.swap(false, Ordering::Relaxed) {
+            reload(tasks, &mut s, config_path);
         }
         let cycles = health.cycles.load(Ordering::Relaxed);
         let state = health.state();
@@ -394,30 +527,12 @@ fn run_with(
         // Changes of state are logged by the trace writer, from every cycle's record, each with
         // its cause: this loop samples the state only every few milliseconds.
         let mode = health.mode.load(Ordering::Relaxed);
-        if (mode == conveyor_mode::PROTECTIVE_STOP) != (last_mode == conveyor_mode::PROTECTIVE_STOP)
-        {
-            if mode == conveyor_mode::PROTECTIVE_STOP {
-                tracing::warn!("conveyor: protective stop: an echo in the protective zone (or the sonar is silent)");
-            } else {
-                tracing::info!("conveyor: protective zone clear, motion resumes");
-            }
-        }
+        log_conveyor_mode(mode, last_mode);
         last_mode = mode;
-        if let Some(r) = srms.as_ref() {
+        if let Some(r) = tasks.srms.as_ref() {
             let m = r.health.mode.load(Ordering::Relaxed);
             if m != srms_last_mode {
-                match m {
-                    srms_mode::PROTECTIVE_STOP => tracing::warn!(
-                        "srms: protective stop: the arm decelerates and holds its pose (an echo in the protective zone, or the sonar is silent)"
-                    ),
-                    srms_mode::RESUMING if srms_last_mode == srms_mode::PROTECTIVE_STOP => {
-                        tracing::info!("srms: protective zone clear, the manoeuvre resumes")
-                    }
-                    srms_mode::HOLDING => {
-                        tracing::info!("srms: manoeuvre complete, holding the final pose")
-                    }
-                    _ => {}
-                }
+                log_srms_mode(m, srms_last_mode);
                 srms_last_mode = m;
             }
         }
@@ -425,14 +540,14 @@ fn run_with(
             init_warned = true;
             tracing::warn!(
                 "conveyor stays in Init: waiting for sensor samples on '{}' and actuator reports on '{}' (are rtcd-plant and rtcd-actuator running?)",
-                rtcd_hal::services::service_name(&running_cfg.instance, Plant::Conveyor, Channel::Sensors),
-                rtcd_hal::services::service_name(&running_cfg.instance, Plant::Conveyor, Channel::Reports),
+                rtcd_hal::services::service_name(&s.cfg.instance, Plant::Conveyor, Channel::Sensors),
+                rtcd_hal::services::service_name(&s.cfg.instance, Plant::Conveyor, Channel::Reports),
             );
         }
         if let Some(every) = watchdog_every {
             if last_watchdog.elapsed() >= every {
                 let overruns = health.overruns.load(Ordering::Relaxed);
-                let expected = (every.as_secs_f64() * running_cfg.conveyor.task.rate_hz) as u64;
+                let expected = (every.as_secs_f64() * s.cfg.conveyor.task.rate_hz) as u64;
                 if systemd::meets_deadlines(
                     cycles - last_cycles,
                     overruns - last_overruns,
@@ -455,89 +570,125 @@ fn run_with(
             ));
         }
     }
-    let _ = task.join();
-    task_stop.store(true, Ordering::Relaxed);
+    s
+}
+
+/// A SIGHUP: reads and checks the configuration again and hands the new parameters to the
+/// tasks; the running configuration stays in force when it does not check, or when a task has
+/// not taken the previous reload yet.
+fn reload(tasks: &mut Tasks, s: &mut Supervised, config_path: &Path) {
+    match load_checked(config_path) {
+        Ok((new, new_params, new_srms)) => {
+            for note in restart_only_changes(&s.cfg, &new) {
+                tracing::warn!("reload: {note} changed; it takes effect at the next start");
+            }
+            let srms_ok = tasks
+                .srms
+                .as_mut()
+                .is_none_or(|r| r.params_tx.push(new_srms));
+            if tasks.conveyor.params_tx.push(new_params) && srms_ok {
+                s.reloads_applied += 1;
+                tracing::info!("reload: {} applied", config_path.display());
+                s.cfg = new;
+            } else {
+                s.reloads_refused += 1;
+                tracing::warn!("reload: refused, the task has not taken the previous one yet");
+            }
+        }
+        Err(e) => {
+            s.reloads_refused += 1;
+            tracing::error!("reload refused, the running configuration stays in force: {e}");
+        }
+    }
+}
+
+/// Logs the conveyor's entering and leaving the protective stop.
+fn log_conveyor_mode(mode: u8, last: u8) {
+    if (mode == conveyor_mode::PROTECTIVE_STOP) != (last == conveyor_mode::PROTECTIVE_STOP) {
+        if mode == conveyor_mode::PROTECTIVE_STOP {
+            tracing::warn!("conveyor: protective stop: an echo in the protective zone (or the sonar is silent)");
+        } else {
+            tracing::info!("conveyor: protective zone clear, motion resumes");
+        }
+    }
+}
+
+/// Logs the SRMS's new mode `mode` (it was `last`): the protective stop, the resumption after
+/// it, the manoeuvre's end.
+fn log_srms_mode(mode: u8, last: u8) {
+    match mode {
+        srms_mode::PROTECTIVE_STOP => tracing::warn!(
+            "srms: protective stop: the arm decelerates and holds its pose (an echo in the protective zone, or the sonar is silent)"
+        ),
+        srms_mode::RESUMING if last == srms_mode::PROTECTIVE_STOP => {
+            tracing::info!("srms: protective zone clear, the manoeuvre resumes")
+        }
+        srms_mode::HOLDING => {
+            tracing::info!("srms: manoeuvre complete, holding the final pose")
+        }
+        _ => {}
+    }
+}
+
+/// After the conveyor's task ended: stops and joins the other tasks and the peer watch, and
+/// takes what the tasks and their trace writers leave.
+fn shut_down(
+    tasks: Tasks,
+    peers_stop: &AtomicBool,
+    peers: Option<std::thread::JoinHandle<()>>,
+    stop_at: Option<Instant>,
+) -> Result<Ended, Failure> {
+    let Tasks {
+        stop,
+        conveyor,
+        sonar,
+        srms,
+    } = tasks;
+    let _ = conveyor.task.join();
+    stop.store(true, Ordering::Relaxed);
     peers_stop.store(true, Ordering::Relaxed);
     if let Some(h) = peers {
         let _ = h.join();
     }
-    let sonar_summary = sonar.and_then(|h| h.join().ok());
+    let sonar = sonar.and_then(|h| h.join().ok());
     let mut srms_figures = None;
     let mut srms_summary = None;
     if let Some(r) = srms {
-        srms_figures = r.task.join().ok().flatten();
-        r.writer_done.store(true, Ordering::Release);
-        match r.writer.join() {
+        let (end, writer) = r.finish();
+        srms_figures = end.ok().flatten();
+        match writer {
             Ok(Ok(w)) => srms_summary = Some(w),
             Ok(Err(e)) => return Err((EXIT_CANTCREAT, e)),
             Err(_) => return Err((1, "the SRMS trace writer panicked".into())),
         }
     }
     let stop_to_exit_ms = stop_at.map(|t| t.elapsed().as_secs_f64() * 1e3);
-    writer_done.store(true, Ordering::Release);
-    let result = writer
+    conveyor.writer_done.store(true, Ordering::Release);
+    let result = conveyor
+        .writer
         .join()
         .map_err(|_| (1, "the trace writer panicked".to_string()))?
         .map_err(|e| (EXIT_CANTCREAT, e))?;
-    let summary = RunSummary {
-        instance: running_cfg.instance.clone(),
-        wall_s: started.elapsed().as_secs_f64(),
-        rt: rt
-            .outcomes
-            .iter()
-            .map(|o| (o.what.clone(), o.failure.clone()))
-            .collect(),
-        plants: std::iter::once(result.summary)
-            .chain(srms_summary.as_ref().map(|w| w.summary.clone()))
-            .collect(),
-        trace_records_written: result.records_written
-            + srms_summary.as_ref().map_or(0, |w| w.records_written),
-        trace_records_dropped: result.records_dropped
-            + srms_summary.as_ref().map_or(0, |w| w.records_dropped),
-        stale_nodes_cleaned: cleaned,
-        reloads_applied,
-        reloads_refused,
+    Ok(Ended {
+        conveyor: result,
+        srms: srms_summary,
+        srms_figures,
+        sonar,
         stop_to_exit_ms,
-        sonar: sonar_summary,
-        srms: srms_figures,
-    };
+    })
+}
+
+/// Writes `summary.json` into the trace folder; returns its path.
+fn write_summary(summary: &RunSummary, trace_dir: &Path) -> Result<PathBuf, Failure> {
     let path = trace_dir.join("summary.json");
-    let json = serde_json::to_string_pretty(&summary).map_err(|e| (1, e.to_string()))?;
+    let json = serde_json::to_string_pretty(summary).map_err(|e| (1, e.to_string()))?;
     std::fs::write(&path, json).map_err(|e| {
         (
             EXIT_CANTCREAT,
             format!("{}: cannot write: {e}", path.display()),
         )
     })?;
-    tracing::info!(
-        "stopped: {} cycles, {} overruns, trace {} ({} records, {} dropped), summary {}",
-        summary.plants[0].cycles,
-        summary.plants[0].overruns,
-        result
-            .trace_path
-            .map(|p| p.display().to_string())
-            .unwrap_or_default(),
-        summary.trace_records_written,
-        summary.trace_records_dropped,
-        path.display()
-    );
-    Ok(())
-}
-
-/// A start-up that failed after the task and the writer were started: stops and joins both (the
-/// sonar thread follows the same stop flag), and hands the failure on.
-fn abandon<W>(
-    task_stop: &AtomicBool,
-    task: std::thread::JoinHandle<()>,
-    writer_done: &AtomicBool,
-    writer: std::thread::JoinHandle<W>,
-    failure: Failure,
-) -> Failure {
-    task_stop.store(true, Ordering::Relaxed);
-    let _ = task.join();
-    writer_done.store(true, Ordering::Release);
-    let _ = writer.join();
-    failure
+    Ok(path)
 }
 
 /// Keys a reload cannot change in a running daemon.
