@@ -8,7 +8,8 @@
 //! - [`config`]: the TOML configuration and its checks.
 //! - [`rt`]: real-time set-up and the ticker (absolute deadlines, or a virtual clock).
 //! - [`lifecycle`]: Init -> Ready -> Active -> SafeStop -> Shutdown.
-//! - [`tasks`]: one periodic task a plant; [`scheduler`] runs them.
+//! - [`tasks`]: one periodic task a plant; [`scheduler`] runs them. The actuated plants' tasks
+//!   are a [`runner`] around the plant's own law.
 //! - [`safety`]: limits and fault kinds.
 //! - [`drive`]: the actuator's side of the contract (validity, limits, freshness latch);
 //!   [`actuator`]: the actuator process around it, with an output stage of one's own.
