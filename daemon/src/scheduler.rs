@@ -1,12 +1,34 @@
-//! The runner of one periodic task: ticker, stop flag, reloads, telemetry, health.
+//! Runs one periodic task ([`Task`]) on its ticker, with its stop flag, reloads, telemetry and
+//! health.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
 
 use crate::lifecycle::State;
 use crate::ring::{Consumer, Producer};
-use crate::rt::ticker::Ticker;
-use crate::tasks::Task;
+use crate::rt::ticker::{Tick, Ticker};
 use crate::telemetry::Record;
+
+/// A periodic task: one time-critical method, [`Task::cycle`], and no-op defaults for the rest.
+pub trait Task {
+    /// Parameters that can change while running (SIGHUP): plain values, copied in.
+    type Params: Copy + Send + 'static;
+
+    /// One cycle. Must not allocate, lock, log or block outside the ports' calls.
+    fn cycle(&mut self, tick: &Tick, rec: &mut Record);
+
+    /// The lifecycle state after the last cycle.
+    fn state(&self) -> State;
+
+    /// A stop was requested (SIGTERM, SIGINT): go to SafeStop, then Shutdown.
+    fn request_stop(&mut self) {}
+
+    /// New parameters from a reload, applied at the start of the next cycle.
+    fn set_params(&mut self, _p: Self::Params) {}
+
+    /// When the plant's actuator process was last seen dead (0: never): its reports stamped
+    /// before then are a dead process's, and the plant stops without waiting for the timeout.
+    fn note_actuator_gone(&mut self, _gone_ns: u64) {}
+}
 
 /// What the supervisor (systemd watchdog, STATUS) reads of a running task. Atomics only.
 #[derive(Debug, Default)]

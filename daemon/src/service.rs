@@ -25,13 +25,12 @@ use crate::process::{EXIT_CANTCREAT, EXIT_CONFIG, EXIT_NOPERM, EXIT_UNAVAILABLE}
 use crate::ring::{ring, Consumer, Producer};
 use crate::rt::setup::{lock_memory, setup_current_thread, RtReport};
 use crate::rt::ticker::RealTicker;
-use crate::scheduler::{self, Health, NoHooks};
+use crate::scheduler::{self, Health, NoHooks, Task};
 use crate::systemd;
 use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
 use crate::tasks::sonar::Locator;
 use crate::tasks::srms::SrmsRunFigures;
 use crate::tasks::srms::{SrmsTask, SrmsTaskParams};
-use crate::tasks::Task;
 use crate::telemetry::sonar_trace::{self, SonarRecord};
 use crate::telemetry::summary::{
     conveyor_mode, srms_mode, LatencyHistogram, Percentiles, PlantSummary,

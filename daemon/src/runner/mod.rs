@@ -21,7 +21,7 @@ use rtcd_hal::wire::{
 use crate::lifecycle::{Publish, Seen, State, Supervisor};
 use crate::rt::ticker::Tick;
 use crate::safety::{limit_command, Fault};
-use crate::tasks::Task;
+use crate::scheduler::Task;
 use crate::telemetry::Record;
 use ports::{DetectionPort, ReportPort, SensorPort};
 
