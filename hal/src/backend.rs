@@ -24,7 +24,7 @@
 use core::fmt;
 
 use crate::device::{Sink, Source};
-use crate::ipc::IpcOpenError;
+use crate::ipc_open::IpcOpenError;
 use crate::services::{Channel, Plant};
 use crate::wire::Stamped;
 

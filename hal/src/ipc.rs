@@ -9,20 +9,19 @@
 use core::time::Duration;
 
 use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::{Listener, ListenerCreateError};
-use iceoryx2::port::notifier::{Notifier, NotifierCreateError};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
-use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
-use iceoryx2::service::service_name::ServiceNameError;
 
 use crate::backend::{Backend, BackendError};
 use crate::clock::monotonic_ns;
 use crate::device::{GapCounter, PortError, ReadStats, Sink, Source};
+pub use crate::ipc_open::IpcOpenError;
 use crate::services::{
     node_name, service_name, service_prefix, Channel, Plant, EVENT_MAX_LISTENERS,
     EVENT_MAX_NOTIFIERS, HISTORY_SIZE, MAX_NODES, SAFE_OVERFLOW,
@@ -255,46 +254,6 @@ pub fn live_node_exists(instance: &str, role: &str) -> Result<bool, IpcError> {
         CallbackProgression::Continue
     })?;
     Ok(found)
-}
-
-/// The step of opening an iceoryx2 port that failed, with iceoryx2's reason.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum IpcOpenError {
-    ServiceName(ServiceNameError),
-    Service(PublishSubscribeOpenOrCreateError),
-    EventService(EventOpenOrCreateError),
-    Publisher(PublisherCreateError),
-    Subscriber(SubscriberCreateError),
-    Notifier(NotifierCreateError),
-    Listener(ListenerCreateError),
-}
-
-impl IpcOpenError {
-    /// What failed, in words that the service's name completes ("cannot publish on").
-    pub fn what(&self) -> &'static str {
-        match self {
-            IpcOpenError::ServiceName(_) => "invalid service name",
-            IpcOpenError::Service(_) => "cannot open service",
-            IpcOpenError::EventService(_) => "cannot open event service",
-            IpcOpenError::Publisher(_) => "cannot publish on",
-            IpcOpenError::Subscriber(_) => "cannot subscribe to",
-            IpcOpenError::Notifier(_) => "cannot notify on",
-            IpcOpenError::Listener(_) => "cannot listen on",
-        }
-    }
-
-    /// iceoryx2's reason.
-    pub fn reason(&self) -> &dyn core::fmt::Debug {
-        match self {
-            IpcOpenError::ServiceName(e) => e,
-            IpcOpenError::Service(e) => e,
-            IpcOpenError::EventService(e) => e,
-            IpcOpenError::Publisher(e) => e,
-            IpcOpenError::Subscriber(e) => e,
-            IpcOpenError::Notifier(e) => e,
-            IpcOpenError::Listener(e) => e,
-        }
-    }
 }
 
 /// The iceoryx2 backend as one type: ports open on an [`IpcNode`] and stamp with

@@ -25,5 +25,6 @@ pub mod device;
 pub mod drive;
 pub mod inproc;
 pub mod ipc;
+pub mod ipc_open;
 pub mod services;
 pub mod wire;
