@@ -17,7 +17,7 @@ use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{ActuatorCommand, ActuatorReport};
 use serde::Serialize;
 
-use crate::config::Config;
+use crate::config::{Config, ConfigError};
 use crate::drive::{CommandGuard, GuardParams};
 use crate::process::{EXIT_CONFIG, EXIT_UNAVAILABLE};
 use crate::rt::setup::{setup_current_thread, RtReport};
@@ -57,7 +57,7 @@ pub struct ActuatorStats {
 
 impl Group {
     /// The actuator group of `plant` ("conveyor" or "srms") as `cfg` sets it up.
-    pub fn of(cfg: &Config, plant: &str) -> Result<Self, String> {
+    pub fn of(cfg: &Config, plant: &str) -> Result<Self, ConfigError> {
         if plant == Plant::Conveyor.as_str() {
             let c = &cfg.conveyor;
             Ok(Group {
@@ -83,7 +83,9 @@ impl Group {
                 busy_poll: s.actuator.busy_poll,
             })
         } else {
-            Err(format!("--plant {plant}: must be 'conveyor' or 'srms'"))
+            Err(ConfigError::Invalid(format!(
+                "--plant {plant}: must be 'conveyor' or 'srms'"
+            )))
         }
     }
 
@@ -103,9 +105,7 @@ pub fn run<D: Drive>(
     stats_path: Option<&Path>,
     make_drive: impl FnOnce(&Group) -> Result<D, String>,
 ) -> i32 {
-    let setup = Config::load(config_path)
-        .map_err(String::from)
-        .and_then(|cfg| Ok((Group::of(&cfg, plant)?, cfg)));
+    let setup = Config::load(config_path).and_then(|cfg| Ok((Group::of(&cfg, plant)?, cfg)));
     let (group, cfg) = match setup {
         Ok(s) => s,
         Err(e) => {

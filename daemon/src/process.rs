@@ -5,6 +5,9 @@ use std::path::Path;
 
 /// The job was done (the demo: a clean run).
 pub const EXIT_OK: i32 = 0;
+/// The daemon failed for a reason of its own (a thread that could not start or ended during
+/// start-up, a summary that could not be written).
+pub const EXIT_FAILURE: i32 = 1;
 /// The demo ran, but the run was not clean (its verdict says why); `check-machine`: the budgets
 /// do not cover this machine's wake-up latency.
 pub const EXIT_NOT_CLEAN: i32 = 1;

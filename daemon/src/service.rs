@@ -19,9 +19,9 @@ use rtcd_hal::wire::{
 };
 use serde::Serialize;
 
-use crate::config::Config;
+use crate::config::{Config, ConfigError};
 use crate::lifecycle::State;
-use crate::process::{EXIT_CANTCREAT, EXIT_CONFIG, EXIT_NOPERM, EXIT_UNAVAILABLE};
+use crate::process::{EXIT_CANTCREAT, EXIT_CONFIG, EXIT_FAILURE, EXIT_NOPERM, EXIT_UNAVAILABLE};
 use crate::ring::{ring, Consumer, Producer};
 use crate::rt::setup::{lock_memory, setup_current_thread, RtReport};
 use crate::rt::ticker::RealTicker;
@@ -81,11 +81,14 @@ const SONAR_TRACE_PINGS: usize = 256;
 
 /// Reads and checks a configuration the whole way: the file's keys and values, and what is
 /// derived from them (the H-infinity synthesis). Start-up, SIGHUP and `check-config` all use it.
-pub fn load_checked(path: &Path) -> Result<(Config, ConveyorParams, SrmsTaskParams), String> {
+pub fn load_checked(path: &Path) -> Result<(Config, ConveyorParams, SrmsTaskParams), ConfigError> {
     let cfg = Config::load(path)?;
-    let params =
-        ConveyorParams::from_config(&cfg).map_err(|e| format!("{}: {e}", path.display()))?;
-    let srms = SrmsTaskParams::from_config(&cfg).map_err(|e| format!("{}: {e}", path.display()))?;
+    let in_file = |error| ConfigError::InFile {
+        path: path.to_path_buf(),
+        error: Box::new(error),
+    };
+    let params = ConveyorParams::from_config(&cfg).map_err(in_file)?;
+    let srms = SrmsTaskParams::from_config(&cfg).map_err(in_file)?;
     Ok((cfg, params, srms))
 }
 
@@ -174,7 +177,12 @@ impl<P: Copy + Send + 'static, F: Send + 'static> PlantRun<P, F> {
             std::thread::Builder::new()
                 .name(names.writer.into())
                 .spawn(move || w.run(done))
-                .map_err(|e| (1, format!("cannot start the {}: {e}", names.writer_what)))?
+                .map_err(|e| {
+                    (
+                        EXIT_FAILURE,
+                        format!("cannot start the {}: {e}", names.writer_what),
+                    )
+                })?
         };
         let (ready, ready_rx) = mpsc::channel::<Result<RtReport, Failure>>();
         let task = {
@@ -191,7 +199,12 @@ impl<P: Copy + Send + 'static, F: Send + 'static> PlantRun<P, F> {
                     };
                     thread(cfg, params, links)
                 })
-                .map_err(|e| (1, format!("cannot start the {}: {e}", names.task_what)))?
+                .map_err(|e| {
+                    (
+                        EXIT_FAILURE,
+                        format!("cannot start the {}: {e}", names.task_what),
+                    )
+                })?
         };
         let run = Self {
             task,
@@ -344,8 +357,12 @@ fn install_signal_flags() -> Result<Signals, Failure> {
             )
         })?;
     }
-    signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone())
-        .map_err(|e| (1, format!("cannot install the SIGHUP handler: {e}")))?;
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone()).map_err(|e| {
+        (
+            EXIT_FAILURE,
+            format!("cannot install the SIGHUP handler: {e}"),
+        )
+    })?;
     Ok(Signals { stop, reload })
 }
 
@@ -417,14 +434,14 @@ fn start_tasks(
         let handle = std::thread::Builder::new()
             .name("rtcd-sonar".into())
             .spawn(move || sonar_thread(c, tx, sonar_stop, sonar_path))
-            .map_err(|e| (1, format!("cannot start the sonar task: {e}")))?;
+            .map_err(|e| (EXIT_FAILURE, format!("cannot start the sonar task: {e}")))?;
         match rx.recv() {
             Ok(Ok(r)) => {
                 rt.outcomes.extend(r.outcomes);
                 Some(handle)
             }
             Ok(Err(failure)) => return Err(conveyor.abandon(&stop, failure)),
-            Err(_) => return Err((1, "the sonar task ended during start-up".into())),
+            Err(_) => return Err((EXIT_FAILURE, "the sonar task ended during start-up".into())),
         }
     } else {
         None
@@ -444,7 +461,7 @@ fn start_tasks(
                 let failure = srms.abandon(&stop, failure);
                 return Err(conveyor.abandon(&stop, failure));
             }
-            Err(_) => return Err((1, "the SRMS task ended during start-up".into())),
+            Err(_) => return Err((EXIT_FAILURE, "the SRMS task ended during start-up".into())),
         }
         Some(srms)
     } else {
@@ -453,11 +470,16 @@ fn start_tasks(
     match conveyor_ready.recv() {
         Ok(Ok(r)) => rt.outcomes.extend(r.outcomes),
         Ok(Err(failure)) => return Err(conveyor.abandon(&stop, failure)),
-        Err(_) => return Err((1, "the conveyor task ended during start-up".into())),
+        Err(_) => {
+            return Err((
+                EXIT_FAILURE,
+                "the conveyor task ended during start-up".into(),
+            ))
+        }
     }
     rt.log();
     if let Err(e) = rt.enforce(cfg.rt.policy) {
-        return Err(conveyor.abandon(&stop, (EXIT_NOPERM, e)));
+        return Err(conveyor.abandon(&stop, (EXIT_NOPERM, e.to_string())));
     }
     Ok(Tasks {
         stop,
@@ -658,7 +680,7 @@ fn shut_down(
         match writer {
             Ok(Ok(w)) => srms_summary = Some(w),
             Ok(Err(e)) => return Err((EXIT_CANTCREAT, e)),
-            Err(_) => return Err((1, "the SRMS trace writer panicked".into())),
+            Err(_) => return Err((EXIT_FAILURE, "the SRMS trace writer panicked".into())),
         }
     }
     let stop_to_exit_ms = stop_at.map(|t| t.elapsed().as_secs_f64() * 1e3);
@@ -666,7 +688,7 @@ fn shut_down(
     let result = conveyor
         .writer
         .join()
-        .map_err(|_| (1, "the trace writer panicked".to_string()))?
+        .map_err(|_| (EXIT_FAILURE, "the trace writer panicked".to_string()))?
         .map_err(|e| (EXIT_CANTCREAT, e))?;
     Ok(Ended {
         conveyor: result,
@@ -680,7 +702,7 @@ fn shut_down(
 /// Writes `summary.json` into the trace folder; returns its path.
 fn write_summary(summary: &RunSummary, trace_dir: &Path) -> Result<PathBuf, Failure> {
     let path = trace_dir.join("summary.json");
-    let json = serde_json::to_string_pretty(summary).map_err(|e| (1, e.to_string()))?;
+    let json = serde_json::to_string_pretty(summary).map_err(|e| (EXIT_FAILURE, e.to_string()))?;
     std::fs::write(&path, json).map_err(|e| {
         (
             EXIT_CANTCREAT,
@@ -763,7 +785,7 @@ fn task_thread<S: Stamped, T: Task, R>(
     let mut rt = RtReport::default();
     setup_current_thread(t.priority, t.cpu, cfg.rt.prefault_stack_kib, &mut rt);
     if let Err(e) = rt.enforce(cfg.rt.policy) {
-        let _ = ready.send(Err((EXIT_NOPERM, e)));
+        let _ = ready.send(Err((EXIT_NOPERM, e.to_string())));
         return None;
     }
     let ports = (|| {

@@ -14,6 +14,25 @@ pub struct Outcome {
     pub failure: Option<String>,
 }
 
+/// Under `rt.policy = "strict"`: the part of the real-time set-up that did not take effect.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StrictRefusal {
+    pub what: String,
+    pub why: String,
+}
+
+impl std::fmt::Display for StrictRefusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "rt.policy = \"strict\": {} failed: {}",
+            self.what, self.why
+        )
+    }
+}
+
+impl std::error::Error for StrictRefusal {}
+
 /// What the set-up of the process or of one thread achieved.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RtReport {
@@ -33,14 +52,13 @@ impl RtReport {
     }
 
     /// Applies the policy: under `strict` the first failure is an error (one line).
-    pub fn enforce(&self, policy: RtPolicy) -> Result<(), String> {
+    pub fn enforce(&self, policy: RtPolicy) -> Result<(), StrictRefusal> {
         if policy == RtPolicy::Strict {
             if let Some(o) = self.outcomes.iter().find(|o| o.failure.is_some()) {
-                return Err(format!(
-                    "rt.policy = \"strict\": {} failed: {}",
-                    o.what,
-                    o.failure.as_deref().unwrap_or("")
-                ));
+                return Err(StrictRefusal {
+                    what: o.what.clone(),
+                    why: o.failure.clone().unwrap_or_default(),
+                });
             }
         }
         Ok(())
@@ -185,7 +203,7 @@ mod tests {
         r.push("SCHED_FIFO priority 80".into(), Err("EPERM".into()));
         assert!(!r.all_ok());
         assert!(r.enforce(RtPolicy::Warn).is_ok());
-        let e = r.enforce(RtPolicy::Strict).unwrap_err();
+        let e = r.enforce(RtPolicy::Strict).unwrap_err().to_string();
         assert!(e.contains("SCHED_FIFO") && e.contains("EPERM"), "{e}");
     }
 

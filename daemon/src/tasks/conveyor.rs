@@ -15,7 +15,7 @@ use rtcd_hal::device::Absent;
 use rtcd_hal::wire::{rel_flags, ConveyorSensors};
 
 use crate::config::{
-    Config, ConveyorControl, ConveyorLaw, ConveyorLimits, ConveyorModel, HinfWeights,
+    Config, ConfigError, ConveyorControl, ConveyorLaw, ConveyorLimits, ConveyorModel, HinfWeights,
     SaturationMode,
 };
 use crate::runner::{Cycle, PlantLaw, Runner, RunnerParams};
@@ -70,7 +70,7 @@ pub struct ConveyorParams {
 impl ConveyorParams {
     /// Everything the task needs; synthesises the H-infinity controller when configured (a few
     /// milliseconds, at start-up or on a reload, never on the cycle path).
-    pub fn from_config(cfg: &Config) -> Result<Self, String> {
+    pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
         let c = &cfg.conveyor;
         let period_ns = c.task.period_ns();
         let encoders = Encoders::of(&c.model);
@@ -88,8 +88,11 @@ impl ConveyorParams {
                     rate_hz: c.task.rate_hz,
                     ..ConveyorHinfConfig::default()
                 };
-                let d = design(&cfg)
-                    .map_err(|e| format!("conveyor.control: H-infinity synthesis failed: {e}"))?;
+                let d = design(&cfg).map_err(|e| {
+                    ConfigError::Invalid(format!(
+                        "conveyor.control: H-infinity synthesis failed: {e}"
+                    ))
+                })?;
                 Some(d.discrete)
             }
         };
@@ -107,7 +110,7 @@ impl ConveyorParams {
         );
         predictive
             .validate()
-            .map_err(|e| format!("conveyor: {e}"))?;
+            .map_err(|e| ConfigError::Invalid(format!("conveyor: {e}")))?;
         Ok(Self {
             hinf,
             predictive,

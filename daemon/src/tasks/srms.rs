@@ -26,7 +26,7 @@ use rtcd_control::mutip::{
 use rtcd_hal::device::Absent;
 use rtcd_hal::wire::SrmsSensors;
 
-use crate::config::{Config, SrmsLimits};
+use crate::config::{Config, ConfigError, SrmsLimits};
 use crate::lifecycle::State;
 use crate::rt::ticker::Tick;
 use crate::runner::{Cycle, PlantLaw, Runner, RunnerParams};
@@ -62,8 +62,9 @@ pub const JOINT_ANGLE_QUANTUM_RAD: f64 = 1e-7;
 
 /// The configured law (one place: the task, the lockstep backend and the simulated drives build
 /// it here).
-pub fn build_law(cfg: &Config) -> Result<MuTip, String> {
-    MuTip::new(cfg.srms.control.mutip()).map_err(|e| format!("srms.control: {e}"))
+pub fn build_law(cfg: &Config) -> Result<MuTip, ConfigError> {
+    MuTip::new(cfg.srms.control.mutip())
+        .map_err(|e| ConfigError::Invalid(format!("srms.control: {e}")))
 }
 
 /// Everything the cycle needs, copied in (reloadable).
@@ -79,7 +80,7 @@ pub struct SrmsTaskParams {
 
 impl SrmsTaskParams {
     /// Builds the law (gains (34) at the terminal pose: start-up or reload, never the cycle).
-    pub fn from_config(cfg: &Config) -> Result<Self, String> {
+    pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
         let s = &cfg.srms;
         Ok(Self {
             period_ns: s.task.period_ns(),
