@@ -5,8 +5,8 @@ use std::path::Path;
 
 /// The job was done (the demo: a clean run).
 pub const EXIT_OK: i32 = 0;
-/// The daemon failed for a reason of its own (a thread that could not start or ended during
-/// start-up, a summary that could not be written).
+/// The job failed for a reason of its own: the daemon's thread that could not start or ended
+/// during start-up, a summary that could not be written; a tool's run that could not be made.
 pub const EXIT_FAILURE: i32 = 1;
 /// The demo ran, but the run was not clean (its verdict says why); `check-machine`: the budgets
 /// do not cover this machine's wake-up latency.
@@ -19,6 +19,8 @@ pub const EXIT_USAGE: i32 = 64;
 pub const EXIT_UNAVAILABLE: i32 = 69;
 /// sysexits.h EX_SOFTWARE: an internal error (a measurement thread failed).
 pub const EXIT_SOFTWARE: i32 = 70;
+/// sysexits.h EX_OSERR: a process the tool needs could not be started (a load generator).
+pub const EXIT_OSERR: i32 = 71;
 /// sysexits.h EX_CANTCREAT: an output (the trace folder, a stats file) cannot be written.
 pub const EXIT_CANTCREAT: i32 = 73;
 /// sysexits.h EX_NOPERM: the real-time set-up was refused under policy `strict`.

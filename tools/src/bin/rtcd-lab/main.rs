@@ -222,7 +222,7 @@ fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: boo
         Ok(s) => s,
         Err(e) => {
             eprintln!("rtcd-lab soak: {e}");
-            return 64;
+            return rtcd::process::EXIT_USAGE;
         }
     };
     // The processes are the rtcd binary's subcommands: the one built beside this tool.
@@ -246,7 +246,7 @@ fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: boo
         Ok(r) => r,
         Err(e) => {
             eprintln!("rtcd-lab soak: {e}");
-            return 1;
+            return rtcd::process::EXIT_FAILURE;
         }
     };
     let v = rtcd_bench::soak::verdict(&report);

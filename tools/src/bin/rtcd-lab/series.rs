@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use rtcd::process::EXIT_UNAVAILABLE;
+use rtcd::process::{EXIT_CANTCREAT, EXIT_NOPERM, EXIT_OSERR, EXIT_UNAVAILABLE};
 use serde::Serialize;
 use serde_json::Value;
 
@@ -173,7 +173,7 @@ pub fn run_load(load: Load, cpu: usize) -> i32 {
             if !rt.all_ok() {
                 rt.log();
                 eprintln!("rtcd-lab load fifo: SCHED_FIFO {FIFO_PRIORITY} on CPU {cpu} did not take effect: the load would not be the one asked for");
-                return 77;
+                return EXIT_NOPERM;
             }
             let period = Duration::from_millis(FIFO_PERIOD_MS);
             let burst = Duration::from_millis(FIFO_BURST_MS);
@@ -259,13 +259,13 @@ pub fn series(load: Load, runs: usize, dir: Option<PathBuf>, json: bool) -> i32 
     });
     if let Err(e) = std::fs::create_dir_all(&dir) {
         eprintln!("rtcd-lab demo-series: {}: {e}", dir.display());
-        return 73;
+        return EXIT_CANTCREAT;
     }
     let mut load_procs = match start_load(load) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("rtcd-lab demo-series: {e}");
-            return 71;
+            return EXIT_OSERR;
         }
     };
     // A load that could not take effect ends at once: better no series than a false one.
@@ -275,7 +275,7 @@ pub fn series(load: Load, runs: usize, dir: Option<PathBuf>, json: bool) -> i32 
         .any(|c| c.try_wait().ok().flatten().is_some());
     let rows = if dead {
         eprintln!("rtcd-lab demo-series: the load ended at once (see above)");
-        Err(71)
+        Err(EXIT_OSERR)
     } else {
         Ok(run_all(&rtcd_exe, runs, &dir))
     };
@@ -287,7 +287,7 @@ pub fn series(load: Load, runs: usize, dir: Option<PathBuf>, json: bool) -> i32 
         Ok(Ok(rows)) => rows,
         Ok(Err(e)) => {
             eprintln!("rtcd-lab demo-series: {e}");
-            return 1;
+            return rtcd::process::EXIT_FAILURE;
         }
         Err(code) => return code,
     };

@@ -59,12 +59,12 @@ fn wakeup(
 ) -> ExitCode {
     if interval_us == 0 || seconds == 0 {
         eprintln!("rtcd-latency: --interval and --duration must be at least 1");
-        return ExitCode::from(64);
+        return rtcd::cli::exit_code(rtcd::process::EXIT_USAGE);
     }
     let baseline = if vs {
         if !cyclictest::installed() {
             eprintln!("rtcd-latency: --vs-cyclictest: cyclictest is not installed (apt-get install rt-tests)");
-            return ExitCode::from(69);
+            return rtcd::cli::exit_code(rtcd::process::EXIT_UNAVAILABLE);
         }
         let out_path =
             std::env::temp_dir().join(format!("rtcd-latency-ct-{}.txt", std::process::id()));
@@ -72,7 +72,7 @@ fn wakeup(
             Ok(f) => f,
             Err(e) => {
                 eprintln!("rtcd-latency: {}: {e}", out_path.display());
-                return ExitCode::from(73);
+                return rtcd::cli::exit_code(rtcd::process::EXIT_CANTCREAT);
             }
         };
         // Another CPU than ours: the last one when we are pinned to 0 or unpinned.
@@ -86,7 +86,7 @@ fn wakeup(
             Ok(child) => Some((child, out_path, other)),
             Err(e) => {
                 eprintln!("rtcd-latency: cannot start cyclictest: {e}");
-                return ExitCode::from(69);
+                return rtcd::cli::exit_code(rtcd::process::EXIT_UNAVAILABLE);
             }
         }
     } else {

@@ -248,7 +248,7 @@ pub fn run(a: IpcArgs) -> ExitCode {
         Ok(p) => p,
         Err(e) => {
             eprintln!("rtcd-latency: ipc: {e}");
-            return ExitCode::from(64);
+            return rtcd::cli::exit_code(rtcd::process::EXIT_USAGE);
         }
     };
     let p = plan.clone();
@@ -260,7 +260,7 @@ pub fn run(a: IpcArgs) -> ExitCode {
         Ok(Ok(r)) => r,
         _ => {
             eprintln!("rtcd-latency: ipc: the measuring thread failed");
-            return ExitCode::from(70);
+            return rtcd::cli::exit_code(rtcd::process::EXIT_SOFTWARE);
         }
     };
     let failed: Vec<String> = rt
@@ -272,7 +272,7 @@ pub fn run(a: IpcArgs) -> ExitCode {
         Ok(r) => r,
         Err(e) => {
             eprintln!("rtcd-latency: ipc: {e}");
-            return ExitCode::from(70);
+            return rtcd::cli::exit_code(rtcd::process::EXIT_SOFTWARE);
         }
     };
     let mut ratios = Vec::new();

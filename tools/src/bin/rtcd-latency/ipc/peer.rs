@@ -63,7 +63,7 @@ pub fn run(a: PeerArgs) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("rtcd-latency ipc-peer: {e}");
-            ExitCode::from(70)
+            rtcd::cli::exit_code(rtcd::process::EXIT_SOFTWARE)
         }
     }
 }
