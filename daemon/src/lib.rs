@@ -16,12 +16,14 @@
 //! - [`telemetry`] and [`ring`]: per-cycle records through a lock-free ring to a CSV trace.
 //! - [`service`]: the daemon process (signals, reload, systemd; [`peers`] watches the other
 //!   processes' liveness).
-//! - [`process`]: what every process shares: exit codes, the stop flag, closing figures.
+//! - [`process`]: what every process shares: exit codes, the stop flag, closing figures;
+//!   [`error`]: why the daemon could not start or run, each kind with its exit code.
 
 pub mod actuator;
 pub mod cli;
 pub mod config;
 pub mod drive;
+pub mod error;
 pub mod lifecycle;
 pub mod peers;
 pub mod process;

@@ -20,8 +20,9 @@ use rtcd_hal::wire::{
 use serde::Serialize;
 
 use crate::config::{Config, ConfigError};
+use crate::error::DaemonError;
 use crate::lifecycle::State;
-use crate::process::{EXIT_CANTCREAT, EXIT_CONFIG, EXIT_FAILURE, EXIT_NOPERM, EXIT_UNAVAILABLE};
+use crate::process::EXIT_CONFIG;
 use crate::ring::{ring, Consumer, Producer};
 use crate::rt::setup::{lock_memory, setup_current_thread, RtReport};
 use crate::rt::ticker::RealTicker;
@@ -103,15 +104,15 @@ pub fn run(config_path: &Path) -> i32 {
     };
     match run_with(cfg, params, srms, config_path) {
         Ok(()) => 0,
-        Err((code, msg)) => {
-            tracing::error!("{msg}");
-            eprintln!("rtcd: {msg}");
-            code
+        Err(e) => {
+            tracing::error!("{e}");
+            eprintln!("rtcd: {e}");
+            e.exit_code()
         }
     }
 }
 
-type Failure = (i32, String);
+type Failure = DaemonError;
 
 /// The flags the signal handlers set: SIGTERM and SIGINT `stop`, SIGHUP `reload`.
 struct Signals {
@@ -178,10 +179,7 @@ impl<P: Copy + Send + 'static, F: Send + 'static> PlantRun<P, F> {
                 .name(names.writer.into())
                 .spawn(move || w.run(done))
                 .map_err(|e| {
-                    (
-                        EXIT_FAILURE,
-                        format!("cannot start the {}: {e}", names.writer_what),
-                    )
+                    DaemonError::Internal(format!("cannot start the {}: {e}", names.writer_what))
                 })?
         };
         let (ready, ready_rx) = mpsc::channel::<Result<RtReport, Failure>>();
@@ -200,10 +198,7 @@ impl<P: Copy + Send + 'static, F: Send + 'static> PlantRun<P, F> {
                     thread(cfg, params, links)
                 })
                 .map_err(|e| {
-                    (
-                        EXIT_FAILURE,
-                        format!("cannot start the {}: {e}", names.task_what),
-                    )
+                    DaemonError::Internal(format!("cannot start the {}: {e}", names.task_what))
                 })?
         };
         let run = Self {
@@ -284,10 +279,9 @@ fn run_with(
     let cleaned = clean_stale_and_check_instance(&cfg)?;
     let trace_dir = create_trace_dir(&cfg)?;
     if !cfg.conveyor.enabled {
-        return Err((
-            EXIT_CONFIG,
+        return Err(DaemonError::Config(ConfigError::Invalid(
             "no plant is enabled (conveyor.enabled = false)".into(),
-        ));
+        )));
     }
     let mut tasks = start_tasks(&cfg, params, srms_params, &trace_dir, &mut rt)?;
     tracing::info!(
@@ -351,25 +345,18 @@ fn install_signal_flags() -> Result<Signals, Failure> {
     let reload = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, stop.clone()).map_err(|e| {
-            (
-                1,
-                format!("cannot install the handler of signal {sig}: {e}"),
-            )
+            DaemonError::Internal(format!("cannot install the handler of signal {sig}: {e}"))
         })?;
     }
-    signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone()).map_err(|e| {
-        (
-            EXIT_FAILURE,
-            format!("cannot install the SIGHUP handler: {e}"),
-        )
-    })?;
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone())
+        .map_err(|e| DaemonError::Internal(format!("cannot install the SIGHUP handler: {e}")))?;
     Ok(Signals { stop, reload })
 }
 
 /// Start-up hygiene: cleans the iceoryx2 resources of killed processes, and refuses to start
 /// beside a running daemon of the same instance. Returns the dead processes cleaned.
 fn clean_stale_and_check_instance(cfg: &Config) -> Result<u64, Failure> {
-    let (cleaned, failed) = clean_dead_nodes().map_err(|e| (EXIT_UNAVAILABLE, e.into()))?;
+    let (cleaned, failed) = clean_dead_nodes().map_err(DaemonError::Ipc)?;
     if cleaned > 0 || failed > 0 {
         tracing::warn!(
             "cleaned the stale iceoryx2 resources of {cleaned} dead process(es){}",
@@ -380,14 +367,10 @@ fn clean_stale_and_check_instance(cfg: &Config) -> Result<u64, Failure> {
             }
         );
     }
-    if live_node_exists(&cfg.instance, ROLE).map_err(|e| (EXIT_UNAVAILABLE, e.into()))? {
-        return Err((
-            EXIT_UNAVAILABLE,
-            format!(
-                "another rtcd daemon of instance '{}' is running; stop it first or give this one another `instance`",
-                cfg.instance
-            ),
-        ));
+    if live_node_exists(&cfg.instance, ROLE).map_err(DaemonError::Ipc)? {
+        return Err(DaemonError::AnotherDaemon {
+            instance: cfg.instance.clone(),
+        });
     }
     Ok(cleaned)
 }
@@ -396,13 +379,10 @@ fn clean_stale_and_check_instance(cfg: &Config) -> Result<u64, Failure> {
 fn create_trace_dir(cfg: &Config) -> Result<PathBuf, Failure> {
     let trace_dir = PathBuf::from(&cfg.telemetry.trace_dir);
     std::fs::create_dir_all(&trace_dir).map_err(|e| {
-        (
-            EXIT_CANTCREAT,
-            format!(
-                "telemetry.trace_dir {}: cannot create: {e}",
-                trace_dir.display()
-            ),
-        )
+        DaemonError::Trace(format!(
+            "telemetry.trace_dir {}: cannot create: {e}",
+            trace_dir.display()
+        ))
     })?;
     Ok(trace_dir)
 }
@@ -434,14 +414,18 @@ fn start_tasks(
         let handle = std::thread::Builder::new()
             .name("rtcd-sonar".into())
             .spawn(move || sonar_thread(c, tx, sonar_stop, sonar_path))
-            .map_err(|e| (EXIT_FAILURE, format!("cannot start the sonar task: {e}")))?;
+            .map_err(|e| DaemonError::Internal(format!("cannot start the sonar task: {e}")))?;
         match rx.recv() {
             Ok(Ok(r)) => {
                 rt.outcomes.extend(r.outcomes);
                 Some(handle)
             }
             Ok(Err(failure)) => return Err(conveyor.abandon(&stop, failure)),
-            Err(_) => return Err((EXIT_FAILURE, "the sonar task ended during start-up".into())),
+            Err(_) => {
+                return Err(DaemonError::Internal(
+                    "the sonar task ended during start-up".into(),
+                ))
+            }
         }
     } else {
         None
@@ -461,7 +445,11 @@ fn start_tasks(
                 let failure = srms.abandon(&stop, failure);
                 return Err(conveyor.abandon(&stop, failure));
             }
-            Err(_) => return Err((EXIT_FAILURE, "the SRMS task ended during start-up".into())),
+            Err(_) => {
+                return Err(DaemonError::Internal(
+                    "the SRMS task ended during start-up".into(),
+                ))
+            }
         }
         Some(srms)
     } else {
@@ -471,15 +459,14 @@ fn start_tasks(
         Ok(Ok(r)) => rt.outcomes.extend(r.outcomes),
         Ok(Err(failure)) => return Err(conveyor.abandon(&stop, failure)),
         Err(_) => {
-            return Err((
-                EXIT_FAILURE,
+            return Err(DaemonError::Internal(
                 "the conveyor task ended during start-up".into(),
             ))
         }
     }
     rt.log();
     if let Err(e) = rt.enforce(cfg.rt.policy) {
-        return Err(conveyor.abandon(&stop, (EXIT_NOPERM, e.to_string())));
+        return Err(conveyor.abandon(&stop, DaemonError::RealTime(e)));
     }
     Ok(Tasks {
         stop,
@@ -679,8 +666,12 @@ fn shut_down(
         srms_figures = end.ok().flatten();
         match writer {
             Ok(Ok(w)) => srms_summary = Some(w),
-            Ok(Err(e)) => return Err((EXIT_CANTCREAT, e)),
-            Err(_) => return Err((EXIT_FAILURE, "the SRMS trace writer panicked".into())),
+            Ok(Err(e)) => return Err(DaemonError::Trace(e)),
+            Err(_) => {
+                return Err(DaemonError::Internal(
+                    "the SRMS trace writer panicked".into(),
+                ))
+            }
         }
     }
     let stop_to_exit_ms = stop_at.map(|t| t.elapsed().as_secs_f64() * 1e3);
@@ -688,8 +679,8 @@ fn shut_down(
     let result = conveyor
         .writer
         .join()
-        .map_err(|_| (EXIT_FAILURE, "the trace writer panicked".to_string()))?
-        .map_err(|e| (EXIT_CANTCREAT, e))?;
+        .map_err(|_| DaemonError::Internal("the trace writer panicked".to_string()))?
+        .map_err(DaemonError::Trace)?;
     Ok(Ended {
         conveyor: result,
         srms: srms_summary,
@@ -702,13 +693,10 @@ fn shut_down(
 /// Writes `summary.json` into the trace folder; returns its path.
 fn write_summary(summary: &RunSummary, trace_dir: &Path) -> Result<PathBuf, Failure> {
     let path = trace_dir.join("summary.json");
-    let json = serde_json::to_string_pretty(summary).map_err(|e| (EXIT_FAILURE, e.to_string()))?;
-    std::fs::write(&path, json).map_err(|e| {
-        (
-            EXIT_CANTCREAT,
-            format!("{}: cannot write: {e}", path.display()),
-        )
-    })?;
+    let json =
+        serde_json::to_string_pretty(summary).map_err(|e| DaemonError::Internal(e.to_string()))?;
+    std::fs::write(&path, json)
+        .map_err(|e| DaemonError::Trace(format!("{}: cannot write: {e}", path.display())))?;
     Ok(path)
 }
 
@@ -785,7 +773,7 @@ fn task_thread<S: Stamped, T: Task, R>(
     let mut rt = RtReport::default();
     setup_current_thread(t.priority, t.cpu, cfg.rt.prefault_stack_kib, &mut rt);
     if let Err(e) = rt.enforce(cfg.rt.policy) {
-        let _ = ready.send(Err((EXIT_NOPERM, e.to_string())));
+        let _ = ready.send(Err(DaemonError::RealTime(e)));
         return None;
     }
     let ports = (|| {
@@ -799,14 +787,14 @@ fn task_thread<S: Stamped, T: Task, R>(
     let (_node, ports) = match ports {
         Ok(p) => p,
         Err(e) => {
-            let _ = ready.send(Err((EXIT_UNAVAILABLE, e)));
+            let _ = ready.send(Err(DaemonError::Unavailable(e)));
             return None;
         }
     };
     let mut task = match build(ports) {
         Ok(task) => task,
         Err(e) => {
-            let _ = ready.send(Err((EXIT_CONFIG, e)));
+            let _ = ready.send(Err(DaemonError::Config(ConfigError::Invalid(e))));
             return None;
         }
     };
@@ -885,10 +873,9 @@ fn sonar_thread(
     let writer = match writer {
         Ok(w) => w,
         Err(e) => {
-            let _ = ready.send(Err((
-                1,
-                format!("cannot start the sonar trace writer: {e}"),
-            )));
+            let _ = ready.send(Err(DaemonError::Internal(format!(
+                "cannot start the sonar trace writer: {e}"
+            ))));
             return SonarSummary::default();
         }
     };
@@ -910,7 +897,7 @@ fn sonar_thread(
         Err(e) => {
             writer_done.store(true, Ordering::Release);
             let _ = writer.join();
-            let _ = ready.send(Err((EXIT_UNAVAILABLE, e)));
+            let _ = ready.send(Err(DaemonError::Unavailable(e)));
             return SonarSummary::default();
         }
     };
