@@ -12,6 +12,7 @@
 //! hold), so the step size changes nothing but the hold; Coulomb friction, when configured, is
 //! applied as an opposing voltage that cannot reverse the motion within a step.
 
+use crate::SimError;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -76,7 +77,7 @@ impl Default for ConveyorParams {
 
 impl ConveyorParams {
     /// Checks every value; the message names the field and the reason.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SimError> {
         let positive = [
             ("gain_m_per_v_s", self.gain_m_per_v_s),
             ("tau_s", self.tau_s),
@@ -89,7 +90,11 @@ impl ConveyorParams {
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} must be a positive finite number, got {v}"));
+                return Err(SimError::InvalidParameter {
+                    name,
+                    value: v,
+                    requirement: "a positive finite number",
+                });
             }
         }
         let non_negative = [
@@ -102,17 +107,25 @@ impl ConveyorParams {
         ];
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name} must be finite and >= 0, got {v}"));
+                return Err(SimError::InvalidParameter {
+                    name,
+                    value: v,
+                    requirement: "finite and >= 0",
+                });
             }
         }
         if self.belt_ripple_rel >= 1.0 {
-            return Err(format!(
-                "belt_ripple_rel must be below 1 (the belt never runs backwards), got {}",
-                self.belt_ripple_rel
-            ));
+            return Err(SimError::InvalidParameter {
+                name: "belt_ripple_rel",
+                value: self.belt_ripple_rel,
+                requirement: "below 1 (the belt never runs backwards)",
+            });
         }
         if self.belt_counts_per_rev == 0 {
-            return Err("belt_counts_per_rev must be at least 1".into());
+            return Err(SimError::InvalidSetting {
+                name: "belt_counts_per_rev",
+                requirement: "at least 1",
+            });
         }
         Ok(())
     }
@@ -164,10 +177,13 @@ pub struct ConveyorCell {
 }
 
 impl ConveyorCell {
-    pub fn new(p: ConveyorParams) -> Result<Self, String> {
+    pub fn new(p: ConveyorParams) -> Result<Self, SimError> {
         p.validate()?;
         let noise =
-            Normal::new(0.0, p.sensor_noise_m).map_err(|e| format!("sensor_noise_m: {e}"))?;
+            Normal::new(0.0, p.sensor_noise_m).map_err(|source| SimError::NoiseDistribution {
+                name: "sensor_noise_m",
+                source,
+            })?;
         Ok(Self {
             rng: ChaCha8Rng::seed_from_u64(p.seed),
             noise,
@@ -415,7 +431,10 @@ mod tests {
             tau_s: -1.0,
             ..Default::default()
         };
-        assert!(ConveyorCell::new(p).unwrap_err().contains("tau_s"));
+        assert!(ConveyorCell::new(p)
+            .unwrap_err()
+            .to_string()
+            .contains("tau_s"));
     }
 
     #[test]

@@ -5,5 +5,8 @@
 //! run it in Monte Carlo.
 
 pub mod conveyor;
+pub mod error;
 pub mod sonar;
 pub mod srms;
+
+pub use error::SimError;

@@ -23,6 +23,7 @@
 //! Pure code: no threads, no I/O, no clocks; [`SonarSim::render`] writes into the caller's
 //! buffer (channel-major `[channel][sample]`) and allocates nothing.
 
+use crate::SimError;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -129,13 +130,13 @@ pub enum Geometry {
 
 impl Geometry {
     /// The element positions in metres, or a one-line error.
-    pub fn positions_m(&self) -> Result<Vec<f64>, String> {
+    pub fn positions_m(&self) -> Result<Vec<f64>, SimError> {
         let p = match self {
             Geometry::Uniform { count, spacing_m } => {
                 if !(spacing_m.is_finite() && *spacing_m > 0.0) {
-                    return Err(format!(
-                        "sonar geometry: spacing {spacing_m} m must be positive"
-                    ));
+                    return Err(SimError::SonarGeometry(format!(
+                        "spacing {spacing_m} m must be positive"
+                    )));
                 }
                 let mid = (*count as f64 - 1.0) / 2.0;
                 (0..*count)
@@ -152,7 +153,9 @@ impl Geometry {
                     && spacing_b_m.is_finite()
                     && *spacing_b_m > 0.0)
                 {
-                    return Err("sonar geometry: vernier spacings must be positive".into());
+                    return Err(SimError::SonarGeometry(
+                        "vernier spacings must be positive".into(),
+                    ));
                 }
                 let mut x = vec![0.0; *count];
                 for i in 1..*count {
@@ -170,13 +173,15 @@ impl Geometry {
             Geometry::Positions(p) => p.clone(),
         };
         if p.len() < 2 || p.len() > MAX_CHANNELS {
-            return Err(format!(
-                "sonar geometry: {} elements, need 2 to {MAX_CHANNELS}",
+            return Err(SimError::SonarGeometry(format!(
+                "{} elements, need 2 to {MAX_CHANNELS}",
                 p.len()
-            ));
+            )));
         }
         if p.iter().any(|v| !v.is_finite() || v.abs() > 1.0) {
-            return Err("sonar geometry: element positions must be finite and within 1 m".into());
+            return Err(SimError::SonarGeometry(
+                "element positions must be finite and within 1 m".into(),
+            ));
         }
         Ok(p)
     }
@@ -360,13 +365,13 @@ pub fn transmit_receive_pulse(
     excitation: &Excitation,
     carrier_hz: f64,
     fs_hz: f64,
-) -> Result<Vec<f64>, String> {
+) -> Result<Vec<f64>, SimError> {
     match *excitation {
         Excitation::Burst { cycles, q } => {
             if cycles == 0 || cycles > 1000 || !(q.is_finite() && q > 0.5 && q < 1000.0) {
-                return Err(format!(
-                    "sonar excitation: burst of {cycles} cycles with Q {q} is out of range"
-                ));
+                return Err(SimError::SonarExcitation(format!(
+                    "burst of {cycles} cycles with Q {q} is out of range"
+                )));
             }
             let drive_s = cycles as f64 / carrier_hz;
             let ring_s = 14.0 * q / (PI * carrier_hz); // 14 amplitude time constants
@@ -397,7 +402,9 @@ pub fn transmit_receive_pulse(
                 && duration_s > 0.0
                 && duration_s < 0.01;
             if !ok {
-                return Err("sonar excitation: chirp frequencies or duration out of range".into());
+                return Err(SimError::SonarExcitation(
+                    "chirp frequencies or duration out of range".into(),
+                ));
             }
             let n = (duration_s * fs_hz).ceil() as usize;
             let rate = (end_hz - start_hz) / duration_s;
@@ -420,10 +427,10 @@ pub fn transmit_receive_pulse(
     }
 }
 
-fn normalise_and_trim(mut x: Vec<f64>) -> Result<Vec<f64>, String> {
+fn normalise_and_trim(mut x: Vec<f64>) -> Result<Vec<f64>, SimError> {
     let peak = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     if !(peak > 0.0 && peak.is_finite()) {
-        return Err("sonar excitation: pulse is empty".into());
+        return Err(SimError::SonarExcitation("pulse is empty".into()));
     }
     x.iter_mut().for_each(|v| *v /= peak);
     let last = x.iter().rposition(|v| v.abs() > 1e-4).unwrap_or(0);
@@ -437,19 +444,21 @@ fn finite_positive(v: f64) -> bool {
 
 impl SonarSim {
     /// Checks the configuration, draws the array mismatch from the seed and preallocates.
-    pub fn new(config: SonarConfig) -> Result<Self, String> {
+    pub fn new(config: SonarConfig) -> Result<Self, SimError> {
         let positions_m = config.geometry.positions_m()?;
         if !finite_positive(config.carrier_hz)
             || !finite_positive(config.sample_rate_hz)
             || config.carrier_hz * 2.5 > config.sample_rate_hz
         {
-            return Err("sonar config: need carrier > 0 and sample rate > 2.5 carrier".into());
+            return Err(SimError::SonarConfig(
+                "need carrier > 0 and sample rate > 2.5 carrier".into(),
+            ));
         }
         if config.samples_per_channel < 1000 || config.samples_per_channel > 1 << 20 {
-            return Err(format!(
-                "sonar config: {} samples per channel is out of range",
+            return Err(SimError::SonarConfig(format!(
+                "{} samples per channel is out of range",
                 config.samples_per_channel
-            ));
+            )));
         }
         let air_ok = config.temperature_c > -50.0
             && config.temperature_c < 60.0
@@ -457,7 +466,9 @@ impl SonarSim {
             && config.pressure_pa > 50_000.0
             && config.pressure_pa < 120_000.0;
         if !air_ok {
-            return Err("sonar config: temperature, humidity or pressure out of range".into());
+            return Err(SimError::SonarConfig(
+                "temperature, humidity or pressure out of range".into(),
+            ));
         }
         let nonneg = [
             config.element_radius_m,
@@ -468,7 +479,10 @@ impl SonarSim {
             config.crosstalk_peak_lsb,
         ];
         if nonneg.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || config.gain_mismatch_rms > 0.5 {
-            return Err("sonar config: radii, mismatch, noise and crosstalk must be finite, >= 0 (gain mismatch <= 0.5)".into());
+            return Err(SimError::SonarConfig(
+                "radii, mismatch, noise and crosstalk must be finite, >= 0 (gain mismatch <= 0.5)"
+                    .into(),
+            ));
         }
         let pulse_fine = transmit_receive_pulse(
             &config.excitation,
@@ -582,14 +596,13 @@ impl SonarSim {
         scene: &Scene,
         ping: u64,
         out: &mut [i16],
-    ) -> Result<RenderStats, String> {
+    ) -> Result<RenderStats, SimError> {
         let ns = self.config.samples_per_channel;
         if out.len() != self.frame_len() {
-            return Err(format!(
-                "sonar render: buffer has {} samples, frame needs {}",
-                out.len(),
-                self.frame_len()
-            ));
+            return Err(SimError::FrameSize {
+                got: out.len(),
+                expected: self.frame_len(),
+            });
         }
         for r in &scene.reflectors {
             let ok = r.range_m.is_finite()
@@ -599,7 +612,7 @@ impl SonarSim {
                 && r.bearing_rad.abs() < PI / 2.0
                 && r.strength.is_finite();
             if !ok {
-                return Err(format!("sonar render: reflector {r:?} out of range"));
+                return Err(SimError::ReflectorOutOfRange(*r));
             }
         }
         let fs = self.config.sample_rate_hz;

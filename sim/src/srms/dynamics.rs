@@ -4,6 +4,8 @@
 #[cfg(test)]
 use nalgebra::Vector3;
 
+use crate::SimError;
+
 #[cfg(test)]
 use super::coords::N_SECTIONS;
 use super::coords::{Mat3Q, MatQ, VecQ};
@@ -99,11 +101,11 @@ impl Srms {
     }
 
     /// The accelerations `q''` at `(q, q', tau)`.
-    pub fn acceleration(&self, q: &VecQ, qd: &VecQ, tau: &[f64; 6]) -> Result<VecQ, String> {
+    pub fn acceleration(&self, q: &VecQ, qd: &VecQ, tau: &[f64; 6]) -> Result<VecQ, SimError> {
         let (m, f) = self.dynamics(q, qd, tau);
         m.cholesky()
             .map(|c| c.solve(&f))
-            .ok_or_else(|| "mass matrix not positive definite".to_string())
+            .ok_or(SimError::MassMatrixNotPositiveDefinite)
     }
 
     /// The Hamiltonian `H0 = 1/2 q'^T M q' + 1/2 q_e^T K_ee q_e` of (2).

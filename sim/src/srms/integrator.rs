@@ -3,6 +3,7 @@
 
 use super::coords::{MatQ, VecQ, BOOM_OFFSET, NQ, N_JOINTS};
 use super::model::Srms;
+use crate::SimError;
 
 impl Srms {
     /// One implicit-midpoint step of length `h_s` from `(t, q, qd)`, updating `q`, `qd` in place.
@@ -21,17 +22,16 @@ impl Srms {
         q: &mut VecQ,
         qd: &mut VecQ,
         mut torque: F,
-    ) -> Result<usize, String>
+    ) -> Result<usize, SimError>
     where
         F: FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
     {
         if !(h_s.is_finite() && h_s > 0.0) {
-            return Err(format!("step must be > 0, got {h_s}"));
+            return Err(SimError::InvalidStep { h_s });
         }
-        // Failures inside are static messages: a step that recovers by splitting allocates
+        // Failures inside are data-free variants: a step that recovers by splitting allocates
         // nothing (the plant process steps in real time).
         self.step_split(ws, t, h_s, q, qd, &mut torque, 0)
-            .map_err(|e| e.to_string())
     }
 
     /// [`Srms::step_midpoint`] with the torque behind a trait object: not generic, so it is
@@ -46,7 +46,7 @@ impl Srms {
         q: &mut VecQ,
         qd: &mut VecQ,
         torque: &mut dyn FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
-    ) -> Result<usize, String> {
+    ) -> Result<usize, SimError> {
         self.step_midpoint(ws, t, h_s, q, qd, torque)
     }
 
@@ -61,7 +61,7 @@ impl Srms {
         qd: &mut VecQ,
         torque: &mut F,
         depth: usize,
-    ) -> Result<usize, &'static str>
+    ) -> Result<usize, SimError>
     where
         F: FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
     {
@@ -88,7 +88,7 @@ impl Srms {
         q: &mut VecQ,
         qd: &mut VecQ,
         mut torque: F,
-    ) -> Result<usize, &'static str>
+    ) -> Result<usize, SimError>
     where
         F: FnMut(f64, &VecQ, &VecQ) -> [f64; 6],
     {
@@ -149,12 +149,12 @@ impl Srms {
                     jac.set_column(j, &col);
                 }
                 evals += NQ;
-                ws.lu = Some(jac.try_inverse().ok_or("singular Newton matrix")?);
+                ws.lu = Some(jac.try_inverse().ok_or(SimError::SingularNewtonMatrix)?);
                 ws.refreshes += 1;
                 ws.steps_since_refresh = 0;
                 refreshed = true;
             }
-            let hinv = ws.lu.as_ref().ok_or("no Newton matrix")?;
+            let hinv = ws.lu.as_ref().ok_or(SimError::MissingNewtonMatrix)?;
             let dx = hinv * r;
             let n_dx = dx.amax();
             let slow = !n_dx.is_finite() || (it > 1 && n_dx > 20.0 * last_dx) || it >= 12;
@@ -200,7 +200,7 @@ impl Srms {
             }
         }
         ws.lu = None;
-        Err("implicit midpoint: Newton iteration did not converge")
+        Err(SimError::NewtonNotConverged)
     }
 }
 

@@ -1,6 +1,7 @@
 //! The model itself: [`Srms`], built once from the parameters into lumped boom sections, the
 //! bodies' inertias and the constant stiffness and damping matrices.
 
+use crate::SimError;
 use nalgebra::{Matrix3, Vector3};
 
 use super::coords::{MatQ, VecQ, BOOM_OFFSET, N_SECTIONS};
@@ -40,7 +41,7 @@ const LINK_OF_BODY: [usize; 4] = [0, 3, 4, 5];
 
 impl Srms {
     /// Builds the model; a one-line error on invalid parameters.
-    pub fn new(params: SrmsParams) -> Result<Self, String> {
+    pub fn new(params: SrmsParams) -> Result<Self, SimError> {
         params.validate()?;
         let (gx, gw) = gauss_legendre::<N_SECTIONS>();
         let mut booms = [BoomData {

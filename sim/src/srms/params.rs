@@ -1,6 +1,7 @@
 //! The arm's and the payload's parameters (Table I of the paper as the default), their checks,
 //! and the payload's mass matrix.
 
+use crate::SimError;
 use nalgebra::{Matrix3, Vector3};
 
 use super::coords::Mat6;
@@ -121,7 +122,7 @@ impl SrmsParams {
         mt
     }
 
-    pub(super) fn validate(&self) -> Result<(), String> {
+    pub(super) fn validate(&self) -> Result<(), SimError> {
         let pos = |x: f64| x.is_finite() && x > 0.0;
         for (i, l) in self.links.iter().enumerate() {
             if !(pos(l.length_m)
@@ -129,42 +130,51 @@ impl SrmsParams {
                 && l.j_roll_kgm2.is_finite()
                 && l.j_roll_kgm2 >= 0.0)
             {
-                return Err(format!(
-                    "link {}: length, mass must be > 0 and J_roll >= 0",
-                    i + 1
-                ));
+                return Err(SimError::InvalidLink {
+                    link: i + 1,
+                    reason: "length, mass must be > 0 and J_roll >= 0",
+                });
             }
             let rod = l.mass_kg * l.length_m * l.length_m / 4.0;
             if i != 1 && i != 2 && (l.j_pitch_kgm2 < rod || l.j_yaw_kgm2 < rod) {
-                return Err(format!(
-                    "link {}: J_pitch and J_yaw about the joint must be at least m l^2 / 4",
-                    i + 1
-                ));
+                return Err(SimError::InvalidLink {
+                    link: i + 1,
+                    reason: "J_pitch and J_yaw about the joint must be at least m l^2 / 4",
+                });
             }
         }
         let p = &self.payload;
         if !(pos(p.mass_kg) && p.cm_offset_m.is_finite() && pos(p.j_roll_kgm2)) {
-            return Err("payload: mass and J_roll must be > 0, offset finite".into());
+            return Err(SimError::InvalidPayload {
+                reason: "mass and J_roll must be > 0, offset finite",
+            });
         }
         let md2 = p.mass_kg * p.cm_offset_m * p.cm_offset_m;
         if p.j_pitch_kgm2 <= md2 || p.j_yaw_kgm2 <= md2 {
-            return Err(
-                "payload: J_pitch and J_yaw about the end-effector must exceed m d^2".into(),
-            );
+            return Err(SimError::InvalidPayload {
+                reason: "J_pitch and J_yaw about the end-effector must exceed m d^2",
+            });
         }
         for (i, b) in self.booms.iter().enumerate() {
             if !(pos(b.ei_nm2) && pos(b.gj_nm2) && pos(b.ea_n)) {
-                return Err(format!("boom {}: EI, GJ, EA must be > 0", i + 2));
+                return Err(SimError::InvalidBoom {
+                    boom: i + 2,
+                    reason: "EI, GJ, EA must be > 0",
+                });
             }
         }
         if !pos(self.payload_scale) {
-            return Err(format!(
-                "payload_scale must be > 0, got {}",
-                self.payload_scale
-            ));
+            return Err(SimError::InvalidParameter {
+                name: "payload_scale",
+                value: self.payload_scale,
+                requirement: "> 0",
+            });
         }
         if !(self.stiffness_damping_s.is_finite() && self.stiffness_damping_s >= 0.0) {
-            return Err("stiffness_damping_s must be >= 0".into());
+            return Err(SimError::InvalidSetting {
+                name: "stiffness_damping_s",
+                requirement: ">= 0",
+            });
         }
         Ok(())
     }
