@@ -27,20 +27,22 @@ struct Snapshot {
 
 fn inner_step(plant: &Srms, ctrl: &MuTip, s: &mut Snapshot) -> Result<usize, String> {
     let held = s.held;
-    plant.step_midpoint(&mut s.ws, s.t, H_S, &mut s.q, &mut s.qd, |_, q, qd| {
-        let mut th = [0.0; 6];
-        let mut thd = [0.0; 6];
-        for i in 0..6 {
-            th[i] = q[i];
-            thd[i] = qd[i];
-        }
-        let inner = ctrl.inner_rate_torque(&th, &thd);
-        let mut tau = held;
-        for i in 0..6 {
-            tau[i] += inner[i];
-        }
-        tau
-    })
+    plant
+        .step_midpoint(&mut s.ws, s.t, H_S, &mut s.q, &mut s.qd, |_, q, qd| {
+            let mut th = [0.0; 6];
+            let mut thd = [0.0; 6];
+            for i in 0..6 {
+                th[i] = q[i];
+                thd[i] = qd[i];
+            }
+            let inner = ctrl.inner_rate_torque(&th, &thd);
+            let mut tau = held;
+            for i in 0..6 {
+                tau[i] += inner[i];
+            }
+            tau
+        })
+        .map_err(String::from)
 }
 
 fn bench(c: &mut Criterion) {

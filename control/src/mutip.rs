@@ -166,26 +166,38 @@ pub fn wrap_angle(a: f64) -> f64 {
 
 impl MuTip {
     /// Builds the controller for the Table I arm; a one-line error on a bad configuration.
-    pub fn new(cfg: MuTipConfig) -> Result<Self, String> {
+    pub fn new(cfg: MuTipConfig) -> Result<Self, MuTipError> {
         Self::with_params(cfg, SrmsParams::default())
     }
 
     /// Builds the controller with the designer's model `params` (its payload scale is replaced by
     /// `beta_t * designer_payload_factor`).
-    pub fn with_params(cfg: MuTipConfig, params: SrmsParams) -> Result<Self, String> {
+    pub fn with_params(cfg: MuTipConfig, params: SrmsParams) -> Result<Self, MuTipError> {
         let fin = |x: f64| x.is_finite();
         if !(fin(cfg.mu) && cfg.mu <= 1.0) {
-            return Err(format!("mu must be finite and <= 1, got {}", cfg.mu));
+            return Err(MuTipError::InvalidParameter {
+                name: "mu",
+                value: cfg.mu,
+                requirement: "finite and <= 1",
+            });
         }
         if !(fin(cfg.omega_rad_s) && cfg.omega_rad_s > 0.0 && fin(cfg.zeta) && cfg.zeta > 0.0) {
-            return Err("Omega and zeta must be > 0".into());
+            return Err(MuTipError::NotPositive {
+                names: "Omega and zeta",
+            });
         }
         if !(fin(cfg.t_final_s) && cfg.t_final_s > 0.0) {
-            return Err(format!("T must be > 0, got {}", cfg.t_final_s));
+            return Err(MuTipError::InvalidParameter {
+                name: "T",
+                value: cfg.t_final_s,
+                requirement: "> 0",
+            });
         }
         let scale = cfg.beta_t * cfg.designer_payload_factor;
         if !(fin(scale) && scale > 0.0) {
-            return Err("beta_t and designer_payload_factor must be > 0".into());
+            return Err(MuTipError::NotPositive {
+                names: "beta_t and designer_payload_factor",
+            });
         }
         if !cfg
             .theta0_rad
@@ -193,7 +205,9 @@ impl MuTip {
             .chain(cfg.theta_final_rad.iter())
             .all(|v| v.is_finite())
         {
-            return Err("trajectory end points must be finite".into());
+            return Err(MuTipError::NonFinite {
+                what: "trajectory end points must be finite",
+            });
         }
         let params = SrmsParams {
             payload_scale: scale,
@@ -313,16 +327,22 @@ impl MuTip {
         theta0_rad: [f64; 6],
         theta0_rate_rad_s: [f64; 6],
         t_final_s: f64,
-    ) -> Result<(), String> {
+    ) -> Result<(), MuTipError> {
         if !(t_final_s.is_finite() && t_final_s > 0.0) {
-            return Err(format!("T must be > 0, got {t_final_s}"));
+            return Err(MuTipError::InvalidParameter {
+                name: "T",
+                value: t_final_s,
+                requirement: "> 0",
+            });
         }
         if !theta0_rate_rad_s
             .iter()
             .chain(&theta0_rad)
             .all(|v| v.is_finite())
         {
-            return Err("a non-finite start".into());
+            return Err(MuTipError::NonFinite {
+                what: "a non-finite start",
+            });
         }
         self.cfg.theta0_rad = theta0_rad;
         self.start_rate_rad_s = theta0_rate_rad_s;
@@ -714,6 +734,60 @@ pub fn time_along(
         }
     }
     0.5 * (lo + hi)
+}
+
+/// Why the tip controller refused a configuration or a plan.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MuTipError {
+    /// A named parameter outside its domain: `"{name} must be {requirement}, got {value}"`.
+    InvalidParameter {
+        name: &'static str,
+        value: f64,
+        requirement: &'static str,
+    },
+    /// Parameters that must be positive together: `"{names} must be > 0"`.
+    NotPositive { names: &'static str },
+    /// Trajectory end points or a start state that are not finite; the text names which.
+    NonFinite { what: &'static str },
+    /// The designer's model refused its parameters.
+    Model(rtcd_sim::SimError),
+}
+
+impl std::fmt::Display for MuTipError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            MuTipError::InvalidParameter {
+                name,
+                value,
+                requirement,
+            } => write!(f, "{name} must be {requirement}, got {value}"),
+            MuTipError::NotPositive { names } => write!(f, "{names} must be > 0"),
+            MuTipError::NonFinite { what } => f.write_str(what),
+            MuTipError::Model(e) => e.fmt(f),
+        }
+    }
+}
+
+impl std::error::Error for MuTipError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            MuTipError::Model(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
+impl From<rtcd_sim::SimError> for MuTipError {
+    fn from(e: rtcd_sim::SimError) -> Self {
+        MuTipError::Model(e)
+    }
+}
+
+/// Callers that report errors as text keep using `?` into `String`.
+impl From<MuTipError> for String {
+    fn from(e: MuTipError) -> String {
+        e.to_string()
+    }
 }
 
 #[cfg(test)]

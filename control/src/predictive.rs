@@ -72,7 +72,7 @@ impl PredictiveConfig {
         }
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), PredictiveError> {
         for (name, v) in [
             ("sensor_range_m", self.sensor_range_m),
             ("sensor_resolution_m", self.sensor_resolution_m),
@@ -80,7 +80,11 @@ impl PredictiveConfig {
             ("table_count_m", self.table_count_m),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} must be positive and finite, got {v}"));
+                return Err(PredictiveError::InvalidParameter {
+                    name,
+                    value: v,
+                    requirement: "positive and finite",
+                });
             }
         }
         for (name, v) in [
@@ -88,7 +92,11 @@ impl PredictiveConfig {
             ("table_filter_tau_s", self.table_filter_tau_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name} must be finite and >= 0, got {v}"));
+                return Err(PredictiveError::InvalidParameter {
+                    name,
+                    value: v,
+                    requirement: "finite and >= 0",
+                });
             }
         }
         Ok(())
@@ -113,7 +121,7 @@ pub struct PredictiveEstimator {
 }
 
 impl PredictiveEstimator {
-    pub fn new(cfg: PredictiveConfig) -> Result<Self, String> {
+    pub fn new(cfg: PredictiveConfig) -> Result<Self, PredictiveError> {
         cfg.validate()?;
         Ok(Self {
             cfg,
@@ -235,6 +243,38 @@ impl PredictiveEstimator {
     /// The last value handed to the controller, m.
     pub fn e_hat_m(&self) -> f64 {
         self.e_hat_m
+    }
+}
+
+/// Why the estimator refused a configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PredictiveError {
+    /// A named parameter outside its domain: `"{name} must be {requirement}, got {value}"`.
+    InvalidParameter {
+        name: &'static str,
+        value: f64,
+        requirement: &'static str,
+    },
+}
+
+impl std::fmt::Display for PredictiveError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PredictiveError::InvalidParameter {
+                name,
+                value,
+                requirement,
+            } => write!(f, "{name} must be {requirement}, got {value}"),
+        }
+    }
+}
+
+impl std::error::Error for PredictiveError {}
+
+/// Callers that report errors as text keep using `?` into `String`.
+impl From<PredictiveError> for String {
+    fn from(e: PredictiveError) -> String {
+        e.to_string()
     }
 }
 
@@ -379,6 +419,7 @@ mod tests {
         c.belt_filter_tau_s = -1.0;
         assert!(PredictiveEstimator::new(c)
             .unwrap_err()
+            .to_string()
             .contains("belt_filter_tau_s"));
     }
 }
