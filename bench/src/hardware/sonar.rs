@@ -41,7 +41,7 @@ impl SimulatedArray {
         self.scene.reflectors.extend_from_slice(intruders);
     }
 
-    pub fn render(&mut self, ping: u64, out: &mut [i16]) -> Result<(), String> {
+    pub fn render(&mut self, ping: u64, out: &mut [i16]) -> Result<(), rtcd_sim::SimError> {
         self.sim.render(&self.scene, ping, out).map(|_| ())
     }
 }
