@@ -287,6 +287,14 @@ pub struct TelemetryConfig {
     pub trace_dir: String,
     /// Records the ring between the cycle and the writer holds (rounded up to a power of two).
     pub ring_records: u32,
+    /// Runs of this instance kept in `trace_dir` (this one included); older ones are removed
+    /// when a run starts.
+    pub keep_runs: u32,
+    /// MiB the kept runs may hold together; a run's own traces stay within it too (the
+    /// oldest parts of a long run's traces go first).
+    pub keep_mib: u64,
+    /// A trace continues in a new part once its current part holds this many MiB.
+    pub rotate_mib: u64,
 }
 
 impl Default for TelemetryConfig {
@@ -294,6 +302,9 @@ impl Default for TelemetryConfig {
         Self {
             trace_dir: "/var/lib/rtcd/trace".into(),
             ring_records: 65_536,
+            keep_runs: 20,
+            keep_mib: 4096,
+            rotate_mib: 256,
         }
     }
 }
@@ -632,6 +643,22 @@ impl Config {
         }
         if self.telemetry.trace_dir.is_empty() {
             return Err("telemetry.trace_dir: must not be empty".into());
+        }
+        let t = &self.telemetry;
+        if t.keep_runs == 0 {
+            return Err("telemetry.keep_runs: must be at least 1 (the run itself)".into());
+        }
+        if !(1..=1 << 30).contains(&t.rotate_mib) {
+            return Err(format!(
+                "telemetry.rotate_mib: {} is outside 1..=1073741824",
+                t.rotate_mib
+            ));
+        }
+        if t.keep_mib < 2 * t.rotate_mib {
+            return Err(format!(
+                "telemetry.keep_mib: {} must hold at least two parts of telemetry.rotate_mib ({})",
+                t.keep_mib, t.rotate_mib
+            ));
         }
         if !(64..=1 << 22).contains(&self.telemetry.ring_records) {
             return Err(format!(

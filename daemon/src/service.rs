@@ -32,6 +32,7 @@ use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
 use crate::tasks::sonar::Locator;
 use crate::tasks::srms::SrmsRunFigures;
 use crate::tasks::srms::{SrmsTask, SrmsTaskParams};
+use crate::telemetry::run_dir::{self, Retention, RunStart};
 use crate::telemetry::sonar_trace::{self, SonarRecord};
 use crate::telemetry::summary::{
     conveyor_mode, srms_mode, LatencyHistogram, Percentiles, PlantSummary,
@@ -46,6 +47,11 @@ pub const ROLE: &str = "daemon";
 #[derive(Debug, Clone, Serialize)]
 pub struct RunSummary {
     pub instance: String,
+    /// The run's start (as in run.json): UTC, and ns since the Unix epoch beside
+    /// CLOCK_MONOTONIC, so the traces' stamps line up with the journal.
+    pub start_utc: String,
+    pub start_unix_ns: u64,
+    pub start_monotonic_ns: u64,
     pub wall_s: f64,
     pub rt: Vec<(String, Option<String>)>,
     pub plants: Vec<PlantSummary>,
@@ -277,12 +283,12 @@ fn run_with(
         lock_memory(&mut rt);
     }
     let cleaned = clean_stale_and_check_instance(&cfg)?;
-    let trace_dir = create_trace_dir(&cfg)?;
     if !cfg.conveyor.enabled {
         return Err(DaemonError::Config(ConfigError::Invalid(
             "no plant is enabled (conveyor.enabled = false)".into(),
         )));
     }
+    let (trace_dir, run_start) = create_run_dir(&cfg, config_path)?;
     let mut tasks = start_tasks(&cfg, params, srms_params, &trace_dir, &mut rt)?;
     tracing::info!(
         "rtcd instance '{}' running: conveyor at {} Hz{} (config {})",
@@ -301,6 +307,9 @@ fn run_with(
     let ended = shut_down(tasks, &peers_stop, peers, supervised.stop_at)?;
     let summary = RunSummary {
         instance: supervised.cfg.instance.clone(),
+        start_utc: run_start.start_utc.clone(),
+        start_unix_ns: run_start.start_unix_ns,
+        start_monotonic_ns: run_start.start_monotonic_ns,
         wall_s: started.elapsed().as_secs_f64(),
         rt: rt
             .outcomes
@@ -376,15 +385,32 @@ fn clean_stale_and_check_instance(cfg: &Config) -> Result<u64, Failure> {
 }
 
 /// The folder of the traces and the summary, created if missing.
-fn create_trace_dir(cfg: &Config) -> Result<PathBuf, Failure> {
-    let trace_dir = PathBuf::from(&cfg.telemetry.trace_dir);
-    std::fs::create_dir_all(&trace_dir).map_err(|e| {
-        DaemonError::Trace(format!(
-            "telemetry.trace_dir {}: cannot create: {e}",
-            trace_dir.display()
-        ))
-    })?;
-    Ok(trace_dir)
+/// This run's folder under `telemetry.trace_dir`, after the retention removed old runs.
+fn create_run_dir(cfg: &Config, config_path: &Path) -> Result<(PathBuf, RunStart), Failure> {
+    let parent = PathBuf::from(&cfg.telemetry.trace_dir);
+    let plants = std::iter::once(Plant::Conveyor)
+        .chain(cfg.srms.enabled.then_some(Plant::Srms))
+        .chain(cfg.sonar.enabled.then_some(Plant::Sonar))
+        .map(Plant::as_str)
+        .collect();
+    let start = RunStart::now(&cfg.instance, config_path, plants);
+    let t = &cfg.telemetry;
+    let retention = Retention {
+        keep_runs: t.keep_runs as usize,
+        keep_bytes: t.keep_mib.saturating_mul(1 << 20),
+    };
+    let (dir, removed) = run_dir::start_run(&parent, &start, retention)?;
+    if !removed.is_empty() {
+        tracing::info!(
+            "retention (telemetry.keep_runs {}, keep_mib {}): removed {} old run(s), the newest {}",
+            t.keep_runs,
+            t.keep_mib,
+            removed.len(),
+            removed.last().map_or("", String::as_str)
+        );
+    }
+    tracing::info!("this run's traces: {}", dir.display());
+    Ok((dir, start))
 }
 
 /// Starts the tasks, each with its trace writer, and waits until every one runs: the sonar's

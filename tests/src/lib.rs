@@ -168,9 +168,23 @@ impl Bench {
         )
     }
 
-    /// One plant's entry of the daemon's `trace/summary.json`.
+    /// The folder of the daemon's newest run (under `trace/`, as `telemetry.trace_dir`).
+    pub fn run_dir(&self) -> PathBuf {
+        let parent = self.dir.join("trace");
+        rtcd::telemetry::run_dir::latest(&parent, &self.instance)
+            .unwrap_or_else(|| panic!("no run of {} in {}", self.instance, parent.display()))
+    }
+
+    /// A JSON file of the daemon's newest run (`summary.json`, `run.json`).
+    pub fn run_json(&self, file: &str) -> serde_json::Value {
+        let p = self.run_dir().join(file);
+        let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        serde_json::from_str(&text).unwrap()
+    }
+
+    /// One plant's entry of the daemon's `summary.json`.
     pub fn plant_summary(&self, plant: &str) -> serde_json::Value {
-        let s = self.json("trace/summary.json");
+        let s = self.run_json("summary.json");
         s["plants"]
             .as_array()
             .and_then(|ps| ps.iter().find(|p| p["plant"] == plant))

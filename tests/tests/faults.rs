@@ -108,7 +108,7 @@ fn a_daemon_killed_while_commanding_leaves_the_actuator_latched_every_time() {
     std::thread::sleep(Duration::from_secs(1));
     let last_kill_ns = monotonic_ns();
     d.kill();
-    let trace = std::fs::read_to_string(b.dir.join("trace").join("trace-conveyor.csv")).unwrap();
+    let trace = std::fs::read_to_string(b.run_dir().join("trace-conveyor.csv")).unwrap();
     let last_wake_ns: u64 = trace
         .lines()
         .last()
@@ -262,7 +262,7 @@ fn a_plant_stopped_mid_manoeuvre_brings_both_plants_back_and_the_arm_finishes() 
     );
     d.signal(libc::SIGTERM);
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
-    let s = b.json("trace/summary.json");
+    let s = b.run_json("summary.json");
     let arm = b.plant_summary("srms");
     let causes = arm["safe_stop_causes"].to_string();
     assert!(

@@ -38,12 +38,12 @@ fn sigterm_during_motion_stops_safely_exits_zero_and_leaves_nothing_in_shared_me
     let a = b.json("actuator.json");
     assert_eq!(a["final_output"].as_f64(), Some(0.0), "{a}");
     assert_eq!(a["command_gaps"].as_u64(), Some(0), "{a}");
-    let s = b.json("trace/summary.json");
+    let s = b.run_json("summary.json");
     let p = &s["plants"][0];
     assert!(p["safe_commands_sent"].as_u64().unwrap() >= 1, "{p}");
     assert!(p["commands_sent"].as_u64().unwrap() > 100, "{p}");
     assert_eq!(s["trace_records_dropped"].as_u64(), Some(0));
-    assert!(b.dir.join("trace/trace-conveyor.csv").exists());
+    assert!(b.run_dir().join("trace-conveyor.csv").exists());
     // Nothing of the instance is left in shared memory: no node, alive or dead, no service.
     let (nodes, services) = rtcd_hal::ipc::instance_resources(&b.instance).unwrap();
     assert_eq!((nodes, services), (0, 0), "left in iceoryx2's registry");
@@ -73,12 +73,36 @@ fn a_restart_after_a_crash_cleans_the_stale_resources_and_runs() {
     let _plant = b.start_plant();
     let mut d = b.start_daemon();
     d.wait_for_log(ACTIVE, START);
+    std::thread::sleep(Duration::from_millis(300));
     d.kill(); // SIGKILL and reap: its node is now dead, its shared memory stale.
+    let killed_run = b.run_dir();
+    let killed_trace = killed_run.join("trace-conveyor.csv");
+    let killed_rows = std::fs::read_to_string(&killed_trace)
+        .unwrap()
+        .lines()
+        .count();
+    assert!(
+        killed_rows > 100,
+        "{killed_rows} rows in {}",
+        killed_trace.display()
+    );
     let mut again = b.start("daemon2", &["run"]);
     again.wait_for_log("cleaned the stale iceoryx2 resources", START);
     again.wait_for_log(ACTIVE, START);
     again.signal(libc::SIGTERM);
     assert_eq!(again.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
+    // The new run wrote a folder of its own; the killed run's trace is as it was left.
+    assert_ne!(b.run_dir(), killed_run);
+    assert_eq!(
+        std::fs::read_to_string(&killed_trace)
+            .unwrap()
+            .lines()
+            .count(),
+        killed_rows
+    );
+    assert!(killed_run.join("run.json").exists());
+    assert!(!killed_run.join("summary.json").exists());
+    assert!(b.run_dir().join("summary.json").exists());
 }
 
 #[test]
@@ -107,7 +131,7 @@ fn without_plant_and_actuator_the_daemon_waits_in_init_and_still_stops() {
     d.wait_for_log("conveyor stays in Init: waiting for sensor samples", START);
     d.signal(libc::SIGINT);
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
-    let s = b.json("trace/summary.json");
+    let s = b.run_json("summary.json");
     assert_eq!(
         s["plants"][0]["commands_sent"].as_u64(),
         Some(0),
@@ -137,7 +161,7 @@ fn sighup_refuses_an_invalid_config_and_applies_a_valid_one() {
     d.wait_for_log("applied", START);
     d.signal(libc::SIGTERM);
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
-    let s = b.json("trace/summary.json");
+    let s = b.run_json("summary.json");
     assert_eq!(s["reloads_applied"].as_u64(), Some(1));
     assert_eq!(s["reloads_refused"].as_u64(), Some(1));
 }
@@ -211,7 +235,7 @@ fn a_reflector_in_the_protective_zone_stops_the_conveyor_and_its_removal_resumes
     assert_eq!(d.wait_exit(Duration::from_secs(5)).0.code(), Some(0));
     plant.signal(libc::SIGTERM);
     plant.wait_exit(Duration::from_secs(5));
-    let s = b.json("trace/summary.json");
+    let s = b.run_json("summary.json");
     let sonar = &s["sonar"];
     assert!(sonar["pings_processed"].as_u64().unwrap() > 10, "{sonar}");
     assert!(
@@ -280,7 +304,7 @@ fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
     let p = b.plant_summary("srms");
     assert!(p["protective_stops"].as_u64().unwrap() >= 1, "{p}");
     // The trace: the reference's clock halted during the stop and ran again after it.
-    let trace = std::fs::read_to_string(b.dir.join("trace/trace-srms.csv")).unwrap();
+    let trace = std::fs::read_to_string(b.run_dir().join("trace-srms.csv")).unwrap();
     let rows: Vec<Vec<f64>> = trace
         .lines()
         .skip(1)

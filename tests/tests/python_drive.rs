@@ -264,7 +264,7 @@ fn sigterm_during_motion_with_the_python_drive_stops_safely_exits_zero_and_leave
     assert_eq!(a["commands_invalid"].as_u64(), Some(0), "{a}");
     assert!(a["commands_received"].as_u64().unwrap() > 100, "{a}");
     assert!(a["reports_published"].as_u64().unwrap() > 100, "{a}");
-    let s = b.json("trace/summary.json");
+    let s = b.run_json("summary.json");
     let p = &s["plants"][0];
     assert!(p["safe_commands_sent"].as_u64().unwrap() >= 1, "{p}");
     assert!(p["commands_sent"].as_u64().unwrap() > 100, "{p}");
@@ -274,7 +274,7 @@ fn sigterm_during_motion_with_the_python_drive_stops_safely_exits_zero_and_leave
         "{p}"
     );
     assert_eq!(s["trace_records_dropped"].as_u64(), Some(0));
-    assert!(b.dir.join("trace/trace-conveyor.csv").exists());
+    assert!(b.run_dir().join("trace-conveyor.csv").exists());
     // Nothing of the instance is left in shared memory: no node, alive or dead, no service.
     let (nodes, services) = rtcd_hal::ipc::instance_resources(&b.instance).unwrap();
     assert_eq!((nodes, services), (0, 0), "left in iceoryx2's registry");

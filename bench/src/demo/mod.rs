@@ -108,6 +108,18 @@ impl Proc {
     }
 }
 
+/// The demo daemon's instance: its own, so that it never meets an installed daemon.
+fn demo_instance() -> String {
+    format!("demo-{}", std::process::id())
+}
+
+/// The folder of the demo daemon's run (under `dir/trace`, the demo's `telemetry.trace_dir`).
+fn demo_run_dir(dir: &Path) -> Result<PathBuf, String> {
+    let parent = dir.join("trace");
+    rtcd::telemetry::run_dir::latest(&parent, &demo_instance())
+        .ok_or_else(|| format!("{}: the daemon started no run there", parent.display()))
+}
+
 /// Builds the demo's configuration: the given file (or the repository's example, with the SRMS
 /// arm switched on: the demo shows every plant) with its own instance and trace folder, so that
 /// it never meets an installed daemon.
@@ -116,11 +128,7 @@ fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(toml::Table, Config),
         Some(p) => std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
         None => EXAMPLE.to_string(),
     };
-    let mut table = rtcd::config::retarget(
-        &text,
-        &format!("demo-{}", std::process::id()),
-        &dir.join("trace"),
-    )?;
+    let mut table = rtcd::config::retarget(&text, &demo_instance(), &dir.join("trace"))?;
     if base.is_none() {
         if let Some(t) = table
             .entry("srms")
@@ -433,7 +441,8 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
         serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
     };
-    let daemon = read(&dir.join("trace").join("summary.json"))?;
+    let run_dir = demo_run_dir(&dir)?;
+    let daemon = read(&run_dir.join("summary.json"))?;
     let actuator = read(&actuator_stats)?;
     let plant = read(&plant_stats)?;
     let conv = &daemon["plants"][0];
@@ -565,13 +574,14 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         serde_json::to_string_pretty(&verdict_file).unwrap_or_default(),
     )
     .map_err(|e| format!("{}: {e}", verdict_path.display()))?;
-    let run_report = render_report(&dir.join("trace"), &dir.join("report"));
+    let run_report = render_report(&run_dir, &dir.join("report"));
     let report = json!({
         "run_report": run_report,
         "rss": rss,
         "rss_warmup_s": rss_warmup_s(opt_seconds),
         "seconds": opts.seconds,
         "run_dir": dir.display().to_string(),
+        "trace_dir": run_dir.display().to_string(),
         "exit_codes": {"daemon": daemon_code, "actuator": act_code, "plant": plant_code},
         "daemon_stop_ms": daemon_exit.as_secs_f64() * 1e3,
         "commands": {"sent": sent, "received": received, "lost": lost},
@@ -773,8 +783,8 @@ pub fn print_summary(r: &Value) {
         r["actuator"]["final_output"]
     );
     println!(
-        "trace: {}/trace/trace-conveyor.csv",
-        r["run_dir"].as_str().unwrap_or("")
+        "trace: {}/trace-conveyor.csv",
+        r["trace_dir"].as_str().unwrap_or("")
     );
     match (
         r["run_report"]["index"].as_str(),

@@ -7,8 +7,10 @@
 //! dependency; the trace is written off the cycle path, so its cost does not touch the loop.
 
 pub mod record;
+pub mod run_dir;
 pub mod sonar_trace;
 pub mod summary;
+pub mod trace_file;
 pub mod writer;
 
 pub use record::Record;

@@ -1,8 +1,7 @@
 //! The trace writer: a non-RT thread that drains the ring into `trace-<plant>.csv` and the
 //! summary, and logs each new fault once.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -10,6 +9,7 @@ use std::time::Duration;
 
 use super::record::{Record, SIGNALS};
 use super::summary::{PlantSummary, SummaryBuilder};
+use super::trace_file::{part_path, TraceFile, TraceLimits};
 use crate::lifecycle::{State, StopCause};
 use crate::ring::Consumer;
 use crate::safety::Fault;
@@ -163,7 +163,9 @@ pub fn transition_line(
 pub struct TraceWriter {
     pub consumer: Consumer<Record>,
     pub builder: SummaryBuilder,
-    pub trace_path: Option<PathBuf>,
+    /// The folder of the trace's parts (none: figures only).
+    pub trace_dir: Option<PathBuf>,
+    pub limits: TraceLimits,
     /// What a SafeStop's log line measures its cause against.
     pub budgets: StopBudgets,
     /// The plant's signals, in record order (at most [`SIGNALS`]).
@@ -187,7 +189,8 @@ impl TraceWriter {
                 cfg.conveyor.task.period_ns(),
                 cfg.conveyor.control.settle_band_m,
             ),
-            trace_path: trace_dir.map(|d| trace_path(d, plant)),
+            trace_dir: trace_dir.map(Path::to_path_buf),
+            limits: trace_limits(cfg),
             budgets: StopBudgets {
                 stale_after_ns: c.task.period_ns() * c.task.stale_after_periods as u64,
                 actuator_timeout_ns: c.task.actuator_timeout_ms as u64 * 1_000_000,
@@ -208,7 +211,8 @@ impl TraceWriter {
         Self {
             consumer,
             builder: SummaryBuilder::new(plant, cfg.srms.task.period_ns(), 0.0),
-            trace_path: trace_dir.map(|d| trace_path(d, plant)),
+            trace_dir: trace_dir.map(Path::to_path_buf),
+            limits: trace_limits(cfg),
             budgets: StopBudgets {
                 stale_after_ns: c.task.period_ns() * c.task.stale_after_periods as u64,
                 actuator_timeout_ns: c.task.actuator_timeout_ms as u64 * 1_000_000,
@@ -219,15 +223,14 @@ impl TraceWriter {
     }
 
     pub fn run(mut self, done: Arc<AtomicBool>) -> Result<WriterResult, String> {
-        let mut out = match &self.trace_path {
-            Some(p) => {
-                let f = File::create(p)
-                    .map_err(|e| format!("{}: cannot create trace: {e}", p.display()))?;
-                let mut w = BufWriter::with_capacity(1 << 20, f);
-                writeln!(w, "{}", header(self.signal_names))
-                    .map_err(|e| format!("{}: {e}", p.display()))?;
-                Some(w)
-            }
+        let plant = self.builder.plant().to_string();
+        let mut out = match &self.trace_dir {
+            Some(d) => Some(TraceFile::create(
+                d,
+                &plant,
+                header(self.signal_names),
+                self.limits,
+            )?),
             None => None,
         };
         let mut written = 0u64;
@@ -253,9 +256,10 @@ impl TraceWriter {
                         r.cycle
                     );
                 }
-                if let Some(w) = out.as_mut() {
-                    write_row(w, &r, self.signal_names.len())
-                        .map_err(|e| format!("trace write failed: {e}"))?;
+                if let Some(t) = out.as_mut() {
+                    write_row(t.writer(), &r, self.signal_names.len()).map_err(|e| {
+                        format!("{}: trace write failed: {e}", t.current_path().display())
+                    })?;
                 }
                 written += 1;
             }
@@ -264,29 +268,62 @@ impl TraceWriter {
             }
             // Into the kernel's page cache at least every FLUSH_EVERY: a daemon killed with
             // SIGKILL loses at most that much of its trace, plus what the ring held.
-            if let Some(w) = out.as_mut().filter(|_| flushed_at.elapsed() >= FLUSH_EVERY) {
-                w.flush().map_err(|e| format!("trace flush failed: {e}"))?;
+            if let Some(t) = out.as_mut().filter(|_| flushed_at.elapsed() >= FLUSH_EVERY) {
+                if let Some(r) = t.flush()? {
+                    log_rotation(&plant, &r);
+                }
                 flushed_at = std::time::Instant::now();
             }
             if !any {
                 std::thread::sleep(Duration::from_millis(5));
             }
         }
-        if let Some(mut w) = out {
-            w.flush().map_err(|e| format!("trace flush failed: {e}"))?;
-        }
+        let trace_path = match out.as_mut() {
+            Some(t) => {
+                t.flush()?;
+                Some(t.first_path())
+            }
+            None => None,
+        };
         Ok(WriterResult {
             records_dropped: self.consumer.dropped(),
             summary: self.builder.finish(),
-            trace_path: self.trace_path,
+            trace_path,
             records_written: written,
         })
     }
 }
 
-/// `dir/trace-<plant>.csv`.
+/// `dir/trace-<plant>.csv`, the trace's first part.
 pub fn trace_path(dir: &Path, plant: &str) -> PathBuf {
-    dir.join(format!("trace-{plant}.csv"))
+    part_path(dir, plant, 0)
+}
+
+/// Each plant's trace may hold an equal share of `telemetry.keep_mib`.
+fn trace_limits(cfg: &crate::config::Config) -> TraceLimits {
+    let t = &cfg.telemetry;
+    let plants = 1 + u64::from(cfg.srms.enabled);
+    TraceLimits {
+        rotate_bytes: t.rotate_mib * MIB,
+        keep_bytes: t.keep_mib * MIB / plants,
+    }
+}
+
+const MIB: u64 = 1 << 20;
+
+fn log_rotation(plant: &str, r: &super::trace_file::Rotated) {
+    tracing::info!(
+        plant,
+        "{plant}: trace continues in {}",
+        r.new_part.display()
+    );
+    for p in &r.removed {
+        tracing::warn!(
+            plant,
+            "{plant}: trace over its share of telemetry.keep_mib: removed its oldest part {}",
+            p.display()
+        );
+    }
 }
 
 #[cfg(test)]
@@ -311,7 +348,8 @@ mod tests {
         let w = TraceWriter {
             consumer: c,
             builder: SummaryBuilder::new("conveyor", 1_000_000, 5e-4),
-            trace_path: Some(path.clone()),
+            trace_dir: Some(dir.clone()),
+            limits: TraceLimits::UNBOUNDED,
             budgets: StopBudgets::default(),
             signal_names: NAMES,
         };
