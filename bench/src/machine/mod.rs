@@ -751,7 +751,7 @@ pub fn machine_advice(f: &KernelFacts, ms: &[RateMeasurement]) -> Vec<String> {
     }
     let l = &f.limits;
     if l.cap_ipc_lock != Some(true) {
-        if let Some(why) = rtcd::rt::setup::memlock_refusal(l.euid, l.memlock_bytes) {
+        if let Some(why) = rtcd::rt::setup::memlock_refusal(l.euid == 0, l.memlock_bytes) {
             a.push(format!(
                 "the daemon will not lock its memory (rt.mlockall): {why}"
             ));

@@ -375,20 +375,14 @@ pub fn parse_hypervisor_flag(cpuinfo: &str) -> Option<bool> {
     )
 }
 
-/// The effective capabilities of /proc/self/status ("CapEff:\t000001fffeffffff").
-pub fn parse_cap_eff(status: &str) -> Option<u64> {
-    let line = status.lines().find(|l| l.starts_with("CapEff:"))?;
-    u64::from_str_radix(line["CapEff:".len()..].trim(), 16).ok()
-}
+pub use rtcd::rt::setup::parse_cap_eff;
+use rtcd::rt::setup::{CAP_IPC_LOCK, CAP_SYS_NICE};
 
 /// systemd-detect-virt's answer: "none" (or nothing) is no virtualisation.
 pub fn parse_detect_virt(stdout: &str) -> Option<String> {
     let w = stdout.trim();
     (!w.is_empty() && w != "none").then(|| w.to_string())
 }
-
-const CAP_IPC_LOCK: u32 = 14;
-const CAP_SYS_NICE: u32 = 23;
 
 // ---- readers ------------------------------------------------------------------------------
 

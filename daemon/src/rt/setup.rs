@@ -80,10 +80,11 @@ impl RtReport {
 /// writer's buffers would start failing once it is reached.
 const MIN_MEMLOCK_BYTES: u64 = 256 << 20;
 
-/// Why mlockall must not be tried by this user under this RLIMIT_MEMLOCK (None: go ahead).
-pub fn memlock_refusal(euid: u32, limit_bytes: Option<u64>) -> Option<String> {
+/// Why mlockall must not be tried under this RLIMIT_MEMLOCK (None: go ahead). A process with
+/// CAP_IPC_LOCK (root, or a unit's AmbientCapabilities=CAP_IPC_LOCK) is not bound by the limit.
+pub fn memlock_refusal(has_ipc_lock: bool, limit_bytes: Option<u64>) -> Option<String> {
     match limit_bytes {
-        Some(l) if euid != 0 && l < MIN_MEMLOCK_BYTES => Some(format!(
+        Some(l) if !has_ipc_lock && l < MIN_MEMLOCK_BYTES => Some(format!(
             "RLIMIT_MEMLOCK is {} KiB: locking all future memory would make later allocations fail (set LimitMEMLOCK=infinity or grant CAP_IPC_LOCK)",
             l / 1024
         )),
@@ -98,15 +99,14 @@ pub fn lock_memory(report: &mut RtReport) {
         rlim_cur: 0,
         rlim_max: 0,
     };
-    // SAFETY: getrlimit writes the struct we pass; geteuid has no preconditions.
-    let (rc, euid) = unsafe {
-        (
-            libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut lim),
-            libc::geteuid(),
-        )
-    };
+    // SAFETY: getrlimit writes the struct we pass.
+    let rc = unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut lim) };
     let limit = (lim.rlim_cur != libc::RLIM_INFINITY).then_some(lim.rlim_cur);
-    if let Some(why) = (rc == 0).then(|| memlock_refusal(euid, limit)).flatten() {
+    let has_ipc_lock = effective_capability(CAP_IPC_LOCK);
+    if let Some(why) = (rc == 0)
+        .then(|| memlock_refusal(has_ipc_lock, limit))
+        .flatten()
+    {
         report.push("mlockall(MCL_CURRENT|MCL_FUTURE)".into(), Err(why));
         return;
     }
@@ -121,6 +121,27 @@ pub fn lock_memory(report: &mut RtReport) {
         ))
     };
     report.push("mlockall(MCL_CURRENT|MCL_FUTURE)".into(), result);
+}
+
+/// linux/capability.h.
+pub const CAP_IPC_LOCK: u32 = 14;
+pub const CAP_SYS_NICE: u32 = 23;
+
+/// Whether the process holds capability `cap` in its effective set (`CapEff` of
+/// /proc/self/status).
+fn effective_capability(cap: u32) -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| parse_cap_eff(&s))
+        .is_some_and(|mask| mask >> cap & 1 == 1)
+}
+
+/// The effective capabilities of a /proc/PID/status text ("CapEff:\t000001fffeffffff").
+pub fn parse_cap_eff(status: &str) -> Option<u64> {
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("CapEff:"))
+        .and_then(|v| u64::from_str_radix(v.trim(), 16).ok())
 }
 
 /// Puts the calling thread under SCHED_FIFO at `priority`, pins it to `cpu`, and touches
@@ -209,15 +230,25 @@ mod tests {
 
     #[test]
     fn mlockall_is_not_tried_under_a_small_memlock_limit() {
-        let why = memlock_refusal(1000, Some(8 << 20)).unwrap();
+        let why = memlock_refusal(false, Some(8 << 20)).unwrap();
         assert!(
             why.contains("8192 KiB") && why.contains("LimitMEMLOCK"),
             "{why}"
         );
-        assert_eq!(memlock_refusal(1000, None), None);
-        assert_eq!(memlock_refusal(1000, Some(1 << 30)), None);
-        // root (CAP_IPC_LOCK) is not bound by the limit.
-        assert_eq!(memlock_refusal(0, Some(8 << 20)), None);
+        assert_eq!(memlock_refusal(false, None), None);
+        assert_eq!(memlock_refusal(false, Some(1 << 30)), None);
+        // CAP_IPC_LOCK (root, or the unit's ambient capability) is not bound by the limit.
+        assert_eq!(memlock_refusal(true, Some(8 << 20)), None);
+    }
+
+    #[test]
+    fn the_effective_capabilities_are_read_from_proc_status() {
+        let status = "Name:\trtcd\nCapInh:\t0000000000000000\nCapEff:\t0000000000804000\n";
+        let mask = parse_cap_eff(status).unwrap();
+        assert_eq!(mask >> CAP_IPC_LOCK & 1, 1);
+        assert_eq!(mask >> CAP_SYS_NICE & 1, 1);
+        assert_eq!(mask & 1, 0);
+        assert_eq!(parse_cap_eff("Name:\tx\n"), None);
     }
 
     #[test]
