@@ -153,6 +153,7 @@ pub fn run_group<D: Drive>(
     let alarm = spawn_alarm(&cfg.instance, c, alarm_at.clone(), stop.clone())?;
     let mut last_report_ns = 0u64;
     let mut latched_logged = 0u64;
+    let mut armed_logged = 0u32;
     while !stop.load(Ordering::Relaxed) {
         let now = monotonic_ns();
         alarm_at.store(
@@ -194,6 +195,14 @@ pub fn run_group<D: Drive>(
             last_report_ns = now;
         }
         let r = guard.report();
+        // Both are rare (a daemon starting, commands stopping): one line each, to the journal.
+        if r.state == rtcd_hal::wire::actuator_state::DRIVING && r.arm_epoch != armed_logged {
+            armed_logged = r.arm_epoch;
+            eprintln!(
+                "{}: armed by the daemon (arming epoch {}): driving",
+                c.role, r.arm_epoch
+            );
+        }
         if latched && r.latches > latched_logged {
             latched_logged = r.latches;
             eprintln!(

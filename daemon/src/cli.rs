@@ -1,17 +1,76 @@
-//! What the command-line front ends share: logging to stderr, exit codes for
-//! `std::process::ExitCode`, and SIGPIPE.
+//! What the command-line front ends share: logging (to journald under systemd, plain lines on
+//! stderr otherwise), exit codes for `std::process::ExitCode`, and SIGPIPE.
 
-/// Logs to stderr at `RUST_LOG`'s level (info by default), coloured only on a terminal.
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use tracing_subscriber::layer::SubscriberExt;
+use tracing_subscriber::util::SubscriberInitExt;
+
+/// Logs at `RUST_LOG`'s filter (`info` by default; e.g. `RUST_LOG=rtcd=debug,warn`).
+///
+/// Started by systemd with stderr connected to the journal, it writes to journald directly:
+/// each line with its priority (error 3, warning 4, info 6) and its fields as journal fields
+/// (`PLANT`, `STATE`, `CAUSE`, `CYCLE`, ...), so `journalctl -u rtcd -p warning` or
+/// `journalctl PLANT=srms` select them. Anywhere else: plain lines on stderr, coloured only
+/// on a terminal.
 pub fn init_logging() {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_target(false)
-        .init();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let journald = stderr_is_journal()
+        .then(|| tracing_journald::layer().ok())
+        .flatten()
+        .map(|l| {
+            let syslog_id = l.syslog_identifier().to_string();
+            l.with_field_prefix(None)
+                .with_syslog_identifier(syslog_id)
+                .with_priority_mappings(tracing_journald::PriorityMappings {
+                    info: tracing_journald::Priority::Informational,
+                    debug: tracing_journald::Priority::Debug,
+                    ..tracing_journald::PriorityMappings::new()
+                })
+        });
+    let registry = tracing_subscriber::registry().with(filter);
+    TO_JOURNAL.store(journald.is_some(), Ordering::Relaxed);
+    match journald {
+        Some(j) => registry.with(j).init(),
+        None => registry
+            .with(
+                tracing_subscriber::fmt::layer()
+                    .with_writer(std::io::stderr)
+                    .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+                    .with_target(false),
+            )
+            .init(),
+    }
+}
+
+static TO_JOURNAL: AtomicBool = AtomicBool::new(false);
+
+/// A reason the process cannot go on, said once: to the journal at priority err under
+/// systemd, else as one plain line `<program>: <reason>` on stderr.
+pub fn fatal(program: &str, reason: &dyn std::fmt::Display) {
+    if TO_JOURNAL.load(Ordering::Relaxed) {
+        tracing::error!("{reason}");
+    } else {
+        eprintln!("{program}: {reason}");
+    }
+}
+
+/// Whether stderr is the journal stream systemd connected (`JOURNAL_STREAM` names its device
+/// and inode, as systemd.exec(5) says to check).
+fn stderr_is_journal() -> bool {
+    let Some(v) = std::env::var_os("JOURNAL_STREAM") else {
+        return false;
+    };
+    let mut st = std::mem::MaybeUninit::<libc::stat>::uninit();
+    // SAFETY: fstat writes a stat into the buffer given; it is read only when fstat succeeded.
+    let st = unsafe {
+        if libc::fstat(2, st.as_mut_ptr()) != 0 {
+            return false;
+        }
+        st.assume_init()
+    };
+    v.to_str() == Some(&format!("{}:{}", st.st_dev, st.st_ino))
 }
 
 /// Prints clap's message for bad arguments (or the help asked for) and gives the exit code:

@@ -15,7 +15,7 @@
 //!   [`actuator`]: the actuator process around it, with an output stage of one's own.
 //! - [`telemetry`] and [`ring`]: per-cycle records through a lock-free ring to a CSV trace.
 //! - [`service`]: the daemon process (signals, reload, systemd; [`peers`] watches the other
-//!   processes' liveness).
+//!   processes' liveness; [`status`] is what `rtcd status` reads of it).
 //! - [`process`]: what every process shares: exit codes, the stop flag, closing figures;
 //!   [`error`]: why the daemon could not start or run, each kind with its exit code.
 
@@ -33,6 +33,7 @@ pub mod runner;
 pub mod safety;
 pub mod scheduler;
 pub mod service;
+pub mod status;
 pub mod systemd;
 pub mod tasks;
 pub mod telemetry;

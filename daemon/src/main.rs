@@ -1,4 +1,5 @@
-//! The rtcd binary: the daemon (`rtcd run`) and the configuration check. The simulated world,
+//! The rtcd binary: the daemon (`rtcd run`), the configuration check and the status of a
+//! running daemon. The simulated world,
 //! the demo and the machine check are rtcd-bench's.
 
 use std::path::PathBuf;
@@ -6,7 +7,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use rtcd::config::DEFAULT_PATH;
-use rtcd::process::EXIT_CONFIG;
+use rtcd::process::{EXIT_CONFIG, EXIT_OK, EXIT_UNAVAILABLE};
+use rtcd::status::Seen;
 
 #[derive(Parser)]
 #[command(name = "rtcd", version, about = "rtcd: a real-time control daemon")]
@@ -23,7 +25,70 @@ enum Cmd {
         config: PathBuf,
     },
     /// Check a configuration file: exit 0 if valid, 78 with a one-line reason if not.
-    CheckConfig { file: PathBuf },
+    CheckConfig {
+        /// The configuration to check.
+        file: PathBuf,
+    },
+    /// Show a daemon's plants, states, last SafeStop causes, overruns, command counts and
+    /// uptime: exit 0 if it runs, 69 if it does not.
+    Status {
+        /// The daemon's configuration: its telemetry.trace_dir holds the status, its instance
+        /// names it (the defaults when the file does not exist).
+        #[arg(long, default_value = DEFAULT_PATH)]
+        config: PathBuf,
+        /// Another instance than the configuration's.
+        #[arg(long)]
+        instance: Option<String>,
+        /// Print the status as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// `rtcd status`: reads the status the daemon writes beside its runs.
+fn status(config: &std::path::Path, instance: Option<String>, json: bool) -> i32 {
+    let cfg = if config.exists() || config != std::path::Path::new(DEFAULT_PATH) {
+        match rtcd::config::Config::load(config) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("rtcd: {e}");
+                return EXIT_CONFIG;
+            }
+        }
+    } else {
+        match rtcd::config::Config::parse("") {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("rtcd: the default configuration: {e}");
+                return EXIT_CONFIG;
+            }
+        }
+    };
+    let instance = instance.unwrap_or(cfg.instance);
+    let path = rtcd::status::path(std::path::Path::new(&cfg.telemetry.trace_dir), &instance);
+    match rtcd::status::read(&path, std::time::SystemTime::now()) {
+        Ok(seen) => {
+            if json {
+                let (s, why) = match &seen {
+                    Seen::Running(s) => (s, None),
+                    Seen::NotRunning { last, why } => (last, Some(why)),
+                };
+                let v = serde_json::json!({"running": why.is_none(), "why_not": why, "status": s});
+                println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+            } else {
+                println!("{}", rtcd::status::render(&seen));
+            }
+            if matches!(seen, Seen::Running(_)) {
+                EXIT_OK
+            } else {
+                EXIT_UNAVAILABLE
+            }
+        }
+        Err(e) => {
+            eprintln!("rtcd: {e}");
+            EXIT_UNAVAILABLE
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -47,6 +112,11 @@ fn main() -> ExitCode {
                 EXIT_CONFIG
             }
         },
+        Cmd::Status {
+            config,
+            instance,
+            json,
+        } => status(&config, instance, json),
     };
     rtcd::cli::exit_code(code)
 }

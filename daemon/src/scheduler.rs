@@ -3,7 +3,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
 
-use crate::lifecycle::State;
+use crate::lifecycle::{State, StopCause};
 use crate::ring::{Consumer, Producer};
 use crate::rt::ticker::{Tick, Ticker};
 use crate::telemetry::Record;
@@ -42,11 +42,36 @@ pub struct Health {
     /// When the peer watcher ([`crate::peers`]) last found this plant's actuator process dead
     /// (CLOCK_MONOTONIC ns; 0: never).
     pub actuator_gone_ns: AtomicU64,
+    /// Times the plant left Active for SafeStop on its own (a requested stop not counted), and
+    /// the [`crate::lifecycle::StopCause`] of the last one.
+    pub safe_stops: AtomicU64,
+    pub last_stop_cause: AtomicU8,
+    /// The [`crate::safety::Fault`] of the last SafeStop whose cause was a fault.
+    pub last_fault: AtomicU8,
+    /// Commands published (the sequence number of the newest), and the ones the actuator
+    /// says it received.
+    pub commands_sent: AtomicU64,
+    pub commands_received: AtomicU64,
 }
 
 impl Health {
     pub fn state(&self) -> State {
         State::from_u8(self.state.load(Ordering::Relaxed)).unwrap_or(State::Init)
+    }
+
+    /// Takes a cycle's stop cause and command counts.
+    fn note_record(&self, rec: &Record) {
+        if rec.stop_cause != 0 && rec.stop_cause != StopCause::StopRequested as u8 {
+            self.safe_stops.fetch_add(1, Ordering::Relaxed);
+            self.last_stop_cause
+                .store(rec.stop_cause, Ordering::Relaxed);
+            self.last_fault.store(rec.fault, Ordering::Relaxed);
+        }
+        if rec.cmd_seq != 0 {
+            self.commands_sent.store(rec.cmd_seq, Ordering::Relaxed);
+        }
+        self.commands_received
+            .store(rec.report_commands_received, Ordering::Relaxed);
     }
 }
 
@@ -112,6 +137,7 @@ pub fn run<T: Task, K: Ticker, H: CycleHooks>(
         health.overruns.store(ticker.overruns(), Ordering::Relaxed);
         health.state.store(task.state() as u8, Ordering::Relaxed);
         health.last_wake_ns.store(tick.wake_ns, Ordering::Relaxed);
+        health.note_record(&rec);
         n += 1;
         if task.state() == State::Shutdown || max_cycles.is_some_and(|m| n >= m) {
             return;

@@ -27,6 +27,7 @@ use crate::ring::{ring, Consumer, Producer};
 use crate::rt::setup::{lock_memory, setup_current_thread, RtReport};
 use crate::rt::ticker::RealTicker;
 use crate::scheduler::{self, Health, NoHooks, Task};
+use crate::status::{self, PlantStatus, Status};
 use crate::systemd;
 use crate::tasks::conveyor::{ConveyorParams, ConveyorTask};
 use crate::tasks::sonar::Locator;
@@ -104,15 +105,14 @@ pub fn run(config_path: &Path) -> i32 {
     let (cfg, params, srms) = match load_checked(config_path) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("rtcd: {e}");
+            crate::cli::fatal("rtcd", &e);
             return EXIT_CONFIG;
         }
     };
     match run_with(cfg, params, srms, config_path) {
         Ok(()) => 0,
         Err(e) => {
-            tracing::error!("{e}");
-            eprintln!("rtcd: {e}");
+            crate::cli::fatal("rtcd", &e);
             e.exit_code()
         }
     }
@@ -249,6 +249,14 @@ struct Tasks {
     srms: Option<PlantRun<SrmsTaskParams, Option<SrmsRunFigures>>>,
 }
 
+impl Tasks {
+    /// The actuated plants that run, with their health.
+    fn plants(&self) -> impl Iterator<Item = (Plant, &Health)> {
+        std::iter::once((Plant::Conveyor, &*self.conveyor.health))
+            .chain(self.srms.as_ref().map(|r| (Plant::Srms, &*r.health)))
+    }
+}
+
 /// What the supervision leaves for the summary.
 struct Supervised {
     /// The configuration in force at the end (the last reload applied).
@@ -303,7 +311,15 @@ fn run_with(
     );
     let peers_stop = Arc::new(AtomicBool::new(false));
     let peers = watch_peers(&cfg.instance, &tasks, &peers_stop);
-    let supervised = supervise(&mut tasks, &signals, cfg, config_path);
+    let mut reporter = Reporter {
+        path: status::path(Path::new(&cfg.telemetry.trace_dir), &cfg.instance),
+        start: run_start.clone(),
+        run_dir: trace_dir.clone(),
+        started,
+        warned: false,
+    };
+    let supervised = supervise(&mut tasks, &signals, cfg, config_path, &mut reporter);
+    reporter.publish(&tasks, false);
     let ended = shut_down(tasks, &peers_stop, peers, supervised.stop_at)?;
     let summary = RunSummary {
         instance: supervised.cfg.instance.clone(),
@@ -524,7 +540,89 @@ fn watch_peers(
 /// Supervises the tasks until the conveyor's ends: passes a stop request on, applies reloads,
 /// tells systemd (ready, watchdog, status) and logs what the operator must know of the plants'
 /// modes.
-fn supervise(tasks: &mut Tasks, signals: &Signals, cfg: Config, config_path: &Path) -> Supervised {
+/// What the supervisor says of the run: `rtcd status`'s file and systemd's STATUS= line.
+struct Reporter {
+    start: RunStart,
+    run_dir: PathBuf,
+    path: PathBuf,
+    started: Instant,
+    warned: bool,
+}
+
+impl Reporter {
+    fn status(&self, tasks: &Tasks, running: bool) -> Status {
+        Status {
+            instance: self.start.instance.clone(),
+            pid: self.start.pid,
+            version: self.start.version.into(),
+            config: self.start.config.clone(),
+            start_utc: self.start.start_utc.clone(),
+            start_unix_ns: self.start.start_unix_ns,
+            updated_unix_ns: status::unix_ns(std::time::SystemTime::now()),
+            uptime_s: self.started.elapsed().as_secs_f64(),
+            run_dir: self.run_dir.display().to_string(),
+            running,
+            plants: tasks
+                .plants()
+                .map(|(plant, h)| PlantStatus::of(plant.as_str(), h))
+                .collect(),
+        }
+    }
+
+    /// Writes the status file (a failure is logged once: the daemon runs on without it).
+    fn publish(&mut self, tasks: &Tasks, running: bool) -> Status {
+        let st = self.status(tasks, running);
+        if let Err(e) = st.write(&self.path) {
+            if !self.warned {
+                self.warned = true;
+                tracing::warn!(
+                    "{}: cannot write the status `rtcd status` reads: {e}",
+                    self.path.display()
+                );
+            }
+        }
+        st
+    }
+}
+
+/// Per plant, the cycles and overruns at the last watchdog check.
+#[derive(Default, Clone, Copy)]
+struct WatchdogMark {
+    cycles: u64,
+    overruns: u64,
+}
+
+/// Whether every plant met its deadlines since `marks` (then moved to now).
+fn all_meet_deadlines(
+    tasks: &Tasks,
+    cfg: &Config,
+    every: Duration,
+    marks: &mut [WatchdogMark],
+) -> bool {
+    let mut ok = true;
+    for ((plant, h), mark) in tasks.plants().zip(marks.iter_mut()) {
+        let rate_hz = match plant {
+            Plant::Srms => cfg.srms.task.rate_hz,
+            _ => cfg.conveyor.task.rate_hz,
+        };
+        let (cycles, overruns) = (
+            h.cycles.load(Ordering::Relaxed),
+            h.overruns.load(Ordering::Relaxed),
+        );
+        let expected = (every.as_secs_f64() * rate_hz) as u64;
+        ok &= systemd::meets_deadlines(cycles - mark.cycles, overruns - mark.overruns, expected);
+        *mark = WatchdogMark { cycles, overruns };
+    }
+    ok
+}
+
+fn supervise(
+    tasks: &mut Tasks,
+    signals: &Signals,
+    cfg: Config,
+    config_path: &Path,
+    reporter: &mut Reporter,
+) -> Supervised {
     let health = tasks.conveyor.health.clone();
     let mut s = Supervised {
         cfg,
@@ -536,8 +634,7 @@ fn supervise(tasks: &mut Tasks, signals: &Signals, cfg: Config, config_path: &Pa
     let watchdog_every = systemd::watchdog_interval().map(|d| d / 2);
     let mut last_watchdog = Instant::now();
     let mut last_status = Instant::now();
-    let mut last_cycles = 0u64;
-    let mut last_overruns = 0u64;
+    let mut marks = [WatchdogMark::default(); 2];
     let mut last_mode = 0u8;
     let mut srms_last_mode = 0u8;
     let mut init_warned = false;
@@ -580,28 +677,15 @@ fn supervise(tasks: &mut Tasks, signals: &Signals, cfg: Config, config_path: &Pa
         }
         if let Some(every) = watchdog_every {
             if last_watchdog.elapsed() >= every {
-                let overruns = health.overruns.load(Ordering::Relaxed);
-                let expected = (every.as_secs_f64() * s.cfg.conveyor.task.rate_hz) as u64;
-                if systemd::meets_deadlines(
-                    cycles - last_cycles,
-                    overruns - last_overruns,
-                    expected,
-                ) {
+                if all_meet_deadlines(tasks, &s.cfg, every, &mut marks) {
                     systemd::watchdog();
                 }
-                last_cycles = cycles;
-                last_overruns = overruns;
                 last_watchdog = Instant::now();
             }
         }
         if last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
-            systemd::status(&format!(
-                "conveyor {} cycles={} overruns={}",
-                state.as_str(),
-                cycles,
-                health.overruns.load(Ordering::Relaxed)
-            ));
+            systemd::status(&reporter.publish(tasks, true).brief());
         }
     }
     s

@@ -327,6 +327,23 @@ fn an_intruder_stops_the_srms_arm_and_its_removal_resumes_the_manoeuvre() {
     );
     let s_end = rows.last().unwrap()[traj_s];
     assert!(s_end > s_halt + 0.3, "resumed: {s_halt} -> {s_end}");
+    // Every joint's angle and rate is in the trace, and the manoeuvre moved the joints.
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    for j in 1..=6 {
+        for name in [format!("theta_{j}_rad"), format!("theta_dot_{j}_rad_s")] {
+            let col = header
+                .iter()
+                .position(|h| *h == name)
+                .unwrap_or_else(|| panic!("no column {name} in the SRMS trace: {header:?}"));
+            assert!(
+                rows.iter().all(|r| r[col].is_finite()),
+                "{name}: not finite"
+            );
+        }
+    }
+    let theta_2 = header.iter().position(|h| *h == "theta_2_rad").unwrap();
+    let moved = (rows.last().unwrap()[theta_2] - rows[0][theta_2]).abs();
+    assert!(moved > 1e-4, "theta_2 moved {moved} rad over the run");
     let a = b.json("actuator-srms.json");
     assert_eq!(a["final_output"].as_f64(), Some(0.0), "{a}");
 }

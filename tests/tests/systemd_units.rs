@@ -9,7 +9,7 @@ use rtcd_tests::{bench_bin, rtcd_bin};
 
 const UNITS: [&str; 3] = [
     "rtcd.service",
-    "rtcd-plant@.service",
+    "rtcd-plant.service",
     "rtcd-actuator@.service",
 ];
 
@@ -67,7 +67,7 @@ fn units_pass_systemd_analyze_verify() {
         &dir,
         &[
             "rtcd.service",
-            "rtcd-plant@conveyor.service",
+            "rtcd-plant.service",
             "rtcd-actuator@conveyor.service",
         ],
     );

@@ -52,10 +52,25 @@ pub const SIGNAL_NAMES: &[&str] = &[
     "tau_cmd_6_nm",
     "path_d_m",
     "path_m",
+    "theta_1_rad",
+    "theta_2_rad",
+    "theta_3_rad",
+    "theta_4_rad",
+    "theta_5_rad",
+    "theta_6_rad",
+    "theta_dot_1_rad_s",
+    "theta_dot_2_rad_s",
+    "theta_dot_3_rad_s",
+    "theta_dot_4_rad_s",
+    "theta_dot_5_rad_s",
+    "theta_dot_6_rad_s",
 ];
 
 /// Joints, and torque channels of a command.
 pub const JOINTS: usize = 6;
+
+// The record has room for every signal the trace names.
+const _: () = assert!(SIGNAL_NAMES.len() <= crate::telemetry::record::SIGNALS);
 
 /// Resolution of the joint angle encoders, rad (a 26-bit absolute encoder: 9.4e-8 rad).
 pub const JOINT_ANGLE_QUANTUM_RAD: f64 = 1e-7;
@@ -469,6 +484,9 @@ impl PlantLaw for SrmsPlantLaw {
         rec.signals[8..8 + JOINTS].copy_from_slice(commanded);
         rec.signals[8 + JOINTS] = path_d.sqrt();
         rec.signals[9 + JOINTS] = path.sqrt();
+        let joints = 10 + JOINTS;
+        rec.signals[joints..joints + JOINTS].copy_from_slice(&s.theta_rad);
+        rec.signals[joints + JOINTS..joints + 2 * JOINTS].copy_from_slice(&s.theta_dot_rad_s);
     }
 
     fn mode(&self) -> u8 {

@@ -2,7 +2,7 @@
 
 /// Room for plant-specific signals per cycle; each plant names the first few it uses (its
 /// `SIGNAL_NAMES`), and the trace carries only those.
-pub const SIGNALS: usize = 16;
+pub const SIGNALS: usize = 28;
 
 /// What one cycle of one task leaves behind. Fixed size, `Copy`, no heap.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

@@ -242,14 +242,17 @@ impl TraceWriter {
             while let Some(r) = self.consumer.pop() {
                 any = true;
                 self.builder.add(&r);
-                match transition_line(self.builder.plant(), last_state, &r, &self.budgets) {
-                    Some((true, line)) => tracing::warn!("{line}"),
-                    Some((false, line)) => tracing::info!("{line}"),
-                    None => {}
+                if let Some((warn, line)) =
+                    transition_line(self.builder.plant(), last_state, &r, &self.budgets)
+                {
+                    log_transition(&plant, &r, warn, &line);
                 }
                 last_state = r.state;
                 if let Some(f) = self.builder.take_new_fault() {
                     tracing::warn!(
+                        plant,
+                        cycle = r.cycle,
+                        fault = f.as_str(),
                         "{}: fault: {} (cycle {}), plant in SafeStop",
                         self.builder.plant(),
                         f.as_str(),
@@ -310,6 +313,20 @@ fn trace_limits(cfg: &crate::config::Config) -> TraceLimits {
 }
 
 const MIB: u64 = 1 << 20;
+
+/// A change of state as a log line with the journal fields PLANT, STATE, CAUSE and CYCLE.
+fn log_transition(plant: &str, r: &Record, warn: bool, line: &str) {
+    let state = State::from_u8(r.state).map_or("?", State::as_str);
+    let cause = match StopCause::from_u8(r.stop_cause) {
+        StopCause::None => "",
+        c => c.as_str(),
+    };
+    if warn {
+        tracing::warn!(plant, state, cause, cycle = r.cycle, "{line}");
+    } else {
+        tracing::info!(plant, state, cause, cycle = r.cycle, "{line}");
+    }
+}
 
 fn log_rotation(plant: &str, r: &super::trace_file::Rotated) {
     tracing::info!(
