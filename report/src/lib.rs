@@ -12,6 +12,7 @@
 pub mod charts;
 pub mod font;
 pub mod html;
+pub mod mcap;
 pub mod servo;
 pub mod sonar;
 pub mod trace;
