@@ -5,6 +5,8 @@
 //! `rtcd::safety::Fault`, the tasks' modes) because this crate does not depend on the daemon; a
 //! test of `rtcd-lab` compares the two so that they cannot drift apart.
 
+use std::borrow::Cow;
+
 use crate::trace::STATE_NAMES;
 
 /// Name suffixes and their units, longest first (`_m_per_s` before `_s`).
@@ -249,7 +251,7 @@ fn lookup(table: &[(u8, &'static str)], code: u64) -> Option<&'static str> {
 
 /// A code column's name, for a plant: the name of `code` (or "<column> <code>" when the table has
 /// none), or None when the column holds no code.
-pub fn code_name(plant: &str, column: &str, code: u64) -> Option<String> {
+pub fn code_name(plant: &str, column: &str, code: u64) -> Option<Cow<'static, str>> {
     let name = match column {
         "state" => STATE_NAMES.get(code as usize).copied(),
         "fault" => lookup(&FAULTS, code),
@@ -257,7 +259,7 @@ pub fn code_name(plant: &str, column: &str, code: u64) -> Option<String> {
         "mode" => lookup(mode_table(plant)?, code),
         _ => return None,
     };
-    Some(name.map_or_else(|| format!("{column} {code}"), str::to_string))
+    Some(name.map_or_else(|| format!("{column} {code}").into(), Cow::Borrowed))
 }
 
 /// The modes of a plant, when the export knows them.

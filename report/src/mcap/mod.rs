@@ -15,6 +15,7 @@ mod clock;
 pub mod columns;
 mod parts;
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::fmt::{self, Write as _};
 use std::fs::File;
@@ -409,9 +410,12 @@ impl Source {
                     let name = u64::try_from(v)
                         .ok()
                         .and_then(|v| code_name(&self.plant, &self.parts.columns().names()[i], v))
-                        .unwrap_or_else(|| format!("{v}"));
+                        .unwrap_or_else(|| format!("{v}").into());
+                    // The names are the code tables' (plain ASCII) or "<column> <code>".
                     json.push_str(k);
-                    json.push_str(&serde_json::Value::from(name).to_string());
+                    json.push('"');
+                    json.push_str(&name);
+                    json.push('"');
                 }
             } else {
                 let v: f64 = text.parse().map_err(|_| self.field_err(i, false))?;
@@ -469,7 +473,9 @@ impl Source {
     }
 
     fn code(&self, column: &str, v: u64) -> String {
-        code_name(&self.plant, column, v).unwrap_or_default()
+        code_name(&self.plant, column, v)
+            .map(Cow::into_owned)
+            .unwrap_or_default()
     }
 
     /// The JSON Schema of this trace's messages: each column with its unit and meaning.
@@ -617,10 +623,9 @@ fn write_mcap(
         .monotonic_ns
         .unwrap_or_else(|| sources.iter().filter_map(|s| s.t).min().unwrap_or(0));
     let mut meta = BTreeMap::new();
-    meta.insert(
-        "instance".to_string(),
-        start.instance.clone().unwrap_or_default(),
-    );
+    if let Some(instance) = &start.instance {
+        meta.insert("instance".to_string(), instance.clone());
+    }
     meta.insert("start_utc".into(), format_rfc3339_ns(start.unix_ns));
     meta.insert("start_unix_ns".into(), start.unix_ns.to_string());
     meta.insert("start_monotonic_ns".into(), start_mono.to_string());
@@ -640,7 +645,6 @@ fn write_mcap(
     let log_schema = mcap
         .add_schema("foxglove.Log", "jsonschema", FOXGLOVE_LOG_SCHEMA.as_bytes())
         .map_err(mcap_err)?;
-    let mut channels = Vec::new();
     for s in sources.iter_mut() {
         let schema = s.schema();
         let name = schema["title"].as_str().unwrap_or_default().to_string();
@@ -660,7 +664,6 @@ fn write_mcap(
         s.channel = mcap
             .add_channel(id, &s.topic(), "json", &meta)
             .map_err(mcap_err)?;
-        channels.push(s.channel);
         if s.kind == Kind::Cycle {
             let id = mcap
                 .add_channel(
@@ -671,7 +674,6 @@ fn write_mcap(
                 )
                 .map_err(mcap_err)?;
             s.events = Some(id);
-            channels.push(id);
         }
     }
     let mut span: Option<(u64, u64)> = None;
@@ -689,10 +691,6 @@ fn write_mcap(
             }
         })?;
         let log_line = u32::try_from(line).unwrap_or(u32::MAX);
-        let file_name = file
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
         span = Some(span.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
         s.row_json()?;
         let header = ::mcap::records::MessageHeader {
@@ -705,7 +703,17 @@ fn write_mcap(
             .map_err(mcap_err)?;
         s.messages += 1;
         if let Some(events) = s.events {
-            for (level, message) in s.events()? {
+            let lines = s.events()?;
+            let file_name = match lines.is_empty() {
+                true => String::new(),
+                false => s
+                    .parts
+                    .position()
+                    .0
+                    .file_name()
+                    .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+            };
+            for (level, message) in lines {
                 let m = serde_json::json!({
                     "timestamp": {"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000},
                     "level": level,
@@ -740,7 +748,6 @@ fn write_mcap(
             counts.push((format!("/{}/events", s.plant), s.event_messages));
         }
     }
-    debug_assert_eq!(counts.len(), channels.len());
     Ok(Exported {
         file: out.to_path_buf(),
         channels: counts,

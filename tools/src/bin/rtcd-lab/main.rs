@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use serde::Serialize;
 
+mod export;
 mod series;
 
 #[derive(Parser)]
@@ -51,6 +52,9 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// A run folder's traces as one MCAP file (Foxglove Studio, PlotJuggler): a channel of
+    /// cycles and one of events per plant, in UTC, each field with its unit.
+    Export(export::ExportArgs),
     /// The demo's processes at their configured rate for a long run (any length), then the
     /// sequence gaps, overruns, lost trace records and resident memory at start and end.
     Soak {
@@ -300,6 +304,7 @@ fn main() -> ExitCode {
                 66
             }
         },
+        Cmd::Export(a) => a.run(),
         Cmd::Soak {
             duration,
             config,
