@@ -44,6 +44,12 @@ pub fn bench_bin() -> &'static Path {
     BIN.get_or_init(|| built_bin("rtcd-bench", "rtcd-bench"))
 }
 
+/// The lab's binary, `rtcd-lab`: lockstep runs, reports, the MCAP export.
+pub fn lab_bin() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| built_bin("rtcd-tools", "rtcd-lab"))
+}
+
 /// A scratch folder with a configuration of its own instance.
 pub struct Bench {
     pub dir: PathBuf,
