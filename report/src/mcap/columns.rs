@@ -197,10 +197,14 @@ pub fn description_of(column: &str) -> Option<&'static str> {
 }
 
 /// Whether a column holds integers (written exactly, never through a float): the cycle trace's
-/// fixed columns and the sonar's counters and stamps. Every other column is a float signal.
-pub fn is_integer(column: &str) -> bool {
-    CYCLE_COLUMNS.iter().any(|(n, _)| *n == column)
-        || SONAR_COLUMNS[..6].iter().any(|(n, _)| *n == column)
+/// fixed columns, or the sonar trace's counters and stamps. Every other column is a float.
+pub fn is_integer(column: &str, sonar: bool) -> bool {
+    let fixed: &[(&str, &str)] = if sonar {
+        &SONAR_COLUMNS[..6]
+    } else {
+        &CYCLE_COLUMNS
+    };
+    fixed.iter().any(|(n, _)| *n == column)
 }
 
 /// `StopCause` codes and names (`rtcd::lifecycle::StopCause::as_str`).
@@ -325,14 +329,16 @@ mod tests {
     #[test]
     fn every_column_the_daemon_writes_is_described_and_typed() {
         for (name, _) in CYCLE_COLUMNS {
-            assert!(is_integer(name), "{name}");
+            assert!(is_integer(name, false), "{name}");
         }
         for (name, _) in SIGNAL_COLUMNS {
-            assert!(!is_integer(name), "{name}");
+            assert!(!is_integer(name, false), "{name}");
             assert!(description_of(name).is_some());
         }
-        assert!(is_integer("k") && is_integer("published_ns"));
-        assert!(!is_integer("range_m"));
+        assert!(is_integer("k", true) && is_integer("published_ns", true));
+        assert!(!is_integer("range_m", true) && !is_integer("cycle", true));
+        // A signal of a cycle trace is a float whatever its name.
+        assert!(!is_integer("k", false));
         assert_eq!(description_of("q_1_rad"), None);
     }
 }

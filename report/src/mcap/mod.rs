@@ -316,16 +316,17 @@ impl Source {
                 })
             }
         };
+        let sonar = kind_time.0 == Kind::Sonar;
         let keys = c
             .names()
             .iter()
-            .map(|n| (json_key(n), is_integer(n)))
+            .map(|n| (json_key(n), is_integer(n, sonar)))
             .collect();
         let code_keys = c
             .names()
             .iter()
             .enumerate()
-            .filter(|(_, n)| code_name(plant, n, 0).is_some())
+            .filter(|(_, n)| !sonar && code_name(plant, n, 0).is_some())
             .map(|(i, n)| (i, format!(",{}", json_key(&format!("{n}_name")))))
             .collect();
         let mut s = Self {
@@ -481,27 +482,33 @@ impl Source {
     /// The JSON Schema of this trace's messages: each column with its unit and meaning.
     fn schema(&self) -> serde_json::Value {
         let mut props = serde_json::Map::new();
-        for name in self.parts.columns().names() {
+        for (i, name) in self.parts.columns().names().iter().enumerate() {
             let unit = unit_of(name);
+            let integer = self.keys[i].1;
+            let codes = self
+                .code_keys
+                .contains_key(&i)
+                .then(|| codes_text(&self.plant, name))
+                .flatten();
             let mut d = description_of(name).unwrap_or(name).to_string();
-            if let Some(codes) = codes_text(&self.plant, name) {
+            if let Some(codes) = &codes {
                 let _ = write!(d, ": {codes}");
+            }
+            if !integer {
+                d.push_str(" (null when not finite)");
             }
             if let Some(u) = unit {
                 let _ = write!(d, " [{u}]");
             }
             let mut p = serde_json::json!({
-                "type": if is_integer(name) { "integer" } else { "number" },
+                "type": if integer { "integer" } else { "number" },
                 "description": d,
             });
             if let Some(u) = unit {
                 p["unit"] = u.into();
             }
-            if !is_integer(name) {
-                p["description"] = format!("{d} (null when not finite)").into();
-            }
             props.insert(name.clone(), p);
-            if codes_text(&self.plant, name).is_some() {
+            if self.code_keys.contains_key(&i) {
                 props.insert(
                     format!("{name}_name"),
                     serde_json::json!({"type": "string", "description": format!("Name of the {name} code")}),

@@ -332,6 +332,11 @@ fn a_run_folder_becomes_named_channels_in_utc_and_time_order() {
         serde_json::from_slice(&conveyor_channel.schema.as_ref().unwrap().data).unwrap();
     let props = &schema["properties"];
     assert_eq!(props["belt_v_m_per_s"]["unit"], "m/s");
+    assert_eq!(
+        props["belt_v_m_per_s"]["description"],
+        "Conveyor: belt speed (null when not finite) [m/s]"
+    );
+    assert_eq!(props["belt_v_m_per_s"]["type"], "number");
     assert_eq!(props["wake_ns"]["unit"], "ns");
     assert_eq!(props["cycle"]["type"], "integer");
     assert_eq!(props["state_name"]["type"], "string");
