@@ -8,6 +8,9 @@
 //! SafeStops shaded, the lifecycle state as a band on the same time axis with each SafeStop's
 //! cause, wake-up, compute and IPC latency histograms on log scales, and the sonar's echoes on a
 //! polar plot. The traces are streamed once; a long run costs no more memory than a short one.
+//!
+//! [`mcap::export`] writes the same folder as one MCAP file for Foxglove Studio and PlotJuggler
+//! (`rtcd-lab export --mcap`; docs/trace.md).
 
 pub mod charts;
 pub mod font;

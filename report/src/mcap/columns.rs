@@ -253,7 +253,7 @@ fn lookup(table: &[(u8, &'static str)], code: u64) -> Option<&'static str> {
         .map(|&(_, n)| n)
 }
 
-/// A code column's name, for a plant: the name of `code` (or "<column> <code>" when the table has
+/// A code column's name, for a plant: the name of `code` (or `"<column> <code>"` when the table has
 /// none), or None when the column holds no code.
 pub fn code_name(plant: &str, column: &str, code: u64) -> Option<Cow<'static, str>> {
     let name = match column {
