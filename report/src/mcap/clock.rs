@@ -92,118 +92,21 @@ fn file_name(p: &Path) -> String {
         .map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into())
 }
 
-/// Days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's `days_from_civil`).
-fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let mp = (i64::from(m) + 9) % 12;
-    let doy = (153 * mp + 2) / 5 + i64::from(d) - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    era * 146_097 + doe - 719_468
-}
-
-/// The date of a day since 1970-01-01 (the inverse of [`days_from_civil`]).
-fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (yoe + era * 400 + i64::from(m <= 2), m, d)
-}
-
-fn days_in_month(y: i64, m: u32) -> u32 {
-    match m {
-        2 if (y % 4 == 0 && y % 100 != 0) || y % 400 == 0 => 29,
-        2 => 28,
-        4 | 6 | 9 | 11 => 30,
-        _ => 31,
-    }
-}
-
-/// ns since the Unix epoch of an RFC 3339 time, `2026-12-18T10:30:52Z` or
-/// `2026-12-18T11:30:52.250+01:00` (fractions to the ns; a space may stand for the `T`).
+/// ns since the Unix epoch of an RFC 3339 UTC time, `2026-12-18T10:30:52Z` or
+/// `2026-12-18T10:30:52.250Z` (fractions to the ns; a space may stand for the `T`).
 pub fn parse_rfc3339_ns(s: &str) -> Result<u64, &'static str> {
-    const FORM: &str = "expected YYYY-MM-DDTHH:MM:SS[.fraction](Z|+HH:MM|-HH:MM)";
-    let b = s.trim().as_bytes();
-    let num = |r: std::ops::Range<usize>| -> Result<u32, &'static str> {
-        let part = b.get(r).ok_or(FORM)?;
-        if part.iter().all(u8::is_ascii_digit) {
-            Ok(part.iter().fold(0, |v, d| v * 10 + u32::from(d - b'0')))
-        } else {
-            Err(FORM)
-        }
-    };
-    let sep = |i: usize, ok: &[u8]| b.get(i).is_some_and(|c| ok.contains(c));
-    if !(sep(4, b"-") && sep(7, b"-") && sep(10, b"Tt ") && sep(13, b":") && sep(16, b":")) {
-        return Err(FORM);
-    }
-    let (y, mo, d) = (i64::from(num(0..4)?), num(5..7)?, num(8..10)?);
-    let (h, mi, sec) = (num(11..13)?, num(14..16)?, num(17..19)?);
-    if !(1..=12).contains(&mo) || d == 0 || d > days_in_month(y, mo) {
-        return Err("no such date");
-    }
-    if h > 23 || mi > 59 || sec > 59 {
-        return Err("no such time of day");
-    }
-    let mut i = 19;
-    let mut frac_ns = 0u64;
-    if b.get(i) == Some(&b'.') {
-        i += 1;
-        let start = i;
-        while b.get(i).is_some_and(u8::is_ascii_digit) {
-            if i - start < 9 {
-                frac_ns = frac_ns * 10 + u64::from(b[i] - b'0');
-            }
-            i += 1;
-        }
-        if i == start {
-            return Err(FORM);
-        }
-        for _ in (i - start)..9 {
-            frac_ns *= 10;
-        }
-    }
-    let offset_s: i64 = match b.get(i) {
-        Some(b'Z' | b'z') if i + 1 == b.len() => 0,
-        Some(&c @ (b'+' | b'-')) if i + 6 == b.len() && sep(i + 3, b":") => {
-            let (oh, om) = (num(i + 1..i + 3)?, num(i + 4..i + 6)?);
-            if oh > 23 || om > 59 {
-                return Err("no such offset");
-            }
-            let o = i64::from(oh * 3600 + om * 60);
-            if c == b'-' {
-                -o
-            } else {
-                o
-            }
-        }
-        _ => return Err(FORM),
-    };
-    let secs = days_from_civil(y, mo, d) * 86_400 + i64::from(h * 3600 + mi * 60 + sec) - offset_s;
-    u64::try_from(secs)
+    let t = humantime::parse_rfc3339_weak(s.trim())
+        .map_err(|_| "expected a UTC time YYYY-MM-DDTHH:MM:SS[.fraction]Z")?;
+    t.duration_since(std::time::UNIX_EPOCH)
         .ok()
-        .and_then(|s| s.checked_mul(1_000_000_000))
-        .and_then(|ns| ns.checked_add(frac_ns))
+        .and_then(|d| u64::try_from(d.as_nanos()).ok())
         .ok_or("before 1970 or after 2554")
 }
 
 /// RFC 3339 UTC of ns since the Unix epoch, to the ns: `2026-12-18T10:30:52.000000001Z`.
 pub fn format_rfc3339_ns(ns: u64) -> String {
-    let secs = (ns / 1_000_000_000) as i64;
-    let (y, m, d) = civil_from_days(secs.div_euclid(86_400));
-    let t = secs.rem_euclid(86_400);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{:09}Z",
-        t / 3600,
-        t / 60 % 60,
-        t % 60,
-        ns % 1_000_000_000
-    )
+    let t = std::time::UNIX_EPOCH + std::time::Duration::from_nanos(ns);
+    humantime::format_rfc3339_nanos(t).to_string()
 }
 
 #[cfg(test)]
@@ -232,11 +135,11 @@ mod tests {
             Ok(1_700_000_000_000_000_000)
         );
         assert_eq!(
-            parse_rfc3339_ns("2023-11-14T23:13:20.5+01:00"),
+            parse_rfc3339_ns("2023-11-14T22:13:20.5Z"),
             Ok(1_700_000_000_500_000_000)
         );
         assert_eq!(
-            parse_rfc3339_ns("2024-02-29 00:00:00.000000001z"),
+            parse_rfc3339_ns("2024-02-29 00:00:00.000000001Z"),
             Ok(1_709_164_800_000_000_001)
         );
         assert_eq!(
@@ -247,11 +150,13 @@ mod tests {
             format_rfc3339_ns(1_709_164_800_000_000_001),
             "2024-02-29T00:00:00.000000001Z"
         );
+        assert!(parse_rfc3339_ns("2023-02-29T00:00:00Z").is_err());
+        assert!(parse_rfc3339_ns("2023-11-14T23:13:20+01:00").is_err());
+        // Without a zone the time is taken as UTC (the flag says UTC).
         assert_eq!(
-            parse_rfc3339_ns("2023-02-29T00:00:00Z"),
-            Err("no such date")
+            parse_rfc3339_ns("2023-11-14T22:13:20"),
+            Ok(1_700_000_000_000_000_000)
         );
-        assert!(parse_rfc3339_ns("2023-11-14T22:13:20").is_err());
         assert!(parse_rfc3339_ns("1969-12-31T23:59:59Z").is_err());
         assert!(parse_rfc3339_ns("yesterday").is_err());
     }
