@@ -15,6 +15,8 @@ pub const EXIT_NOT_CLEAN: i32 = 1;
 pub const EXIT_DEMO_FAILED: i32 = 2;
 /// sysexits.h EX_USAGE: a command-line argument is wrong.
 pub const EXIT_USAGE: i32 = 64;
+/// sysexits.h EX_NOINPUT: an input file or folder is missing or unreadable (a trace folder).
+pub const EXIT_NOINPUT: i32 = 66;
 /// sysexits.h EX_UNAVAILABLE: a process the daemon needs is missing, or another instance runs.
 pub const EXIT_UNAVAILABLE: i32 = 69;
 /// sysexits.h EX_SOFTWARE: an internal error (a measurement thread failed).
