@@ -16,12 +16,12 @@ struct FileDrive {
 }
 
 impl FileDrive {
-    fn open(path: &Path, channels: usize) -> Result<Self, String> {
+    fn open(path: &Path, channels: usize) -> Result<Self, DriveError> {
         let file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(path)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+            .map_err(|e| DriveError::Unavailable(format!("{}: {e}", path.display())))?;
         Ok(Self { file, channels })
     }
 

@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use rtcd_hal::clock::monotonic_ns;
 use rtcd_hal::device::Sink;
-use rtcd_hal::drive::Drive;
+use rtcd_hal::drive::{Drive, DriveError};
 use rtcd_hal::ipc::IpcNode;
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{ActuatorCommand, ActuatorReport};
@@ -23,6 +23,68 @@ use crate::process::{EXIT_CONFIG, EXIT_UNAVAILABLE};
 use crate::rt::setup::{setup_current_thread, RtReport};
 
 pub use rtcd_hal::services::{ACTUATOR_CONVEYOR_ROLE as ROLE, ACTUATOR_SRMS_ROLE as ROLE_SRMS};
+
+/// Why the actuator process could not start or had to end.
+#[derive(Debug)]
+pub enum ActuatorError {
+    /// Signal handlers, or the closing figures.
+    Process(crate::process::ProcessError),
+    /// iceoryx2: the node or a port could not be opened.
+    Ipc(rtcd_hal::ipc::IpcError),
+    /// A port failed while running (`what`: receiving commands, publishing the report).
+    Port {
+        what: &'static str,
+        source: rtcd_hal::device::PortError,
+    },
+    /// The output stage could not be opened, failed, or could not go safe at exit.
+    Drive {
+        what: &'static str,
+        source: DriveError,
+    },
+    /// The freshness alarm's thread could not start (why, in its words).
+    Alarm(String),
+}
+
+impl std::fmt::Display for ActuatorError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ActuatorError::Process(e) => write!(f, "{e}"),
+            ActuatorError::Ipc(e) => write!(f, "{e}"),
+            ActuatorError::Port { what, source } => write!(f, "{what}: {source}"),
+            ActuatorError::Drive { what: "", source } => write!(f, "{source}"),
+            ActuatorError::Drive { what, source } => write!(f, "{what}: {source}"),
+            ActuatorError::Alarm(why) => write!(f, "the freshness alarm: {why}"),
+        }
+    }
+}
+
+impl std::error::Error for ActuatorError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            ActuatorError::Process(e) => Some(e),
+            ActuatorError::Ipc(e) => Some(e),
+            ActuatorError::Port { source, .. } => Some(source),
+            ActuatorError::Drive { source, .. } => Some(source),
+            ActuatorError::Alarm(_) => None,
+        }
+    }
+}
+
+impl From<crate::process::ProcessError> for ActuatorError {
+    fn from(e: crate::process::ProcessError) -> Self {
+        ActuatorError::Process(e)
+    }
+}
+
+impl From<rtcd_hal::ipc::IpcError> for ActuatorError {
+    fn from(e: rtcd_hal::ipc::IpcError) -> Self {
+        ActuatorError::Ipc(e)
+    }
+}
+
+fn drive_error(what: &'static str) -> impl Fn(DriveError) -> ActuatorError {
+    move |source| ActuatorError::Drive { what, source }
+}
 
 /// One actuator group: the plant's drives and their settings.
 #[derive(Debug, Clone)]
@@ -103,7 +165,7 @@ pub fn run<D: Drive>(
     config_path: &Path,
     plant: &str,
     stats_path: Option<&Path>,
-    make_drive: impl FnOnce(&Group) -> Result<D, String>,
+    make_drive: impl FnOnce(&Group) -> Result<D, DriveError>,
 ) -> i32 {
     let setup = Config::load(config_path).and_then(|cfg| Ok((Group::of(&cfg, plant)?, cfg)));
     let (group, cfg) = match setup {
@@ -113,8 +175,9 @@ pub fn run<D: Drive>(
             return EXIT_CONFIG;
         }
     };
-    let result =
-        make_drive(&group).and_then(|mut drive| run_group(&cfg, &group, &mut drive, stats_path));
+    let result = make_drive(&group)
+        .map_err(drive_error(""))
+        .and_then(|mut drive| run_group(&cfg, &group, &mut drive, stats_path));
     match result {
         Ok(()) => 0,
         Err(e) => {
@@ -132,7 +195,7 @@ pub fn run_group<D: Drive>(
     c: &Group,
     drive: &mut D,
     stats_path: Option<&Path>,
-) -> Result<(), String> {
+) -> Result<(), ActuatorError> {
     let stop = crate::process::stop_flag()?;
     let mut rt = RtReport::default();
     // Above the daemon: a drive is not preempted by the controller it serves.
@@ -141,7 +204,7 @@ pub fn run_group<D: Drive>(
     let mut commands = node.subscriber::<ActuatorCommand>(c.plant, Channel::Commands)?;
     let mut reports = node.publisher::<ActuatorReport>(c.plant, Channel::Reports)?;
     let deadline_ns = c.period_ns * c.freshness_periods as u64;
-    drive.safe().map_err(|e| e.to_string())?;
+    drive.safe().map_err(drive_error(""))?;
     let mut guard = CommandGuard::new(GuardParams {
         channels: c.channels,
         output_limit: c.output_limit,
@@ -176,7 +239,10 @@ pub fn run_group<D: Drive>(
         let mut got = false;
         while let Some(cmd) = commands
             .receive_one()
-            .map_err(|e| format!("receiving commands: {e}"))?
+            .map_err(|source| ActuatorError::Port {
+                what: "receiving commands",
+                source,
+            })?
         {
             guard.on_command(&cmd, now);
             got = true;
@@ -185,13 +251,16 @@ pub fn run_group<D: Drive>(
         if got || latched {
             if let Err(e) = output(drive, &guard) {
                 let _ = drive.safe();
-                return Err(e.to_string());
+                return Err(drive_error("")(e));
             }
         }
         if got || latched || now.saturating_sub(last_report_ns) >= HEARTBEAT_NS {
             reports
                 .send(guard.report())
-                .map_err(|e| format!("publishing the report: {e}"))?;
+                .map_err(|source| ActuatorError::Port {
+                    what: "publishing the report",
+                    source,
+                })?;
             last_report_ns = now;
         }
         let r = guard.report();
@@ -226,7 +295,7 @@ pub fn run_group<D: Drive>(
         final_output: guard.outputs().iter().fold(0.0, |a: f64, v| a.max(v.abs())),
     };
     crate::process::write_stats(stats_path, &stats)?;
-    at_exit.map_err(|e| format!("at exit: {e}"))
+    at_exit.map_err(drive_error("at exit"))
 }
 
 /// What the guard decided, through the output stage: its outputs while driving, the safe output
@@ -251,7 +320,7 @@ fn spawn_alarm(
     c: &Group,
     deadline_ns: Arc<AtomicU64>,
     stop: Arc<AtomicBool>,
-) -> Result<std::thread::JoinHandle<()>, String> {
+) -> Result<std::thread::JoinHandle<()>, ActuatorError> {
     /// Idle (no deadline) it looks again this often, and so sees a stop within this.
     const IDLE_NS: u64 = 10_000_000;
     /// After waking the loop for a deadline, it looks again this soon for the next one.
@@ -292,10 +361,10 @@ fn spawn_alarm(
                 crate::rt::ticker::sleep_until_ns(next);
             }
         })
-        .map_err(|e| format!("cannot start the freshness alarm: {e}"))?;
+        .map_err(|e| ActuatorError::Alarm(format!("cannot start: {e}")))?;
     match ready_rx.recv() {
         Ok(Ok(())) => Ok(handle),
-        Ok(Err(e)) => Err(format!("the freshness alarm: {e}")),
-        Err(_) => Err("the freshness alarm ended during start-up".into()),
+        Ok(Err(e)) => Err(ActuatorError::Alarm(e)),
+        Err(_) => Err(ActuatorError::Alarm("ended during start-up".into())),
     }
 }

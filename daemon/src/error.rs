@@ -6,8 +6,9 @@ use rtcd_hal::ipc::IpcError;
 use crate::config::ConfigError;
 use crate::process::{EXIT_CANTCREAT, EXIT_CONFIG, EXIT_FAILURE, EXIT_NOPERM, EXIT_UNAVAILABLE};
 use crate::rt::setup::StrictRefusal;
+use crate::telemetry::TraceError;
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug)]
 pub enum DaemonError {
     /// The configuration, or what is derived from it (a synthesis), was refused.
     Config(ConfigError),
@@ -17,8 +18,8 @@ pub enum DaemonError {
     Unavailable(String),
     /// A daemon of the same instance runs already.
     AnotherDaemon { instance: String },
-    /// The trace folder or a trace file could not be written.
-    Trace(String),
+    /// The trace folder, a trace file or the summary could not be written.
+    Trace(TraceError),
     /// `rt.policy = "strict"` and part of the real-time set-up did not take effect.
     RealTime(StrictRefusal),
     /// A thread could not start or ended during start-up; a summary could not be encoded.
@@ -45,9 +46,8 @@ impl std::fmt::Display for DaemonError {
         match self {
             DaemonError::Config(e) => write!(f, "{e}"),
             DaemonError::Ipc(e) => write!(f, "{e}"),
-            DaemonError::Unavailable(why) | DaemonError::Trace(why) | DaemonError::Internal(why) => {
-                f.write_str(why)
-            }
+            DaemonError::Unavailable(why) | DaemonError::Internal(why) => f.write_str(why),
+            DaemonError::Trace(e) => write!(f, "{e}"),
             DaemonError::AnotherDaemon { instance } => write!(
                 f,
                 "another rtcd daemon of instance '{instance}' is running; stop it first or give this one another `instance`"
@@ -57,7 +57,16 @@ impl std::fmt::Display for DaemonError {
     }
 }
 
-impl std::error::Error for DaemonError {}
+impl std::error::Error for DaemonError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            DaemonError::Config(e) => Some(e),
+            DaemonError::Ipc(e) => Some(e),
+            DaemonError::Trace(e) => Some(e),
+            _ => None,
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -74,7 +83,14 @@ mod tests {
                 69,
             ),
             (DaemonError::Unavailable("x".into()), 69),
-            (DaemonError::Trace("x".into()), 73),
+            (
+                DaemonError::Trace(TraceError::new(
+                    std::path::Path::new("x"),
+                    "cannot create",
+                    std::io::ErrorKind::PermissionDenied.into(),
+                )),
+                73,
+            ),
             (
                 DaemonError::RealTime(StrictRefusal {
                     what: "mlockall".into(),

@@ -32,21 +32,71 @@ pub const EXIT_CONFIG: i32 = 78;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
+/// What a process's shared set-up and closing could not do.
+#[derive(Debug)]
+pub enum ProcessError {
+    /// A signal handler could not be installed.
+    Signal { signal: i32, source: std::io::Error },
+    /// The closing figures could not be encoded or written.
+    Stats {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+}
+
+impl std::fmt::Display for ProcessError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ProcessError::Signal { signal, source } => {
+                write!(f, "cannot install the handler of signal {signal}: {source}")
+            }
+            ProcessError::Stats { path, source } => {
+                write!(f, "{}: cannot write: {source}", path.display())
+            }
+        }
+    }
+}
+
+impl std::error::Error for ProcessError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            ProcessError::Signal { source, .. } | ProcessError::Stats { source, .. } => {
+                Some(source)
+            }
+        }
+    }
+}
+
+impl From<ProcessError> for String {
+    fn from(e: ProcessError) -> String {
+        e.to_string()
+    }
+}
+
 /// A flag set by SIGTERM or SIGINT.
-pub fn stop_flag() -> Result<Arc<AtomicBool>, String> {
+pub fn stop_flag() -> Result<Arc<AtomicBool>, ProcessError> {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, stop.clone())
-            .map_err(|e| format!("cannot install the handler of signal {sig}: {e}"))?;
+        signal_hook::flag::register(sig, stop.clone()).map_err(|source| ProcessError::Signal {
+            signal: sig,
+            source,
+        })?;
     }
     Ok(stop)
 }
 
 /// Writes a process's closing figures as JSON, if a path was given.
-pub fn write_stats<T: serde::Serialize>(path: Option<&Path>, stats: &T) -> Result<(), String> {
+pub fn write_stats<T: serde::Serialize>(
+    path: Option<&Path>,
+    stats: &T,
+) -> Result<(), ProcessError> {
     if let Some(p) = path {
-        let json = serde_json::to_string_pretty(stats).map_err(|e| e.to_string())?;
-        std::fs::write(p, json).map_err(|e| format!("{}: cannot write: {e}", p.display()))?;
+        let stats_error = |source| ProcessError::Stats {
+            path: p.to_path_buf(),
+            source,
+        };
+        let json = serde_json::to_string_pretty(stats).map_err(|e| stats_error(e.into()))?;
+        std::fs::write(p, json).map_err(stats_error)?;
     }
     Ok(())
 }

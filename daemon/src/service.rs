@@ -39,7 +39,7 @@ use crate::telemetry::summary::{
     conveyor_mode, srms_mode, LatencyHistogram, Percentiles, PlantSummary,
 };
 use crate::telemetry::writer::{TraceWriter, WriterResult};
-use crate::telemetry::Record;
+use crate::telemetry::{Record, TraceError};
 
 /// The role name of the daemon's iceoryx2 node.
 pub const ROLE: &str = "daemon";
@@ -130,7 +130,7 @@ struct Signals {
 /// the task's thread returns at its end.
 struct PlantRun<P: Copy + Send, F> {
     task: std::thread::JoinHandle<F>,
-    writer: std::thread::JoinHandle<Result<WriterResult, String>>,
+    writer: std::thread::JoinHandle<Result<WriterResult, TraceError>>,
     writer_done: Arc<AtomicBool>,
     health: Arc<Health>,
     params_tx: Producer<P>,
@@ -232,7 +232,7 @@ impl<P: Copy + Send + 'static, F: Send + 'static> PlantRun<P, F> {
         self,
     ) -> (
         std::thread::Result<F>,
-        std::thread::Result<Result<WriterResult, String>>,
+        std::thread::Result<Result<WriterResult, TraceError>>,
     ) {
         let end = self.task.join();
         self.writer_done.store(true, Ordering::Release);
@@ -806,7 +806,7 @@ fn write_summary(summary: &RunSummary, trace_dir: &Path) -> Result<PathBuf, Fail
     let json =
         serde_json::to_string_pretty(summary).map_err(|e| DaemonError::Internal(e.to_string()))?;
     std::fs::write(&path, json)
-        .map_err(|e| DaemonError::Trace(format!("{}: cannot write: {e}", path.display())))?;
+        .map_err(|e| DaemonError::Trace(TraceError::new(&path, "cannot write", e)))?;
     Ok(path)
 }
 

@@ -119,17 +119,63 @@ pub enum Seen {
     NotRunning { last: Status, why: String },
 }
 
+/// Why no status could be read.
+#[derive(Debug)]
+pub enum StatusError {
+    /// No daemon of this instance has written one under this `telemetry.trace_dir`.
+    Missing { path: PathBuf },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The file is not a status the daemon writes.
+    NotStatus {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+}
+
+impl std::fmt::Display for StatusError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StatusError::Missing { path } => write!(
+                f,
+                "{}: no status: no daemon of this instance has run with this telemetry.trace_dir",
+                path.display()
+            ),
+            StatusError::Read { path, source } => write!(f, "{}: {source}", path.display()),
+            StatusError::NotStatus { path, source } => {
+                write!(f, "{}: not an rtcd status: {source}", path.display())
+            }
+        }
+    }
+}
+
+impl std::error::Error for StatusError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            StatusError::Missing { .. } => None,
+            StatusError::Read { source, .. } => Some(source),
+            StatusError::NotStatus { source, .. } => Some(source),
+        }
+    }
+}
+
 /// Reads the status of `instance` and judges whether its daemon runs, at wall-clock `now`.
-pub fn read(path: &Path, now: SystemTime) -> Result<Seen, String> {
+pub fn read(path: &Path, now: SystemTime) -> Result<Seen, StatusError> {
     let text = std::fs::read_to_string(path).map_err(|e| match e.kind() {
-        std::io::ErrorKind::NotFound => format!(
-            "{}: no status: no daemon of this instance has run with this telemetry.trace_dir",
-            path.display()
-        ),
-        _ => format!("{}: {e}", path.display()),
+        std::io::ErrorKind::NotFound => StatusError::Missing {
+            path: path.to_path_buf(),
+        },
+        _ => StatusError::Read {
+            path: path.to_path_buf(),
+            source: e,
+        },
     })?;
-    let s: Status = serde_json::from_str(&text)
-        .map_err(|e| format!("{}: not an rtcd status: {e}", path.display()))?;
+    let s: Status = serde_json::from_str(&text).map_err(|e| StatusError::NotStatus {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
     let age = Duration::from_nanos(unix_ns(now).saturating_sub(s.updated_unix_ns));
     let alive = process_alive(s.pid);
     let why = if !s.running {
@@ -264,10 +310,11 @@ mod tests {
             matches!(read(&p, now).unwrap(), Seen::NotRunning { why, .. } if why.contains("gone"))
         );
         std::fs::write(&p, "{").unwrap();
-        assert!(read(&p, now).unwrap_err().contains("not an rtcd status"));
-        assert!(read(&dir.join("x.json"), now)
-            .unwrap_err()
-            .contains("no status"));
+        let e = read(&p, now).unwrap_err();
+        assert!(e.to_string().contains("not an rtcd status"), "{e}");
+        let e = read(&dir.join("x.json"), now).unwrap_err();
+        assert!(matches!(e, StatusError::Missing { .. }), "{e}");
+        assert!(e.to_string().contains("no status"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -30,6 +30,8 @@ impl core::fmt::Display for PortError {
     }
 }
 
+impl std::error::Error for PortError {}
+
 /// What a reader saw when it drained its port.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ReadStats {

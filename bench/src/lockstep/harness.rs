@@ -114,7 +114,7 @@ impl<T: Task, H: CycleHooks> Lockstep<T, H> {
         let wall_s = t0.elapsed().as_secs_f64();
         done.store(true, std::sync::atomic::Ordering::Release);
         match thread.join() {
-            Ok(r) => r.map(|r| (r, wall_s)),
+            Ok(r) => r.map(|r| (r, wall_s)).map_err(|e| e.to_string()),
             Err(_) => Err("the trace writer panicked".into()),
         }
     }

@@ -206,7 +206,7 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
     if let Some(h) = srms {
         stats.srms = h.join().ok();
     }
-    rtcd::process::write_stats(stats_path, &stats)
+    Ok(rtcd::process::write_stats(stats_path, &stats)?)
 }
 
 /// The drives' newest report as the arm holds it: what they applied and whether they drive.

@@ -6,6 +6,7 @@
 //! (a spreadsheet, pandas, gnuplot, `rtcd-lab report`) and needs no schema registry or extra
 //! dependency; the trace is written off the cycle path, so its cost does not touch the loop.
 
+pub mod error;
 pub mod record;
 pub mod run_dir;
 pub mod sonar_trace;
@@ -13,4 +14,5 @@ pub mod summary;
 pub mod trace_file;
 pub mod writer;
 
+pub use error::TraceError;
 pub use record::Record;

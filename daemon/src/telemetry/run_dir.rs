@@ -171,8 +171,8 @@ pub fn start_run(
     start: &RunStart,
     retention: Retention,
 ) -> Result<(PathBuf, Vec<String>), DaemonError> {
-    let trace = |what: &str, p: &Path, e: std::io::Error| {
-        DaemonError::Trace(format!("{}: {what}: {e}", p.display()))
+    let trace = |what: &'static str, p: &Path, e: std::io::Error| {
+        DaemonError::Trace(super::TraceError::new(p, what, e))
     };
     std::fs::create_dir_all(parent)
         .map_err(|e| trace("telemetry.trace_dir: cannot create", parent, e))?;

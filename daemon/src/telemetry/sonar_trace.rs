@@ -13,6 +13,7 @@ use std::time::Duration;
 
 use rtcd_hal::wire::SonarDetections;
 
+use super::TraceError;
 use crate::ring::Consumer;
 
 /// What one ping leaves behind: the published detections and when they were made.
@@ -58,18 +59,18 @@ pub fn run(
     mut consumer: Consumer<SonarRecord>,
     path: &Path,
     done: Arc<AtomicBool>,
-) -> Result<(u64, u64), String> {
-    let f = File::create(path).map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
+) -> Result<(u64, u64), TraceError> {
+    let f = File::create(path).map_err(TraceError::at(path, "cannot create"))?;
     let mut out = BufWriter::with_capacity(1 << 16, f);
-    let werr = |e: std::io::Error| format!("{}: {e}", path.display());
-    writeln!(out, "{HEADER}").map_err(werr)?;
+    let werr = TraceError::at(path, "cannot write");
+    writeln!(out, "{HEADER}").map_err(&werr)?;
     let mut written = 0u64;
     loop {
         let finishing = done.load(Ordering::Acquire);
         let mut any = false;
         while let Some(r) = consumer.pop() {
             any = true;
-            write_rows(&mut out, &r).map_err(werr)?;
+            write_rows(&mut out, &r).map_err(&werr)?;
             written += 1;
         }
         if finishing && !any {
@@ -79,7 +80,7 @@ pub fn run(
             std::thread::sleep(Duration::from_millis(20));
         }
     }
-    out.flush().map_err(werr)?;
+    out.flush().map_err(&werr)?;
     Ok((written, consumer.dropped()))
 }
 

@@ -69,9 +69,7 @@ pub struct TraceFile {
     parts: Vec<(u32, u64)>,
 }
 
-fn io_error(p: &Path, what: &str, e: std::io::Error) -> String {
-    format!("{}: {what}: {e}", p.display())
-}
+use super::TraceError;
 
 impl TraceFile {
     pub fn create(
@@ -79,7 +77,7 @@ impl TraceFile {
         plant: &str,
         header: String,
         limits: TraceLimits,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, TraceError> {
         let out = Self::open(dir, plant, 0, &header)?;
         Ok(Self {
             dir: dir.to_path_buf(),
@@ -97,14 +95,14 @@ impl TraceFile {
         plant: &str,
         part: u32,
         header: &str,
-    ) -> Result<Counting<BufWriter<File>>, String> {
+    ) -> Result<Counting<BufWriter<File>>, TraceError> {
         let p = part_path(dir, plant, part);
-        let f = File::create(&p).map_err(|e| io_error(&p, "cannot create trace", e))?;
+        let f = File::create(&p).map_err(TraceError::at(&p, "cannot create trace"))?;
         let mut out = Counting {
             inner: BufWriter::with_capacity(1 << 20, f),
             bytes: 0,
         };
-        writeln!(out, "{header}").map_err(|e| io_error(&p, "cannot write", e))?;
+        writeln!(out, "{header}").map_err(TraceError::at(&p, "cannot write"))?;
         Ok(out)
     }
 
@@ -123,10 +121,10 @@ impl TraceFile {
     }
 
     /// Hands the buffered rows to the kernel; starts a new part when the current one is full.
-    pub fn flush(&mut self) -> Result<Option<Rotated>, String> {
+    pub fn flush(&mut self) -> Result<Option<Rotated>, TraceError> {
         self.out
             .flush()
-            .map_err(|e| io_error(&self.current_path(), "trace flush failed", e))?;
+            .map_err(TraceError::at(&self.current_path(), "trace flush failed"))?;
         if let Some(last) = self.parts.last_mut() {
             last.1 = self.out.bytes;
         }
@@ -142,7 +140,7 @@ impl TraceFile {
         {
             let (old, _) = self.parts.remove(0);
             let p = part_path(&self.dir, &self.plant, old);
-            std::fs::remove_file(&p).map_err(|e| io_error(&p, "cannot remove", e))?;
+            std::fs::remove_file(&p).map_err(TraceError::at(&p, "cannot remove"))?;
             removed.push(p);
         }
         Ok(Some(Rotated {

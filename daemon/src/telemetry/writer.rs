@@ -10,6 +10,7 @@ use std::time::Duration;
 use super::record::{Record, SIGNALS};
 use super::summary::{PlantSummary, SummaryBuilder};
 use super::trace_file::{part_path, TraceFile, TraceLimits};
+use super::TraceError;
 use crate::lifecycle::{State, StopCause};
 use crate::ring::Consumer;
 use crate::safety::Fault;
@@ -222,7 +223,7 @@ impl TraceWriter {
         }
     }
 
-    pub fn run(mut self, done: Arc<AtomicBool>) -> Result<WriterResult, String> {
+    pub fn run(mut self, done: Arc<AtomicBool>) -> Result<WriterResult, TraceError> {
         let plant = self.builder.plant().to_string();
         let mut out = match &self.trace_dir {
             Some(d) => Some(TraceFile::create(
@@ -260,9 +261,9 @@ impl TraceWriter {
                     );
                 }
                 if let Some(t) = out.as_mut() {
-                    write_row(t.writer(), &r, self.signal_names.len()).map_err(|e| {
-                        format!("{}: trace write failed: {e}", t.current_path().display())
-                    })?;
+                    if let Err(e) = write_row(t.writer(), &r, self.signal_names.len()) {
+                        return Err(TraceError::new(&t.current_path(), "trace write failed", e));
+                    }
                 }
                 written += 1;
             }
