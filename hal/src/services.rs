@@ -99,20 +99,45 @@ pub const EVENT_MAX_NOTIFIERS: usize = 4;
 /// Listeners on the event service paired with each publish-subscribe service: one a subscriber.
 pub const EVENT_MAX_LISTENERS: usize = 4;
 
+/// Why an instance name was refused; `Display` gives the one-line text.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum InstanceNameError {
+    /// Empty or longer than 48 characters.
+    Length { instance: String },
+    /// A character other than an ASCII letter, a digit, '-' or '_'.
+    Character { instance: String },
+}
+
+impl fmt::Display for InstanceNameError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            InstanceNameError::Length { instance } => {
+                write!(f, "instance name '{instance}' must have 1 to 48 characters")
+            }
+            InstanceNameError::Character { instance } => write!(
+                f,
+                "instance name '{instance}' may hold only ASCII letters, digits, '-' and '_'"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for InstanceNameError {}
+
 /// Instance names are restricted so that they are safe in service names and file names.
-pub fn validate_instance(instance: &str) -> Result<(), String> {
+pub fn validate_instance(instance: &str) -> Result<(), InstanceNameError> {
     if instance.is_empty() || instance.len() > 48 {
-        return Err(format!(
-            "instance name '{instance}' must have 1 to 48 characters"
-        ));
+        return Err(InstanceNameError::Length {
+            instance: instance.to_owned(),
+        });
     }
     if !instance
         .chars()
         .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
     {
-        return Err(format!(
-            "instance name '{instance}' may hold only ASCII letters, digits, '-' and '_'"
-        ));
+        return Err(InstanceNameError::Character {
+            instance: instance.to_owned(),
+        });
     }
     Ok(())
 }
@@ -174,7 +199,18 @@ mod tests {
     fn instance_names_are_checked() {
         assert!(validate_instance("bench_2").is_ok());
         assert!(validate_instance("").is_err());
-        assert!(validate_instance("a/b").unwrap_err().contains("a/b"));
+        assert!(validate_instance("a/b")
+            .unwrap_err()
+            .to_string()
+            .contains("a/b"));
         assert!(validate_instance(&"x".repeat(49)).is_err());
+        assert_eq!(
+            validate_instance("").unwrap_err().to_string(),
+            "instance name '' must have 1 to 48 characters"
+        );
+        assert_eq!(
+            validate_instance("a b").unwrap_err().to_string(),
+            "instance name 'a b' may hold only ASCII letters, digits, '-' and '_'"
+        );
     }
 }

@@ -191,7 +191,8 @@ fn measure(a: &LoopArgs) -> Result<(), (u8, String)> {
     if a.duration == 0 {
         return Err((EXIT_USAGE as u8, "--duration must be at least 1 s".into()));
     }
-    rtcd_hal::services::validate_instance(&a.instance).map_err(|e| (EXIT_USAGE as u8, e))?;
+    rtcd_hal::services::validate_instance(&a.instance)
+        .map_err(|e| (EXIT_USAGE as u8, e.to_string()))?;
     match live_node_exists(&a.instance, rtcd_hal::services::DAEMON_ROLE) {
         Ok(true) => {}
         Ok(false) => {
