@@ -12,6 +12,7 @@
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use rtcd_control::mutip::{measure, MuTip, MuTipConfig};
 use rtcd_sim::srms::{MidpointWorkspace, Srms, SrmsParams, VecQ};
+use rtcd_sim::SimError;
 use std::hint::black_box;
 
 const H_S: f64 = 1e-3;
@@ -25,24 +26,22 @@ struct Snapshot {
     held: [f64; 6],
 }
 
-fn inner_step(plant: &Srms, ctrl: &MuTip, s: &mut Snapshot) -> Result<usize, String> {
+fn inner_step(plant: &Srms, ctrl: &MuTip, s: &mut Snapshot) -> Result<usize, SimError> {
     let held = s.held;
-    plant
-        .step_midpoint(&mut s.ws, s.t, H_S, &mut s.q, &mut s.qd, |_, q, qd| {
-            let mut th = [0.0; 6];
-            let mut thd = [0.0; 6];
-            for i in 0..6 {
-                th[i] = q[i];
-                thd[i] = qd[i];
-            }
-            let inner = ctrl.inner_rate_torque(&th, &thd);
-            let mut tau = held;
-            for i in 0..6 {
-                tau[i] += inner[i];
-            }
-            tau
-        })
-        .map_err(String::from)
+    plant.step_midpoint(&mut s.ws, s.t, H_S, &mut s.q, &mut s.qd, |_, q, qd| {
+        let mut th = [0.0; 6];
+        let mut thd = [0.0; 6];
+        for i in 0..6 {
+            th[i] = q[i];
+            thd[i] = qd[i];
+        }
+        let inner = ctrl.inner_rate_torque(&th, &thd);
+        let mut tau = held;
+        for i in 0..6 {
+            tau[i] += inner[i];
+        }
+        tau
+    })
 }
 
 fn bench(c: &mut Criterion) {

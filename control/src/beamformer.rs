@@ -290,24 +290,106 @@ fn resonate(x: &mut [f64], f_res_hz: f64, q: f64, fs_hz: f64) {
     }
 }
 
+/// What the beam former refused, in kind; `Display` gives the one-line text. Built without
+/// allocating, as `process` runs in the cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BeamformerError {
+    /// A measured pulse that is too short, too long or not finite.
+    MeasuredPulse,
+    /// A tone burst's cycle count or quality factor.
+    Burst { cycles: u32, q: f64 },
+    /// A chirp's frequencies or duration.
+    Chirp,
+    /// A model pulse with no energy.
+    EmptyPulse,
+    /// The element count or positions.
+    Elements { n: usize },
+    /// The carrier against the sample rate.
+    Carrier,
+    /// The samples per channel of a frame.
+    SamplesPerChannel { samples: usize },
+    /// The speed of sound or the absorption.
+    Medium,
+    /// The range and bearing limits, the thresholds or the radii.
+    Limits,
+    /// An aperture under a quarter wavelength.
+    Aperture,
+    /// A frame whose length is not elements x samples per channel.
+    FrameSize {
+        got: usize,
+        elements: usize,
+        samples_per_channel: usize,
+    },
+    /// A search window of fewer than 8 lags.
+    SearchWindow,
+    /// Beam pattern buffers whose lengths differ from the grid's.
+    PatternBuffers,
+    /// A beam pattern range or grid outside the configured limits.
+    PatternRange,
+}
+
+impl std::fmt::Display for BeamformerError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use BeamformerError as E;
+        f.write_str("beamformer: ")?;
+        match self {
+            E::MeasuredPulse => f.write_str("measured pulse must have 4 to 100000 finite samples"),
+            E::Burst { cycles, q } => {
+                write!(f, "burst of {cycles} cycles with Q {q} is out of range")
+            }
+            E::Chirp => f.write_str("chirp frequencies or duration out of range"),
+            E::EmptyPulse => f.write_str("model pulse is empty"),
+            E::Elements { n } => write!(
+                f,
+                "{n} elements; need 2 to {MAX_ELEMENTS} finite positions within 1 m"
+            ),
+            E::Carrier => f.write_str("need carrier > 0 and sample rate > 2.5 carrier"),
+            E::SamplesPerChannel { samples } => {
+                write!(f, "{samples} samples per channel is out of range")
+            }
+            E::Medium => f.write_str("speed of sound or absorption out of range"),
+            E::Limits => {
+                f.write_str("range limits, bearing limit, thresholds or radii out of range")
+            }
+            E::Aperture => f.write_str("aperture under a quarter wavelength"),
+            E::FrameSize {
+                got,
+                elements,
+                samples_per_channel,
+            } => write!(
+                f,
+                "frame has {got} samples, expected {elements} x {samples_per_channel}"
+            ),
+            E::SearchWindow => f.write_str("search window too short"),
+            E::PatternBuffers => f.write_str("pattern buffers must match the grid"),
+            E::PatternRange => f.write_str("pattern range or grid out of range"),
+        }
+    }
+}
+
+impl std::error::Error for BeamformerError {}
+
+/// Callers that report errors as text keep using `?` into `String`.
+impl From<BeamformerError> for String {
+    fn from(e: BeamformerError) -> String {
+        e.to_string()
+    }
+}
+
 /// The model pulse at `fs_hz` (computed 8 times oversampled, like the simulator).
-fn model_pulse(pulse: &Pulse, f0: f64, fs_hz: f64) -> Result<Vec<f64>, String> {
+fn model_pulse(pulse: &Pulse, f0: f64, fs_hz: f64) -> Result<Vec<f64>, BeamformerError> {
     const FINE: usize = 8;
     let ffs = fs_hz * FINE as f64;
     let fine: Vec<f64> = match *pulse {
         Pulse::Measured(ref p) => {
             if p.len() < 4 || p.len() > 100_000 || p.iter().any(|v| !v.is_finite()) {
-                return Err(
-                    "beamformer: measured pulse must have 4 to 100000 finite samples".into(),
-                );
+                return Err(BeamformerError::MeasuredPulse);
             }
             return Ok(p.clone());
         }
         Pulse::Burst { cycles, q } => {
             if cycles == 0 || cycles > 1000 || !(q > 0.5 && q < 1000.0) {
-                return Err(format!(
-                    "beamformer: burst of {cycles} cycles with Q {q} is out of range"
-                ));
+                return Err(BeamformerError::Burst { cycles, q });
             }
             let drive_s = cycles as f64 / f0;
             let n = ((drive_s + 14.0 * q / (PI * f0)) * ffs).ceil() as usize + 1;
@@ -336,7 +418,7 @@ fn model_pulse(pulse: &Pulse, f0: f64, fs_hz: f64) -> Result<Vec<f64>, String> {
                 && duration_s > 0.0
                 && duration_s < 0.01)
             {
-                return Err("beamformer: chirp frequencies or duration out of range".into());
+                return Err(BeamformerError::Chirp);
             }
             let n = (duration_s * ffs).ceil() as usize;
             let rate = (end_hz - start_hz) / duration_s;
@@ -358,7 +440,7 @@ fn model_pulse(pulse: &Pulse, f0: f64, fs_hz: f64) -> Result<Vec<f64>, String> {
     };
     let peak = fine.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     if peak.is_nan() || peak <= 0.0 {
-        return Err("beamformer: model pulse is empty".into());
+        return Err(BeamformerError::EmptyPulse);
     }
     Ok(fine.iter().step_by(FINE).map(|v| v / peak).collect())
 }
@@ -459,7 +541,7 @@ fn cmul(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
 
 impl Beamformer {
     /// Checks the configuration, plans the FFTs and allocates every buffer `process` uses.
-    pub fn new(config: BeamformerConfig) -> Result<Self, String> {
+    pub fn new(config: BeamformerConfig) -> Result<Self, BeamformerError> {
         let cfg = config;
         let n = cfg.element_positions_m.len();
         if !(2..=MAX_ELEMENTS).contains(&n)
@@ -468,25 +550,22 @@ impl Beamformer {
                 .iter()
                 .any(|v| !v.is_finite() || v.abs() > 1.0)
         {
-            return Err(format!(
-                "beamformer: {n} elements; need 2 to {MAX_ELEMENTS} finite positions within 1 m"
-            ));
+            return Err(BeamformerError::Elements { n });
         }
         let fs = cfg.sample_rate_hz;
         let f0 = cfg.carrier_hz;
         if !(f0 > 0.0 && fs > 2.5 * f0 && fs.is_finite()) {
-            return Err("beamformer: need carrier > 0 and sample rate > 2.5 carrier".into());
+            return Err(BeamformerError::Carrier);
         }
         if !(1000..=1 << 20).contains(&cfg.samples_per_channel) {
-            return Err(format!(
-                "beamformer: {} samples per channel is out of range",
-                cfg.samples_per_channel
-            ));
+            return Err(BeamformerError::SamplesPerChannel {
+                samples: cfg.samples_per_channel,
+            });
         }
         let c = cfg.speed_of_sound_m_per_s;
         let medium_ok = c > 200.0 && c < 500.0 && (0.0..100.0).contains(&cfg.absorption_db_per_m);
         if !medium_ok {
-            return Err("beamformer: speed of sound or absorption out of range".into());
+            return Err(BeamformerError::Medium);
         }
         let limits_ok = cfg.min_range_m >= 0.0
             && cfg.max_range_m > cfg.min_range_m
@@ -501,9 +580,7 @@ impl Beamformer {
             && cfg.element_radius_m >= 0.0
             && cfg.transmitter_radius_m >= 0.0;
         if !limits_ok {
-            return Err(
-                "beamformer: range limits, bearing limit, thresholds or radii out of range".into(),
-            );
+            return Err(BeamformerError::Limits);
         }
         // Front end: decimation and low-pass for the pulse's band.
         let half_band_hz = match cfg.pulse {
@@ -620,7 +697,7 @@ impl Beamformer {
             x.iter().fold(f64::MIN, |a, v| a.max(*v)) - x.iter().fold(f64::MAX, |a, v| a.min(*v));
         let lambda = c / f0;
         if aperture < 0.25 * lambda {
-            return Err("beamformer: aperture under a quarter wavelength".into());
+            return Err(BeamformerError::Aperture);
         }
         let u_step = lambda / (4.0 * aperture);
         // Half width of the matched-filter main lobe (lags where |R| > 0.7): a pulse short against
@@ -698,7 +775,7 @@ impl Beamformer {
     }
 
     /// Processes one ping: fills `out` with its echoes, strongest first within each range.
-    pub fn process(&mut self, frame: &[i16], out: &mut Detections) -> Result<(), String> {
+    pub fn process(&mut self, frame: &[i16], out: &mut Detections) -> Result<(), BeamformerError> {
         out.clear();
         self.front_end(frame)?;
         out.noise_rms = self.noise_var.sqrt();
@@ -763,15 +840,14 @@ impl Beamformer {
     }
 
     /// Baseband, matched filter, detection statistic and noise floor.
-    fn front_end(&mut self, frame: &[i16]) -> Result<(), String> {
+    fn front_end(&mut self, frame: &[i16]) -> Result<(), BeamformerError> {
         let ns = self.cfg.samples_per_channel;
         if frame.len() != self.n * ns {
-            return Err(format!(
-                "beamformer: frame has {} samples, expected {} x {}",
-                frame.len(),
-                self.n,
-                ns
-            ));
+            return Err(BeamformerError::FrameSize {
+                got: frame.len(),
+                elements: self.n,
+                samples_per_channel: ns,
+            });
         }
         let taps = self.kern_re.len();
         let h = self.half_taps;
@@ -809,7 +885,7 @@ impl Beamformer {
         let (lo, hi) = self.search_lags();
         let len = hi - lo;
         if len < 8 {
-            return Err("beamformer: search window too short".into());
+            return Err(BeamformerError::SearchWindow);
         }
         self.sort_buf[..len].copy_from_slice(&self.stat[lo..hi]);
         let (_, med, _) =
@@ -1254,17 +1330,17 @@ impl Beamformer {
         narrowband: &mut [f64],
         envelope: &mut [f64],
         wideband: &mut [f64],
-    ) -> Result<(), String> {
+    ) -> Result<(), BeamformerError> {
         if narrowband.len() != u_grid.len()
             || envelope.len() != u_grid.len()
             || wideband.len() != u_grid.len()
         {
-            return Err("beamformer: pattern buffers must match the grid".into());
+            return Err(BeamformerError::PatternBuffers);
         }
         if !(range_m > 0.0 && range_m < self.cfg.max_range_m)
             || u_grid.iter().any(|u| u.is_nan() || u.abs() >= 1.0)
         {
-            return Err("beamformer: pattern range or grid out of range".into());
+            return Err(BeamformerError::PatternRange);
         }
         self.front_end(frame)?;
         // Snapshot lag: the peak of S near the range.
@@ -1633,12 +1709,22 @@ mod tests {
     fn bad_input_is_an_error() {
         let mut bf = Beamformer::new(BeamformerConfig::default()).unwrap();
         let mut out = Detections::new();
-        assert!(bf.process(&[0i16; 100], &mut out).is_err());
-        assert!(Beamformer::new(BeamformerConfig {
-            element_positions_m: vec![0.0],
-            ..BeamformerConfig::default()
-        })
-        .is_err());
+        assert_eq!(
+            bf.process(&[0i16; 100], &mut out).unwrap_err().to_string(),
+            format!(
+                "beamformer: frame has 100 samples, expected 16 x {}",
+                BeamformerConfig::default().samples_per_channel
+            )
+        );
+        assert_eq!(
+            Beamformer::new(BeamformerConfig {
+                element_positions_m: vec![0.0],
+                ..BeamformerConfig::default()
+            })
+            .unwrap_err()
+            .to_string(),
+            "beamformer: 1 elements; need 2 to 64 finite positions within 1 m"
+        );
         assert!(Beamformer::new(BeamformerConfig {
             sample_rate_hz: f64::NAN,
             ..BeamformerConfig::default()

@@ -9,6 +9,7 @@
 //! Hamiltonian eigenvalue on the imaginary axis); the loop is then checked on the exact plant.
 
 use super::discretise::{tustin, zoh, DiscreteController};
+use super::error::HinfError;
 use super::plant::GeneralizedPlant;
 use super::state_space::{eigenvalues, spectral_abscissa, spectral_radius, StateSpace};
 use super::synthesis::{central_controller, gamma_optimal, HinfSolution};
@@ -34,18 +35,18 @@ impl FirstOrderWeight {
         (s * self.num[0] + self.num[1]) / (s * self.den[0] + self.den[1])
     }
     /// (feedthrough, pole p > 0 or None, residue g): W = d + g / (s + p).
-    fn parts(&self) -> Result<(f64, Option<(f64, f64)>), String> {
+    fn parts(&self) -> Result<(f64, Option<(f64, f64)>), HinfError> {
         let [n1, n0] = self.num;
         let [d1, d0] = self.den;
         if d1 == 0.0 {
             if n1 != 0.0 || d0 == 0.0 {
-                return Err("weight is improper or has a zero denominator".into());
+                return Err(HinfError::WeightImproper);
             }
             return Ok((n0 / d0, None));
         }
         let p = d0 / d1;
         if p.is_nan() || p <= 0.0 {
-            return Err(format!("weight pole at s = {} must be stable", -p));
+            return Err(HinfError::WeightPoleUnstable { pole: -p });
         }
         let d = n1 / d1;
         let g = n0 / d1 - d * p;
@@ -122,11 +123,13 @@ pub fn table_plant(
     gain_m_per_v_s: f64,
     tau_s: f64,
     shift_rad_s: f64,
-) -> Result<StateSpace, String> {
+) -> Result<StateSpace, HinfError> {
     if !(gain_m_per_v_s > 0.0 && tau_s > 0.0 && shift_rad_s >= 0.0) {
-        return Err(format!(
-            "plant needs K > 0, tau > 0, shift >= 0; got {gain_m_per_v_s}, {tau_s}, {shift_rad_s}"
-        ));
+        return Err(HinfError::PlantParameters {
+            gain_m_per_v_s,
+            tau_s,
+            shift_rad_s,
+        });
     }
     StateSpace::new(
         DMatrix::from_row_slice(2, 2, &[-shift_rad_s, 1.0, 0.0, -1.0 / tau_s]),
@@ -161,7 +164,7 @@ impl Builder {
         n - 1
     }
     /// Passes `s` through a first-order weight; returns the output signal.
-    fn weight(&mut self, s: &Signal, w: &FirstOrderWeight) -> Result<Signal, String> {
+    fn weight(&mut self, s: &Signal, w: &FirstOrderWeight) -> Result<Signal, HinfError> {
         let (d, dyn_part) = w.parts()?;
         let mut out = Signal {
             x: s.x.iter().map(|v| d * v).collect(),
@@ -191,11 +194,15 @@ pub fn generalized_plant(
     tau_s: f64,
     shift_rad_s: f64,
     w: &ConveyorWeights,
-) -> Result<GeneralizedPlant, String> {
+) -> Result<GeneralizedPlant, HinfError> {
     let p = table_plant(gain_m_per_v_s, tau_s, shift_rad_s)?;
     let l = w.length_unit_m;
     if l.is_nan() || l <= 0.0 {
-        return Err(format!("length_unit_m must be positive, got {l}"));
+        return Err(HinfError::InvalidParameter {
+            name: "length_unit_m",
+            value: l,
+            requirement: "positive",
+        });
     }
     let kb = p.b[(1, 0)];
     let mut bld = Builder {
@@ -218,14 +225,12 @@ pub fn generalized_plant(
         x: vec![0.0, 0.0],
         w: [0.0, 0.0, 1.0],
     };
-    let mut z1 = bld.weight(&e_l, &w.w1).map_err(|e| format!("W1: {e}"))?;
+    let mut z1 = bld.weight(&e_l, &w.w1).map_err(in_weight("W1", None))?;
     for (i, f) in w.w1_extra.iter().enumerate() {
-        z1 = bld
-            .weight(&z1, f)
-            .map_err(|e| format!("W1 factor {}: {e}", i + 1))?;
+        z1 = bld.weight(&z1, f).map_err(in_weight("W1", Some(i + 1)))?;
     }
-    let z2 = bld.weight(&u, &w.w2).map_err(|e| format!("W2: {e}"))?;
-    let z3 = bld.weight(&x_l, &w.w3).map_err(|e| format!("W3: {e}"))?;
+    let z2 = bld.weight(&u, &w.w2).map_err(in_weight("W2", None))?;
+    let z3 = bld.weight(&x_l, &w.w3).map_err(in_weight("W3", None))?;
     let n = bld.a.len();
     let (nw, nu, nz, ny) = (2, 1, 3, 1);
     let a = DMatrix::from_fn(n, n, |i, j| bld.a[i][j]);
@@ -319,14 +324,23 @@ impl ConveyorHinfDesign {
     }
 }
 
+/// Wraps a weight's error with the weight's name.
+fn in_weight(weight: &'static str, factor: Option<usize>) -> impl FnOnce(HinfError) -> HinfError {
+    move |e| HinfError::Weight {
+        weight,
+        factor,
+        source: Box::new(e),
+    }
+}
+
 /// Synthesis: bisection for gamma_opt, the central controller at gamma_margin * gamma_opt,
 /// Tustin at the task rate.
-pub fn design(cfg: &ConveyorHinfConfig) -> Result<ConveyorHinfDesign, String> {
+pub fn design(cfg: &ConveyorHinfConfig) -> Result<ConveyorHinfDesign, HinfError> {
     if !(cfg.rate_hz > 0.0 && cfg.gamma_margin >= 1.0) {
-        return Err(format!(
-            "rate_hz must be > 0 and gamma_margin >= 1, got {}, {}",
-            cfg.rate_hz, cfg.gamma_margin
-        ));
+        return Err(HinfError::DesignParameters {
+            rate_hz: cfg.rate_hz,
+            gamma_margin: cfg.gamma_margin,
+        });
     }
     let plant = generalized_plant(
         cfg.gain_m_per_v_s,
@@ -375,7 +389,7 @@ pub fn loop_matrix_sampled(
     plant: &StateSpace,
     kd: &StateSpace,
     dt_s: f64,
-) -> Result<DMatrix<f64>, String> {
+) -> Result<DMatrix<f64>, HinfError> {
     let pd = zoh(plant, dt_s)?;
     let (np, nk) = (pd.order(), kd.order());
     let n = np + nk + 1;
@@ -398,7 +412,7 @@ pub fn loop_stability(
     k: &StateSpace,
     kd: &StateSpace,
     dt_s: f64,
-) -> Result<(f64, f64), String> {
+) -> Result<(f64, f64), HinfError> {
     let p = table_plant(gain_m_per_v_s, tau_s, 0.0)?;
     let ac = loop_matrix_continuous(&p, k);
     let ad = loop_matrix_sampled(&p, kd, dt_s)?;
@@ -415,7 +429,7 @@ pub fn loop_poles(
     k: &StateSpace,
     kd: &StateSpace,
     dt_s: f64,
-) -> Result<LoopPoles, String> {
+) -> Result<LoopPoles, HinfError> {
     let p = table_plant(gain_m_per_v_s, tau_s, 0.0)?;
     Ok((
         eigenvalues(&loop_matrix_continuous(&p, k)),

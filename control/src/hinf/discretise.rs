@@ -5,23 +5,33 @@
 //! warped: 1.3 % at 200 rad/s and 1 kHz); it is the choice for the controller. `zoh` (exact for
 //! a held input) is what the plant sees from a DAC, used for the sampled closed loop.
 
+use super::error::HinfError;
 use super::state_space::{spectral_radius, StateSpace};
 use nalgebra::DMatrix;
 
 /// Largest controller order [`DiscreteController`] holds.
 pub const MAX_ORDER: usize = 12;
 
-/// Bilinear (Tustin) discretisation at sample time `dt_s`.
-pub fn tustin(ss: &StateSpace, dt_s: f64) -> Result<StateSpace, String> {
-    if !(dt_s.is_finite() && dt_s > 0.0) {
-        return Err(format!("dt_s must be positive, got {dt_s}"));
+/// A sample time must be finite and positive.
+fn check_dt(dt_s: f64) -> Result<(), HinfError> {
+    if dt_s.is_finite() && dt_s > 0.0 {
+        Ok(())
+    } else {
+        Err(HinfError::InvalidParameter {
+            name: "dt_s",
+            value: dt_s,
+            requirement: "positive",
+        })
     }
+}
+
+/// Bilinear (Tustin) discretisation at sample time `dt_s`.
+pub fn tustin(ss: &StateSpace, dt_s: f64) -> Result<StateSpace, HinfError> {
+    check_dt(dt_s)?;
     let n = ss.order();
     let eye = DMatrix::<f64>::identity(n, n);
     let m = &eye - &ss.a * (dt_s / 2.0);
-    let mi = m
-        .try_inverse()
-        .ok_or("Tustin: I - A T/2 is singular (a pole at s = 2/T)")?;
+    let mi = m.try_inverse().ok_or(HinfError::TustinSingular)?;
     let ad = &mi * (&eye + &ss.a * (dt_s / 2.0));
     let bd = &mi * &ss.b * dt_s;
     let cd = &ss.c * &mi;
@@ -30,10 +40,8 @@ pub fn tustin(ss: &StateSpace, dt_s: f64) -> Result<StateSpace, String> {
 }
 
 /// Zero-order-hold discretisation at sample time `dt_s` (matrix exponential of [A B; 0 0] T).
-pub fn zoh(ss: &StateSpace, dt_s: f64) -> Result<StateSpace, String> {
-    if !(dt_s.is_finite() && dt_s > 0.0) {
-        return Err(format!("dt_s must be positive, got {dt_s}"));
-    }
+pub fn zoh(ss: &StateSpace, dt_s: f64) -> Result<StateSpace, HinfError> {
+    check_dt(dt_s)?;
     let (n, m) = (ss.order(), ss.inputs());
     let mut big = DMatrix::<f64>::zeros(n + m, n + m);
     big.view_mut((0, 0), (n, n)).copy_from(&(&ss.a * dt_s));
@@ -74,22 +82,19 @@ impl DiscreteController {
         dt_s: f64,
         u_limit_v: f64,
         anti_windup: bool,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, HinfError> {
         let n = ss.order();
         if ss.inputs() != 1 || ss.outputs() != 1 {
-            return Err(format!(
-                "controller must be SISO, got {} in, {} out",
-                ss.inputs(),
-                ss.outputs()
-            ));
+            return Err(HinfError::ControllerNotSiso {
+                inputs: ss.inputs(),
+                outputs: ss.outputs(),
+            });
         }
         if n > MAX_ORDER {
-            return Err(format!("controller order {n} above MAX_ORDER {MAX_ORDER}"));
+            return Err(HinfError::ControllerOrder { n, max: MAX_ORDER });
         }
         if u_limit_v.is_nan() || u_limit_v <= 0.0 || !(dt_s.is_finite() && dt_s > 0.0) {
-            return Err(format!(
-                "u_limit_v and dt_s must be positive, got {u_limit_v}, {dt_s}"
-            ));
+            return Err(HinfError::ControllerLimits { u_limit_v, dt_s });
         }
         let mut k = Self {
             n,
@@ -161,7 +166,7 @@ impl DiscreteController {
 /// Steady-state one-step predictor gain H = A P C' (C P C' + r)^-1 of the discrete Riccati
 /// equation P = A P A' - A P C'(C P C' + r)^-1 C P A' + I, solved by the structure-preserving
 /// doubling algorithm (quadratic convergence); A - H C is then stable when (A, C) is detectable.
-fn predictor_gain(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<Vec<f64>, String> {
+fn predictor_gain(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<Vec<f64>, HinfError> {
     let n = a.nrows();
     // r scaled to C so that the gain is moderate.
     let r = (c * c.transpose())[(0, 0)].max(1e-300);
@@ -173,7 +178,7 @@ fn predictor_gain(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<Vec<f64>, String
     for _ in 0..100 {
         let w = (&eye + &gk * &hk)
             .try_inverse()
-            .ok_or("anti-windup gain: doubling step singular")?;
+            .ok_or(HinfError::AntiWindupSingular)?;
         let a_next = &ak * &w * &ak;
         let g_next = &gk + &ak * &w * &gk * ak.transpose();
         let h_next = &hk + ak.transpose() * &hk * &w * &ak;
@@ -190,7 +195,7 @@ fn predictor_gain(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<Vec<f64>, String
     let h = a * &p * c.transpose() / s;
     let ahc = a - &h * c;
     if spectral_radius(&ahc) >= 1.0 || !h.iter().all(|v| v.is_finite()) {
-        return Err("anti-windup gain: (A, C) not detectable".into());
+        return Err(HinfError::NotDetectable);
     }
     Ok(h.iter().copied().collect())
 }

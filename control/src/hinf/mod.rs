@@ -12,6 +12,7 @@
 
 pub mod conveyor;
 pub mod discretise;
+pub mod error;
 pub mod norm;
 pub mod plant;
 pub mod riccati;
@@ -19,6 +20,7 @@ pub mod state_space;
 pub mod synthesis;
 
 pub use discretise::{tustin, zoh, DiscreteController, MAX_ORDER};
+pub use error::{HinfError, Riccati};
 pub use norm::{hinf_norm_sweep, NormEstimate};
 pub use plant::{closed_loop, GeneralizedPlant};
 pub use riccati::{care, care_residual, lyapunov};

@@ -3,6 +3,7 @@
 //! lower bound that converges to the norm; independent of the synthesis code, so tests can hold
 //! the synthesis to it.
 
+use super::error::HinfError;
 use super::state_space::{spectral_abscissa, spectral_radius, StateSpace};
 use nalgebra::Complex;
 
@@ -33,13 +34,13 @@ pub fn hinf_norm_sweep(
     w_hi: f64,
     points: usize,
     discrete_dt_s: Option<f64>,
-) -> Result<NormEstimate, String> {
+) -> Result<NormEstimate, HinfError> {
     let stable = match discrete_dt_s {
         None => spectral_abscissa(&ss.a) < 0.0,
         Some(_) => spectral_radius(&ss.a) < 1.0,
     };
     if !stable {
-        return Err("system is unstable: its H-infinity norm is infinite".into());
+        return Err(HinfError::Unstable);
     }
     let w_hi = match discrete_dt_s {
         Some(dt) => w_hi.min(core::f64::consts::PI / dt),

@@ -1,6 +1,7 @@
 //! The generalized plant, with inputs [w; u] and outputs [z; y], its partition into the blocks
 //! of A, B, C, D, and its closed loop F_l(G, K) with a controller.
 
+use super::error::HinfError;
 use super::state_space::{spectral_abscissa, StateSpace};
 use nalgebra::DMatrix;
 
@@ -15,24 +16,27 @@ pub struct GeneralizedPlant {
 }
 
 impl GeneralizedPlant {
-    pub fn new(ss: StateSpace, nw: usize, nu: usize, nz: usize, ny: usize) -> Result<Self, String> {
+    pub fn new(
+        ss: StateSpace,
+        nw: usize,
+        nu: usize,
+        nz: usize,
+        ny: usize,
+    ) -> Result<Self, HinfError> {
         if ss.inputs() != nw + nu || ss.outputs() != nz + ny {
-            return Err(format!(
-                "generalized plant has {} inputs and {} outputs, not nw+nu = {} and nz+ny = {}",
-                ss.inputs(),
-                ss.outputs(),
-                nw + nu,
-                nz + ny
-            ));
+            return Err(HinfError::PlantShape {
+                inputs: ss.inputs(),
+                outputs: ss.outputs(),
+                nw_nu: nw + nu,
+                nz_ny: nz + ny,
+            });
         }
         if nu == 0 || ny == 0 || nw < ny || nz < nu {
-            return Err(format!(
-                "need nu, ny >= 1, nw >= ny, nz >= nu; got nw {nw}, nu {nu}, nz {nz}, ny {ny}"
-            ));
+            return Err(HinfError::PlantPartition { nw, nu, nz, ny });
         }
         let g = Self { ss, nw, nu, nz, ny };
         if g.d22().iter().any(|v| *v != 0.0) {
-            return Err("D22 must be zero (y must not feed through from u)".into());
+            return Err(HinfError::D22NotZero);
         }
         Ok(g)
     }
@@ -75,15 +79,14 @@ impl GeneralizedPlant {
 }
 
 /// Lower fractional transformation of a generalized plant (D22 = 0) with a controller y -> u.
-pub fn closed_loop(g: &GeneralizedPlant, k: &StateSpace) -> Result<StateSpace, String> {
+pub fn closed_loop(g: &GeneralizedPlant, k: &StateSpace) -> Result<StateSpace, HinfError> {
     if k.inputs() != g.ny || k.outputs() != g.nu {
-        return Err(format!(
-            "controller is {}x{} (out x in), the plant needs {}x{}",
-            k.outputs(),
-            k.inputs(),
-            g.nu,
-            g.ny
-        ));
+        return Err(HinfError::ControllerShape {
+            outputs: k.outputs(),
+            inputs: k.inputs(),
+            nu: g.nu,
+            ny: g.ny,
+        });
     }
     let (n, nk) = (g.n(), k.order());
     let (a, b1, b2, c1, c2) = (&g.ss.a, g.b1(), g.b2(), g.c1(), g.c2());
@@ -105,7 +108,7 @@ pub fn closed_loop(g: &GeneralizedPlant, k: &StateSpace) -> Result<StateSpace, S
 }
 
 /// Spectral abscissa of the closed loop of the generalized plant with a controller (for checks).
-pub fn closed_loop_abscissa(g: &GeneralizedPlant, k: &StateSpace) -> Result<f64, String> {
+pub fn closed_loop_abscissa(g: &GeneralizedPlant, k: &StateSpace) -> Result<f64, HinfError> {
     let cl = closed_loop(g, k)?;
     Ok(spectral_abscissa(&cl.a))
 }

@@ -9,6 +9,7 @@
 //! Failure to converge means eigenvalues of H on (or too near) the imaginary axis: no stabilising
 //! solution. The caller checks stability of A - RX (returned) and the sign of X.
 
+use super::error::HinfError;
 use super::state_space::spectral_abscissa;
 use nalgebra::DMatrix;
 
@@ -40,7 +41,7 @@ fn relative(a: &DMatrix<f64>, r: &DMatrix<f64>, q: &DMatrix<f64>, x: &DMatrix<f6
 
 /// Solves A'X + XA + C = 0 (C symmetric) by the Kronecker form; fine for the small orders of
 /// controller synthesis (n up to ~30).
-pub fn lyapunov(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<DMatrix<f64>, String> {
+pub fn lyapunov(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<DMatrix<f64>, HinfError> {
     let n = a.nrows();
     let at = a.transpose();
     let mut k = DMatrix::<f64>::zeros(n * n, n * n);
@@ -57,24 +58,19 @@ pub fn lyapunov(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<DMatrix<f64>, Stri
         }
     }
     let rhs = DMatrix::from_iterator(n * n, 1, c.iter().map(|v| -v));
-    let sol = k
-        .lu()
-        .solve(&rhs)
-        .ok_or("Lyapunov equation is singular (A has eigenvalues summing to zero)")?;
+    let sol = k.lu().solve(&rhs).ok_or(HinfError::LyapunovSingular)?;
     let x = DMatrix::from_column_slice(n, n, sol.as_slice());
     Ok((&x + x.transpose()) * 0.5)
 }
 
 /// Matrix sign function by scaled Newton iteration.
-pub fn matrix_sign(h: &DMatrix<f64>) -> Result<DMatrix<f64>, String> {
+pub fn matrix_sign(h: &DMatrix<f64>) -> Result<DMatrix<f64>, HinfError> {
     let n = h.nrows();
     let mut z = h.clone();
     let mut scale = true;
     for _ in 0..200 {
         let lu = z.clone().lu();
-        let inv = lu
-            .try_inverse()
-            .ok_or("matrix sign: singular iterate (eigenvalue at 0)")?;
+        let inv = lu.try_inverse().ok_or(HinfError::SignSingular)?;
         let c = if scale {
             let lu = z.clone().lu();
             let log_det: f64 = (0..n).map(|i| lu.u()[(i, i)].abs().ln()).sum();
@@ -90,7 +86,7 @@ pub fn matrix_sign(h: &DMatrix<f64>) -> Result<DMatrix<f64>, String> {
         let next = (&z * c + inv / c) * 0.5;
         let delta = (&next - &z).norm() / next.norm().max(1e-300);
         if !delta.is_finite() {
-            return Err("matrix sign: iteration diverged".into());
+            return Err(HinfError::SignDiverged);
         }
         z = next;
         if delta < 1e-2 {
@@ -105,17 +101,19 @@ pub fn matrix_sign(h: &DMatrix<f64>) -> Result<DMatrix<f64>, String> {
     if err < 1e-8 * n as f64 {
         Ok(z)
     } else {
-        Err(format!(
-            "matrix sign did not converge (||Z^2 - I|| = {err:.1e}): Hamiltonian eigenvalues on the imaginary axis"
-        ))
+        Err(HinfError::SignNotConverged { residual: err })
     }
 }
 
 /// The stabilising solution of A'X + XA - XRX + Q = 0 (R, Q symmetric, R of any sign).
-pub fn care(a: &DMatrix<f64>, r: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<CareSolution, String> {
+pub fn care(
+    a: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+) -> Result<CareSolution, HinfError> {
     let n = a.nrows();
     if a.ncols() != n || r.shape() != (n, n) || q.shape() != (n, n) {
-        return Err(format!("care: A, R, Q must be {n}x{n}"));
+        return Err(HinfError::CareShape { n });
     }
     if n == 0 {
         return Ok(CareSolution {
@@ -157,10 +155,10 @@ pub fn care(a: &DMatrix<f64>, r: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<Care
     let xs = mtm
         .lu()
         .solve(&(m.transpose() * rhs))
-        .ok_or("care: stable subspace is not a graph (no stabilising solution)")?;
+        .ok_or(HinfError::CareNoStabilising)?;
     let mut x = (&xs + xs.transpose()) * (0.5 * s);
     if !x.iter().all(|v| v.is_finite()) {
-        return Err("care: non-finite solution".into());
+        return Err(HinfError::CareNonFinite);
     }
     // Newton-Kleinman refinement while it helps.
     let mut rel = relative(a, r, q, &x);

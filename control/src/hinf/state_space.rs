@@ -3,6 +3,8 @@
 
 use nalgebra::{Complex, DMatrix};
 
+use super::error::HinfError;
+
 /// A linear time-invariant system x' = A x + B u, y = C x + D u (or x+ = ... in discrete time).
 #[derive(Debug, Clone, PartialEq)]
 pub struct StateSpace {
@@ -19,32 +21,34 @@ impl StateSpace {
         b: DMatrix<f64>,
         c: DMatrix<f64>,
         d: DMatrix<f64>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, HinfError> {
         let n = a.nrows();
         if a.ncols() != n {
-            return Err(format!("A must be square, got {}x{}", n, a.ncols()));
+            return Err(HinfError::ANotSquare {
+                rows: n,
+                cols: a.ncols(),
+            });
         }
         if b.nrows() != n || c.ncols() != n {
-            return Err(format!(
-                "B must have {n} rows and C {n} columns, got B {}x{}, C {}x{}",
-                b.nrows(),
-                b.ncols(),
-                c.nrows(),
-                c.ncols()
-            ));
+            return Err(HinfError::BcShape {
+                n,
+                b_rows: b.nrows(),
+                b_cols: b.ncols(),
+                c_rows: c.nrows(),
+                c_cols: c.ncols(),
+            });
         }
         if d.nrows() != c.nrows() || d.ncols() != b.ncols() {
-            return Err(format!(
-                "D must be {}x{}, got {}x{}",
-                c.nrows(),
-                b.ncols(),
-                d.nrows(),
-                d.ncols()
-            ));
+            return Err(HinfError::DShape {
+                rows: c.nrows(),
+                cols: b.ncols(),
+                got_rows: d.nrows(),
+                got_cols: d.ncols(),
+            });
         }
         let finite = |m: &DMatrix<f64>| m.iter().all(|v| v.is_finite());
         if !(finite(&a) && finite(&b) && finite(&c) && finite(&d)) {
-            return Err("state-space matrices contain a non-finite entry".into());
+            return Err(HinfError::NonFiniteMatrix);
         }
         Ok(Self { a, b, c, d })
     }
@@ -65,7 +69,7 @@ impl StateSpace {
     }
 
     /// G(s) = C (sI - A)^-1 B + D at one complex point (z for a discrete system).
-    pub fn response(&self, s: Complex<f64>) -> Result<DMatrix<Complex<f64>>, String> {
+    pub fn response(&self, s: Complex<f64>) -> Result<DMatrix<Complex<f64>>, HinfError> {
         let n = self.order();
         let cplx = |m: &DMatrix<f64>| m.map(|v| Complex::new(v, 0.0));
         let d = cplx(&self.d);
@@ -76,18 +80,17 @@ impl StateSpace {
         let x = m
             .lu()
             .solve(&cplx(&self.b))
-            .ok_or_else(|| format!("sI - A is singular at s = {s}"))?;
+            .ok_or(HinfError::ResponseSingular { s })?;
         Ok(cplx(&self.c) * x + d)
     }
 
     /// Series connection: `other` after `self` (u -> self -> other -> y).
-    pub fn then(&self, other: &StateSpace) -> Result<StateSpace, String> {
+    pub fn then(&self, other: &StateSpace) -> Result<StateSpace, HinfError> {
         if self.outputs() != other.inputs() {
-            return Err(format!(
-                "series connection: {} outputs feed {} inputs",
-                self.outputs(),
-                other.inputs()
-            ));
+            return Err(HinfError::SeriesShape {
+                outputs: self.outputs(),
+                inputs: other.inputs(),
+            });
         }
         let (n1, n2) = (self.order(), other.order());
         let mut a = DMatrix::zeros(n1 + n2, n1 + n2);

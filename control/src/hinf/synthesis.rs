@@ -9,6 +9,7 @@
 //! D12 to [0; I] and D21 to [0, I]; then the general-D11 formulas (Zhou, Doyle, Glover, "Robust and
 //! Optimal Control", theorem 17.1) give the central controller, which is mapped back.
 
+use super::error::{HinfError, Riccati};
 use super::plant::GeneralizedPlant;
 use super::riccati::care;
 use super::state_space::{spectral_radius, StateSpace};
@@ -49,13 +50,20 @@ fn split_projector(p: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
     (pick(&zero), pick(&one))
 }
 
-fn inv(m: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>, String> {
+fn inv(m: &DMatrix<f64>, what: &'static str) -> Result<DMatrix<f64>, HinfError> {
     if m.nrows() == 0 {
         return Ok(m.clone());
     }
-    m.clone()
-        .try_inverse()
-        .ok_or_else(|| format!("{what} is singular"))
+    m.clone().try_inverse().ok_or(HinfError::Singular { what })
+}
+
+/// Wraps a Riccati solver's error with the equation and the gamma it was solved at.
+fn riccati_failed(which: Riccati, gamma: f64) -> impl FnOnce(HinfError) -> HinfError {
+    move |e| HinfError::RiccatiFailed {
+        which,
+        gamma,
+        source: Box::new(e),
+    }
 }
 
 fn min_sym_eig(m: &DMatrix<f64>) -> f64 {
@@ -81,13 +89,13 @@ fn max_sv(m: &DMatrix<f64>) -> f64 {
 }
 
 /// Cholesky factor L (L L' = M) of a symmetric positive-definite matrix.
-fn chol(m: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>, String> {
+fn chol(m: &DMatrix<f64>, what: &'static str) -> Result<DMatrix<f64>, HinfError> {
     if m.nrows() == 0 {
         return Ok(m.clone());
     }
     nalgebra::Cholesky::new((m + m.transpose()) * 0.5)
         .map(|c| c.l())
-        .ok_or_else(|| format!("{what} is not positive definite"))
+        .ok_or(HinfError::NotPositiveDefinite { what })
 }
 
 struct Normalised {
@@ -102,7 +110,7 @@ struct Normalised {
     r21_inv: DMatrix<f64>,
 }
 
-fn normalise(g: &GeneralizedPlant) -> Result<Normalised, String> {
+fn normalise(g: &GeneralizedPlant) -> Result<Normalised, HinfError> {
     let d12 = g.d12();
     let d21 = g.d21();
     let p12 =
@@ -112,7 +120,7 @@ fn normalise(g: &GeneralizedPlant) -> Result<Normalised, String> {
         )? * d12.transpose();
     let (u2, u1) = split_projector(&p12);
     if u1.ncols() != g.nu {
-        return Err("D12 must have full column rank".into());
+        return Err(HinfError::D12Rank);
     }
     // theta = [U2'; U1'] orthogonal; theta D12 = [0; R12].
     let mut theta = DMatrix::zeros(g.nz, g.nz);
@@ -127,7 +135,7 @@ fn normalise(g: &GeneralizedPlant) -> Result<Normalised, String> {
         * &d21;
     let (v2, v1) = split_projector(&p21);
     if v1.ncols() != g.ny {
-        return Err("D21 must have full row rank".into());
+        return Err(HinfError::D21Rank);
     }
     let mut phi = DMatrix::zeros(g.nw, g.nw);
     phi.rows_mut(0, g.nw - g.ny).copy_from(&v2.transpose());
@@ -149,7 +157,7 @@ fn normalise(g: &GeneralizedPlant) -> Result<Normalised, String> {
 
 /// Lower bound on gamma from D11 alone (no controller can do better):
 /// max(sigma[D1111, D1112], sigma[D1111; D1121]) of the normalised problem.
-pub fn d11_bound(g: &GeneralizedPlant) -> Result<f64, String> {
+pub fn d11_bound(g: &GeneralizedPlant) -> Result<f64, HinfError> {
     let nm = normalise(g)?;
     let (p1, m1, m2, p2) = (g.nz, g.nw, g.nu, g.ny);
     let top = nm.d11.rows(0, p1 - m2).into_owned();
@@ -158,9 +166,13 @@ pub fn d11_bound(g: &GeneralizedPlant) -> Result<f64, String> {
 }
 
 /// The two-Riccati test at `gamma` and, when it passes, the central controller.
-pub fn central_controller(g: &GeneralizedPlant, gamma: f64) -> Result<HinfSolution, String> {
+pub fn central_controller(g: &GeneralizedPlant, gamma: f64) -> Result<HinfSolution, HinfError> {
     if !(gamma.is_finite() && gamma > 0.0) {
-        return Err(format!("gamma must be positive and finite, got {gamma}"));
+        return Err(HinfError::InvalidParameter {
+            name: "gamma",
+            value: gamma,
+            requirement: "positive and finite",
+        });
     }
     let nm = normalise(g)?;
     let n = g.n();
@@ -174,7 +186,7 @@ pub fn central_controller(g: &GeneralizedPlant, gamma: f64) -> Result<HinfSoluti
     let bound = max_sv(&d11.rows(0, p1 - m2).into_owned())
         .max(max_sv(&d11.columns(0, m1 - p2).into_owned()));
     if gamma <= bound {
-        return Err(format!("gamma {gamma} is not above the D11 bound {bound}"));
+        return Err(HinfError::GammaBelowBound { gamma, bound });
     }
     // D1. = [D11 D12], D.1 = [D11; D21] (normalised).
     let mut d1dot = DMatrix::zeros(p1, m1 + m2);
@@ -205,7 +217,7 @@ pub fn central_controller(g: &GeneralizedPlant, gamma: f64) -> Result<HinfSoluti
     let rx = &bb * &rr_inv * bb.transpose();
     let qx = c1.transpose() * c1 - c1.transpose() * &d1dot * &rr_inv * d1dot.transpose() * c1;
     let (rx, qx) = ((&rx + rx.transpose()) * 0.5, (&qx + qx.transpose()) * 0.5);
-    let xs = care(&ax, &rx, &qx).map_err(|e| format!("X Riccati at gamma {gamma}: {e}"))?;
+    let xs = care(&ax, &rx, &qx).map_err(riccati_failed(Riccati::X, gamma))?;
     // Y Riccati.
     let mut rt = &ddot1 * ddot1.transpose();
     for i in 0..p1 {
@@ -217,35 +229,45 @@ pub fn central_controller(g: &GeneralizedPlant, gamma: f64) -> Result<HinfSoluti
     let ry = cc.transpose() * &rt_inv * &cc;
     let qy = b1 * b1.transpose() - b1 * ddot1.transpose() * &rt_inv * &ddot1 * b1.transpose();
     let (ry, qy) = ((&ry + ry.transpose()) * 0.5, (&qy + qy.transpose()) * 0.5);
-    let ys = care(&ay, &ry, &qy).map_err(|e| format!("Y Riccati at gamma {gamma}: {e}"))?;
+    let ys = care(&ay, &ry, &qy).map_err(riccati_failed(Riccati::Y, gamma))?;
 
     // PSD up to rounding: eigenvalues of a few units of 1e-8 of the norm are noise from
     // near-unobservable weight modes.
     let tol = 1e-7;
     if xs.closed_loop_abscissa >= 0.0 {
-        return Err(format!("X at gamma {gamma} is not stabilising"));
+        return Err(HinfError::NotStabilising {
+            which: Riccati::X,
+            gamma,
+        });
     }
     if ys.closed_loop_abscissa >= 0.0 {
-        return Err(format!("Y at gamma {gamma} is not stabilising"));
+        return Err(HinfError::NotStabilising {
+            which: Riccati::Y,
+            gamma,
+        });
     }
     let (x, y) = (xs.x, ys.x);
     let x_min = min_sym_eig(&x);
     let y_min = min_sym_eig(&y);
     if x_min < -tol * x.norm().max(1.0) {
-        return Err(format!(
-            "X at gamma {gamma} is not PSD (min eig {x_min:.3e}, norm {:.3e})",
-            x.norm()
-        ));
+        return Err(HinfError::NotPsd {
+            which: Riccati::X,
+            gamma,
+            min_eig: x_min,
+            norm: x.norm(),
+        });
     }
     if y_min < -tol * y.norm().max(1.0) {
-        return Err(format!(
-            "Y at gamma {gamma} is not PSD (min eig {y_min:.3e}, norm {:.3e})",
-            y.norm()
-        ));
+        return Err(HinfError::NotPsd {
+            which: Riccati::Y,
+            gamma,
+            min_eig: y_min,
+            norm: y.norm(),
+        });
     }
     let rho = spectral_radius(&(&x * &y));
     if rho >= g2 * (1.0 - 1e-9) {
-        return Err(format!("rho(XY) = {rho:.6} is not below gamma^2 = {g2:.6}"));
+        return Err(HinfError::Coupling { rho, gamma_sq: g2 });
     }
 
     // Central controller.
@@ -308,7 +330,7 @@ pub fn central_controller(g: &GeneralizedPlant, gamma: f64) -> Result<HinfSoluti
 
 /// Bisection on gamma for the smallest gamma that passes the two-Riccati test, to relative
 /// tolerance `rel_tol`. Returns (gamma_opt upper end of the final bracket, number of tests).
-pub fn gamma_optimal(g: &GeneralizedPlant, rel_tol: f64) -> Result<(f64, usize), String> {
+pub fn gamma_optimal(g: &GeneralizedPlant, rel_tol: f64) -> Result<(f64, usize), HinfError> {
     let mut lo = d11_bound(g)?;
     let mut tests = 0usize;
     let mut hi = (2.0 * lo).max(1.0);
@@ -320,7 +342,7 @@ pub fn gamma_optimal(g: &GeneralizedPlant, rel_tol: f64) -> Result<(f64, usize),
         lo = hi;
         hi *= 2.0;
         if hi > 1e8 {
-            return Err("no gamma below 1e8 passes the two-Riccati test".into());
+            return Err(HinfError::NoGamma);
         }
     }
     while (hi - lo) > rel_tol * hi {
@@ -432,6 +454,7 @@ mod tests {
         .unwrap();
         assert!(GeneralizedPlant::new(ss, 1, 1, 1, 1)
             .unwrap_err()
+            .to_string()
             .contains("D22"));
     }
 }
