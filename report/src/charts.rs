@@ -8,6 +8,7 @@ use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::error::ReportError;
 use crate::font::ensure_font;
 use crate::trace::{LogHistogram, Run, SAFE_STOP, STATE_NAMES};
 
@@ -17,11 +18,14 @@ pub const SIZE: (u32, u32) = (1200, 480);
 /// Line colours, in order of the series.
 pub const COLOURS: [RGBColor; 6] = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
 
-fn err(e: impl std::fmt::Display) -> String {
-    format!("plot: {e}")
+fn err(e: impl std::error::Error + Send + Sync + 'static) -> ReportError {
+    ReportError::Plot(Box::new(e))
 }
 
-fn canvas(path: &Path, size: (u32, u32)) -> Result<DrawingArea<BitMapBackend<'_>, Shift>, String> {
+fn canvas(
+    path: &Path,
+    size: (u32, u32),
+) -> Result<DrawingArea<BitMapBackend<'_>, Shift>, ReportError> {
     ensure_font()?;
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
@@ -59,7 +63,10 @@ impl<'a> Panel<'a> {
 /// The series' legend in the upper right corner, as every chart of the page draws it.
 fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
-) -> Result<(), String> {
+) -> Result<(), ReportError>
+where
+    DB::ErrorType: 'static,
+{
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
@@ -100,7 +107,7 @@ pub fn time_series(
     panels: &[Panel<'_>],
     shades: &[Shade<'_>],
     t_range: Option<(f64, f64)>,
-) -> Result<(), String> {
+) -> Result<(), ReportError> {
     let height = 120 + 300 * panels.len().max(1) as u32;
     let root = canvas(path, (SIZE.0, height))?;
     let root = root.titled(title, ("sans-serif", 22)).map_err(err)?;
@@ -172,7 +179,7 @@ fn draw_panel<X, Y>(
     (lo, hi): (f64, f64),
     panel: &Panel<'_>,
     shades: &[Shade<'_>],
-) -> Result<(), String>
+) -> Result<(), ReportError>
 where
     X: AsRangedCoord<Value = f64>,
     Y: AsRangedCoord<Value = f64>,
@@ -257,7 +264,7 @@ pub fn state_band(
     t_range: (f64, f64),
     runs: &[Run],
     onsets: &[(f64, String)],
-) -> Result<usize, String> {
+) -> Result<usize, ReportError> {
     let root = canvas(path, BAND_SIZE)?;
     let root = root.titled(title, ("sans-serif", 22)).map_err(err)?;
     let (plot, legend) = root.split_vertically(root.dim_in_pixel().1 - 30);
@@ -367,7 +374,7 @@ pub fn log_histograms(
     path: &Path,
     title: &str,
     hists: &[(String, &LogHistogram)],
-) -> Result<(), String> {
+) -> Result<(), ReportError> {
     let root = canvas(path, SIZE)?;
     let mut x0 = f64::INFINITY;
     let mut x1: f64 = 0.0;
@@ -457,7 +464,7 @@ pub fn polar(
     title: &str,
     echoes: &[(f64, f64, f64)],
     max_range_m: f64,
-) -> Result<(), String> {
+) -> Result<(), ReportError> {
     let root = canvas(path, (1000, 580))?;
     let r = max_range_m.max(0.5);
     let mut chart = ChartBuilder::on(&root)

@@ -5,21 +5,23 @@
 
 use std::sync::OnceLock;
 
+use crate::error::FontError;
+
 /// Where the font is looked for, first found wins.
 const FONT_PATHS: &[&str] = &[
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
     "/usr/share/fonts/dejavu/DejaVuSans.ttf",
 ];
 
-static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+static FONT: OnceLock<Result<(), FontError>> = OnceLock::new();
 
 /// Registers the "sans-serif" font for plotters (once per process). Returns a one-line error
 /// naming what is missing when no font file is found. Call it before drawing any chart.
-pub fn ensure_font() -> Result<(), String> {
+pub fn ensure_font() -> Result<(), FontError> {
     FONT.get_or_init(register_first_font).clone()
 }
 
-fn register_first_font() -> Result<(), String> {
+fn register_first_font() -> Result<(), FontError> {
     for path in FONT_PATHS {
         if let Ok(bytes) = std::fs::read(path) {
             let font: &'static [u8] = Box::leak(bytes.into_boxed_slice());
@@ -28,11 +30,10 @@ fn register_first_font() -> Result<(), String> {
                 plotters::style::FontStyle::Normal,
                 font,
             )
-            .map_err(|_| format!("font file {path} is not a TrueType font plotters can read"));
+            .map_err(|_| FontError::NotTrueType { path });
         }
     }
-    Err(format!(
-        "no font for plots: none of {} exists (apt-get install fonts-dejavu-core)",
-        FONT_PATHS.join(", ")
-    ))
+    Err(FontError::Missing {
+        searched: FONT_PATHS,
+    })
 }

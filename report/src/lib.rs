@@ -10,6 +10,7 @@
 //! polar plot. The traces are streamed once; a long run costs no more memory than a short one.
 
 pub mod charts;
+pub mod error;
 pub mod font;
 pub mod html;
 pub mod servo;
@@ -18,6 +19,8 @@ pub mod trace;
 pub mod verdict;
 
 use std::path::{Path, PathBuf};
+
+pub use error::{FontError, ReportError};
 
 /// What [`render`] wrote.
 #[derive(Debug, Clone)]
@@ -43,10 +46,13 @@ pub struct Section {
 
 /// Renders the report of `trace` (a trace folder, or one trace CSV) into `out` (default: the
 /// trace's folder). One-line errors name the file that is wrong.
-pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, String> {
+pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, ReportError> {
     let (dir, files) = trace_files(trace)?;
     let out = out.map_or_else(|| dir.clone(), Path::to_path_buf);
-    std::fs::create_dir_all(&out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
+    std::fs::create_dir_all(&out).map_err(|source| ReportError::CreateDir {
+        path: out.clone(),
+        source,
+    })?;
     // cyclictest's histogram from the same run (the demo leaves it beside the trace folder).
     let baseline = [
         dir.join("cyclictest.txt"),
@@ -56,13 +62,16 @@ pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, String> {
     .find_map(|p| std::fs::read_to_string(p).ok())
     .and_then(|t| trace::LogHistogram::from_cyclictest(&t));
     let summary_path = dir.join("summary.json");
-    let summary = match std::fs::read_to_string(&summary_path) {
-        Ok(text) => Some(
-            serde_json::from_str::<serde_json::Value>(&text)
-                .map_err(|e| format!("{}: not JSON: {e}", summary_path.display()))?,
-        ),
-        Err(_) => None,
-    };
+    let summary =
+        match std::fs::read_to_string(&summary_path) {
+            Ok(text) => Some(serde_json::from_str::<serde_json::Value>(&text).map_err(
+                |source| ReportError::NotJson {
+                    path: summary_path.clone(),
+                    source,
+                },
+            )?),
+            Err(_) => None,
+        };
     let mut sections = Vec::new();
     for f in &files {
         let name = f.file_name().and_then(|n| n.to_str()).unwrap_or_default();
@@ -87,7 +96,10 @@ pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, String> {
     let index = out.join("index.html");
     let verdict = verdict::find(&dir);
     let page = html::page(&dir, summary.as_ref(), &verdict, &sections);
-    std::fs::write(&index, page).map_err(|e| format!("{}: {e}", index.display()))?;
+    std::fs::write(&index, page).map_err(|source| ReportError::Io {
+        path: index.clone(),
+        source,
+    })?;
     let images = sections
         .iter()
         .flat_map(|s| s.figures.iter().map(|f| out.join(&f.file)))
@@ -96,14 +108,17 @@ pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, String> {
 }
 
 /// The trace folder and its trace files (servo plants first, sonar last), or one file.
-fn trace_files(trace: &Path) -> Result<(PathBuf, Vec<PathBuf>), String> {
+fn trace_files(trace: &Path) -> Result<(PathBuf, Vec<PathBuf>), ReportError> {
     if trace.is_file() {
         let dir = trace
             .parent()
             .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
         return Ok((dir, vec![trace.to_path_buf()]));
     }
-    let rd = std::fs::read_dir(trace).map_err(|e| format!("{}: {e}", trace.display()))?;
+    let rd = std::fs::read_dir(trace).map_err(|source| ReportError::Io {
+        path: trace.to_path_buf(),
+        source,
+    })?;
     let mut files: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
@@ -114,10 +129,9 @@ fn trace_files(trace: &Path) -> Result<(PathBuf, Vec<PathBuf>), String> {
         .collect();
     files.sort_by_key(|p| (p.ends_with("trace-sonar.csv"), p.clone()));
     if files.is_empty() {
-        return Err(format!(
-            "{}: no trace-<plant>.csv here (give the daemon's telemetry.trace_dir, or a trace file)",
-            trace.display()
-        ));
+        return Err(ReportError::NoTraces {
+            dir: trace.to_path_buf(),
+        });
     }
     Ok((trace.to_path_buf(), files))
 }

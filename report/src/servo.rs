@@ -13,7 +13,7 @@ use crate::trace::{
     for_each_row, header, spans_of, Columns, Envelope, EnvelopePoints, LogHistogram, StateRuns,
     ACTIVE, SAFE_STOP, STATE_NAMES,
 };
-use crate::{Figure, Section};
+use crate::{Figure, ReportError, Section};
 
 /// The column after which the plant's own signals start (see the daemon's trace writer).
 const LAST_FIXED_COLUMN: &str = "stop_cause";
@@ -58,7 +58,7 @@ pub fn section(
     out: &Path,
     cyclictest: Option<&LogHistogram>,
     summary: Option<&serde_json::Value>,
-) -> Result<Section, String> {
+) -> Result<Section, ReportError> {
     let mut acc = Acc::new(&header(file)?, file)?;
     let (_, counts) = for_each_row(file, |r| acc.add(r))?;
     acc.finish(
@@ -233,7 +233,7 @@ struct Idx {
 }
 
 impl Acc {
-    fn new(cols: &Columns, file: &Path) -> Result<Self, String> {
+    fn new(cols: &Columns, file: &Path) -> Result<Self, ReportError> {
         let c = Idx {
             deadline: cols.need("deadline_ns", file)?,
             wake: cols.need("wake_ns", file)?,
@@ -412,7 +412,7 @@ impl Acc {
         truncated: bool,
         cyclictest: Option<&LogHistogram>,
         summary: Option<&serde_json::Value>,
-    ) -> Result<Section, String> {
+    ) -> Result<Section, ReportError> {
         if let Some(s) = self.sat_since.take() {
             self.sat_intervals.push((s, self.last_t));
         }

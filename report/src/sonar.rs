@@ -4,12 +4,12 @@ use std::path::Path;
 
 use crate::charts;
 use crate::trace::{for_each_row, header, LogHistogram};
-use crate::{Figure, Section};
+use crate::{Figure, ReportError, Section};
 
 /// Echoes drawn at most; beyond, every k-th is drawn (the count printed is all of them).
 const MAX_DRAWN: usize = 20_000;
 
-pub fn section(file: &Path, out: &Path) -> Result<Section, String> {
+pub fn section(file: &Path, out: &Path) -> Result<Section, ReportError> {
     let cols = header(file)?;
     let ping = cols.need("ping", file)?;
     let k = cols.need("k", file)?;

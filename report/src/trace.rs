@@ -4,8 +4,10 @@
 
 use std::collections::HashMap;
 use std::fs::File;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Lines};
 use std::path::Path;
+
+use crate::error::ReportError;
 
 /// Points a time-series envelope keeps at most (a chart is about 1,400 pixels wide).
 pub const ENVELOPE_POINTS: usize = 4000;
@@ -33,12 +35,10 @@ impl Columns {
     }
 
     /// The column, or a one-line error naming it and the file.
-    pub fn need(&self, name: &str, file: &Path) -> Result<usize, String> {
-        self.get(name).ok_or_else(|| {
-            format!(
-                "{}: no column '{name}' (is this an rtcd trace?)",
-                file.display()
-            )
+    pub fn need(&self, name: &str, file: &Path) -> Result<usize, ReportError> {
+        self.get(name).ok_or_else(|| ReportError::MissingColumn {
+            path: file.to_path_buf(),
+            column: name.to_owned(),
         })
     }
 
@@ -47,14 +47,34 @@ impl Columns {
     }
 }
 
-/// The header of a CSV file.
-pub fn header(file: &Path) -> Result<Columns, String> {
-    let f = File::open(file).map_err(|e| format!("{}: {e}", file.display()))?;
-    match BufReader::new(f).lines().next() {
-        Some(Ok(h)) => Ok(Columns::parse(&h)),
-        Some(Err(e)) => Err(format!("{}: {e}", file.display())),
-        None => Err(format!("{}: empty file, no header", file.display())),
+/// The lines of a file read through a buffer of `capacity` bytes.
+fn open_lines(file: &Path, capacity: usize) -> Result<Lines<BufReader<File>>, ReportError> {
+    let f = File::open(file).map_err(|source| io_error(file, source))?;
+    Ok(BufReader::with_capacity(capacity, f).lines())
+}
+
+/// The first line of a CSV file, its header.
+fn header_line(file: &Path, lines: &mut Lines<BufReader<File>>) -> Result<String, ReportError> {
+    match lines.next() {
+        Some(Ok(h)) => Ok(h),
+        Some(Err(source)) => Err(io_error(file, source)),
+        None => Err(ReportError::EmptyFile {
+            path: file.to_path_buf(),
+        }),
     }
+}
+
+fn io_error(file: &Path, source: std::io::Error) -> ReportError {
+    ReportError::Io {
+        path: file.to_path_buf(),
+        source,
+    }
+}
+
+/// The header of a CSV file.
+pub fn header(file: &Path) -> Result<Columns, ReportError> {
+    let mut lines = open_lines(file, 8 << 10)?;
+    Ok(Columns::parse(&header_line(file, &mut lines)?))
 }
 
 /// Calls `row` with the parsed fields of every data row (empty or unparsable fields are NaN).
@@ -63,26 +83,26 @@ pub fn header(file: &Path) -> Result<Columns, String> {
 pub fn for_each_row(
     file: &Path,
     mut row: impl FnMut(&[f64]),
-) -> Result<(Columns, RowCounts), String> {
-    let f = File::open(file).map_err(|e| format!("{}: {e}", file.display()))?;
-    let mut lines = BufReader::with_capacity(1 << 20, f).lines();
-    let header = match lines.next() {
-        Some(Ok(h)) => h,
-        Some(Err(e)) => return Err(format!("{}: {e}", file.display())),
-        None => return Err(format!("{}: empty file, no header", file.display())),
-    };
+) -> Result<(Columns, RowCounts), ReportError> {
+    let mut lines = open_lines(file, 1 << 20)?;
+    let header = header_line(file, &mut lines)?;
     let cols = Columns::parse(&header);
     let n = cols.names().len();
     let mut fields = Vec::with_capacity(n);
     let mut counts = RowCounts::default();
     let mut pending_bad: Option<usize> = None;
     for (i, line) in lines.enumerate() {
-        let line = line.map_err(|e| format!("{}: line {}: {e}", file.display(), i + 2))?;
+        let line = line.map_err(|source| ReportError::ReadLine {
+            path: file.to_path_buf(),
+            line: i + 2,
+            source,
+        })?;
         if let Some(bad) = pending_bad.take() {
-            return Err(format!(
-                "{}: line {bad}: wrong number of fields (expected {n})",
-                file.display()
-            ));
+            return Err(ReportError::FieldCount {
+                path: file.to_path_buf(),
+                line: bad,
+                expected: n,
+            });
         }
         fields.clear();
         fields.extend(
@@ -518,12 +538,16 @@ mod tests {
         let mut rows = Vec::new();
         let (cols, counts) = for_each_row(&f, |r| rows.push(r.to_vec())).unwrap();
         assert_eq!(cols.get("c"), Some(2));
-        assert!(cols.need("zz", &f).unwrap_err().contains("'zz'"));
+        assert!(cols
+            .need("zz", &f)
+            .unwrap_err()
+            .to_string()
+            .contains("'zz'"));
         assert_eq!(counts.rows, 2);
         assert!(counts.truncated_last_line);
         assert!(rows[1][1].is_nan());
         std::fs::write(&f, "a,b\n1\n2,3\n").unwrap();
-        let err = for_each_row(&f, |_| {}).unwrap_err();
+        let err = for_each_row(&f, |_| {}).unwrap_err().to_string();
         assert!(err.contains("line 2"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

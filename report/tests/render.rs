@@ -168,7 +168,7 @@ fn render(trace: &Path) -> Option<(rtcd_report::Rendered, String)> {
             let html = std::fs::read_to_string(&r.index).unwrap();
             Some((r, html))
         }
-        Err(e) if e.contains("no font for plots") => {
+        Err(e) if e.to_string().contains("no font for plots") => {
             eprintln!("SKIPPED: {e}");
             None
         }

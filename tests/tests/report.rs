@@ -58,7 +58,7 @@ fn the_report_of_a_run_loads_every_image_in_chromium() {
     let out = dir.join("report");
     let r = match rtcd_report::render(&trace, Some(&out)) {
         Ok(r) => r,
-        Err(e) if e.contains("no font for plots") => {
+        Err(e) if e.to_string().contains("no font for plots") => {
             eprintln!("SKIPPED: {e}");
             return;
         }

@@ -593,7 +593,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
 fn render_report(trace: &Path, out: &Path) -> Value {
     match rtcd_report::render(trace, Some(out)) {
         Ok(r) => json!({"index": r.index.display().to_string(), "images": r.images.len()}),
-        Err(e) => json!({"error": e}),
+        Err(e) => json!({"error": e.to_string()}),
     }
 }
 
