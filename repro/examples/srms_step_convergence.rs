@@ -11,7 +11,7 @@ fn entries(r: &TableIIRow) -> [f64; 5] {
     [r.e_t_pos, r.e_b_pos, r.e_t_rate, r.e_b_rate, r.tau_norm_knm]
 }
 
-fn main() -> Result<(), String> {
+fn main() -> Result<(), rtcd_repro::ReproError> {
     let reference_s = 2.5e-4;
     println!("largest relative change of a row's entries against h = {reference_s} s");
     for (name, cfg) in table2_cases() {

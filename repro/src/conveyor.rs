@@ -9,6 +9,7 @@
 //! the table is at rest then), after a pre-roll with the belt running so that the belt-speed
 //! estimate has settled. Errors are evaluated on the true e.
 
+use crate::error::ReproError;
 use rtcd_control::hinf::conveyor::{
     design, loop_poles, loop_stability, ConveyorHinfConfig, ConveyorHinfDesign,
 };
@@ -173,7 +174,7 @@ fn weights_text(cfg: &ConveyorHinfConfig) -> String {
 }
 
 /// The reference design (spec's weights, nominal plant) at `rate_hz`.
-pub fn hinf_design(rate_hz: f64) -> Result<HinfReport, String> {
+pub fn hinf_design(rate_hz: f64) -> Result<HinfReport, ReproError> {
     let cfg = ConveyorHinfConfig {
         rate_hz,
         ..Default::default()
@@ -386,7 +387,7 @@ pub fn run_cycle(
     mode: Mode,
     rate_hz: f64,
     window_s: f64,
-) -> Result<Trace, String> {
+) -> Result<Trace, ReproError> {
     let p = ConveyorParams {
         first_arrival_s: PRE_ROLL_S,
         workpiece_period_s: PRE_ROLL_S + window_s + 10.0,
@@ -441,7 +442,7 @@ pub fn run_cycle(
         u_apply_v = u_next;
         steps += 1;
         if steps > n_pre + n_track + 10 {
-            return Err("tracking never started".into());
+            return Err(ReproError::TrackingNeverStarted);
         }
     }
     Ok(trace)
@@ -474,12 +475,13 @@ pub fn bang_bang_schedule(
     tau: f64,
     u_max: f64,
     e_final_m: f64,
-) -> Result<(f64, f64), String> {
+) -> Result<(f64, f64), ReproError> {
     let ku = k * u_max;
     if v_b >= ku {
-        return Err(format!(
-            "belt speed {v_b} m/s is above the table's top speed {ku} m/s"
-        ));
+        return Err(ReproError::BeltTooFast {
+            v_b_m_per_s: v_b,
+            top_m_per_s: ku,
+        });
     }
     // Phase 1 from rest with +U.
     let v1 = |t: f64| ku * (1.0 - (-t / tau).exp());
@@ -502,7 +504,7 @@ pub fn bang_bang_schedule(
     while end(hi).0 > e_final_m {
         hi *= 2.0;
         if hi > 1e4 {
-            return Err("time-optimal schedule: no switch time found".into());
+            return Err(ReproError::NoSwitchTime);
         }
     }
     for _ in 0..200 {
@@ -531,7 +533,7 @@ pub struct TimeOptimal {
 }
 
 /// Time-optimal catch-up under |u| <= U at belt speed `v_b`.
-pub fn time_optimal(v_b: f64, k: f64, tau: f64, u_max: f64) -> Result<TimeOptimal, String> {
+pub fn time_optimal(v_b: f64, k: f64, tau: f64, u_max: f64) -> Result<TimeOptimal, ReproError> {
     let (t1, t2) = bang_bang_schedule(v_b, k, tau, u_max, 0.0)?;
     let (s1, s2) = bang_bang_schedule(v_b, k, tau, u_max, -SETTLING_BAND_M)?;
     // Error along the settle schedule; find the last time e crosses +band (before s2).
@@ -664,7 +666,7 @@ fn run(
     p: &ConveyorParams,
     k: &DiscreteController,
     mode: Mode,
-) -> Result<(RunResult, Trace), String> {
+) -> Result<(RunResult, Trace), ReproError> {
     let tr = run_cycle(p, k, mode, RATE_HZ, TRACK_WINDOW_S)?;
     Ok((evaluate(&tr, 1.0 / RATE_HZ), tr))
 }
@@ -677,7 +679,7 @@ fn sweep(
     d: &ConveyorHinfDesign,
     speeds: &[f64],
     progress: &mut dyn FnMut(&str),
-) -> Result<(Vec<SpeedRow>, Traces), String> {
+) -> Result<(Vec<SpeedRow>, Traces), ReproError> {
     let mut rows_out = Vec::new();
     let mut traces = Vec::new();
     for &v in speeds {
@@ -726,7 +728,7 @@ pub fn reproduce(
     out_dir: &Path,
     mc_trials: usize,
     progress: &mut dyn FnMut(&str),
-) -> Result<ConveyorReport, String> {
+) -> Result<ConveyorReport, ReproError> {
     let t0 = Instant::now();
     let cfg = ConveyorHinfConfig::tuned();
     progress("designing the H-infinity controller (tuned weights)");
@@ -842,7 +844,9 @@ pub fn reproduce(
     let r266 = rows_out
         .iter()
         .find(|r| (r.speed_cm_s - 26.60).abs() < 1e-6)
-        .ok_or("no 26.60 cm/s row")?;
+        .ok_or(ReproError::MissingSpeedRow {
+            speed: "26.60 cm/s",
+        })?;
     checks.push(Check {
         name: "speed-up over the baseline at 26.60 cm/s".into(),
         target: ">= 2x".into(),
@@ -1021,10 +1025,13 @@ impl fmt::Display for ConveyorReport {
 // ---------------------------------------------------------------------------------------------
 // Plots.
 
-fn plot_traces(out_dir: &Path, traces: &[(f64, Trace, Trace)]) -> Result<Vec<String>, String> {
+fn plot_traces(out_dir: &Path, traces: &[(f64, Trace, Trace)]) -> Result<Vec<String>, ReproError> {
     use plotters::prelude::*;
     crate::plot::ensure_font()?;
-    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    std::fs::create_dir_all(out_dir).map_err(|source| ReproError::Io {
+        path: out_dir.to_path_buf(),
+        source,
+    })?;
     let wanted = [0.0943, 0.20, 0.2660, 0.40];
     let sel: Vec<&(f64, Trace, Trace)> = traces
         .iter()
@@ -1034,7 +1041,7 @@ fn plot_traces(out_dir: &Path, traces: &[(f64, Trace, Trace)]) -> Result<Vec<Str
     for (zoom, name) in [(false, "conveyor_e_t.png"), (true, "conveyor_e_t_zoom.png")] {
         let path = out_dir.join(name);
         let root = BitMapBackend::new(&path, (1400, 560)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| format!("plot: {e}"))?;
+        root.fill(&WHITE).map_err(ReproError::plot)?;
         let panels = root.split_evenly((1, 2));
         let t_max = if zoom { 1.0 } else { 1.5 };
         let (y_lo, y_hi) = if zoom {
@@ -1061,17 +1068,17 @@ fn plot_traces(out_dir: &Path, traces: &[(f64, Trace, Trace)]) -> Result<Vec<Str
                 .x_label_area_size(40)
                 .y_label_area_size(55)
                 .build_cartesian_2d(0.0..t_max, y_lo..y_hi)
-                .map_err(|e| format!("plot: {e}"))?;
+                .map_err(ReproError::plot)?;
             chart
                 .configure_mesh()
                 .x_desc("time from tracking start (s)")
                 .y_desc("e (mm)")
                 .draw()
-                .map_err(|e| format!("plot: {e}"))?;
+                .map_err(ReproError::plot)?;
             for (band, style) in [(0.5, BLACK.mix(0.4)), (-0.5, BLACK.mix(0.4))] {
                 chart
                     .draw_series(LineSeries::new(vec![(0.0, band), (t_max, band)], style))
-                    .map_err(|e| format!("plot: {e}"))?;
+                    .map_err(ReproError::plot)?;
             }
             let colours = [BLUE, GREEN, RED, MAGENTA];
             for (ci, (v, b, p)) in sel.iter().enumerate() {
@@ -1087,7 +1094,7 @@ fn plot_traces(out_dir: &Path, traces: &[(f64, Trace, Trace)]) -> Result<Vec<Str
                             .map(|(t, e)| (t - t0, (e * 1e3).clamp(y_lo, y_hi))),
                         c.stroke_width(2),
                     ))
-                    .map_err(|e| format!("plot: {e}"))?
+                    .map_err(ReproError::plot)?
                     .label(format!("{:.2} cm/s", 100.0 * v))
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
             }
@@ -1096,10 +1103,12 @@ fn plot_traces(out_dir: &Path, traces: &[(f64, Trace, Trace)]) -> Result<Vec<Str
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .draw()
-                .map_err(|e| format!("plot: {e}"))?;
+                .map_err(ReproError::plot)?;
         }
-        root.present()
-            .map_err(|e| format!("plot {}: {e}", path.display()))?;
+        root.present().map_err(|e| ReproError::PlotFile {
+            path: path.clone(),
+            source: Box::new(e),
+        })?;
         out.push(path.display().to_string());
     }
     Ok(out)

@@ -4,6 +4,9 @@
 //! `rtcd-lab`, serialised with `--json`); `plot` draws PNG figures.
 
 pub mod conveyor;
+pub mod error;
 pub mod plot;
 pub mod sonar;
 pub mod srms;
+
+pub use error::ReproError;

@@ -46,6 +46,7 @@
 //! matched-filter output has variance `1 / (2 SNR)` and the spec's bound
 //! `var(psi) >= 6 / (SNR N (N^2 - 1))` holds as written.
 
+use crate::error::{ArrayError, ReproError};
 use plotters::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -140,7 +141,7 @@ struct Meta {
 }
 
 /// The simulator configuration an array section describes.
-pub fn sonar_config(spec: &ArraySpec, seed: u64) -> Result<SonarConfig, String> {
+pub fn sonar_config(spec: &ArraySpec, seed: u64) -> Result<SonarConfig, ReproError> {
     let mut c = SonarConfig {
         seed,
         ..SonarConfig::default()
@@ -149,10 +150,10 @@ pub fn sonar_config(spec: &ArraySpec, seed: u64) -> Result<SonarConfig, String> 
     c.relative_humidity_pct = spec.relative_humidity_pct;
     let lambda = c.wavelength_m();
     if !(spec.spacing_wavelengths > 0.1 && spec.spacing_wavelengths < 20.0) {
-        return Err(format!(
-            "array: spacing of {} wavelengths is out of range",
-            spec.spacing_wavelengths
-        ));
+        return Err(ArrayError::Spacing {
+            wavelengths: spec.spacing_wavelengths,
+        }
+        .into());
     }
     c.geometry = match spec.geometry.as_str() {
         "uniform" => Geometry::Uniform {
@@ -164,11 +165,7 @@ pub fn sonar_config(spec: &ArraySpec, seed: u64) -> Result<SonarConfig, String> 
             spacing_a_m: spec.spacing_wavelengths * lambda,
             spacing_b_m: spec.second_spacing_wavelengths * lambda,
         },
-        g => {
-            return Err(format!(
-                "array: unknown geometry {g:?} (uniform or vernier)"
-            ))
-        }
+        g => return Err(ArrayError::Geometry { name: g.to_owned() }.into()),
     };
     c.excitation = match spec.excitation.as_str() {
         "burst" => Excitation::Burst {
@@ -180,7 +177,7 @@ pub fn sonar_config(spec: &ArraySpec, seed: u64) -> Result<SonarConfig, String> 
             end_hz: 50e3,
             duration_s: 1e-3,
         },
-        e => return Err(format!("array: unknown excitation {e:?} (burst or chirp)")),
+        e => return Err(ArrayError::Excitation { name: e.to_owned() }.into()),
     };
     // Elements must fit between their neighbours.
     let min_gap = spec.spacing_wavelengths.min(if spec.geometry == "vernier" {
@@ -197,7 +194,7 @@ pub fn sonar_config(spec: &ArraySpec, seed: u64) -> Result<SonarConfig, String> 
 
 /// The beam-former configuration that matches a simulator configuration (positions, pulse,
 /// speed of sound, absorption, element sizes), default method and thresholds.
-pub fn beamformer_config(sim: &SonarConfig) -> Result<BeamformerConfig, String> {
+pub fn beamformer_config(sim: &SonarConfig) -> Result<BeamformerConfig, ReproError> {
     let positions = sim.geometry.positions_m()?;
     let pulse = match sim.excitation {
         Excitation::Burst { cycles, q } => Pulse::Burst { cycles, q },
@@ -269,29 +266,24 @@ impl fmt::Display for SimulateReport {
 }
 
 /// Renders the pings of `scene_file` into `out_dir` in the raw format of the module docs.
-pub fn simulate(scene_file: &Path, out_dir: &Path) -> Result<SimulateReport, String> {
-    let text = std::fs::read_to_string(scene_file)
-        .map_err(|e| format!("cannot read {}: {e}", scene_file.display()))?;
+pub fn simulate(scene_file: &Path, out_dir: &Path) -> Result<SimulateReport, ReproError> {
+    let text = std::fs::read_to_string(scene_file).map_err(ReproError::read(scene_file))?;
     let scene: SceneFile = if scene_file.extension().is_some_and(|e| e == "json") {
-        serde_json::from_str(&text)
-            .map_err(|e| format!("{}: {}", scene_file.display(), one_line(&e.to_string())))?
+        serde_json::from_str(&text).map_err(parse_error(scene_file))?
     } else {
-        toml::from_str(&text)
-            .map_err(|e| format!("{}: {}", scene_file.display(), one_line(&e.to_string())))?
+        toml::from_str(&text).map_err(parse_error(scene_file))?
     };
     if scene.pings == 0 || scene.pings > 10_000 {
-        return Err(format!(
-            "{}: pings must be 1 to 10000",
-            scene_file.display()
-        ));
+        return Err(ReproError::Pings {
+            path: scene_file.to_path_buf(),
+        });
     }
     let cfg = sonar_config(&scene.array, scene.seed)?;
     let mut sim = SonarSim::new(cfg)?;
     let sc = Scene {
         reflectors: scene.reflectors.iter().map(to_reflector).collect(),
     };
-    std::fs::create_dir_all(out_dir)
-        .map_err(|e| format!("cannot create {}: {e}", out_dir.display()))?;
+    std::fs::create_dir_all(out_dir).map_err(ReproError::create(out_dir))?;
     let mut frame = vec![0i16; sim.frame_len()];
     let mut bytes = Vec::with_capacity(frame.len() * 2 * scene.pings as usize);
     let mut clipped = 0;
@@ -303,8 +295,7 @@ pub fn simulate(scene_file: &Path, out_dir: &Path) -> Result<SimulateReport, Str
     }
     let frames_file = out_dir.join(FRAMES_FILE);
     let meta_file = out_dir.join(META_FILE);
-    std::fs::write(&frames_file, &bytes)
-        .map_err(|e| format!("cannot write {}: {e}", frames_file.display()))?;
+    std::fs::write(&frames_file, &bytes).map_err(ReproError::write(&frames_file))?;
     let c = sim.config();
     let meta = Meta {
         format: FORMAT.into(),
@@ -320,9 +311,8 @@ pub fn simulate(scene_file: &Path, out_dir: &Path) -> Result<SimulateReport, Str
         array: scene.array.clone(),
         reflectors: scene.reflectors.clone(),
     };
-    let json = serde_json::to_string_pretty(&meta).map_err(|e| e.to_string())?;
-    std::fs::write(&meta_file, json)
-        .map_err(|e| format!("cannot write {}: {e}", meta_file.display()))?;
+    let json = serde_json::to_string_pretty(&meta).map_err(ReproError::Serialize)?;
+    std::fs::write(&meta_file, json).map_err(ReproError::write(&meta_file))?;
     Ok(SimulateReport {
         frames_file,
         meta_file,
@@ -337,6 +327,14 @@ pub fn simulate(scene_file: &Path, out_dir: &Path) -> Result<SimulateReport, Str
 
 fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// A scene's or the metadata's parser error, on one line after the file's name.
+fn parse_error<E: fmt::Display>(path: &Path) -> impl FnOnce(E) -> ReproError + '_ {
+    move |e| ReproError::Parse {
+        path: path.to_path_buf(),
+        message: one_line(&e.to_string()),
+    }
 }
 
 /// A detection as reported.
@@ -426,18 +424,16 @@ impl fmt::Display for LocateReport {
 }
 
 /// Runs the beam former on the frames `simulate` wrote into `dir`.
-pub fn locate(dir: &Path) -> Result<LocateReport, String> {
+pub fn locate(dir: &Path) -> Result<LocateReport, ReproError> {
     let meta_path = dir.join(META_FILE);
-    let text = std::fs::read_to_string(&meta_path)
-        .map_err(|e| format!("cannot read {}: {e}", meta_path.display()))?;
-    let meta: Meta = serde_json::from_str(&text)
-        .map_err(|e| format!("{}: {}", meta_path.display(), one_line(&e.to_string())))?;
+    let text = std::fs::read_to_string(&meta_path).map_err(ReproError::read(&meta_path))?;
+    let meta: Meta = serde_json::from_str(&text).map_err(parse_error(&meta_path))?;
     if meta.format != FORMAT {
-        return Err(format!(
-            "{}: format {:?}, expected {FORMAT:?}",
-            meta_path.display(),
-            meta.format
-        ));
+        return Err(ReproError::Format {
+            path: meta_path,
+            got: meta.format,
+            expected: FORMAT,
+        });
     }
     let scfg = sonar_config(&meta.array, meta.seed)?;
     let mut bcfg = beamformer_config(&scfg)?;
@@ -447,20 +443,18 @@ pub fn locate(dir: &Path) -> Result<LocateReport, String> {
     let method = format!("{:?}", bcfg.method);
     let mut bf = Beamformer::new(bcfg)?;
     let frames_path = dir.join(FRAMES_FILE);
-    let raw = std::fs::read(&frames_path)
-        .map_err(|e| format!("cannot read {}: {e}", frames_path.display()))?;
+    let raw = std::fs::read(&frames_path).map_err(ReproError::read(&frames_path))?;
     let frame_len = meta.channels * meta.samples_per_channel;
     if meta.channels != meta.element_positions_m.len()
         || raw.len() != 2 * frame_len * meta.pings as usize
     {
-        return Err(format!(
-            "{}: {} bytes do not hold {} pings of {} x {} samples",
-            frames_path.display(),
-            raw.len(),
-            meta.pings,
-            meta.channels,
-            meta.samples_per_channel
-        ));
+        return Err(ReproError::FramesSize {
+            path: frames_path,
+            bytes: raw.len(),
+            pings: meta.pings,
+            channels: meta.channels,
+            samples_per_channel: meta.samples_per_channel,
+        });
     }
     let mut frame = vec![0i16; frame_len];
     let mut out = Detections::new();
@@ -692,7 +686,7 @@ struct Acc {
     range_sq: f64,
 }
 
-fn array_config(spacing_wavelengths: f64, seed: u64) -> Result<SonarConfig, String> {
+fn array_config(spacing_wavelengths: f64, seed: u64) -> Result<SonarConfig, ReproError> {
     sonar_config(
         &ArraySpec {
             spacing_wavelengths,
@@ -707,12 +701,11 @@ pub fn reproduce(
     out_dir: &Path,
     trials_scale: f64,
     progress: &mut dyn FnMut(&str),
-) -> Result<SonarReport, String> {
+) -> Result<SonarReport, ReproError> {
     if !(trials_scale > 0.0 && trials_scale <= 100.0) {
-        return Err(format!("trials_scale {trials_scale} must be in (0, 100]"));
+        return Err(ReproError::TrialsScale { trials_scale });
     }
-    std::fs::create_dir_all(out_dir)
-        .map_err(|e| format!("cannot create {}: {e}", out_dir.display()))?;
+    std::fs::create_dir_all(out_dir).map_err(ReproError::create(out_dir))?;
     let trials_for = |base: f64| ((base * trials_scale).round() as usize).max(4);
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
     let default_method = BeamformerConfig::default().method;
@@ -969,7 +962,7 @@ fn resolution_trials(
     rng: &mut ChaCha8Rng,
     frame: &mut [i16],
     out: &mut Detections,
-) -> Result<f64, String> {
+) -> Result<f64, ReproError> {
     let n = 16.0;
     let du = sep / (n * 2.0);
     let mut ok = 0;
@@ -1014,11 +1007,11 @@ fn resolution_trials(
     Ok(ok as f64 / trials as f64)
 }
 
-fn pe<E: std::fmt::Display>(e: E) -> String {
-    format!("plot: {e}")
+fn pe(e: impl std::error::Error + Send + Sync + 'static) -> ReproError {
+    ReproError::plot(e)
 }
 
-fn plot_beam_patterns(out_dir: &Path) -> Result<PathBuf, String> {
+fn plot_beam_patterns(out_dir: &Path) -> Result<PathBuf, ReproError> {
     crate::plot::ensure_font()?;
     let cfg = array_config(2.0, 5)?;
     let mut sim = SonarSim::new(cfg.clone())?;
@@ -1096,7 +1089,7 @@ fn plot_beam_patterns(out_dir: &Path) -> Result<PathBuf, String> {
     Ok(path)
 }
 
-fn plot_rmse(out_dir: &Path, cells: &[BearingCell], method: &str) -> Result<PathBuf, String> {
+fn plot_rmse(out_dir: &Path, cells: &[BearingCell], method: &str) -> Result<PathBuf, ReproError> {
     crate::plot::ensure_font()?;
     let path = out_dir.join("sonar_rmse_crb.png");
     let target = path.clone();
@@ -1160,7 +1153,7 @@ fn plot_rmse(out_dir: &Path, cells: &[BearingCell], method: &str) -> Result<Path
     Ok(path)
 }
 
-fn plot_gross(out_dir: &Path, cells: &[BearingCell]) -> Result<PathBuf, String> {
+fn plot_gross(out_dir: &Path, cells: &[BearingCell]) -> Result<PathBuf, ReproError> {
     crate::plot::ensure_font()?;
     let path = out_dir.join("sonar_gross_errors.png");
     let target = path.clone();
@@ -1223,7 +1216,7 @@ fn plot_gross(out_dir: &Path, cells: &[BearingCell]) -> Result<PathBuf, String> 
     Ok(path)
 }
 
-fn plot_resolution(out_dir: &Path, res: &[ResolutionCell]) -> Result<PathBuf, String> {
+fn plot_resolution(out_dir: &Path, res: &[ResolutionCell]) -> Result<PathBuf, ReproError> {
     crate::plot::ensure_font()?;
     let path = out_dir.join("sonar_resolution.png");
     let target = path.clone();
@@ -1262,7 +1255,7 @@ fn plot_resolution(out_dir: &Path, res: &[ResolutionCell]) -> Result<PathBuf, St
     Ok(path)
 }
 
-fn plot_scene(out_dir: &Path) -> Result<PathBuf, String> {
+fn plot_scene(out_dir: &Path) -> Result<PathBuf, ReproError> {
     crate::plot::ensure_font()?;
     let cfg = array_config(2.0, 9)?;
     let mut sim = SonarSim::new(cfg.clone())?;
@@ -1412,10 +1405,10 @@ mod tests {
             r#"{"array": {"geometry": "spiral"}, "reflectors": []}"#,
         )
         .unwrap();
-        let e = simulate(&scene, &d.join("out")).unwrap_err();
+        let e = simulate(&scene, &d.join("out")).unwrap_err().to_string();
         assert!(e.contains("spiral") && !e.contains('\n'), "{e}");
         std::fs::write(&scene, r#"{"reflectors": [{"range_m": 1.0}]}"#).unwrap();
-        let e = simulate(&scene, &d.join("out")).unwrap_err();
+        let e = simulate(&scene, &d.join("out")).unwrap_err().to_string();
         assert!(!e.contains('\n'), "{e}");
         assert!(locate(&d.join("nothing")).is_err());
         assert!(reproduce(&d, 0.0, &mut |_| {}).is_err());

@@ -7,7 +7,7 @@
 //! Usage (what `rtcd-lab` calls):
 //!
 //! ```no_run
-//! # fn main() -> Result<(), String> {
+//! # fn main() -> Result<(), rtcd_repro::ReproError> {
 //! let modes = rtcd_repro::srms::modes(0.4, 1.0)?;            // 12 + 12 frequencies vs Table III
 //! println!("{modes}");
 //! let mats = rtcd_repro::srms::matrices(0.4)?;               // M and K at q_e = 0
@@ -27,6 +27,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use nalgebra::DMatrix;
+
+use crate::error::ReproError;
 use rtcd_control::mutip::{measure, GainPose, MuTip, MuTipConfig, TrackingErrors};
 use rtcd_sim::srms::{
     trajectory37, Mat6, MatQ, MidpointWorkspace, Srms, SrmsParams, VecQ, COORD_NAMES, NQ, N_ELASTIC,
@@ -142,23 +144,27 @@ fn q_at(theta_rad: f64) -> VecQ {
     q
 }
 
-fn check_theta(theta_rad: f64) -> Result<(), String> {
+/// The mass matrix of a linearisation without an inverse.
+const SINGULAR_MASS_MATRIX: ReproError = ReproError::Singular {
+    what: "singular mass matrix",
+};
+
+fn check_theta(theta_rad: f64) -> Result<(), ReproError> {
     if !theta_rad.is_finite() || theta_rad.abs() > 1.5 {
-        return Err(format!(
-            "theta must be finite with |theta| <= 1.5 rad, got {theta_rad}"
-        ));
+        return Err(ReproError::Theta { theta_rad });
     }
     Ok(())
 }
 
 /// Generalised symmetric eigenvalues `K x = w^2 M x` (ascending `w^2`).
-fn gen_eig(k: &DMatrix<f64>, m: &DMatrix<f64>) -> Result<Vec<f64>, String> {
-    let ch = m
-        .clone()
-        .cholesky()
-        .ok_or("mass matrix not positive definite")?;
+fn gen_eig(k: &DMatrix<f64>, m: &DMatrix<f64>) -> Result<Vec<f64>, ReproError> {
+    let ch = m.clone().cholesky().ok_or(ReproError::Singular {
+        what: "mass matrix not positive definite",
+    })?;
     let l = ch.l();
-    let linv = l.clone().try_inverse().ok_or("singular Cholesky factor")?;
+    let linv = l.clone().try_inverse().ok_or(ReproError::Singular {
+        what: "singular Cholesky factor",
+    })?;
     let a = &linv * k * linv.transpose();
     let a = (&a + a.transpose()) * 0.5;
     let mut w: Vec<f64> = a.symmetric_eigenvalues().iter().copied().collect();
@@ -167,7 +173,7 @@ fn gen_eig(k: &DMatrix<f64>, m: &DMatrix<f64>) -> Result<Vec<f64>, String> {
 }
 
 /// Exact (linearised (1)) and approximate ((39)) elastic frequencies (rad/s) at `q`.
-fn frequencies(model: &Srms, q: &VecQ) -> Result<(Vec<f64>, Vec<f64>), String> {
+fn frequencies(model: &Srms, q: &VecQ) -> Result<(Vec<f64>, Vec<f64>), ReproError> {
     let m = model.mass_matrix(q);
     let k = model.stiffness();
     let md = DMatrix::from_column_slice(NQ, NQ, m.as_slice());
@@ -177,9 +183,9 @@ fn frequencies(model: &Srms, q: &VecQ) -> Result<(Vec<f64>, Vec<f64>), String> {
     let (_, j, _) = model.ee_jacobian(q);
     let jt = j.fixed_columns::<6>(0).into_owned();
     let je = j.fixed_columns::<N_ELASTIC>(6).into_owned();
-    let jinv = jt
-        .try_inverse()
-        .ok_or("rigid Jacobian singular at this pose")?;
+    let jinv = jt.try_inverse().ok_or(ReproError::Singular {
+        what: "rigid Jacobian singular at this pose",
+    })?;
     let mut be = DMatrix::<f64>::zeros(NQ, N_ELASTIC);
     let top = -(jinv * je);
     for r in 0..6 {
@@ -220,7 +226,7 @@ pub struct ModesReport {
 }
 
 /// The elastic frequencies at `theta_n = theta_rad` with the payload scaled by `payload_scale`.
-pub fn modes(theta_rad: f64, payload_scale: f64) -> Result<ModesReport, String> {
+pub fn modes(theta_rad: f64, payload_scale: f64) -> Result<ModesReport, ReproError> {
     check_theta(theta_rad)?;
     let model = Srms::new(SrmsParams::with_payload_scale(payload_scale))?;
     let (exact, approx) = frequencies(&model, &q_at(theta_rad))?;
@@ -286,10 +292,10 @@ pub struct SensitivityReport {
 }
 
 /// The frequency changes of [`SensitivityReport`].
-pub fn mode_sensitivity() -> Result<SensitivityReport, String> {
+pub fn mode_sensitivity() -> Result<SensitivityReport, ReproError> {
     let q = q_at(0.4);
     let exact_of =
-        |p: SrmsParams| -> Result<Vec<f64>, String> { Ok(frequencies(&Srms::new(p)?, &q)?.0) };
+        |p: SrmsParams| -> Result<Vec<f64>, ReproError> { Ok(frequencies(&Srms::new(p)?, &q)?.0) };
     let base = exact_of(SrmsParams::default())?;
     let residual_pct: Vec<f64> = (0..12)
         .map(|i| 100.0 * (PAPER_TABLE3_OPEN[i].1 - base[i]) / base[i])
@@ -489,7 +495,7 @@ pub struct MatricesReport {
 }
 
 /// The mass and stiffness matrices at `theta_n = theta_rad`, `q_e = 0`.
-pub fn matrices(theta_rad: f64) -> Result<MatricesReport, String> {
+pub fn matrices(theta_rad: f64) -> Result<MatricesReport, ReproError> {
     check_theta(theta_rad)?;
     let model = Srms::new(SrmsParams::default())?;
     let q = q_at(theta_rad);
@@ -584,9 +590,9 @@ pub fn run_case(
     cfg: MuTipConfig,
     timing: ControllerTiming,
     h_s: f64,
-) -> Result<(TableIIRow, Vec<f64>, Vec<RateErrors>), String> {
+) -> Result<(TableIIRow, Vec<f64>, Vec<RateErrors>), ReproError> {
     if !(h_s.is_finite() && h_s > 0.0 && h_s <= 0.01) {
-        return Err(format!("step must be in (0, 0.01] s, got {h_s}"));
+        return Err(ReproError::Step { h_s });
     }
     let start = Instant::now();
     let plant = Srms::new(SrmsParams::with_payload_scale(cfg.beta_t))?;
@@ -631,7 +637,7 @@ pub fn run_case(
         | ControllerTiming::SampledInnerRate { period_s } => {
             let p = (period_s / h_s).round() as usize;
             if p == 0 || ((p as f64) * h_s - period_s).abs() > 1e-9 {
-                return Err("sample period must be a multiple of the step".into());
+                return Err(ReproError::PeriodNotMultiple);
             }
             p
         }
@@ -769,7 +775,7 @@ pub struct EigenColumn {
 
 /// Linearised closed-loop state matrix of (33) with (29) at `theta_n = 0.4`, `v_d = 0`:
 /// `x = [dq; dq']`.
-fn closed_loop_matrix(mu: f64) -> Result<(DMatrix<f64>, Srms, Mat6, Mat6), String> {
+fn closed_loop_matrix(mu: f64) -> Result<(DMatrix<f64>, Srms, Mat6, Mat6), ReproError> {
     closed_loop_matrix_at(mu, 1.0, 0.4, GainPose::Rigid)
 }
 
@@ -782,7 +788,7 @@ fn closed_loop_matrix_at(
     beta_t: f64,
     theta_rad: f64,
     gain_pose: GainPose,
-) -> Result<(DMatrix<f64>, Srms, Mat6, Mat6), String> {
+) -> Result<(DMatrix<f64>, Srms, Mat6, Mat6), ReproError> {
     let plant = Srms::new(SrmsParams::with_payload_scale(beta_t))?;
     let cfg = MuTipConfig {
         mu,
@@ -812,7 +818,7 @@ fn closed_loop_matrix_at(
             bc[(r, c)] = fc[(r, c)];
         }
     }
-    let minv = m.try_inverse().ok_or("singular mass matrix")?;
+    let minv = m.try_inverse().ok_or(SINGULAR_MASS_MATRIX)?;
     let a21 = -(minv * (plant.stiffness() + bk));
     let a22 = -(minv * (plant.damping() + bc));
     let mut a = DMatrix::<f64>::zeros(2 * NQ, 2 * NQ);
@@ -904,12 +910,12 @@ pub struct DiscreteEigen {
     pub largest_s_plane: Vec<(f64, f64)>,
 }
 
-fn discrete_eigen(mu: f64, period_s: f64, inner_rate: bool) -> Result<DiscreteEigen, String> {
+fn discrete_eigen(mu: f64, period_s: f64, inner_rate: bool) -> Result<DiscreteEigen, ReproError> {
     // Plant and gains (the state matrix itself is rebuilt below for the sampled loop).
     let (_, plant, kp, kd) = closed_loop_matrix(mu)?;
     let q = q_at(0.4);
     let m = plant.mass_matrix(&q);
-    let minv = m.try_inverse().ok_or("singular mass matrix")?;
+    let minv = m.try_inverse().ok_or(SINGULAR_MASS_MATRIX)?;
     let n = 2 * NQ;
     // Continuous plant: x' = Ap x + Bp tau.
     let mut ap = DMatrix::<f64>::zeros(n, n);
@@ -1036,7 +1042,7 @@ pub fn worst_eigenvalue(
     beta_t: f64,
     theta_rad: f64,
     gain_pose: GainPose,
-) -> Result<(f64, f64), String> {
+) -> Result<(f64, f64), ReproError> {
     let (a, _, _, _) = closed_loop_matrix_at(mu, beta_t, theta_rad, gain_pose)?;
     Ok(eig_column(&a, mu)
         .eigenvalues
@@ -1047,7 +1053,7 @@ pub fn worst_eigenvalue(
         ))
 }
 
-fn diagonal_rows() -> Result<Vec<DiagonalRow>, String> {
+fn diagonal_rows() -> Result<Vec<DiagonalRow>, ReproError> {
     let mut rows = Vec::new();
     for (gains, pose) in [("rigid", GainPose::Rigid), ("terminal", GainPose::Terminal)] {
         for beta_t in [1.0, 0.1, 0.01, 0.001] {
@@ -1082,9 +1088,8 @@ pub fn table2_cases() -> Vec<(&'static str, MuTipConfig)> {
 pub fn reproduce_damaren(
     out_dir: &Path,
     progress: &mut dyn FnMut(&str),
-) -> Result<DamarenReport, String> {
-    std::fs::create_dir_all(out_dir)
-        .map_err(|e| format!("cannot create {}: {e}", out_dir.display()))?;
+) -> Result<DamarenReport, ReproError> {
+    std::fs::create_dir_all(out_dir).map_err(ReproError::create(out_dir))?;
     progress("modes");
     let modes_n = modes(0.4, 1.0)?;
     let modes_x10 = modes(0.4, 10.0)?;
@@ -1181,17 +1186,17 @@ pub fn reproduce_damaren(
     })
 }
 
-fn plot_fig3(path: &Path, runs: &[(String, Vec<f64>, Vec<RateErrors>)]) -> Result<(), String> {
+fn plot_fig3(path: &Path, runs: &[(String, Vec<f64>, Vec<RateErrors>)]) -> Result<(), ReproError> {
     use plotters::prelude::*;
     crate::plot::ensure_font()?;
     let root = BitMapBackend::new(path, (1200, 900)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    root.fill(&WHITE).map_err(ReproError::chart)?;
     let root = root
         .titled(
             "SRMS end-effector velocity tracking errors (normalised by max |rho_d'|)",
             ("sans-serif", 22),
         )
-        .map_err(|e| e.to_string())?;
+        .map_err(ReproError::chart)?;
     let panels = root.split_evenly((3, 2));
     let labels = ["x", "y", "z", "psi1", "psi2", "psi3"];
     let colors = [RED, BLUE, GREEN, BLACK];
@@ -1209,12 +1214,12 @@ fn plot_fig3(path: &Path, runs: &[(String, Vec<f64>, Vec<RateErrors>)]) -> Resul
             .x_label_area_size(30)
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..T_FINAL_S, (lo - pad)..(hi + pad))
-            .map_err(|e| e.to_string())?;
+            .map_err(ReproError::chart)?;
         chart
             .configure_mesh()
             .x_desc("t (s)")
             .draw()
-            .map_err(|e| e.to_string())?;
+            .map_err(ReproError::chart)?;
         for (i, (name, t, h)) in runs.iter().enumerate() {
             let col = colors[i % colors.len()];
             chart
@@ -1222,7 +1227,7 @@ fn plot_fig3(path: &Path, runs: &[(String, Vec<f64>, Vec<RateErrors>)]) -> Resul
                     t.iter().zip(h.iter()).map(|(t, v)| (*t, v[c])),
                     col.stroke_width(2),
                 ))
-                .map_err(|e| e.to_string())?
+                .map_err(ReproError::chart)?
                 .label(name.clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col));
         }
@@ -1231,9 +1236,9 @@ fn plot_fig3(path: &Path, runs: &[(String, Vec<f64>, Vec<RateErrors>)]) -> Resul
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()
-            .map_err(|e| e.to_string())?;
+            .map_err(ReproError::chart)?;
     }
-    root.present().map_err(|e| e.to_string())?;
+    root.present().map_err(ReproError::chart)?;
     Ok(())
 }
 

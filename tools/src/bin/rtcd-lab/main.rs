@@ -180,7 +180,7 @@ enum Reproduce {
 }
 
 /// Prints a report as text or JSON; errors are one line and exit 1.
-fn emit<T: Serialize + std::fmt::Display>(r: Result<T, String>, json: bool) -> i32 {
+fn emit<T: Serialize + std::fmt::Display, E: std::fmt::Display>(r: Result<T, E>, json: bool) -> i32 {
     match r {
         Ok(r) if json => match serde_json::to_string_pretty(&r) {
             Ok(s) => {
@@ -332,17 +332,18 @@ fn main() -> ExitCode {
         Cmd::Reproduce { what } => match what {
             Reproduce::Damaren { out, json } => emit(
                 out_dir(&out)
-                    .and_then(|()| rtcd_repro::srms::reproduce_damaren(&out, &mut progress(json))),
+                    .and_then(|()| rtcd_repro::srms::reproduce_damaren(&out, &mut progress(json)).map_err(|e| e.to_string())),
                 json,
             ),
             Reproduce::Sonar { out, scale, json } => emit(
                 out_dir(&out)
-                    .and_then(|()| rtcd_repro::sonar::reproduce(&out, scale, &mut progress(json))),
+                    .and_then(|()| rtcd_repro::sonar::reproduce(&out, scale, &mut progress(json)).map_err(|e| e.to_string())),
                 json,
             ),
             Reproduce::Conveyor { out, trials, json } => emit(
                 out_dir(&out).and_then(|()| {
                     rtcd_repro::conveyor::reproduce(&out, trials, &mut progress(json))
+                        .map_err(|e| e.to_string())
                 }),
                 json,
             ),
