@@ -9,6 +9,8 @@ use serde::Deserialize;
 
 pub use crate::sensor_faults::SensorFaultConfig;
 
+use crate::error::WorldError;
+
 /// The repository's example, which is also every default.
 pub const EXAMPLE: &str = include_str!("../../config/bench.toml");
 
@@ -138,7 +140,8 @@ impl World {
     pub fn parse(text: &str) -> Result<Self, ConfigError> {
         let w: World =
             toml::from_str(text).map_err(|e| ConfigError::Parse(one_line_toml_error(&e, text)))?;
-        w.validate().map_err(ConfigError::Invalid)?;
+        w.validate()
+            .map_err(|e| ConfigError::Invalid(e.to_string()))?;
         Ok(w)
     }
 
@@ -155,10 +158,10 @@ impl World {
         }
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), WorldError> {
         let c = &self.conveyor;
-        c.params().validate().map_err(|e| format!("conveyor.{e}"))?;
-        finite_in(
+        c.params().validate().map_err(WorldError::Conveyor)?;
+        in_range(
             "conveyor.belt_speed_m_per_s",
             c.belt_speed_m_per_s,
             0.0,
@@ -169,21 +172,28 @@ impl World {
             validate_reflector(&format!("sonar.reflectors[{i}]"), r)?;
         }
         let s = &self.srms;
-        finite_in("srms.payload_scale", s.payload_scale, 1e-4, 100.0)?;
+        in_range("srms.payload_scale", s.payload_scale, 1e-4, 100.0)?;
         for (i, v) in s.theta_initial_rad.iter().enumerate() {
-            finite_in(&format!("srms.theta_initial_rad[{i}]"), *v, -3.0, 3.0)?;
+            in_range(&format!("srms.theta_initial_rad[{i}]"), *v, -3.0, 3.0)?;
         }
         if !(1..=100).contains(&s.substeps) {
-            return Err(format!("srms.substeps: {} is outside 1..=100", s.substeps));
+            return Err(WorldError::Substeps {
+                substeps: s.substeps,
+            });
         }
         s.faults.validate("srms.faults")
     }
 }
 
-pub fn validate_reflector(key: &str, r: &ReflectorConfig) -> Result<(), String> {
-    finite_in(&format!("{key}.range_m"), r.range_m, 0.05, 20.0)?;
-    finite_in(&format!("{key}.bearing_deg"), r.bearing_deg, -89.0, 89.0)?;
-    finite_in(&format!("{key}.strength"), r.strength, 0.0, 1e6)
+/// The daemon's range check, its text kept as the error's.
+fn in_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), WorldError> {
+    finite_in(key, v, lo, hi).map_err(WorldError::Range)
+}
+
+pub fn validate_reflector(key: &str, r: &ReflectorConfig) -> Result<(), WorldError> {
+    in_range(&format!("{key}.range_m"), r.range_m, 0.05, 20.0)?;
+    in_range(&format!("{key}.bearing_deg"), r.bearing_deg, -89.0, 89.0)?;
+    in_range(&format!("{key}.strength"), r.strength, 0.0, 1e6)
 }
 
 #[cfg(test)]

@@ -4,6 +4,8 @@
 //! 12 us) and "# Histogram Overflows: K" for those beyond N us; percentiles are read off that.
 
 use serde::Serialize;
+
+use crate::error::BenchError;
 use std::process::{Child, Command, Stdio};
 
 /// Wake-up latency percentiles of a cyclictest run, microseconds.
@@ -58,7 +60,7 @@ pub fn spawn(
 }
 
 /// Reads cyclictest's `-h` output.
-pub fn parse_histogram(text: &str) -> Result<CyclictestFigures, String> {
+pub fn parse_histogram(text: &str) -> Result<CyclictestFigures, BenchError> {
     let mut buckets: Vec<(u64, u64)> = Vec::new();
     let mut overflows = 0;
     let mut max_line = None;
@@ -87,7 +89,7 @@ pub fn parse_histogram(text: &str) -> Result<CyclictestFigures, String> {
     let in_range: u64 = buckets.iter().map(|b| b.1).sum();
     let total = in_range + overflows;
     if total == 0 {
-        return Err("cyclictest printed no histogram".into());
+        return Err(BenchError::NoHistogram);
     }
     let quantile = |q: f64| -> f64 {
         let want = (q * total as f64).ceil() as u64;

@@ -14,9 +14,12 @@ pub mod cli;
 pub mod config;
 pub mod cyclictest;
 pub mod demo;
+pub mod error;
 pub mod hardware;
 pub mod lockstep;
 pub mod machine;
 pub mod procs;
 pub mod sensor_faults;
 pub mod soak;
+
+pub use error::{BenchError, WorldError};

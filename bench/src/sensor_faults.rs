@@ -9,6 +9,8 @@
 use rtcd_hal::wire::{ConveyorSensors, SrmsSensors};
 use serde::{Deserialize, Serialize};
 
+use crate::error::WorldError;
+
 /// How a sensor lies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -75,10 +77,10 @@ pub struct FaultKinds {
 }
 
 impl TryFrom<Vec<SensorFaultKind>> for FaultKinds {
-    type Error = String;
-    fn try_from(v: Vec<SensorFaultKind>) -> Result<Self, String> {
+    type Error = WorldError;
+    fn try_from(v: Vec<SensorFaultKind>) -> Result<Self, WorldError> {
         if v.len() > MAX_KINDS {
-            return Err(format!("{} kinds listed, at most {MAX_KINDS}", v.len()));
+            return Err(WorldError::TooManyKinds { listed: v.len() });
         }
         let mut k = FaultKinds::default();
         k.kinds[..v.len()].copy_from_slice(&v);
@@ -121,26 +123,26 @@ impl Default for SensorFaultConfig {
 
 impl SensorFaultConfig {
     /// A one-line reason naming the key, if the schedule is unusable.
-    pub fn validate(&self, key: &str) -> Result<(), String> {
+    pub fn validate(&self, key: &str) -> Result<(), WorldError> {
         let ok = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
         if !ok(self.start_s, 0.0, 1e6) {
-            return Err(format!(
-                "{key}.start_s: {} is outside 0..=1e6",
-                self.start_s
-            ));
+            return Err(WorldError::FaultStart {
+                key: key.to_owned(),
+                start_s: self.start_s,
+            });
         }
         if !ok(self.every_s, 0.001, 1e6) {
-            return Err(format!(
-                "{key}.every_s: {} is outside 0.001..=1e6",
-                self.every_s
-            ));
+            return Err(WorldError::FaultEvery {
+                key: key.to_owned(),
+                every_s: self.every_s,
+            });
         }
         if !ok(self.duration_ms, 0.001, self.every_s * 1e3) {
-            return Err(format!(
-                "{key}.duration_ms: {} must be above 0 and at most every_s ({} ms)",
-                self.duration_ms,
-                self.every_s * 1e3
-            ));
+            return Err(WorldError::FaultDuration {
+                key: key.to_owned(),
+                duration_ms: self.duration_ms,
+                every_ms: self.every_s * 1e3,
+            });
         }
         Ok(())
     }
@@ -397,7 +399,11 @@ mod tests {
             duration_ms: 3_000.0,
             ..Default::default()
         };
-        assert!(bad.validate("k").unwrap_err().starts_with("k.duration_ms"));
+        assert!(bad
+            .validate("k")
+            .unwrap_err()
+            .to_string()
+            .starts_with("k.duration_ms"));
         assert!(SensorFaultConfig::default().validate("k").is_ok());
     }
 

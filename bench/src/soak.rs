@@ -5,6 +5,8 @@
 use serde::Serialize;
 use serde_json::Value;
 
+use crate::error::BenchError;
+
 /// Resident memory may grow by at most this from the end of warm-up to the end, KiB.
 pub const RSS_GROWTH_LIMIT_KIB: i64 = 1024;
 
@@ -120,8 +122,10 @@ pub fn verdict(r: &Value) -> Verdict {
 }
 
 /// "90", "90s", "10m", "1h", "1h30m": a duration in seconds, or a one-line error.
-pub fn parse_duration_s(text: &str) -> Result<f64, String> {
-    let bad = || format!("duration '{text}': use e.g. 90s, 10m, 1h or 1h30m");
+pub fn parse_duration_s(text: &str) -> Result<f64, BenchError> {
+    let bad = || BenchError::Duration {
+        text: text.to_owned(),
+    };
     let t = text.trim();
     if t.is_empty() {
         return Err(bad());
@@ -226,7 +230,7 @@ mod tests {
         assert_eq!(parse_duration_s("1h30m").unwrap(), 5400.0);
         assert_eq!(parse_duration_s("2.5m").unwrap(), 150.0);
         for bad in ["", "h", "10x", "-5", "1h30", "0s", "nan"] {
-            let e = parse_duration_s(bad).unwrap_err();
+            let e = parse_duration_s(bad).unwrap_err().to_string();
             assert!(e.contains("duration") && !e.contains('\n'), "{bad}: {e}");
         }
     }

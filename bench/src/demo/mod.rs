@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use serde_json::{json, Value};
 
 use crate::cyclictest;
+use crate::error::BenchError;
 use rtcd::config::{Config, EXAMPLE};
 
 pub mod verdict;
@@ -19,14 +20,12 @@ pub use rtcd::process::{EXIT_DEMO_FAILED, EXIT_NOT_CLEAN};
 
 /// The rtcd-bench binary beside the running one (a tool of rtcd-tools starting the demo's
 /// processes), or a one-line error saying how to build it.
-pub fn bench_exe_beside_me() -> Result<PathBuf, String> {
+pub fn bench_exe_beside_me() -> Result<PathBuf, BenchError> {
     std::env::current_exe()
         .ok()
         .and_then(|p| p.parent().map(|d| d.join("rtcd-bench")))
         .filter(|p| p.exists())
-        .ok_or_else(|| {
-            "no rtcd-bench binary beside this one (cargo build --release -p rtcd-bench)".to_string()
-        })
+        .ok_or(BenchError::NoBenchBinary)
 }
 
 pub struct DemoOptions {
@@ -52,9 +51,14 @@ struct Proc {
 }
 
 impl Proc {
-    fn spawn(name: &'static str, exe: &Path, args: &[&str], dir: &Path) -> Result<Self, String> {
+    fn spawn(
+        name: &'static str,
+        exe: &Path,
+        args: &[&str],
+        dir: &Path,
+    ) -> Result<Self, BenchError> {
         let log = dir.join(format!("{name}.log"));
-        let f = std::fs::File::create(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+        let f = std::fs::File::create(&log).map_err(BenchError::io(&log))?;
         let child = Command::new(exe)
             .args(args)
             .env(
@@ -62,10 +66,14 @@ impl Proc {
                 std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()),
             )
             .stdin(Stdio::null())
-            .stdout(f.try_clone().map_err(|e| e.to_string())?)
+            .stdout(f.try_clone()?)
             .stderr(f)
             .spawn()
-            .map_err(|e| format!("cannot start {name} ({}): {e}", exe.display()))?;
+            .map_err(|source| BenchError::Start {
+                name,
+                exe: exe.to_path_buf(),
+                source,
+            })?;
         Ok(Self { name, child, log })
     }
 
@@ -111,9 +119,9 @@ impl Proc {
 /// Builds the demo's configuration: the given file (or the repository's example, with the SRMS
 /// arm switched on: the demo shows every plant) with its own instance and trace folder, so that
 /// it never meets an installed daemon.
-fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(toml::Table, Config), String> {
+fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(toml::Table, Config), BenchError> {
     let text = match base {
-        Some(p) => std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
+        Some(p) => std::fs::read_to_string(p).map_err(BenchError::io(p))?,
         None => EXAMPLE.to_string(),
     };
     let mut table = rtcd::config::retarget(
@@ -130,7 +138,7 @@ fn demo_config(base: Option<&Path>, dir: &Path) -> Result<(toml::Table, Config),
             t.insert("enabled".into(), toml::Value::Boolean(true));
         }
     }
-    let out = toml::to_string(&table).map_err(|e| e.to_string())?;
+    let out = toml::to_string(&table)?;
     let cfg = Config::parse(&out)?;
     Ok((table, cfg))
 }
@@ -143,16 +151,21 @@ pub const WIDEN_BOUND_NS: u64 = 50_000_000;
 pub const CHECK_SECONDS: f64 = 3.0;
 
 /// Sets `key` (dotted, "srms.task.stale_after_periods") in a configuration table.
-fn set_key(table: &mut toml::Table, key: &str, value: u32) -> Result<(), String> {
+fn set_key(table: &mut toml::Table, key: &str, value: u32) -> Result<(), BenchError> {
     let mut parts: Vec<&str> = key.split('.').collect();
-    let last = parts.pop().ok_or_else(|| format!("empty key {key:?}"))?;
+    let last = parts.pop().ok_or_else(|| BenchError::EmptyKey {
+        key: key.to_owned(),
+    })?;
     let mut t = table;
     for part in parts {
         t = t
             .entry(part.to_string())
             .or_insert_with(|| toml::Value::Table(Default::default()))
             .as_table_mut()
-            .ok_or_else(|| format!("{key}: {part} is not a table"))?;
+            .ok_or_else(|| BenchError::NotATable {
+                key: key.to_owned(),
+                part: part.to_owned(),
+            })?;
     }
     t.insert(last.to_string(), toml::Value::Integer(value.into()));
     Ok(())
@@ -166,7 +179,7 @@ fn fit_to_machine(
     cfg: Config,
     strict: bool,
     progress: bool,
-) -> Result<(String, Config, Value, Vec<String>), String> {
+) -> Result<(String, Config, Value, Vec<String>), BenchError> {
     let report = crate::machine::check(
         &cfg,
         &crate::machine::CheckOptions {
@@ -183,7 +196,7 @@ fn fit_to_machine(
             widened.push(w.to_string());
         }
     }
-    let text = toml::to_string(&table).map_err(|e| e.to_string())?;
+    let text = toml::to_string(&table)?;
     let parsed = Config::parse(&text)?;
     let report = serde_json::to_value(&report).unwrap_or(Value::Null);
     Ok((text, parsed, report, widened))
@@ -220,17 +233,17 @@ fn rss_warmup_s(seconds: f64) -> f64 {
 }
 
 /// Runs the demo and returns its report (what `--json` prints).
-pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
+pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
     if let Some(s) = opts.seconds {
         if !(s.is_finite() && s > 0.0 && s <= 86_400.0) {
-            return Err(format!("--seconds {s}: must be above 0 and at most 86400"));
+            return Err(BenchError::Seconds { seconds: s });
         }
     }
     let dir = opts
         .run_dir
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join(format!("rtcd-demo-{}", std::process::id())));
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    std::fs::create_dir_all(&dir).map_err(BenchError::io(&dir))?;
     let (table, cfg) = demo_config(opts.config.as_deref(), &dir)?;
     if !opts.json {
         eprintln!(
@@ -262,7 +275,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
     };
     let opt_seconds = seconds_run;
     let cfg_path = dir.join("rtcd.toml");
-    std::fs::write(&cfg_path, text).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+    std::fs::write(&cfg_path, text).map_err(BenchError::io(&cfg_path))?;
     // The world the plant runs is a copy in the run's folder, checked before anything starts.
     let world_text = match &opts.world {
         Some(p) => rtcd::config::load_with(p, |t| {
@@ -273,12 +286,11 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
     };
     let world = crate::config::World::parse(&world_text)?;
     let world_path = dir.join("bench.toml");
-    std::fs::write(&world_path, &world_text)
-        .map_err(|e| format!("{}: {e}", world_path.display()))?;
+    std::fs::write(&world_path, &world_text).map_err(BenchError::io(&world_path))?;
     let worlds = world_path.display().to_string();
     let exe = match &opts.exe {
         Some(p) => p.clone(),
-        None => std::env::current_exe().map_err(|e| format!("cannot find my own binary: {e}"))?,
+        None => std::env::current_exe().map_err(BenchError::OwnBinary)?,
     };
     let cfgs = cfg_path.display().to_string();
     let actuator_stats = dir.join("actuator.json");
@@ -344,12 +356,15 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
 
     let seconds = opt_seconds.ceil() as u64;
     let cyclic = if cyclictest::installed() {
-        let out = std::fs::File::create(dir.join("cyclictest.txt")).map_err(|e| e.to_string())?;
+        let out = std::fs::File::create(dir.join("cyclictest.txt"))?;
         let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
-        Some(
-            cyclictest::spawn(period_us, cfg.conveyor.task.priority, Some(1), seconds, out)
-                .map_err(|e| e.to_string())?,
-        )
+        Some(cyclictest::spawn(
+            period_us,
+            cfg.conveyor.task.priority,
+            Some(1),
+            seconds,
+            out,
+        )?)
     } else {
         say("rtcd-bench demo: cyclictest is not installed (apt-get install rt-tests): no baseline in this run");
         None
@@ -376,7 +391,11 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         }
         for p in procs.iter_mut() {
             if let Ok(Some(st)) = p.child.try_wait() {
-                early_exit = Some(format!("{} exited early ({st}):\n{}", p.name, p.log_tail()));
+                early_exit = Some(BenchError::EarlyExit {
+                    name: p.name,
+                    status: st,
+                    log_tail: p.log_tail(),
+                });
             }
         }
         if early_exit.is_some() {
@@ -429,9 +448,12 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         return Err(e);
     }
 
-    let read = |p: &Path| -> Result<Value, String> {
-        let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
+    let read = |p: &Path| -> Result<Value, BenchError> {
+        let text = std::fs::read_to_string(p).map_err(BenchError::io(p))?;
+        serde_json::from_str(&text).map_err(|source| BenchError::Json {
+            path: p.to_path_buf(),
+            source,
+        })
     };
     let daemon = read(&dir.join("trace").join("summary.json"))?;
     let actuator = read(&actuator_stats)?;
@@ -564,7 +586,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, String> {
         &verdict_path,
         serde_json::to_string_pretty(&verdict_file).unwrap_or_default(),
     )
-    .map_err(|e| format!("{}: {e}", verdict_path.display()))?;
+    .map_err(BenchError::io(&verdict_path))?;
     let run_report = render_report(&dir.join("trace"), &dir.join("report"));
     let report = json!({
         "run_report": run_report,

@@ -7,6 +7,8 @@
 //! actuator reports DRIVING (its safe output is 0 N m, loop included).
 
 use rtcd::config::Config;
+
+use crate::error::BenchError;
 use rtcd::tasks::srms::{build_law, JOINTS};
 use rtcd_control::mutip::MuTip;
 use rtcd_hal::wire::SrmsSensors;
@@ -36,10 +38,15 @@ pub struct SimulatedArm {
 impl SimulatedArm {
     /// The arm of `world`, at rest at its initial joint angles, stepping the task period of
     /// `cfg` in `world.substeps` steps; its drives' rate loop is the configured law's.
-    pub fn new(cfg: &Config, world: &SrmsWorld) -> Result<Self, String> {
+    pub fn new(cfg: &Config, world: &SrmsWorld) -> Result<Self, BenchError> {
         let p = world;
-        let model = Srms::new(SrmsParams::with_payload_scale(p.payload_scale))
-            .map_err(|e| format!("srms: {e}"))?;
+        let model =
+            Srms::new(SrmsParams::with_payload_scale(p.payload_scale)).map_err(|source| {
+                BenchError::Model {
+                    part: "srms",
+                    source,
+                }
+            })?;
         let mut q = VecQ::zeros();
         for (i, th) in p.theta_initial_rad.iter().enumerate() {
             q[i] = *th;
@@ -94,7 +101,7 @@ impl SimulatedArm {
         outer_nm: &[f64; JOINTS],
         driving: bool,
         periods: u64,
-    ) -> Result<(), String> {
+    ) -> Result<(), rtcd_sim::SimError> {
         let outer = if driving { *outer_nm } else { [0.0; JOINTS] };
         let brake = self.brake_nm_s_per_rad;
         let drive_loop = &self.drive_loop;

@@ -4,6 +4,7 @@
 use rtcd_sim::sonar::{Reflector, Scene, SonarSim};
 
 use crate::config::{validate_reflector, ReflectorConfig, SonarScene};
+use crate::error::BenchError;
 
 /// The simulated array and its scene: the configured reflectors plus intruders.
 pub struct SimulatedArray {
@@ -13,12 +14,15 @@ pub struct SimulatedArray {
 }
 
 impl SimulatedArray {
-    pub fn new(scene: &SonarScene) -> Result<Self, String> {
+    pub fn new(scene: &SonarScene) -> Result<Self, BenchError> {
         let sim = SonarSim::new(rtcd_sim::sonar::SonarConfig {
             seed: scene.seed,
             ..Default::default()
         })
-        .map_err(|e| format!("sonar: {e}"))?;
+        .map_err(|source| BenchError::Model {
+            part: "sonar",
+            source,
+        })?;
         let reflectors: Vec<Reflector> = scene
             .reflectors
             .iter()
@@ -48,7 +52,7 @@ impl SimulatedArray {
 
 /// Reads an intruder file: `[[reflectors]]` tables with `range_m`, `bearing_deg`, `strength`.
 /// A missing file is an empty list; a malformed one is an error naming the file.
-pub fn read_intruders(path: &std::path::Path) -> Result<Vec<Reflector>, String> {
+pub fn read_intruders(path: &std::path::Path) -> Result<Vec<Reflector>, BenchError> {
     #[derive(serde::Deserialize)]
     #[serde(deny_unknown_fields)]
     struct File {
@@ -58,16 +62,18 @@ pub fn read_intruders(path: &std::path::Path) -> Result<Vec<Reflector>, String> 
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(format!("{}: {e}", path.display())),
+        Err(e) => return Err(BenchError::io(path)(e)),
     };
-    let f: File =
-        toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))?;
+    let f: File = toml::from_str(&text).map_err(|source| BenchError::Intruders {
+        path: path.to_path_buf(),
+        source,
+    })?;
     f.reflectors
         .iter()
         .enumerate()
         .map(|(i, r)| {
             validate_reflector(&format!("{}: reflectors[{i}]", path.display()), r)?;
-            Ok(r.reflector())
+            Ok::<_, BenchError>(r.reflector())
         })
         .collect()
 }

@@ -17,6 +17,7 @@ use super::audit::CommandAudit;
 use super::harness::Lockstep;
 use super::sonar::SonarLockstep;
 use crate::config::World;
+use crate::error::BenchError;
 use crate::hardware::cell::conveyor_sample;
 use crate::sensor_faults::{Delivery, SensorFaults};
 use rtcd::config::Config;
@@ -96,7 +97,7 @@ pub type ConveyorLockstep = Lockstep<LockstepTask, ConveyorSim>;
 impl Lockstep<LockstepTask, ConveyorSim> {
     /// Builds the task and the simulated cell from a configuration; `ring_records` bounds the
     /// telemetry kept between drains.
-    pub fn new(cfg: &Config, world: &World, ring_records: usize) -> Result<Self, String> {
+    pub fn new(cfg: &Config, world: &World, ring_records: usize) -> Result<Self, BenchError> {
         let c = &cfg.conveyor;
         let p = ConveyorParams::from_config(cfg)?;
         let clock: VirtualClock = Rc::new(Cell::new(0));
@@ -106,13 +107,17 @@ impl Lockstep<LockstepTask, ConveyorSim> {
         let (detections_tx, detections_rx) = mailbox::<SonarDetections>(&clock);
         let sonar = SonarLockstep::new(cfg, &world.sonar, p.period_ns, detections_tx)?;
         let cell =
-            ConveyorCell::new(world.conveyor.params()).map_err(|e| format!("conveyor: {e}"))?;
+            ConveyorCell::new(world.conveyor.params()).map_err(|source| BenchError::Model {
+                part: "conveyor",
+                source,
+            })?;
         let drive = CommandGuard::new(GuardParams {
             channels: 1,
             output_limit: c.actuator.output_limit,
             deadline_ns: p.period_ns * c.actuator.freshness_periods as u64,
         });
-        let task = ConveyorTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx)?;
+        let task = ConveyorTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx)
+            .map_err(BenchError::Daemon)?;
         let sim = ConveyorSim {
             clock,
             cell,

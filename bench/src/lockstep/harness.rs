@@ -5,6 +5,7 @@
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
+use crate::error::BenchError;
 use rtcd::ring::{ring, Consumer, Producer};
 use rtcd::rt::ticker::VirtualTicker;
 use rtcd::scheduler::{self, CycleHooks, Health};
@@ -91,10 +92,8 @@ impl<T: Task, H: CycleHooks> Lockstep<T, H> {
         cycles: u64,
         slice: u64,
         writer: impl FnOnce(Consumer<Record>) -> TraceWriter,
-    ) -> Result<(WriterResult, f64), String> {
-        let consumer = self
-            .take_telemetry()
-            .ok_or("the telemetry was taken already")?;
+    ) -> Result<(WriterResult, f64), BenchError> {
+        let consumer = self.take_telemetry().ok_or(BenchError::TelemetryTaken)?;
         let done = Arc::new(AtomicBool::new(false));
         let thread = {
             let w = writer(consumer);
@@ -114,8 +113,8 @@ impl<T: Task, H: CycleHooks> Lockstep<T, H> {
         let wall_s = t0.elapsed().as_secs_f64();
         done.store(true, std::sync::atomic::Ordering::Release);
         match thread.join() {
-            Ok(r) => r.map(|r| (r, wall_s)),
-            Err(_) => Err("the trace writer panicked".into()),
+            Ok(r) => r.map(|r| (r, wall_s)).map_err(BenchError::Daemon),
+            Err(_) => Err(BenchError::WriterPanicked),
         }
     }
 }

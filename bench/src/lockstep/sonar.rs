@@ -10,6 +10,7 @@ use rtcd::tasks::sonar::Locator;
 use rtcd_hal::inproc::MailSender;
 
 use crate::config::SonarScene;
+use crate::error::BenchError;
 use crate::hardware::sonar::SimulatedArray;
 
 /// The array and the sonar task in lockstep: a ping every `every` cycles, rendered and located.
@@ -31,7 +32,7 @@ impl SonarLockstep {
         scene: &SonarScene,
         period_ns: u64,
         tx: MailSender<SonarDetections>,
-    ) -> Result<Option<Self>, String> {
+    ) -> Result<Option<Self>, BenchError> {
         if !cfg.sonar.enabled {
             return Ok(None);
         }
@@ -39,7 +40,7 @@ impl SonarLockstep {
         let frame = vec![0i16; array.frame_len()];
         Ok(Some(SonarLockstep {
             array,
-            locator: Locator::new()?,
+            locator: Locator::new().map_err(BenchError::Daemon)?,
             frame,
             every: ((1e9 / cfg.sonar.ping_rate_hz) as u64 / period_ns).max(1),
             cycle: 0,

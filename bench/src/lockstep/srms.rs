@@ -21,6 +21,7 @@ use super::audit::CommandAudit;
 use super::harness::Lockstep;
 use super::sonar::SonarLockstep;
 use crate::config::World;
+use crate::error::BenchError;
 use crate::hardware::arm::SimulatedArm;
 use crate::sensor_faults::{Delivery, SensorFaults};
 use rtcd::config::Config;
@@ -105,7 +106,7 @@ type LockstepTask = SrmsTask<
 pub type SrmsLockstep = Lockstep<LockstepTask, SrmsSim>;
 
 impl Lockstep<LockstepTask, SrmsSim> {
-    pub fn new(cfg: &Config, world: &World, ring_records: usize) -> Result<Self, String> {
+    pub fn new(cfg: &Config, world: &World, ring_records: usize) -> Result<Self, BenchError> {
         let p = SrmsTaskParams::from_config(cfg)?;
         let clock: VirtualClock = Rc::new(Cell::new(0));
         let (sensors_tx, sensors_rx) = mailbox::<SrmsSensors>(&clock);
@@ -153,9 +154,9 @@ pub fn run_for(
     cfg: &Config,
     world: &World,
     seconds: f64,
-) -> Result<(SrmsRunFigures, f64, u64), String> {
+) -> Result<(SrmsRunFigures, f64, u64), BenchError> {
     let mut ls = SrmsLockstep::new(cfg, world, 1 << 12)?;
-    let mut telemetry = ls.take_telemetry().ok_or("no telemetry")?;
+    let mut telemetry = ls.take_telemetry().ok_or(BenchError::NoTelemetry)?;
     let cycles = (seconds * 1e9 / cfg.srms.task.period_ns() as f64).round() as u64;
     let t0 = std::time::Instant::now();
     let mut left = cycles;

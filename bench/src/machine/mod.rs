@@ -792,7 +792,7 @@ pub fn check(cfg: &Config, opts: &CheckOptions) -> MachineReport {
             Some("not installed (apt-get install rt-tests): no baseline".to_string()),
         )
     } else {
-        let b: Vec<Option<Result<wakeup::Baseline, String>>> = plans
+        let b: Vec<Option<Result<wakeup::Baseline, crate::error::BenchError>>> = plans
             .iter()
             .enumerate()
             .map(|(i, p)| Some(wakeup::start_cyclictest(p, seconds, ncpu, i)))
@@ -859,7 +859,7 @@ pub fn check(cfg: &Config, opts: &CheckOptions) -> MachineReport {
         m.cyclictest = b.take().map(|b| match b {
             Ok(b) => wakeup::finish(b, m),
             Err(e) => wakeup::CyclictestRun {
-                error: Some(e),
+                error: Some(e.to_string()),
                 ..Default::default()
             },
         });

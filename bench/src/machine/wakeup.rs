@@ -9,6 +9,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::cyclictest::{self, CyclictestFigures};
+use crate::error::BenchError;
 use rtcd::rt::setup::{setup_current_thread, RtReport};
 use rtcd::rt::ticker::{RealTicker, Ticker};
 use rtcd::telemetry::summary::{LatencyHistogram, Percentiles};
@@ -168,12 +169,12 @@ pub fn start_cyclictest(
     seconds: f64,
     ncpu: usize,
     index: usize,
-) -> Result<Baseline, String> {
+) -> Result<Baseline, BenchError> {
     let out = std::env::temp_dir().join(format!(
         "rtcd-check-machine-{}-{index}.txt",
         std::process::id()
     ));
-    let file = std::fs::File::create(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let file = std::fs::File::create(&out).map_err(BenchError::io(&out))?;
     let cpu = other_cpu(plan.cpu, ncpu);
     // cyclictest's -D takes whole seconds: round up, and stop it at our end.
     let whole = seconds.ceil().max(1.0) as u64;
@@ -187,7 +188,7 @@ pub fn start_cyclictest(
         }),
         Err(e) => {
             let _ = std::fs::remove_file(&out);
-            Err(format!("cannot start cyclictest: {e}"))
+            Err(BenchError::StartCyclictest(e))
         }
     }
 }

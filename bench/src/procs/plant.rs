@@ -24,6 +24,7 @@ use rtcd_hal::clock::monotonic_ns;
 
 use super::keep_up::{periods_due, KeepUp, Verdict};
 use crate::config::{SonarScene, SrmsWorld, World};
+use crate::error::BenchError;
 use crate::hardware::arm::SimulatedArm;
 use crate::hardware::cell::conveyor_sample;
 use crate::hardware::sonar::{read_intruders, SimulatedArray};
@@ -102,17 +103,24 @@ pub fn run(config_path: &Path, world_path: Option<&Path>, stats_path: Option<&Pa
     }
 }
 
-fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<(), String> {
-    let stop = rtcd::process::stop_flag()?;
+/// The simulated parts started on threads of their own, as their errors name them.
+const SONAR_ARRAY: &str = "the sonar array";
+const SRMS_ARM: &str = "the SRMS arm";
+
+fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<(), BenchError> {
+    let stop = rtcd::process::stop_flag().map_err(BenchError::Daemon)?;
     let sonar = if cfg.sonar.enabled {
         let (cfg, world, stop) = (cfg.clone(), world.clone(), stop.clone());
         let (tx, rx) = std::sync::mpsc::channel();
         let h = std::thread::Builder::new()
             .name("plant-sonar".into())
             .spawn(move || sonar_array(&cfg, &world.sonar, &stop, tx))
-            .map_err(|e| format!("cannot start the sonar array: {e}"))?;
+            .map_err(|source| BenchError::Thread {
+                what: SONAR_ARRAY,
+                source,
+            })?;
         rx.recv()
-            .map_err(|_| "the sonar array ended during start-up".to_string())??;
+            .map_err(|_| BenchError::EndedDuringStartUp { what: SONAR_ARRAY })??;
         Some(h)
     } else {
         None
@@ -123,16 +131,22 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
         let h = std::thread::Builder::new()
             .name("plant-srms".into())
             .spawn(move || srms_arm(&cfg, &world, &stop, tx))
-            .map_err(|e| format!("cannot start the SRMS arm: {e}"))?;
+            .map_err(|source| BenchError::Thread {
+                what: SRMS_ARM,
+                source,
+            })?;
         rx.recv()
-            .map_err(|_| "the SRMS arm ended during start-up".to_string())??;
+            .map_err(|_| BenchError::EndedDuringStartUp { what: SRMS_ARM })??;
         Some(h)
     } else {
         None
     };
     let c = &cfg.conveyor;
     let mut cell =
-        ConveyorCell::new(world.conveyor.params()).map_err(|e| format!("conveyor: {e}"))?;
+        ConveyorCell::new(world.conveyor.params()).map_err(|source| BenchError::Model {
+            part: "conveyor",
+            source,
+        })?;
     // Simulated hardware runs above the daemon and the drive: real hardware is not preempted by
     // the controller it serves.
     let mut rt = RtReport::default();
@@ -206,7 +220,7 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
     if let Some(h) = srms {
         stats.srms = h.join().ok();
     }
-    rtcd::process::write_stats(stats_path, &stats)
+    rtcd::process::write_stats(stats_path, &stats).map_err(BenchError::Daemon)
 }
 
 /// The drives' newest report as the arm holds it: what they applied and whether they drive.
@@ -246,14 +260,14 @@ fn srms_arm(
     cfg: &Config,
     world: &SrmsWorld,
     stop: &std::sync::atomic::AtomicBool,
-    ready: std::sync::mpsc::Sender<Result<(), String>>,
+    ready: std::sync::mpsc::Sender<Result<(), BenchError>>,
 ) -> SrmsPlantStats {
     let setup = (|| {
         let arm = SimulatedArm::new(cfg, world)?;
         let node = IpcNode::open(&cfg.instance, "plant-srms")?;
         let sensors = node.publisher::<SrmsSensors>(Plant::Srms, Channel::Sensors)?;
         let reports = node.subscriber::<ActuatorReport>(Plant::Srms, Channel::Reports)?;
-        Ok::<_, String>((arm, node, sensors, reports))
+        Ok::<_, BenchError>((arm, node, sensors, reports))
     })();
     let (mut arm, _node, mut sensors, mut reports) = match setup {
         Ok(s) => s,
@@ -350,20 +364,19 @@ fn sonar_array(
     cfg: &Config,
     scene: &SonarScene,
     stop: &std::sync::atomic::AtomicBool,
-    ready: std::sync::mpsc::Sender<Result<(), String>>,
+    ready: std::sync::mpsc::Sender<Result<(), BenchError>>,
 ) -> (u64, u64) {
     let setup = (|| {
         let array = SimulatedArray::new(scene)?;
         if array.frame_len() != SONAR_CHANNELS * SONAR_SAMPLES_PER_CHANNEL {
-            return Err(format!(
-                "sonar: the array renders {} samples, a frame holds {}",
-                array.frame_len(),
-                SONAR_CHANNELS * SONAR_SAMPLES_PER_CHANNEL
-            ));
+            return Err(BenchError::FrameSize {
+                renders: array.frame_len(),
+                holds: SONAR_CHANNELS * SONAR_SAMPLES_PER_CHANNEL,
+            });
         }
         let node = IpcNode::open(&cfg.instance, "plant-sonar")?;
         let frames = node.publisher::<SonarFrame>(Plant::Sonar, Channel::Frames)?;
-        Ok::<_, String>((array, node, frames))
+        Ok::<_, BenchError>((array, node, frames))
     })();
     let (mut array, _node, mut frames) = match setup {
         Ok(s) => s,

@@ -154,7 +154,7 @@ fn wakeup(
                         "max": p.max_us / c.max_us.max(1e-9),
                     });
                 }
-                Err(e) => v["cyclictest_error"] = serde_json::json!(e),
+                Err(e) => v["cyclictest_error"] = serde_json::json!(e.to_string()),
             }
         }
         println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
