@@ -7,7 +7,10 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use serde::Serialize;
 
+mod error;
 mod series;
+
+use error::LabError;
 
 #[derive(Parser)]
 #[command(
@@ -180,7 +183,10 @@ enum Reproduce {
 }
 
 /// Prints a report as text or JSON; errors are one line and exit 1.
-fn emit<T: Serialize + std::fmt::Display, E: std::fmt::Display>(r: Result<T, E>, json: bool) -> i32 {
+fn emit<T: Serialize + std::fmt::Display, E: std::fmt::Display>(
+    r: Result<T, E>,
+    json: bool,
+) -> i32 {
     match r {
         Ok(r) if json => match serde_json::to_string_pretty(&r) {
             Ok(s) => {
@@ -213,8 +219,11 @@ fn progress(json: bool) -> impl FnMut(&str) {
     }
 }
 
-fn out_dir(dir: &Path) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))
+fn out_dir(dir: &Path) -> Result<(), LabError> {
+    std::fs::create_dir_all(dir).map_err(|source| LabError::CreateDir {
+        path: dir.to_path_buf(),
+        source,
+    })
 }
 
 fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: bool) -> i32 {
@@ -331,19 +340,31 @@ fn main() -> ExitCode {
         },
         Cmd::Reproduce { what } => match what {
             Reproduce::Damaren { out, json } => emit(
-                out_dir(&out)
-                    .and_then(|()| rtcd_repro::srms::reproduce_damaren(&out, &mut progress(json)).map_err(|e| e.to_string())),
+                out_dir(&out).and_then(|()| {
+                    Ok(rtcd_repro::srms::reproduce_damaren(
+                        &out,
+                        &mut progress(json),
+                    )?)
+                }),
                 json,
             ),
             Reproduce::Sonar { out, scale, json } => emit(
-                out_dir(&out)
-                    .and_then(|()| rtcd_repro::sonar::reproduce(&out, scale, &mut progress(json)).map_err(|e| e.to_string())),
+                out_dir(&out).and_then(|()| {
+                    Ok(rtcd_repro::sonar::reproduce(
+                        &out,
+                        scale,
+                        &mut progress(json),
+                    )?)
+                }),
                 json,
             ),
             Reproduce::Conveyor { out, trials, json } => emit(
                 out_dir(&out).and_then(|()| {
-                    rtcd_repro::conveyor::reproduce(&out, trials, &mut progress(json))
-                        .map_err(|e| e.to_string())
+                    Ok(rtcd_repro::conveyor::reproduce(
+                        &out,
+                        trials,
+                        &mut progress(json),
+                    )?)
                 }),
                 json,
             ),

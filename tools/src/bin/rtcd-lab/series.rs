@@ -15,6 +15,8 @@ use rtcd::process::{EXIT_CANTCREAT, EXIT_NOPERM, EXIT_OSERR, EXIT_UNAVAILABLE};
 use serde::Serialize;
 use serde_json::Value;
 
+use crate::error::LabError;
+
 /// What runs beside the demo.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -131,8 +133,8 @@ pub fn row(run: usize, exit_code: i32, r: &Value) -> Row {
 }
 
 /// Starts the load: child processes of this binary (`rtcd-lab load cpu|fifo`).
-fn start_load(load: Load) -> Result<Vec<Child>, String> {
-    let exe = std::env::current_exe().map_err(|e| format!("cannot find my own binary: {e}"))?;
+fn start_load(load: Load) -> Result<Vec<Child>, LabError> {
+    let exe = std::env::current_exe().map_err(LabError::OwnBinary)?;
     let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
     let spawn = |args: &[&str]| {
         Command::new(&exe)
@@ -141,7 +143,10 @@ fn start_load(load: Load) -> Result<Vec<Child>, String> {
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
             .spawn()
-            .map_err(|e| format!("cannot start the load ({}): {e}", exe.display()))
+            .map_err(|source| LabError::StartLoad {
+                exe: exe.clone(),
+                source,
+            })
     };
     match load {
         Load::None => Ok(Vec::new()),
@@ -310,7 +315,7 @@ pub fn series(load: Load, runs: usize, dir: Option<PathBuf>, json: bool) -> i32 
     }
 }
 
-fn run_all(rtcd_exe: &Path, runs: usize, dir: &Path) -> Result<Vec<Row>, String> {
+fn run_all(rtcd_exe: &Path, runs: usize, dir: &Path) -> Result<Vec<Row>, LabError> {
     let mut rows = Vec::new();
     for run in 1..=runs {
         let run_dir = dir.join(format!("run-{run}"));
@@ -324,10 +329,13 @@ fn run_all(rtcd_exe: &Path, runs: usize, dir: &Path) -> Result<Vec<Row>, String>
             .stdin(Stdio::null())
             .stderr(Stdio::inherit())
             .output()
-            .map_err(|e| format!("cannot run {}: {e}", rtcd_exe.display()))?;
+            .map_err(|source| LabError::RunDemo {
+                exe: rtcd_exe.to_path_buf(),
+                source,
+            })?;
         let code = out.status.code().unwrap_or(-1);
         let report: Value = serde_json::from_slice(&out.stdout)
-            .map_err(|e| format!("run {run}: the demo's JSON is unreadable ({e}); exit {code}"))?;
+            .map_err(|source| LabError::DemoJson { run, code, source })?;
         let r = row(run, code, &report);
         eprintln!(
             "rtcd-lab demo-series: run {run}: {}",
