@@ -44,8 +44,10 @@ pub enum ExportError {
     },
     /// The folder holds no `trace-<plant>.csv`.
     NoTraces { dir: PathBuf },
-    /// The trace reader's own one-line error (an empty file, an unreadable header).
-    Trace(String),
+    /// The trace reader's error (an empty file, an unreadable header).
+    Trace(crate::error::ReportError),
+    /// A trace given without any of its files.
+    NoParts,
     /// A file could not be read.
     Read {
         file: PathBuf,
@@ -101,7 +103,8 @@ impl fmt::Display for ExportError {
                 "{}: no trace-<plant>.csv in the folder (is this a run folder?)",
                 dir.display()
             ),
-            ExportError::Trace(e) => f.write_str(e),
+            ExportError::Trace(e) => e.fmt(f),
+            ExportError::NoParts => f.write_str("a trace without files"),
             ExportError::Read { file, source } => write!(f, "{}: {source}", file.display()),
             ExportError::FieldCount {
                 file,
@@ -170,6 +173,7 @@ impl std::error::Error for ExportError {
             | ExportError::Read { source, .. }
             | ExportError::Create { source, .. } => Some(source),
             ExportError::Mcap { source, .. } => Some(source),
+            ExportError::Trace(e) => Some(e),
             _ => None,
         }
     }

@@ -30,10 +30,7 @@ pub struct Parts {
 impl Parts {
     /// Opens the first part and reads its header.
     pub fn open(files: Vec<PathBuf>) -> Result<Self, ExportError> {
-        let first = files
-            .first()
-            .cloned()
-            .ok_or_else(|| ExportError::Trace("a trace without files".into()))?;
+        let first = files.first().cloned().ok_or(ExportError::NoParts)?;
         let columns = crate::trace::header(&first).map_err(ExportError::Trace)?;
         let header = columns.names().join(",");
         let mut p = Self {

@@ -7,8 +7,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use serde::Serialize;
 
+mod error;
 mod export;
 mod series;
+
+use error::LabError;
 
 #[derive(Parser)]
 #[command(
@@ -184,7 +187,10 @@ enum Reproduce {
 }
 
 /// Prints a report as text or JSON; errors are one line and exit 1.
-fn emit<T: Serialize + std::fmt::Display>(r: Result<T, String>, json: bool) -> i32 {
+fn emit<T: Serialize + std::fmt::Display, E: std::fmt::Display>(
+    r: Result<T, E>,
+    json: bool,
+) -> i32 {
     match r {
         Ok(r) if json => match serde_json::to_string_pretty(&r) {
             Ok(s) => {
@@ -217,8 +223,11 @@ fn progress(json: bool) -> impl FnMut(&str) {
     }
 }
 
-fn out_dir(dir: &Path) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))
+fn out_dir(dir: &Path) -> Result<(), LabError> {
+    std::fs::create_dir_all(dir).map_err(|source| LabError::CreateDir {
+        path: dir.to_path_buf(),
+        source,
+    })
 }
 
 fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: bool) -> i32 {
@@ -336,18 +345,31 @@ fn main() -> ExitCode {
         },
         Cmd::Reproduce { what } => match what {
             Reproduce::Damaren { out, json } => emit(
-                out_dir(&out)
-                    .and_then(|()| rtcd_repro::srms::reproduce_damaren(&out, &mut progress(json))),
+                out_dir(&out).and_then(|()| {
+                    Ok(rtcd_repro::srms::reproduce_damaren(
+                        &out,
+                        &mut progress(json),
+                    )?)
+                }),
                 json,
             ),
             Reproduce::Sonar { out, scale, json } => emit(
-                out_dir(&out)
-                    .and_then(|()| rtcd_repro::sonar::reproduce(&out, scale, &mut progress(json))),
+                out_dir(&out).and_then(|()| {
+                    Ok(rtcd_repro::sonar::reproduce(
+                        &out,
+                        scale,
+                        &mut progress(json),
+                    )?)
+                }),
                 json,
             ),
             Reproduce::Conveyor { out, trials, json } => emit(
                 out_dir(&out).and_then(|()| {
-                    rtcd_repro::conveyor::reproduce(&out, trials, &mut progress(json))
+                    Ok(rtcd_repro::conveyor::reproduce(
+                        &out,
+                        trials,
+                        &mut progress(json),
+                    )?)
                 }),
                 json,
             ),
