@@ -5,7 +5,7 @@ use crate::SimError;
 use nalgebra::{Matrix3, Vector3};
 
 use super::coords::{MatQ, VecQ, BOOM_OFFSET, N_SECTIONS};
-use super::params::SrmsParams;
+use super::params::{LinkProps, SrmsParams};
 use super::quadrature::gauss_legendre;
 use super::shapes::{bending_mode, BETA_L};
 
@@ -19,6 +19,26 @@ pub(super) struct BoomData {
     pub(super) shape: [[f64; 3]; N_SECTIONS],
     /// phi1(L), phi2(L), phi1'(L), phi2'(L).
     pub(super) tip: [f64; 4],
+    /// Rotary inertia carried by the boom frame's angular velocity (the boom's rigid-body
+    /// rotation, not its elastic slopes: engineering beam theory), diagonal in that frame: about
+    /// the transverse axes y (pitch) and z (yaw), what Table I's J_pitch and J_yaw hold beyond
+    /// the sections' lumped masses; none about the roll axis x, which the sections carry with
+    /// the twist.
+    pub(super) frame_j_kgm2: Matrix3<f64>,
+}
+
+/// The transverse rotary inertia a boom's frame carries beyond its lumped sections (see
+/// [`BoomData::frame_j_kgm2`]): Table I's J_pitch and J_yaw are about the inboard joint, and the
+/// sections' masses already hold `sum m_i x_i^2` of them (`m l^2 / 3` on the Gauss points, to
+/// round-off), so the frame carries the difference (`J_roll / 2` for Table I's booms).
+fn boom_frame_inertia(link: &LinkProps, boom: &BoomData) -> Matrix3<f64> {
+    let sections_kgm2: f64 = boom.m.iter().zip(&boom.x).map(|(m, x)| m * x * x).sum();
+    let beyond = |j_kgm2: f64| (j_kgm2 - sections_kgm2).max(0.0);
+    Matrix3::from_diagonal(&Vector3::new(
+        0.0,
+        beyond(link.j_pitch_kgm2),
+        beyond(link.j_yaw_kgm2),
+    ))
 }
 
 /// The SRMS model. Construct once with [`Srms::new`]; every method afterwards is heap-free.
@@ -51,6 +71,7 @@ impl Srms {
             j: [0.0; N_SECTIONS],
             shape: [[0.0; 3]; N_SECTIONS],
             tip: [0.0; 4],
+            frame_j_kgm2: Matrix3::zeros(),
         }; 2];
         let mut k = MatQ::zeros();
         for (b, boom) in booms.iter_mut().enumerate() {
@@ -72,6 +93,7 @@ impl Srms {
             let (p1, d1) = bending_mode(0, l, l);
             let (p2, d2) = bending_mode(1, l, l);
             boom.tip = [p1, p2, d1, d2];
+            boom.frame_j_kgm2 = boom_frame_inertia(link, boom);
             let st = &params.booms[b];
             let o = BOOM_OFFSET + 6 * b;
             let kb = |j: usize| st.ei_nm2 * (BETA_L[j] / l).powi(4) * l;

@@ -17,6 +17,16 @@ pub struct LinkProps {
     pub j_yaw_kgm2: f64,
 }
 
+impl LinkProps {
+    /// The second moment of the link's mass, spread uniformly along its axis, about a transverse
+    /// axis through its inboard end: `m l^2 / 3`, the share of Table I's J_pitch and J_yaw that a
+    /// boom's distributed mass holds (the rest, `J_roll / 2` for the SRMS booms, is the
+    /// cross-section's own rotary inertia).
+    pub fn rod_about_end_kgm2(&self) -> f64 {
+        self.mass_kg * self.length_m * self.length_m / 3.0
+    }
+}
+
 /// A boom's stiffnesses.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BoomStiffness {
@@ -135,8 +145,18 @@ impl SrmsParams {
                     reason: "length, mass must be > 0 and J_roll >= 0",
                 });
             }
-            let rod = l.mass_kg * l.length_m * l.length_m / 4.0;
-            if i != 1 && i != 2 && (l.j_pitch_kgm2 < rod || l.j_yaw_kgm2 < rod) {
+            let is_boom = i == 1 || i == 2;
+            if is_boom
+                && (l.j_pitch_kgm2 < l.rod_about_end_kgm2()
+                    || l.j_yaw_kgm2 < l.rod_about_end_kgm2())
+            {
+                return Err(SimError::InvalidLink {
+                    link: i + 1,
+                    reason: "a boom's J_pitch and J_yaw about the joint must be at least m l^2 / 3",
+                });
+            }
+            let rod_cm = l.mass_kg * l.length_m * l.length_m / 4.0;
+            if !is_boom && (l.j_pitch_kgm2 < rod_cm || l.j_yaw_kgm2 < rod_cm) {
                 return Err(SimError::InvalidLink {
                     link: i + 1,
                     reason: "J_pitch and J_yaw about the joint must be at least m l^2 / 4",
