@@ -1,6 +1,7 @@
 //! The equations of motion: the mass matrix, the velocity-product forces, the generalised force
 //! and accelerations, and the Hamiltonian.
 
+use nalgebra::Matrix3;
 #[cfg(test)]
 use nalgebra::Vector3;
 
@@ -9,8 +10,15 @@ use crate::SimError;
 #[cfg(test)]
 use super::coords::N_SECTIONS;
 use super::coords::{Mat3Q, MatQ, VecQ};
-use super::frames::Kin;
+use super::frames::{Fr, Kin};
 use super::model::Srms;
+
+/// The mass matrix `T_w^T R J R^T T_w` of the rotary inertia `j` (diagonal, in the frame's axes)
+/// carried by the attitude of frame `f`.
+fn rotary_mass(f: &Fr<Mat3Q>, j: &Matrix3<f64>) -> MatQ {
+    let ji = f.rot * j * f.rot.transpose();
+    f.tw.tr_mul(&(ji * f.tw))
+}
 
 impl Srms {
     /// The mass matrix `M(q)` (symmetric positive definite).
@@ -23,14 +31,22 @@ impl Srms {
     fn mass_from_kin(&self, kin: &Kin<Mat3Q>) -> MatQ {
         let mut m = MatQ::zeros();
         for (bi, b) in kin.bodies.iter().enumerate() {
-            let ji = b.rot * self.body_j[bi] * b.rot.transpose();
-            m += b.tv.tr_mul(&b.tv) * self.body_mass[bi] + b.tw.tr_mul(&(ji * b.tw));
+            m += b.tv.tr_mul(&b.tv) * self.body_mass[bi] + rotary_mass(b, &self.body_j[bi]);
         }
-        for (bd, secs) in self.booms.iter().zip(kin.sections.iter()) {
-            for (i, s) in secs.iter().enumerate() {
-                let g = s.n.transpose() * s.tw;
-                m += s.tv.tr_mul(&s.tv) * bd.m[i] + g.tr_mul(&g) * bd.j[i];
-            }
+        for b in 0..2 {
+            m += self.boom_mass(kin, b);
+        }
+        m
+    }
+
+    /// Boom `b`'s share of the mass matrix: its sections' translational and torsional inertia
+    /// and the transverse rotary inertia its frame carries.
+    fn boom_mass(&self, kin: &Kin<Mat3Q>, b: usize) -> MatQ {
+        let bd = &self.booms[b];
+        let mut m = rotary_mass(&kin.boom_frames[b], &bd.frame_j_kgm2);
+        for (i, s) in kin.sections[b].iter().enumerate() {
+            let g = s.n.transpose() * s.tw;
+            m += s.tv.tr_mul(&s.tv) * bd.m[i] + g.tr_mul(&g) * bd.j[i];
         }
         m
     }
@@ -50,15 +66,25 @@ impl Srms {
         self.propagate(&(q + qd * delta), qd, &mut kp, true);
         self.propagate(&(q - qd * delta), qd, &mut km, true);
         let inv = 0.5 / delta;
+        // Euler's moment `I al + w x I w` of the rotary inertia `j` carried by frame `f`.
+        let euler_moment = |f: &Fr<Mat3Q>, j: &Matrix3<f64>, al: &Vector3<f64>| {
+            let w = f.tw * qd;
+            let ji = f.rot * j * f.rot.transpose();
+            ji * al + w.cross(&(ji * w))
+        };
         for bi in 0..5 {
             let b = &kin.bodies[bi];
             let a = (kp.bodies[bi].tv - km.bodies[bi].tv) * inv;
             let al = (kp.bodies[bi].tw - km.bodies[bi].tw) * inv;
-            let w = b.tw * qd;
-            let ji = b.rot * self.body_j[bi] * b.rot.transpose();
             let f = a * self.body_mass[bi];
-            let n = ji * al + w.cross(&(ji * w));
+            let n = euler_moment(b, &self.body_j[bi], &al);
             c += b.tv.tr_mul(&f) + b.tw.tr_mul(&n);
+        }
+        for bb in 0..2 {
+            let f = &kin.boom_frames[bb];
+            let al = (kp.boom_frames[bb].tw - km.boom_frames[bb].tw) * inv;
+            let n = euler_moment(f, &self.booms[bb].frame_j_kgm2, &al);
+            c += f.tw.tr_mul(&n);
         }
         for bb in 0..2 {
             let bd = &self.booms[bb];
@@ -139,20 +165,16 @@ mod tests {
     #[test]
     fn rigid_body_mass_totals() {
         // Kinetic energy of a pure translation is impossible (base fixed), but the rotation about
-        // joint 1 at home has inertia sum of the bodies' second moments about the z axis.
+        // joint 1 at home has inertia sum of the bodies' second moments about the z axis: Table
+        // I's J_yaw of every link, booms included, plus the parallel-axis terms.
         let m = model();
         let q = VecQ::zeros();
         let mm = m.mass_matrix(&q);
         let p = &m.params;
         let mut x0 = 0.0;
         let mut expect = 0.0;
-        for (i, l) in p.links.iter().enumerate() {
-            let yaw_about_own = if i == 1 || i == 2 {
-                l.mass_kg * l.length_m * l.length_m / 3.0
-            } else {
-                l.j_yaw_kgm2
-            };
-            expect += yaw_about_own + l.mass_kg * x0 * x0 + l.mass_kg * x0 * l.length_m;
+        for l in p.links.iter() {
+            expect += l.j_yaw_kgm2 + l.mass_kg * x0 * x0 + l.mass_kg * x0 * l.length_m;
             x0 += l.length_m;
         }
         let pl = &p.payload;

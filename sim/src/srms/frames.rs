@@ -98,6 +98,9 @@ pub(super) struct Sec<T: Tangent> {
 pub(super) struct Kin<T: Tangent> {
     /// Centre-of-mass frames of link 1, 4, 5, 6 and the payload.
     pub(super) bodies: [Fr<T>; 5],
+    /// The booms' root frames (after joints 2 and 3), whose rotation carries the booms'
+    /// transverse rotary inertia.
+    pub(super) boom_frames: [Fr<T>; 2],
     pub(super) sections: [[Sec<T>; N_SECTIONS]; 2],
     pub(super) ee: Fr<T>,
 }
@@ -181,6 +184,7 @@ impl Srms {
         let f6 = f5.offset_x(ls[4].length_m).revolute(&x, q[5], 5, dir);
         let ee = f6.offset_x(ls[5].length_m);
         if full {
+            out.boom_frames = [f2, f3];
             out.bodies[1] = f4.offset_x(self.body_cm[1]);
             out.bodies[2] = f5.offset_x(self.body_cm[2]);
             out.bodies[3] = f6.offset_x(self.body_cm[3]);
@@ -214,6 +218,7 @@ impl Srms {
         };
         Kin {
             bodies: [Fr::base(); 5],
+            boom_frames: [Fr::base(); 2],
             sections: [[s; N_SECTIONS]; 2],
             ee: Fr::base(),
         }

@@ -1,7 +1,7 @@
 //! Inverse dynamics `M(q) q'' + c(q, q')` without forming `M`: a forward pass of the motions and
 //! a backward pass of the inertial wrenches (checked against the mass matrix in `dynamics`).
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 use super::coords::{VecQ, BOOM_OFFSET, N_SECTIONS};
 use super::model::Srms;
@@ -27,6 +27,10 @@ impl Wrench {
         self.m += r.cross(f) + n;
     }
     #[inline(always)]
+    fn add_moment(&mut self, n: &Vector3<f64>) {
+        self.m += n;
+    }
+    #[inline(always)]
     fn add_w(&mut self, o: &Wrench) {
         self.f += o.f;
         self.m += o.m;
@@ -36,6 +40,18 @@ impl Wrench {
     fn moment_about(&self, p: &Vector3<f64>) -> Vector3<f64> {
         self.m - p.cross(&self.f)
     }
+}
+
+/// Euler's moment `I al + w x (I w)` of the rotary inertia `j` (diagonal, in the frame's axes)
+/// carried by a frame in motion `m`.
+#[inline(always)]
+fn euler_moment(m: &Mot, j: &Matrix3<f64>) -> Vector3<f64> {
+    // I = R J R^T with J diagonal: I x = R (J (R^T x)).
+    let iw = |x: &Vector3<f64>| {
+        let b = m.rot.tr_mul(x);
+        m.rot * Vector3::new(j[(0, 0)] * b.x, j[(1, 1)] * b.y, j[(2, 2)] * b.z)
+    };
+    iw(&m.al) + m.w.cross(&iw(&m.w))
 }
 
 /// What the backward pass needs of a boom: its root's axes, the tip's rotation axes and point,
@@ -53,13 +69,7 @@ impl Srms {
     /// The inertial force (about the body's centre of mass) of rigid body `bi` in motion `m`.
     #[inline(always)]
     fn body_wrench(&self, bi: usize, m: &Mot, acc: &mut Wrench) {
-        let j = &self.body_j[bi];
-        // I = R J R^T with J diagonal: I x = R (J (R^T x)).
-        let iw = |x: &Vector3<f64>| {
-            let b = m.rot.tr_mul(x);
-            m.rot * Vector3::new(j[(0, 0)] * b.x, j[(1, 1)] * b.y, j[(2, 2)] * b.z)
-        };
-        let n = iw(&m.al) + m.w.cross(&iw(&m.w));
+        let n = euler_moment(m, &self.body_j[bi]);
         acc.add(&m.r, &(m.a * self.body_mass[bi]), &n);
     }
 
@@ -122,6 +132,9 @@ impl Srms {
         out[o + 3] += gv2;
         out[o + 4] += gs;
         out[o + 5] += gt;
+        // The transverse rotary inertia rides on the root frame's rotation: it loads the joints
+        // and everything inboard, not the boom's own elastic coordinates.
+        sec.add_moment(&euler_moment(root, &bd.frame_j_kgm2));
         let (m3, ay, ax, tip) = self.boom_tip(root, b, q, qd, qdd);
         (
             m3,

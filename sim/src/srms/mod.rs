@@ -7,7 +7,8 @@
 //! Six revolute joints (shoulder yaw z, shoulder pitch y, elbow pitch y, wrist pitch y, wrist yaw z,
 //! wrist roll x, axes at the home pose theta = 0 where the arm lies straight along x, z up), the base
 //! fixed. Links 1, 4, 5, 6 are rigid (uniform rods, inertia of Table I about the inboard joint);
-//! links 2 and 3 (the booms) are flexible with six clamped-free assumed modes each; the rigid payload
+//! links 2 and 3 (the booms) are flexible with six clamped-free assumed modes each, their rigid-body
+//! rotation carrying Table I's J_pitch and J_yaw too; the rigid payload
 //! is cantilevered to the end of link 6 (the end-effector frame), its centre of mass
 //! `cm_offset_m` out along the roll axis, its inertia of Table I taken about the end-effector frame.
 //!
@@ -25,8 +26,11 @@
 //!
 //! Each boom's mass is lumped on `N_SECTIONS` Gauss-Legendre points (exact for the rigid-body
 //! moments and, to better than 1e-9, for the products of the shape functions), each carrying
-//! translational inertia and the torsional inertia `J_roll / l` of its cross-section (no bending
-//! rotary inertia: engineering beam theory). The tip deflection and slopes
+//! translational inertia and the torsional inertia `J_roll / l` of its cross-section. The
+//! sections' masses hold `m l^2 / 3` of Table I's J_pitch and J_yaw about the boom's joint; the
+//! rest (the cross-section's `J_roll / 2` about its transverse axes) rides on the boom frame's
+//! angular velocity, not on the elastic slopes (no bending rotary inertia: engineering beam
+//! theory). The tip deflection and slopes
 //! (`R_tip = Rz(v'(L)) Ry(-w'(L)) Rx(t)`) are carried into everything outboard, so the mass matrix
 //! `M(q)` is the full nonlinear one, including its quadratic dependence on the elastic coordinates.
 //!
