@@ -143,7 +143,8 @@ impl Srms {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::srms::coords::NQ;
+    use crate::srms::coords::{BOOM_OFFSET, COORD_NAMES, NQ};
+    use crate::srms::params::SrmsParams;
     use crate::srms::test_support::{model, random_q};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -162,42 +163,167 @@ mod tests {
         }
     }
 
-    #[test]
-    fn rigid_body_mass_totals() {
-        // Kinetic energy of a pure translation is impossible (base fixed), but the rotation about
-        // joint 1 at home has inertia sum of the bodies' second moments about the z axis: Table
-        // I's J_yaw of every link, booms included, plus the parallel-axis terms.
-        let m = model();
-        let q = VecQ::zeros();
-        let mm = m.mass_matrix(&q);
+    /// Table I's inertia of everything outboard of a joint about that joint's axis with the arm
+    /// straight at home (each link a rod along x from `x0` to `x0 + l`, its J about its own
+    /// inboard joint moved by the parallel-axis terms), from link `first` (0-based) on.
+    fn table_i_inertia_about_joint_kgm2(m: &Srms, first: usize, about: Axis) -> f64 {
         let p = &m.params;
+        let of = |pitch: f64, yaw: f64| match about {
+            Axis::Pitch => pitch,
+            Axis::Yaw => yaw,
+        };
         let mut x0 = 0.0;
-        let mut expect = 0.0;
-        for l in p.links.iter() {
-            expect += l.j_yaw_kgm2 + l.mass_kg * x0 * x0 + l.mass_kg * x0 * l.length_m;
+        let mut total = 0.0;
+        for l in &p.links[first..] {
+            total += of(l.j_pitch_kgm2, l.j_yaw_kgm2)
+                + l.mass_kg * x0 * x0
+                + l.mass_kg * x0 * l.length_m;
             x0 += l.length_m;
         }
         let pl = &p.payload;
-        expect += pl.j_yaw_kgm2 + pl.mass_kg * x0 * x0 + 2.0 * pl.mass_kg * pl.cm_offset_m * x0;
+        total
+            + of(pl.j_pitch_kgm2, pl.j_yaw_kgm2)
+            + pl.mass_kg * x0 * x0
+            + 2.0 * pl.mass_kg * pl.cm_offset_m * x0
+    }
+
+    #[derive(Clone, Copy, Debug)]
+    enum Axis {
+        Pitch,
+        Yaw,
+    }
+
+    fn assert_rel(got: f64, expect: f64, tol: f64, what: &str) {
         assert!(
-            (mm[(0, 0)] / expect - 1.0).abs() < 1e-10,
-            "{} vs {}",
-            mm[(0, 0)],
-            expect
+            (got / expect - 1.0).abs() < tol,
+            "{what}: {got} vs {expect} ({:e})",
+            got / expect - 1.0
         );
+    }
+
+    /// The base is fixed, so no pure translation; but a joint's rotation at home has the inertia
+    /// of everything outboard about its axis, Table I's J_pitch or J_yaw (booms included) plus
+    /// the parallel-axis terms.
+    #[test]
+    fn rigid_body_mass_totals() {
+        let m = model();
+        let mm = m.mass_matrix(&VecQ::zeros());
+        // (joint, first link it moves, axis)
+        for (joint, first, about) in [
+            (0, 0, Axis::Yaw),
+            (1, 1, Axis::Pitch),
+            (2, 2, Axis::Pitch),
+            (3, 3, Axis::Pitch),
+        ] {
+            let expect = table_i_inertia_about_joint_kgm2(&m, first, about);
+            assert_rel(
+                mm[(joint, joint)],
+                expect,
+                1e-12,
+                &format!("M[{joint},{joint}]"),
+            );
+        }
+    }
+
+    /// A boom in pure rigid rotation (elastic coordinates zero) has Table I's inertia: about the
+    /// pitch axis through its own joint `1/2 J_pitch omega^2` in any pose, about the yaw axis
+    /// through joint 1 at home `J_yaw` plus the parallel-axis terms, and about an axis parallel
+    /// to its own `J_roll` plus `m d^2`. Its sections' masses
+    /// hold `m l^2 / 3` of it, its frame the rest (`J_roll / 2` for Table I's booms).
+    fn assert_boom_rigid_rotation_has_table_i_inertia(m: &Srms) {
+        let mut rng = ChaCha8Rng::seed_from_u64(41);
+        let omega_rad_s = 0.3;
+        for _ in 0..5 {
+            let mut q = VecQ::zeros();
+            for i in 0..6 {
+                q[i] = rng.random_range(-1.5..1.5);
+            }
+            let mut kin = Srms::kin_empty::<Mat3Q>();
+            m.propagate(&q, &q, &mut kin, true);
+            for b in 0..2 {
+                let link = &m.params.links[b + 1];
+                let mut qd = VecQ::zeros();
+                qd[b + 1] = omega_rad_s;
+                let ke_j = 0.5 * qd.dot(&(m.boom_mass(&kin, b) * qd));
+                let expect_j = 0.5 * link.j_pitch_kgm2 * omega_rad_s * omega_rad_s;
+                assert_rel(ke_j, expect_j, 1e-12, &format!("boom {} pitch", b + 2));
+            }
+        }
+        let mut kin = Srms::kin_empty::<Mat3Q>();
+        m.propagate(&VecQ::zeros(), &VecQ::zeros(), &mut kin, true);
+        let mut x0_m = m.params.links[0].length_m;
+        for b in 0..2 {
+            let link = &m.params.links[b + 1];
+            let yaw = m.boom_mass(&kin, b)[(0, 0)];
+            let expect =
+                link.j_yaw_kgm2 + link.mass_kg * x0_m * x0_m + link.mass_kg * x0_m * link.length_m;
+            assert_rel(yaw, expect, 1e-12, &format!("boom {} yaw", b + 2));
+            x0_m += link.length_m;
+        }
+        // Shoulder pitched to vertical: joint 1 turns both booms about their own roll axes,
+        // link 1's length off the axis.
+        let mut q = VecQ::zeros();
+        q[1] = -std::f64::consts::FRAC_PI_2;
+        let mut kin = Srms::kin_empty::<Mat3Q>();
+        m.propagate(&q, &q, &mut kin, true);
+        let d_m = m.params.links[0].length_m;
+        for b in 0..2 {
+            let link = &m.params.links[b + 1];
+            let roll = m.boom_mass(&kin, b)[(0, 0)];
+            let expect = link.j_roll_kgm2 + link.mass_kg * d_m * d_m;
+            assert_rel(roll, expect, 1e-12, &format!("boom {} roll", b + 2));
+        }
+    }
+
+    #[test]
+    fn boom_rigid_rotation_has_table_i_inertia() {
+        assert_boom_rigid_rotation_has_table_i_inertia(&model());
+        assert_boom_rigid_rotation_has_table_i_inertia(&model_with_heavy_boom_sections());
+    }
+
+    /// Engineering beam theory: the cross-section's transverse rotary inertia rides on the boom
+    /// frame alone, so a boom's own bending coordinates see only its translational inertia,
+    /// `sum m_i phi_j(x_i)^2 = m` for the normalised clamped-free shapes.
+    #[test]
+    fn boom_bending_carries_no_rotary_inertia() {
+        let m = model();
+        let mut kin = Srms::kin_empty::<Mat3Q>();
+        m.propagate(&VecQ::zeros(), &VecQ::zeros(), &mut kin, true);
+        for b in 0..2 {
+            let mb = m.boom_mass(&kin, b);
+            let o = BOOM_OFFSET + 6 * b;
+            let mass_kg = m.params.links[b + 1].mass_kg;
+            for c in o..o + 4 {
+                assert_rel(mb[(c, c)], mass_kg, 1e-6, COORD_NAMES[c]);
+            }
+        }
+    }
+
+    /// A model whose booms' cross-sections carry large transverse rotary inertia (different
+    /// about pitch and yaw), so that its terms dominate the consistency checks below.
+    fn model_with_heavy_boom_sections() -> Srms {
+        let mut p = SrmsParams::default();
+        for (b, extra_kgm2) in [(1, [300.0, 120.0]), (2, [200.0, 450.0])] {
+            p.links[b].j_pitch_kgm2 += extra_kgm2[0];
+            p.links[b].j_yaw_kgm2 += extra_kgm2[1];
+        }
+        Srms::new(p).unwrap()
+    }
+
+    fn random_rates(rng: &mut ChaCha8Rng, max: f64) -> VecQ {
+        let mut v = VecQ::zeros();
+        for i in 0..NQ {
+            v[i] = rng.random_range(-max..max);
+        }
+        v
     }
 
     /// The bias forces satisfy Lagrange's equations: c = M' q' - 1/2 d/dq (q'^T M q'),
     /// checked with finite differences of M.
-    #[test]
-    fn bias_forces_match_lagrange() {
-        let m = model();
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
+    fn assert_bias_matches_lagrange(m: &Srms, seed: u64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let q = random_q(&mut rng);
-        let mut qd = VecQ::zeros();
-        for i in 0..NQ {
-            qd[i] = rng.random_range(-0.5..0.5);
-        }
+        let qd = random_rates(&mut rng, 0.5);
         let h = 1e-6;
         let mdot = (m.mass_matrix(&(q + qd * h)) - m.mass_matrix(&(q - qd * h))) / (2.0 * h);
         let mut grad = VecQ::zeros();
@@ -215,22 +341,43 @@ mod tests {
         assert!(err < 1e-5 * expect.amax(), "err {err} vs {}", expect.amax());
     }
 
-    #[test]
-    fn inverse_dynamics_matches_mass_matrix_and_bias() {
-        let m = model();
-        let mut rng = ChaCha8Rng::seed_from_u64(23);
+    /// The recursive inverse dynamics equals `M q'' + c` with `c` from central differences of
+    /// the bodies' Jacobian velocities.
+    fn assert_inverse_dynamics_matches_mass_and_bias(m: &Srms, seed: u64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
         for _ in 0..10 {
             let q = random_q(&mut rng);
-            let mut qd = VecQ::zeros();
-            let mut qdd = VecQ::zeros();
-            for i in 0..NQ {
-                qd[i] = rng.random_range(-0.5..0.5);
-                qdd[i] = rng.random_range(-2.0..2.0);
-            }
+            let qd = random_rates(&mut rng, 0.5);
+            let qdd = random_rates(&mut rng, 2.0);
             let expect = m.mass_matrix(&q) * qdd + m.bias_forces_fd(&q, &qd);
             let got = m.inverse_dynamics(&q, &qd, &qdd);
             let err = (got - expect).amax();
             assert!(err < 1e-9 * expect.amax(), "err {err} vs {}", expect.amax());
+        }
+    }
+
+    #[test]
+    fn bias_forces_match_lagrange() {
+        assert_bias_matches_lagrange(&model(), 3);
+    }
+
+    #[test]
+    fn inverse_dynamics_matches_mass_matrix_and_bias() {
+        assert_inverse_dynamics_matches_mass_and_bias(&model(), 23);
+    }
+
+    /// The booms' transverse rotary inertia enters the mass matrix, the velocity-product forces
+    /// and the recursive inverse dynamics alike: checked where it is large.
+    #[test]
+    fn boom_rotary_inertia_consistent_in_mass_bias_and_inverse_dynamics() {
+        let m = model_with_heavy_boom_sections();
+        assert_bias_matches_lagrange(&m, 5);
+        assert_inverse_dynamics_matches_mass_and_bias(&m, 29);
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        for _ in 0..5 {
+            let mm = m.mass_matrix(&random_q(&mut rng));
+            assert!((mm - mm.transpose()).amax() < 1e-12 * mm.amax());
+            assert!(mm.symmetric_eigenvalues().min() > 0.0);
         }
     }
 }

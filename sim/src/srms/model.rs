@@ -166,6 +166,32 @@ mod tests {
     use super::*;
     use crate::srms::test_support::model;
 
+    /// The sections' lumped masses hold `m l^2 / 3` of a boom's J_pitch and J_yaw; its frame the
+    /// rest, which for Table I is the cross-section's `J_roll / 2` to the table's two decimals.
+    #[test]
+    fn boom_frame_carries_what_sections_do_not() {
+        let m = model();
+        for (b, bd) in m.booms.iter().enumerate() {
+            let link = &m.params.links[b + 1];
+            let j = &bd.frame_j_kgm2;
+            let pitch_kgm2 = link.j_pitch_kgm2 - link.rod_about_end_kgm2();
+            let yaw_kgm2 = link.j_yaw_kgm2 - link.rod_about_end_kgm2();
+            assert_eq!(j[(0, 0)], 0.0);
+            assert!((j[(1, 1)] - pitch_kgm2).abs() < 1e-9, "{j}");
+            assert!((j[(2, 2)] - yaw_kgm2).abs() < 1e-9, "{j}");
+            let table_rounding_kgm2 = 0.005;
+            for jt in [pitch_kgm2, yaw_kgm2] {
+                assert!(
+                    (jt - link.j_roll_kgm2 / 2.0).abs() <= table_rounding_kgm2,
+                    "{jt}"
+                );
+            }
+        }
+        let mut p = SrmsParams::default();
+        p.links[2].j_yaw_kgm2 = 0.99 * p.links[2].rod_about_end_kgm2();
+        assert!(Srms::new(p).is_err(), "boom J_yaw below m l^2 / 3 accepted");
+    }
+
     #[test]
     fn quadrature_integrates_mode_shapes() {
         let m = model();
