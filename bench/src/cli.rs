@@ -8,12 +8,14 @@ use rtcd::config::DEFAULT_PATH;
 /// `rtcd-bench lockstep` and `rtcd-lab lockstep`.
 #[derive(Debug, clap::Args)]
 pub struct LockstepArgs {
-    /// Virtual time to run, s (default: 10 s of the conveyor; the SRMS manoeuvre and 2 s more).
-    #[arg(long)]
-    pub seconds: Option<f64>,
+    /// Virtual time to run: 10s, 2m, or seconds (default: 10 s of the conveyor; the SRMS
+    /// manoeuvre and 2 s more).
+    #[arg(long, alias = "seconds", value_parser = rtcd::cli::parse_duration)]
+    pub duration: Option<std::time::Duration>,
     /// Only this plant: "conveyor" or "srms" (default: the conveyor, then the SRMS if enabled).
     #[arg(long)]
     pub plant: Option<String>,
+    /// Print the figures as JSON.
     #[arg(long)]
     pub json: bool,
     /// The daemon's configuration (default: the repository's config/rtcd.toml).
@@ -30,7 +32,7 @@ pub struct LockstepArgs {
 impl LockstepArgs {
     pub fn run(&self) -> i32 {
         crate::lockstep::cli(
-            self.seconds,
+            self.duration.map(|d| d.as_secs_f64()),
             self.json,
             self.config.as_deref(),
             self.world.as_deref(),

@@ -110,10 +110,6 @@ pub enum BenchError {
     },
     /// A configuration table that cannot be written back as TOML.
     Toml(toml::ser::Error),
-    /// A duration that is not e.g. 90s, 10m, 1h or 1h30m.
-    Duration {
-        text: String,
-    },
     /// A demo length outside (0, 86400] s.
     Seconds {
         seconds: f64,
@@ -191,9 +187,6 @@ impl fmt::Display for BenchError {
                 write!(f, "{}: {}", path.display(), source.message())
             }
             E::Toml(e) => e.fmt(f),
-            E::Duration { text } => {
-                write!(f, "duration '{text}': use e.g. 90s, 10m, 1h or 1h30m")
-            }
             E::Seconds { seconds } => {
                 write!(f, "--seconds {seconds}: must be above 0 and at most 86400")
             }

@@ -24,9 +24,10 @@ enum Cmd {
     /// Run plant, actuators and daemon as separate processes on simulated hardware, then judge
     /// the run: exit 0 if it was clean, 1 if not (the reasons are printed), 2 if it could not run.
     Demo {
-        /// How long to run, s (default 10 s; with the SRMS arm, its whole manoeuvre and 3 s).
-        #[arg(long)]
-        seconds: Option<f64>,
+        /// How long to run: 30s, 2m, or seconds (default 10 s; with the SRMS arm, its whole
+        /// manoeuvre and 3 s).
+        #[arg(long, alias = "seconds", value_parser = rtcd::cli::parse_duration)]
+        duration: Option<std::time::Duration>,
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
@@ -53,9 +54,9 @@ enum Cmd {
         /// example).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// How long to measure, s (all rates at once).
-        #[arg(long, default_value_t = 5.0)]
-        seconds: f64,
+        /// How long to measure: 5s, 1m, or seconds (all rates at once).
+        #[arg(long, alias = "seconds", default_value = "5s", value_parser = rtcd::cli::parse_duration)]
+        duration: std::time::Duration,
         /// Print the whole report as JSON.
         #[arg(long)]
         json: bool,
@@ -82,14 +83,14 @@ fn main() -> ExitCode {
     }
     let code = match cli.cmd {
         Cmd::Demo {
-            seconds,
+            duration,
             json,
             config,
             world,
             dir,
             strict_budgets,
         } => rtcd_bench::demo::run(&rtcd_bench::demo::DemoOptions {
-            seconds,
+            seconds: duration.map(|d| d.as_secs_f64()),
             json,
             config,
             world,
@@ -100,9 +101,9 @@ fn main() -> ExitCode {
         Cmd::Lockstep(a) => a.run(),
         Cmd::CheckMachine {
             config,
-            seconds,
+            duration,
             json,
-        } => rtcd_bench::machine::cli(config.as_deref(), seconds, json),
+        } => rtcd_bench::machine::cli(config.as_deref(), duration.as_secs_f64(), json),
         Cmd::Plant(a) => a.run(),
         Cmd::Actuator(a) => a.run(),
         Cmd::Daemon { config } => rtcd::service::run(&config),

@@ -5,8 +5,6 @@
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::error::BenchError;
-
 /// Resident memory may grow by at most this from the end of warm-up to the end, KiB.
 pub const RSS_GROWTH_LIMIT_KIB: i64 = 1024;
 
@@ -121,45 +119,6 @@ pub fn verdict(r: &Value) -> Verdict {
     v
 }
 
-/// "90", "90s", "10m", "1h", "1h30m": a duration in seconds, or a one-line error.
-pub fn parse_duration_s(text: &str) -> Result<f64, BenchError> {
-    let bad = || BenchError::Duration {
-        text: text.to_owned(),
-    };
-    let t = text.trim();
-    if t.is_empty() {
-        return Err(bad());
-    }
-    if let Ok(s) = t.parse::<f64>() {
-        return if s.is_finite() && s > 0.0 {
-            Ok(s)
-        } else {
-            Err(bad())
-        };
-    }
-    let mut total = 0.0;
-    let mut num = String::new();
-    for ch in t.chars() {
-        if ch.is_ascii_digit() || ch == '.' {
-            num.push(ch);
-            continue;
-        }
-        let unit = match ch {
-            'h' => 3600.0,
-            'm' => 60.0,
-            's' => 1.0,
-            _ => return Err(bad()),
-        };
-        let n: f64 = num.parse().map_err(|_| bad())?;
-        total += n * unit;
-        num.clear();
-    }
-    if !(num.is_empty() && total.is_finite() && total > 0.0) {
-        return Err(bad());
-    }
-    Ok(total)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -221,17 +180,5 @@ mod tests {
         assert!(!k.clean_stop && k.failures.iter().any(|f| f.contains("did not exit 0")));
         assert!(verdict(&report()).clean_stop);
         assert!(v.failures[2].contains("plant") && v.failures[2].contains("2000 KiB"));
-    }
-
-    #[test]
-    fn durations_parse_with_units_and_refuse_nonsense() {
-        assert_eq!(parse_duration_s("90").unwrap(), 90.0);
-        assert_eq!(parse_duration_s("1h").unwrap(), 3600.0);
-        assert_eq!(parse_duration_s("1h30m").unwrap(), 5400.0);
-        assert_eq!(parse_duration_s("2.5m").unwrap(), 150.0);
-        for bad in ["", "h", "10x", "-5", "1h30", "0s", "nan"] {
-            let e = parse_duration_s(bad).unwrap_err().to_string();
-            assert!(e.contains("duration") && !e.contains('\n'), "{bad}: {e}");
-        }
     }
 }

@@ -84,6 +84,23 @@ pub fn usage_error(e: clap::Error) -> std::process::ExitCode {
     })
 }
 
+/// A duration on the command line, in one style for every rtcd tool: `90s`, `10m`, `1h30m`,
+/// `500ms` (humantime's units), or a bare number of seconds (`2.5`). Zero, negative and
+/// non-finite durations are refused.
+pub fn parse_duration(text: &str) -> Result<std::time::Duration, String> {
+    let t = text.trim();
+    let bad = |why: &str| format!("duration '{text}': {why} (use e.g. 90s, 10m, 1h30m, 500ms)");
+    let d = match t.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 && s <= 1e9 => std::time::Duration::from_secs_f64(s),
+        Ok(_) => return Err(bad("must be above 0")),
+        Err(_) => humantime::parse_duration(t).map_err(|e| bad(&e.to_string()))?,
+    };
+    if d.is_zero() {
+        return Err(bad("must be above 0"));
+    }
+    Ok(d)
+}
+
 /// An exit code for `std::process::ExitCode`.
 pub fn exit_code(code: i32) -> std::process::ExitCode {
     std::process::ExitCode::from(code.clamp(0, 255) as u8)
@@ -95,4 +112,23 @@ pub fn exit_code(code: i32) -> std::process::ExitCode {
 pub fn default_sigpipe() {
     // SAFETY: setting a signal's disposition to its default has no memory-safety conditions.
     unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[test]
+    fn durations_take_units_or_seconds_and_refuse_nonsense() {
+        assert_eq!(parse_duration("90"), Ok(Duration::from_secs(90)));
+        assert_eq!(parse_duration("2.5"), Ok(Duration::from_millis(2500)));
+        assert_eq!(parse_duration("10m"), Ok(Duration::from_secs(600)));
+        assert_eq!(parse_duration("1h30m"), Ok(Duration::from_secs(5400)));
+        assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));
+        for bad in ["", "h", "10x", "-5", "0s", "0", "nan", "1e12"] {
+            let e = parse_duration(bad).unwrap_err();
+            assert!(e.contains("duration") && !e.contains('\n'), "{bad}: {e}");
+        }
+    }
 }

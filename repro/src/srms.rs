@@ -1415,25 +1415,15 @@ mod tests {
         }
     }
 
-    /// Modes 8-11 miss Table III by 0.8-1.5 %, modes 1-7 and 12 agree within 0.1 %,
-    /// and no single model assumption varied explains the pattern: the best one-parameter fit
-    /// leaves more than half of the residual.
+    /// With the booms' transverse rotary inertia of Table I in the model, every mode lies
+    /// within 0.5 % of Table III (the term moves modes 8-11 by 0.8-1.6 %).
     #[test]
-    fn mode_residual_is_not_one_parameter() {
+    fn every_mode_within_half_a_percent_of_table_iii() {
         let r = mode_sensitivity().unwrap();
+        assert_eq!(r.residual_pct.len(), 12);
         for (i, x) in r.residual_pct.iter().enumerate() {
-            let high = (7..=10).contains(&i);
-            assert!(
-                if high { x.abs() > 0.5 } else { x.abs() < 0.1 },
-                "mode {}: {x} %",
-                i + 1
-            );
+            assert!(x.abs() < 0.5, "mode {}: {x} %", i + 1);
         }
-        let (name, _, left, before) = &r.best[0];
-        assert!(
-            *left > 0.5 * before,
-            "{name} explains it: {left} of {before}"
-        );
         assert_eq!(r.rows.len(), 24, "every link, boom and payload assumption");
     }
 

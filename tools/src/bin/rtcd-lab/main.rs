@@ -62,8 +62,8 @@ enum Cmd {
     /// sequence gaps, overruns, lost trace records and resident memory at start and end.
     Soak {
         /// How long: 90s, 10m, 1h, 1h30m (at most 24 h).
-        #[arg(long, default_value = "1h")]
-        duration: String,
+        #[arg(long, default_value = "10m", value_parser = rtcd::cli::parse_duration)]
+        duration: std::time::Duration,
         /// A configuration to start from (default: the repository's config/rtcd.toml).
         #[arg(long)]
         config: Option<PathBuf>,
@@ -230,14 +230,13 @@ fn out_dir(dir: &Path) -> Result<(), LabError> {
     })
 }
 
-fn soak(duration: &str, config: Option<PathBuf>, dir: Option<PathBuf>, json: bool) -> i32 {
-    let seconds = match rtcd_bench::soak::parse_duration_s(duration) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("rtcd-lab soak: {e}");
-            return rtcd::process::EXIT_USAGE;
-        }
-    };
+fn soak(
+    duration: std::time::Duration,
+    config: Option<PathBuf>,
+    dir: Option<PathBuf>,
+    json: bool,
+) -> i32 {
+    let seconds = duration.as_secs_f64();
     // The processes are the rtcd binary's subcommands: the one built beside this tool.
     let exe = match rtcd_bench::demo::bench_exe_beside_me() {
         Ok(p) => p,
@@ -319,7 +318,7 @@ fn main() -> ExitCode {
             config,
             dir,
             json,
-        } => soak(&duration, config, dir, json),
+        } => soak(duration, config, dir, json),
         Cmd::DemoSeries {
             load,
             runs,

@@ -22,9 +22,9 @@ pub struct LoopArgs {
     /// The daemon's instance (config key `instance`).
     #[arg(long, default_value = "main")]
     instance: String,
-    /// How long to measure, s.
-    #[arg(short = 'D', long, default_value_t = 10)]
-    duration: u64,
+    /// How long to measure: 10s, 5m, or seconds.
+    #[arg(short = 'D', long, default_value = "10s", value_parser = rtcd::cli::parse_duration)]
+    duration: Duration,
     /// A servo plant's commands must arrive within this, s, or the plant is reported absent.
     #[arg(long, default_value_t = 2)]
     wait: u64,
@@ -188,9 +188,6 @@ pub fn run(a: LoopArgs) -> ExitCode {
 fn measure(a: &LoopArgs) -> Result<(), (u8, String)> {
     let unavailable = |m: String| (EXIT_UNAVAILABLE as u8, m);
     let ipc = |e: rtcd_hal::ipc::IpcError| (EXIT_UNAVAILABLE as u8, e.to_string());
-    if a.duration == 0 {
-        return Err((EXIT_USAGE as u8, "--duration must be at least 1 s".into()));
-    }
     rtcd_hal::services::validate_instance(&a.instance)
         .map_err(|e| (EXIT_USAGE as u8, e.to_string()))?;
     match live_node_exists(&a.instance, rtcd_hal::services::DAEMON_ROLE) {
@@ -221,7 +218,7 @@ fn measure(a: &LoopArgs) -> Result<(), (u8, String)> {
 
     let tty = std::io::stderr().is_terminal();
     let start = Instant::now();
-    let end = start + Duration::from_secs(a.duration);
+    let end = start + a.duration;
     let mut next_progress = start + Duration::from_secs(1);
     let mut io_error = None;
     while Instant::now() < end {
@@ -271,7 +268,11 @@ fn measure(a: &LoopArgs) -> Result<(), (u8, String)> {
         }
         if tty && now >= next_progress {
             next_progress += Duration::from_secs(1);
-            let mut line = format!("\r{:5.1}/{} s", start.elapsed().as_secs_f64(), a.duration);
+            let mut line = format!(
+                "\r{:5.1}/{:.0} s",
+                start.elapsed().as_secs_f64(),
+                a.duration.as_secs_f64()
+            );
             for s in servos.iter().filter(|s| s.stats.commands > 0) {
                 let f = s.stats.figures(s.plant);
                 line += &format!(

@@ -22,9 +22,9 @@ pub struct WakeupArgs {
     /// CPU to pin to.
     #[arg(short, long)]
     affinity: Option<usize>,
-    /// Duration, s.
-    #[arg(short = 'D', long, default_value_t = 10)]
-    duration: u64,
+    /// How long to measure: 10s, 5m, or seconds.
+    #[arg(short = 'D', long, default_value = "10s", value_parser = rtcd::cli::parse_duration)]
+    duration: std::time::Duration,
     /// Also print cyclictest's -h style histogram with this many us buckets.
     #[arg(short = 'H', long)]
     histogram: Option<u64>,
@@ -40,7 +40,7 @@ pub fn run(a: WakeupArgs) -> ExitCode {
         a.interval,
         a.priority,
         a.affinity,
-        a.duration,
+        a.duration.as_secs().max(1),
         a.histogram,
         a.vs_cyclictest,
         a.json,
