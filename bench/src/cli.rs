@@ -65,6 +65,7 @@ impl PlantArgs {
 /// `rtcd-bench actuator` and `rtcd-actuator`.
 #[derive(Debug, clap::Args)]
 pub struct ActuatorArgs {
+    /// The configuration: the actuator group of --plant in it.
     #[arg(long, default_value = DEFAULT_PATH)]
     pub config: PathBuf,
     /// The plant whose actuator group this is.

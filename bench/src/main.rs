@@ -67,6 +67,7 @@ enum Cmd {
     Actuator(rtcd_bench::cli::ActuatorArgs),
     /// The daemon, exactly as `rtcd run` (the demo starts it so).
     Daemon {
+        /// The configuration (SIGHUP reads it again).
         #[arg(long, default_value = DEFAULT_PATH)]
         config: PathBuf,
     },
@@ -109,4 +110,14 @@ fn main() -> ExitCode {
         Cmd::Daemon { config } => rtcd::service::run(&config),
     };
     rtcd::cli::exit_code(code)
+}
+
+#[cfg(test)]
+mod cli_tests {
+    use clap::CommandFactory;
+
+    #[test]
+    fn every_flag_has_help_and_the_command_line_is_consistent() {
+        rtcd::cli::check_command_line(super::Cli::command());
+    }
 }

@@ -101,6 +101,37 @@ pub fn parse_duration(text: &str) -> Result<std::time::Duration, String> {
     Ok(d)
 }
 
+/// The arguments of `cmd` and its subcommands that have no help text, as `command arg`; the
+/// tools' tests hold this empty, so that `--help` explains every flag.
+pub fn undocumented_args(cmd: &clap::Command) -> Vec<String> {
+    let mut missing: Vec<String> = cmd
+        .get_arguments()
+        .filter(|a| !matches!(a.get_id().as_str(), "help" | "version"))
+        .filter(|a| a.get_help().is_none() && a.get_long_help().is_none())
+        .map(|a| format!("{} {}", cmd.get_name(), a.get_id()))
+        .collect();
+    for sub in cmd.get_subcommands() {
+        missing.extend(undocumented_args(sub));
+    }
+    missing
+}
+
+/// What every tool's test asks of its command line: clap's own consistency checks, help text
+/// on every argument, and `--version`. Panics with what is wrong.
+pub fn check_command_line(cmd: clap::Command) {
+    cmd.clone().debug_assert();
+    assert_eq!(
+        undocumented_args(&cmd),
+        Vec::<String>::new(),
+        "arguments without help"
+    );
+    assert!(
+        cmd.get_version().is_some(),
+        "{}: no --version",
+        cmd.get_name()
+    );
+}
+
 /// An exit code for `std::process::ExitCode`.
 pub fn exit_code(code: i32) -> std::process::ExitCode {
     std::process::ExitCode::from(code.clamp(0, 255) as u8)

@@ -21,6 +21,7 @@ struct Cli {
 enum Cmd {
     /// Run the daemon (as the systemd service does).
     Run {
+        /// The configuration (SIGHUP reads it again).
         #[arg(long, default_value = DEFAULT_PATH)]
         config: PathBuf,
     },
@@ -119,4 +120,14 @@ fn main() -> ExitCode {
         } => status(&config, instance, json),
     };
     rtcd::cli::exit_code(code)
+}
+
+#[cfg(test)]
+mod cli_tests {
+    use clap::CommandFactory;
+
+    #[test]
+    fn every_flag_has_help_and_the_command_line_is_consistent() {
+        rtcd::cli::check_command_line(super::Cli::command());
+    }
 }

@@ -63,6 +63,10 @@ pub enum ReportError {
     MissingColumn { path: PathBuf, column: String },
     /// A folder without trace files.
     NoTraces { dir: PathBuf },
+    /// A later part of a trace whose header is not its first part's.
+    HeaderDiffers { path: PathBuf, first: PathBuf },
+    /// A folder of several instances' runs: which one is meant.
+    SeveralInstances { dir: PathBuf, latest: Vec<String> },
     /// No font to draw the charts' text with.
     Font(FontError),
     /// The plotting library failed to draw or write a chart.
@@ -101,8 +105,20 @@ impl fmt::Display for ReportError {
             ),
             ReportError::NoTraces { dir } => write!(
                 f,
-                "{}: no trace-<plant>.csv here (give the daemon's telemetry.trace_dir, or a trace file)",
+                "{}: no trace-<plant>.csv here (give a run's folder, the daemon's telemetry.trace_dir, or a trace file)",
                 dir.display()
+            ),
+            ReportError::HeaderDiffers { path, first } => write!(
+                f,
+                "{}: its header differs from the trace's first part {}",
+                path.display(),
+                first.display()
+            ),
+            ReportError::SeveralInstances { dir, latest } => write!(
+                f,
+                "{}: runs of several instances: give one of {}",
+                dir.display(),
+                latest.join(", ")
             ),
             ReportError::Font(e) => e.fmt(f),
             ReportError::Plot(e) => write!(f, "plot: {e}"),

@@ -79,10 +79,7 @@ pub fn render(trace: &Path, out: Option<&Path>) -> Result<Rendered, ReportError>
     let mut sections = Vec::new();
     for f in &files {
         let name = f.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-        let plant = name
-            .strip_prefix("trace-")
-            .and_then(|n| n.strip_suffix(".csv"))
-            .unwrap_or(name);
+        let plant = trace::trace_part(name).map_or(name, |(plant, _)| plant);
         if plant == "sonar" {
             sections.push(sonar::section(f, &out)?);
         } else {
@@ -123,19 +120,85 @@ fn trace_files(trace: &Path) -> Result<(PathBuf, Vec<PathBuf>), ReportError> {
         path: trace.to_path_buf(),
         source,
     })?;
-    let mut files: Vec<PathBuf> = rd
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with("trace-") && n.ends_with(".csv"))
-        })
-        .collect();
-    files.sort_by_key(|p| (p.ends_with("trace-sonar.csv"), p.clone()));
+    let entries: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    // Each plant's trace by its first part on disk (a long run may have lost its oldest parts);
+    // the reader goes on through the parts that follow.
+    let mut first: std::collections::BTreeMap<String, (u32, PathBuf)> = Default::default();
+    for p in &entries {
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        if let Some((plant, part)) = trace::trace_part(name) {
+            let e = first.entry(plant.to_string()).or_insert((part, p.clone()));
+            if part < e.0 {
+                *e = (part, p.clone());
+            }
+        }
+    }
+    let mut files: Vec<PathBuf> = first.into_values().map(|(_, p)| p).collect();
+    files.sort_by_key(|p| {
+        let sonar = p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(trace::trace_part)
+            .is_some_and(|(plant, _)| plant == "sonar");
+        (sonar, p.clone())
+    });
     if files.is_empty() {
-        return Err(ReportError::NoTraces {
-            dir: trace.to_path_buf(),
-        });
+        // The daemon's telemetry.trace_dir: its instance's newest run (`<instance>-latest`).
+        let mut latest: Vec<String> = entries
+            .iter()
+            .filter_map(|p| p.file_name()?.to_str().map(str::to_string))
+            .filter(|n| n.ends_with("-latest"))
+            .collect();
+        latest.sort();
+        return match latest.as_slice() {
+            [one] => trace_files(&trace.join(one)),
+            [] => Err(ReportError::NoTraces {
+                dir: trace.to_path_buf(),
+            }),
+            _ => Err(ReportError::SeveralInstances {
+                dir: trace.to_path_buf(),
+                latest,
+            }),
+        };
     }
     Ok((trace.to_path_buf(), files))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_trace_dir_resolves_to_its_instances_newest_run_and_each_plants_first_part() {
+        let dir = std::env::temp_dir().join(format!("rtcd-report-dir-{}", std::process::id()));
+        let run = dir.join("main-20261218T100000Z");
+        std::fs::create_dir_all(&run).unwrap();
+        for f in [
+            "trace-conveyor.2.csv",
+            "trace-conveyor.3.csv",
+            "trace-sonar.csv",
+            "trace-srms.csv",
+            "run.json",
+        ] {
+            std::fs::write(run.join(f), "a\n").unwrap();
+        }
+        std::os::unix::fs::symlink("main-20261218T100000Z", dir.join("main-latest")).unwrap();
+        let (found, files) = trace_files(&dir).unwrap();
+        assert_eq!(found, dir.join("main-latest"));
+        let names: Vec<_> = files
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            ["trace-conveyor.2.csv", "trace-srms.csv", "trace-sonar.csv"]
+        );
+        std::os::unix::fs::symlink("main-20261218T100000Z", dir.join("other-latest")).unwrap();
+        let e = trace_files(&dir).unwrap_err().to_string();
+        assert!(
+            e.contains("several instances") && e.contains("other-latest"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

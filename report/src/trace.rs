@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{BufRead, BufReader, Lines};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::error::ReportError;
 
@@ -77,50 +77,98 @@ pub fn header(file: &Path) -> Result<Columns, ReportError> {
     Ok(Columns::parse(&header_line(file, &mut lines)?))
 }
 
-/// Calls `row` with the parsed fields of every data row (empty or unparsable fields are NaN).
-/// Returns the header. A row with the wrong number of fields is an error naming its line: a
-/// truncated last line (a run killed mid-write) is skipped and counted instead.
+/// The plant and part number of a trace file's name: `trace-conveyor.csv` is ("conveyor", 0),
+/// `trace-conveyor.3.csv` ("conveyor", 3); anything else is None.
+pub fn trace_part(name: &str) -> Option<(&str, u32)> {
+    let stem = name.strip_prefix("trace-")?.strip_suffix(".csv")?;
+    match stem.rsplit_once('.') {
+        Some((plant, n)) if !plant.is_empty() => n.parse().ok().map(|n| (plant, n)),
+        Some(_) => None,
+        None => (!stem.is_empty()).then_some((stem, 0)),
+    }
+}
+
+/// `file` and the parts of the same trace that follow it, in order (a long run's trace goes on
+/// in `trace-<plant>.1.csv`, `.2.csv`, ...).
+pub fn parts_from(file: &Path) -> Vec<PathBuf> {
+    let mut parts = vec![file.to_path_buf()];
+    let name = file
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or_default();
+    if let Some((plant, first)) = trace_part(name) {
+        let dir = file.parent().unwrap_or(Path::new("."));
+        for n in first + 1.. {
+            let next = dir.join(format!("trace-{plant}.{n}.csv"));
+            if !next.exists() {
+                break;
+            }
+            parts.push(next);
+        }
+    }
+    parts
+}
+
+/// Calls `row` with the parsed fields of every data row of `file` and of the parts that follow
+/// it (empty or unparsable fields are NaN). Every part must have the first one's header; only
+/// the last line of a part may be cut short (a run killed mid-write).
 pub fn for_each_row(
     file: &Path,
     mut row: impl FnMut(&[f64]),
 ) -> Result<(Columns, RowCounts), ReportError> {
-    let mut lines = open_lines(file, 1 << 20)?;
-    let header = header_line(file, &mut lines)?;
-    let cols = Columns::parse(&header);
-    let n = cols.names().len();
-    let mut fields = Vec::with_capacity(n);
+    let mut cols: Option<Columns> = None;
+    let mut fields = Vec::new();
     let mut counts = RowCounts::default();
-    let mut pending_bad: Option<usize> = None;
-    for (i, line) in lines.enumerate() {
-        let line = line.map_err(|source| ReportError::ReadLine {
-            path: file.to_path_buf(),
-            line: i + 2,
-            source,
-        })?;
-        if let Some(bad) = pending_bad.take() {
-            return Err(ReportError::FieldCount {
-                path: file.to_path_buf(),
-                line: bad,
-                expected: n,
-            });
+    for part in parts_from(file) {
+        let mut lines = open_lines(&part, 1 << 20)?;
+        let header = header_line(&part, &mut lines)?;
+        let n = match &cols {
+            None => {
+                let c = Columns::parse(&header);
+                let n = c.names().len();
+                cols = Some(c);
+                n
+            }
+            Some(c) if c.names().join(",") == header.trim() => c.names().len(),
+            Some(_) => {
+                return Err(ReportError::HeaderDiffers {
+                    path: part,
+                    first: file.to_path_buf(),
+                })
+            }
+        };
+        let mut pending_bad: Option<usize> = None;
+        for (i, line) in lines.enumerate() {
+            let line = line.map_err(|source| ReportError::ReadLine {
+                path: part.clone(),
+                line: i + 2,
+                source,
+            })?;
+            if let Some(bad) = pending_bad.take() {
+                return Err(ReportError::FieldCount {
+                    path: part,
+                    line: bad,
+                    expected: n,
+                });
+            }
+            fields.clear();
+            fields.extend(
+                line.split(',')
+                    .map(|s| s.trim().parse::<f64>().unwrap_or(f64::NAN)),
+            );
+            if fields.len() != n {
+                // Only acceptable as the last line of a part.
+                pending_bad = Some(i + 2);
+                continue;
+            }
+            counts.rows += 1;
+            row(&fields);
         }
-        fields.clear();
-        fields.extend(
-            line.split(',')
-                .map(|s| s.trim().parse::<f64>().unwrap_or(f64::NAN)),
-        );
-        if fields.len() != n {
-            // Only acceptable as the last line.
-            pending_bad = Some(i + 2);
-            continue;
+        if pending_bad.is_some() {
+            counts.truncated_last_line = true;
         }
-        counts.rows += 1;
-        row(&fields);
     }
-    if pending_bad.is_some() {
-        counts.truncated_last_line = true;
-    }
-    Ok((cols, counts))
+    Ok((cols.unwrap_or_else(|| Columns::parse("")), counts))
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -549,6 +597,41 @@ mod tests {
         std::fs::write(&f, "a,b\n1\n2,3\n").unwrap();
         let err = for_each_row(&f, |_| {}).unwrap_err().to_string();
         assert!(err.contains("line 2"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_rotated_trace_reads_on_through_its_parts() {
+        assert_eq!(trace_part("trace-conveyor.csv"), Some(("conveyor", 0)));
+        assert_eq!(trace_part("trace-conveyor.3.csv"), Some(("conveyor", 3)));
+        assert_eq!(trace_part("trace-.csv"), None);
+        assert_eq!(trace_part("summary.json"), None);
+        let dir = std::env::temp_dir().join(format!("rtcd-report-parts-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let part = |n: u32, rows: &str| {
+            let name = if n == 0 {
+                "trace-x.csv".to_string()
+            } else {
+                format!("trace-x.{n}.csv")
+            };
+            std::fs::write(dir.join(name), format!("a,b\n{rows}")).unwrap();
+        };
+        // The oldest part was removed; reading starts at part 1 and goes on to 3.
+        part(1, "1,2\n3,4\n");
+        part(2, "5,6\n");
+        part(3, "7,8\n9");
+        let mut firsts = Vec::new();
+        let (cols, counts) =
+            for_each_row(&dir.join("trace-x.1.csv"), |r| firsts.push(r[0])).unwrap();
+        assert_eq!(cols.names(), ["a", "b"]);
+        assert_eq!(firsts, [1.0, 3.0, 5.0, 7.0]);
+        assert!(counts.truncated_last_line);
+        // A part with another header is refused, naming it.
+        std::fs::write(dir.join("trace-x.2.csv"), "a,c\n5,6\n").unwrap();
+        let e = for_each_row(&dir.join("trace-x.1.csv"), |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("trace-x.2.csv") && e.contains("header"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

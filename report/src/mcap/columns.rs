@@ -96,7 +96,7 @@ pub const CYCLE_COLUMNS: [(&str, &str); 22] = [
 ];
 
 /// The plants' signals the daemon writes now, after the fixed columns.
-pub const SIGNAL_COLUMNS: [(&str, &str); 24] = [
+pub const SIGNAL_COLUMNS: [(&str, &str); 36] = [
     ("e_meas_m", "Conveyor: measured tracking error"),
     (
         "e_used_m",
@@ -157,6 +157,18 @@ pub const SIGNAL_COLUMNS: [(&str, &str); 24] = [
         "path_m",
         "SRMS: the actual tip's distance from where the manoeuvre started",
     ),
+    ("theta_1_rad", "SRMS: angle of joint 1"),
+    ("theta_2_rad", "SRMS: angle of joint 2"),
+    ("theta_3_rad", "SRMS: angle of joint 3"),
+    ("theta_4_rad", "SRMS: angle of joint 4"),
+    ("theta_5_rad", "SRMS: angle of joint 5"),
+    ("theta_6_rad", "SRMS: angle of joint 6"),
+    ("theta_dot_1_rad_s", "SRMS: rate of joint 1"),
+    ("theta_dot_2_rad_s", "SRMS: rate of joint 2"),
+    ("theta_dot_3_rad_s", "SRMS: rate of joint 3"),
+    ("theta_dot_4_rad_s", "SRMS: rate of joint 4"),
+    ("theta_dot_5_rad_s", "SRMS: rate of joint 5"),
+    ("theta_dot_6_rad_s", "SRMS: rate of joint 6"),
 ];
 
 /// The columns of the sonar's trace (one row per detection).

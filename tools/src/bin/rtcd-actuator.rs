@@ -17,3 +17,13 @@ struct Cli {
 fn main() -> ExitCode {
     rtcd::cli::exit_code(Cli::parse().args.run())
 }
+
+#[cfg(test)]
+mod cli_tests {
+    use clap::CommandFactory;
+
+    #[test]
+    fn every_flag_has_help_and_the_command_line_is_consistent() {
+        rtcd::cli::check_command_line(super::Cli::command());
+    }
+}

@@ -5,8 +5,7 @@ use std::path::{Path, PathBuf};
 
 use rtcd_report::mcap::ExportError;
 
-/// The input is missing or unreadable (sysexits' EX_NOINPUT, as `rtcd-lab report` exits).
-const EXIT_NOINPUT: i32 = 66;
+use rtcd::process::EXIT_NOINPUT;
 
 /// The arguments of `rtcd-lab export`.
 #[derive(Debug, clap::Args)]

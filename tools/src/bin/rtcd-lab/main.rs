@@ -34,6 +34,7 @@ enum Cmd {
         /// The task rate the controller is discretised at, Hz.
         #[arg(long, default_value_t = 1000.0)]
         rate_hz: f64,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -70,6 +71,7 @@ enum Cmd {
         /// Where the logs, traces and the report go (default: a new folder in the temp dir).
         #[arg(long)]
         dir: Option<PathBuf>,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -79,19 +81,23 @@ enum Cmd {
         /// What runs beside the demo.
         #[arg(long, value_enum, default_value = "cpu")]
         load: series::Load,
+        /// How many demo runs.
         #[arg(long, default_value_t = 10)]
         runs: usize,
         /// Where each run's files go (run-1, run-2, ...) and series.json.
         #[arg(long)]
         dir: Option<PathBuf>,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
     /// The load of a demo series, as a process of its own (started by demo-series).
     #[command(hide = true)]
     Load {
+        /// Which load to make.
         #[arg(value_enum)]
         kind: series::Load,
+        /// The CPU the load runs on.
         #[arg(long, default_value_t = 0)]
         cpu: usize,
     },
@@ -113,19 +119,23 @@ enum Srms {
         /// Multiplies the payload's mass and inertia.
         #[arg(long, default_value_t = 1.0)]
         payload_scale: f64,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
     /// How each exact frequency at theta_n = 0.4 moves when one model assumption changes
     /// (+10 % of a mass, inertia, length or stiffness), beside the residual against Table III.
     Sensitivity {
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
     /// M(q) and K at q_e = 0, with the coordinate order.
     Matrices {
+        /// Joint angle of the pose (all joints), rad.
         #[arg(long, default_value_t = 0.4)]
         theta: f64,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -136,16 +146,21 @@ enum Sonar {
     /// Render the pings of a scene file into DIR as raw ADC frames, with the true reflectors
     /// (format: the module docs of rtcd_repro::sonar).
     Simulate {
+        /// The scene to simulate (e.g. config/scenes/two-targets.toml).
         #[arg(long)]
         scene: PathBuf,
+        /// Folder for the output files.
         #[arg(long)]
         out: PathBuf,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
     /// Run the beam former on the frames in DIR and compare with the true reflectors.
     Locate {
+        /// The folder of ADC frames `sonar simulate` wrote.
         dir: PathBuf,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -162,25 +177,30 @@ enum Reproduce {
         /// Random plants in the +-30 % box (the 4 corners are always run).
         #[arg(long, default_value_t = 200)]
         trials: usize,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
     /// Damaren's Table II and III: every controller case in lockstep, closed-loop eigenvalues,
     /// the digital controller, plots in the manner of Fig. 3 (about two minutes).
     Damaren {
+        /// Folder for the output files.
         #[arg(long, default_value = "lab-out/damaren")]
         out: PathBuf,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
     /// The beam former: Monte Carlo over bearings and SNR for d = lambda/2, 2 lambda, 4 lambda,
     /// gross errors, RMSE beside the Cramer-Rao bound, resolution, range accuracy, plots.
     Sonar {
+        /// Folder for the output files.
         #[arg(long, default_value = "lab-out/sonar")]
         out: PathBuf,
         /// Scales the number of Monte Carlo trials (1 = the full run, about a minute and a half).
         #[arg(long, default_value_t = 1.0)]
         scale: f64,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -309,7 +329,7 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 eprintln!("rtcd-lab report: {e}");
-                66
+                rtcd::process::EXIT_NOINPUT
             }
         },
         Cmd::Export(a) => a.run(),
@@ -375,4 +395,14 @@ fn main() -> ExitCode {
         },
     };
     rtcd::cli::exit_code(code)
+}
+
+#[cfg(test)]
+mod cli_tests {
+    use clap::CommandFactory;
+
+    #[test]
+    fn every_flag_has_help_and_the_command_line_is_consistent() {
+        rtcd::cli::check_command_line(super::Cli::command());
+    }
 }
