@@ -9,13 +9,14 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use clap::Args;
-use rtcd::process::{EXIT_UNAVAILABLE, EXIT_USAGE};
 use rtcd::telemetry::summary::{LatencyHistogram, Percentiles};
 use rtcd_hal::device::GapCounter;
 use rtcd_hal::ipc::{live_node_exists, IpcNode, IpcSubscriber};
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{ActuatorCommand, ActuatorReport, SonarDetections};
 use serde::Serialize;
+
+use crate::error::LatencyError;
 
 #[derive(Args)]
 pub struct LoopArgs {
@@ -178,27 +179,20 @@ struct Servo {
 pub fn run(a: LoopArgs) -> ExitCode {
     match measure(&a) {
         Ok(()) => ExitCode::SUCCESS,
-        Err((code, msg)) => {
-            eprintln!("rtcd-latency loop: {msg}");
-            ExitCode::from(code)
+        Err(e) => {
+            eprintln!("rtcd-latency loop: {e}");
+            rtcd::cli::exit_code(e.exit_code())
         }
     }
 }
 
-fn measure(a: &LoopArgs) -> Result<(), (u8, String)> {
-    let unavailable = |m: String| (EXIT_UNAVAILABLE as u8, m);
-    let ipc = |e: rtcd_hal::ipc::IpcError| (EXIT_UNAVAILABLE as u8, e.to_string());
-    rtcd_hal::services::validate_instance(&a.instance)
-        .map_err(|e| (EXIT_USAGE as u8, e.to_string()))?;
-    match live_node_exists(&a.instance, rtcd_hal::services::DAEMON_ROLE) {
-        Ok(true) => {}
-        Ok(false) => {
-            return Err(unavailable(format!(
-                "no running rtcd daemon of instance '{}' (start it, or name its instance with --instance)",
-                a.instance
-            )))
-        }
-        Err(e) => return Err(ipc(e)),
+fn measure(a: &LoopArgs) -> Result<(), LatencyError> {
+    let ipc = LatencyError::Attach;
+    rtcd_hal::services::validate_instance(&a.instance)?;
+    if !live_node_exists(&a.instance, rtcd_hal::services::DAEMON_ROLE).map_err(ipc)? {
+        return Err(LatencyError::NoDaemon {
+            instance: a.instance.clone(),
+        });
     }
     let node = IpcNode::open(&a.instance, "latency-loop").map_err(ipc)?;
     let mut servos = Vec::new();
@@ -253,18 +247,16 @@ fn measure(a: &LoopArgs) -> Result<(), (u8, String)> {
             sonar_hist.record_ns(d.header.stamp_ns.saturating_sub(d.frame_stamp_ns));
         }
         if let Some(e) = io_error.take() {
-            return Err(unavailable(format!(
-                "reading the daemon's services failed: {e:?}"
-            )));
+            return Err(LatencyError::ReadServices(e));
         }
         let now = Instant::now();
         if start.elapsed() >= Duration::from_secs(a.wait)
             && servos.iter().all(|s| s.stats.commands == 0)
         {
-            return Err(unavailable(format!(
-                "the daemon of instance '{}' published no command in {} s: no plant is running (are rtcd-plant and rtcd-actuator up?)",
-                a.instance, a.wait
-            )));
+            return Err(LatencyError::NoCommands {
+                instance: a.instance.clone(),
+                wait_s: a.wait,
+            });
         }
         if tty && now >= next_progress {
             next_progress += Duration::from_secs(1);

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod closed_loop;
+mod error;
 mod ipc;
 mod wakeup;
 

@@ -11,6 +11,8 @@ use rtcd::telemetry::summary::LatencyHistogram;
 use rtcd_bench::cyclictest;
 use rtcd_hal::clock::monotonic_ns;
 
+use crate::error::LatencyError;
+
 #[derive(Args)]
 pub struct WakeupArgs {
     /// Interval, us.
@@ -36,7 +38,7 @@ pub struct WakeupArgs {
 }
 
 pub fn run(a: WakeupArgs) -> ExitCode {
-    wakeup(
+    let done = wakeup(
         a.interval,
         a.priority,
         a.affinity,
@@ -44,7 +46,14 @@ pub fn run(a: WakeupArgs) -> ExitCode {
         a.histogram,
         a.vs_cyclictest,
         a.json,
-    )
+    );
+    match done {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("rtcd-latency: {e}");
+            rtcd::cli::exit_code(e.exit_code())
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -56,25 +65,21 @@ fn wakeup(
     hist_us: Option<u64>,
     vs: bool,
     json: bool,
-) -> ExitCode {
+) -> Result<(), LatencyError> {
     if interval_us == 0 || seconds == 0 {
-        eprintln!("rtcd-latency: --interval and --duration must be at least 1");
-        return rtcd::cli::exit_code(rtcd::process::EXIT_USAGE);
+        return Err(LatencyError::ZeroIntervalOrDuration);
     }
     let baseline = if vs {
         if !cyclictest::installed() {
-            eprintln!("rtcd-latency: --vs-cyclictest: cyclictest is not installed (apt-get install rt-tests)");
-            return rtcd::cli::exit_code(rtcd::process::EXIT_UNAVAILABLE);
+            return Err(LatencyError::NoCyclictest);
         }
         let out_path =
             std::env::temp_dir().join(format!("rtcd-latency-ct-{}.txt", std::process::id()));
-        let f = match std::fs::File::create(&out_path) {
-            Ok(f) => f,
-            Err(e) => {
-                eprintln!("rtcd-latency: {}: {e}", out_path.display());
-                return rtcd::cli::exit_code(rtcd::process::EXIT_CANTCREAT);
-            }
-        };
+        let f =
+            std::fs::File::create(&out_path).map_err(|source| LatencyError::CyclictestOutput {
+                path: out_path.clone(),
+                source,
+            })?;
         // Another CPU than ours: the last one when we are pinned to 0 or unpinned.
         let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
         let other = match cpu {
@@ -82,13 +87,9 @@ fn wakeup(
             Some(_) => 0,
             None => ncpu - 1,
         };
-        match cyclictest::spawn(interval_us, priority, Some(other), seconds, f) {
-            Ok(child) => Some((child, out_path, other)),
-            Err(e) => {
-                eprintln!("rtcd-latency: cannot start cyclictest: {e}");
-                return rtcd::cli::exit_code(rtcd::process::EXIT_UNAVAILABLE);
-            }
-        }
+        let child = cyclictest::spawn(interval_us, priority, Some(other), seconds, f)
+            .map_err(LatencyError::StartCyclictest)?;
+        Some((child, out_path, other))
     } else {
         None
     };
@@ -207,5 +208,5 @@ fn wakeup(
             }
         }
     }
-    ExitCode::SUCCESS
+    Ok(())
 }

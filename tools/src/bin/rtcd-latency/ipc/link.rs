@@ -13,12 +13,13 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use rtcd_hal::clock::monotonic_ns;
-use rtcd_hal::device::GapCounter;
+use rtcd_hal::device::{GapCounter, PortError};
 use rtcd_hal::ipc::{init_logging, IpcNode, IpcPublisher, IpcSubscriber};
 use rtcd_hal::services::MAX_NODES;
 use rtcd_hal::wire::Header;
 
 use super::payload::{rtcd_receive, Msg, Payload};
+use crate::error::LatencyError;
 
 /// How the receiving side waits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,9 +78,9 @@ impl Transport {
 pub trait Link {
     /// Sends one message answering `echo_of` (0 for a ping); returns the header it carried
     /// (the stamp taken as close before the send as the transport's path allows).
-    fn send(&mut self, echo_of: u64) -> Result<Header, String>;
+    fn send(&mut self, echo_of: u64) -> Result<Header, LatencyError>;
     /// The next message, or None once CLOCK_MONOTONIC passed `deadline_ns`.
-    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Msg>, String>;
+    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Msg>, LatencyError>;
     /// Messages missing from the sequence numbers received so far.
     fn gaps(&self) -> u64;
 }
@@ -94,8 +95,8 @@ pub fn direction_name(tag: &str, ping: bool) -> String {
 #[inline(always)]
 fn spin(
     deadline_ns: u64,
-    mut try_recv: impl FnMut() -> Result<Option<Msg>, String>,
-) -> Result<Option<Msg>, String> {
+    mut try_recv: impl FnMut() -> Result<Option<Msg>, LatencyError>,
+) -> Result<Option<Msg>, LatencyError> {
     let mut n = 0u32;
     loop {
         if let Some(m) = try_recv()? {
@@ -128,7 +129,7 @@ pub struct RtcdLink<T: Payload> {
 }
 
 impl<T: Payload> RtcdLink<T> {
-    pub fn open(tag: &str, pinger: bool, mode: Mode) -> Result<Self, String> {
+    pub fn open(tag: &str, pinger: bool, mode: Mode) -> Result<Self, LatencyError> {
         let role = if pinger {
             "latency-pinger"
         } else {
@@ -149,24 +150,24 @@ impl<T: Payload> RtcdLink<T> {
 }
 
 impl<T: Payload> Link for RtcdLink<T> {
-    fn send(&mut self, echo_of: u64) -> Result<Header, String> {
-        T::rtcd_send(&mut self.tx, echo_of).map_err(|e| format!("rtcd send: {e}"))
+    fn send(&mut self, echo_of: u64) -> Result<Header, LatencyError> {
+        T::rtcd_send(&mut self.tx, echo_of).map_err(rtcd_port("send"))
     }
 
-    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Msg>, String> {
+    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Msg>, LatencyError> {
         let rx = &mut self.rx;
         match self.mode {
             Mode::Poll => spin(deadline_ns, || {
-                rtcd_receive(rx).map_err(|e| format!("rtcd receive: {e}"))
+                rtcd_receive(rx).map_err(rtcd_port("receive"))
             }),
             Mode::Event => loop {
-                if let Some(m) = rtcd_receive(rx).map_err(|e| format!("rtcd receive: {e}"))? {
+                if let Some(m) = rtcd_receive(rx).map_err(rtcd_port("receive"))? {
                     return Ok(Some(m));
                 }
                 let Some(left) = remaining(deadline_ns) else {
                     return Ok(None);
                 };
-                rx.wait(left).map_err(|e| format!("rtcd wait: {e}"))?;
+                rx.wait(left).map_err(rtcd_port("wait"))?;
             },
         }
     }
@@ -174,6 +175,11 @@ impl<T: Payload> Link for RtcdLink<T> {
     fn gaps(&self) -> u64 {
         self.rx.gap_counter().gaps
     }
+}
+
+/// An rtcd port's error, naming the operation ("send", "receive", "wait").
+fn rtcd_port(op: &'static str) -> impl Fn(PortError) -> LatencyError {
+    move |source| LatencyError::RtcdPort { op, source }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -195,18 +201,21 @@ pub struct BareLink<T: Payload> {
 }
 
 impl<T: Payload> BareLink<T> {
-    pub fn open(tag: &str, pinger: bool, mode: Mode) -> Result<Self, String> {
+    pub fn open(tag: &str, pinger: bool, mode: Mode) -> Result<Self, LatencyError> {
         init_logging();
         let node = NodeBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| format!("cannot create an iceoryx2 node: {e:?}"))?;
+            .map_err(LatencyError::BareNode)?;
         let (_, channel) = T::channel();
         let service_name = |ping: bool| {
             let name = format!("rtcd-latency/bare/{}", direction_name(tag, ping));
             ServiceName::new(&name)
                 .map(|n| (name.clone(), n))
-                .map_err(|e| format!("invalid service name '{name}': {e:?}"))
+                .map_err(|source| LatencyError::BareServiceName {
+                    name: name.clone(),
+                    source,
+                })
         };
         let (tx_name, tx_sname) = service_name(pinger)?;
         let (rx_name, rx_sname) = service_name(!pinger)?;
@@ -220,32 +229,50 @@ impl<T: Payload> BareLink<T> {
                 .enable_safe_overflow(true)
                 .max_nodes(MAX_NODES)
                 .open_or_create()
-                .map_err(|e| format!("cannot open service '{name}': {e:?}"))
+                .map_err(|source| LatencyError::BareService {
+                    name: name.to_string(),
+                    source,
+                })
         };
         let tx = pubsub(&tx_sname, &tx_name)?
             .publisher_builder()
             .create()
-            .map_err(|e| format!("cannot publish on '{tx_name}': {e:?}"))?;
+            .map_err(|source| LatencyError::BarePublisher {
+                name: tx_name.clone(),
+                source,
+            })?;
         let rx = pubsub(&rx_sname, &rx_name)?
             .subscriber_builder()
             .create()
-            .map_err(|e| format!("cannot subscribe to '{rx_name}': {e:?}"))?;
+            .map_err(|source| LatencyError::BareSubscriber {
+                name: rx_name.clone(),
+                source,
+            })?;
         let (notifier, listener) = if mode == Mode::Event {
             let event = |sname: &ServiceName, name: &str| {
                 node.service_builder(sname)
                     .event()
                     .max_nodes(MAX_NODES)
                     .open_or_create()
-                    .map_err(|e| format!("cannot open event service '{name}': {e:?}"))
+                    .map_err(|source| LatencyError::BareEventService {
+                        name: name.to_string(),
+                        source,
+                    })
             };
             let n = event(&tx_sname, &tx_name)?
                 .notifier_builder()
                 .create()
-                .map_err(|e| format!("cannot notify on '{tx_name}': {e:?}"))?;
+                .map_err(|source| LatencyError::BareNotifier {
+                    name: tx_name.clone(),
+                    source,
+                })?;
             let l = event(&rx_sname, &rx_name)?
                 .listener_builder()
                 .create()
-                .map_err(|e| format!("cannot listen on '{rx_name}': {e:?}"))?;
+                .map_err(|source| LatencyError::BareListener {
+                    name: rx_name.clone(),
+                    source,
+                })?;
             (Some(n), Some(l))
         } else {
             (None, None)
@@ -261,7 +288,7 @@ impl<T: Payload> BareLink<T> {
         })
     }
 
-    fn try_recv(&mut self) -> Result<Option<Msg>, String> {
+    fn try_recv(&mut self) -> Result<Option<Msg>, LatencyError> {
         match self.rx.receive() {
             Ok(Some(sample)) => {
                 let recv_ns = monotonic_ns();
@@ -275,17 +302,14 @@ impl<T: Payload> BareLink<T> {
                 }))
             }
             Ok(None) => Ok(None),
-            Err(e) => Err(format!("bare receive: {e:?}")),
+            Err(e) => Err(LatencyError::BareReceive(e)),
         }
     }
 }
 
 impl<T: Payload> Link for BareLink<T> {
-    fn send(&mut self, echo_of: u64) -> Result<Header, String> {
-        let mut sample = self
-            .tx
-            .loan_uninit()
-            .map_err(|e| format!("bare loan: {e:?}"))?;
+    fn send(&mut self, echo_of: u64) -> Result<Header, LatencyError> {
+        let mut sample = self.tx.loan_uninit().map_err(LatencyError::BareLoan)?;
         let slot = sample.payload_mut().as_mut_ptr();
         self.seq += 1;
         // SAFETY: `slot` is the loaned, exclusively owned, aligned payload.
@@ -302,14 +326,14 @@ impl<T: Payload> Link for BareLink<T> {
         // processes wrote; every bit pattern is a valid value of these types (integers and
         // floats only), so it is initialised memory of a valid T.
         let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| format!("bare send: {e:?}"))?;
+        sample.send().map_err(LatencyError::BareSend)?;
         if let Some(n) = &self.notifier {
-            n.notify().map_err(|e| format!("bare notify: {e:?}"))?;
+            n.notify().map_err(LatencyError::BareNotify)?;
         }
         Ok(header)
     }
 
-    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Msg>, String> {
+    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Msg>, LatencyError> {
         if self.listener.is_none() {
             return spin(deadline_ns, || self.try_recv());
         }
@@ -321,8 +345,7 @@ impl<T: Payload> Link for BareLink<T> {
                 return Ok(None);
             };
             if let Some(l) = &self.listener {
-                l.timed_wait(|_| {}, left)
-                    .map_err(|e| format!("bare wait: {e:?}"))?;
+                l.timed_wait(|_| {}, left).map_err(LatencyError::BareWait)?;
             }
         }
     }
@@ -336,7 +359,7 @@ impl<T: Payload> Link for BareLink<T> {
 // Unix domain socket
 
 /// A connected pair of Unix stream sockets; the second end goes to the peer process.
-pub fn socket_pair() -> Result<(OwnedFd, OwnedFd), String> {
+pub fn socket_pair() -> Result<(OwnedFd, OwnedFd), LatencyError> {
     let mut fds = [0; 2];
     // SAFETY: fds is a valid array of two ints for socketpair to fill.
     let rc = unsafe {
@@ -348,7 +371,7 @@ pub fn socket_pair() -> Result<(OwnedFd, OwnedFd), String> {
         )
     };
     if rc != 0 {
-        return Err(format!("socketpair: {}", std::io::Error::last_os_error()));
+        return Err(LatencyError::SocketPair(std::io::Error::last_os_error()));
     }
     // SAFETY: socketpair returned two fresh descriptors that nothing else owns.
     Ok(unsafe {
@@ -371,7 +394,12 @@ pub struct UdsLink {
 
 impl UdsLink {
     /// `timeout` bounds each blocking recv in event mode (SO_RCVTIMEO, set once here).
-    pub fn new(fd: OwnedFd, bytes: usize, mode: Mode, timeout: Duration) -> Result<Self, String> {
+    pub fn new(
+        fd: OwnedFd,
+        bytes: usize,
+        mode: Mode,
+        timeout: Duration,
+    ) -> Result<Self, LatencyError> {
         if mode == Mode::Event {
             let tv = libc::timeval {
                 tv_sec: timeout.as_secs() as libc::time_t,
@@ -388,10 +416,7 @@ impl UdsLink {
                 )
             };
             if rc != 0 {
-                return Err(format!(
-                    "uds: SO_RCVTIMEO: {}",
-                    std::io::Error::last_os_error()
-                ));
+                return Err(LatencyError::UdsTimeout(std::io::Error::last_os_error()));
             }
         }
         Ok(Self {
@@ -406,7 +431,7 @@ impl UdsLink {
 
     /// One recv into rx_buf[from..]: bytes read, 0 for nothing yet (non-blocking, or the
     /// blocking recv timed out).
-    fn recv_some(&mut self, from: usize) -> Result<usize, String> {
+    fn recv_some(&mut self, from: usize) -> Result<usize, LatencyError> {
         let fd = self.fd.as_raw_fd();
         let flags = match self.mode {
             Mode::Poll => libc::MSG_DONTWAIT,
@@ -419,18 +444,18 @@ impl UdsLink {
             return Ok(n as usize);
         }
         if n == 0 {
-            return Err("uds: the other process closed the socket".into());
+            return Err(LatencyError::UdsClosed);
         }
         let e = std::io::Error::last_os_error();
         match e.raw_os_error() {
             Some(libc::EAGAIN) | Some(libc::EINTR) => Ok(0),
-            _ => Err(format!("uds recv: {e}")),
+            _ => Err(LatencyError::UdsRecv(e)),
         }
     }
 }
 
 impl Link for UdsLink {
-    fn send(&mut self, echo_of: u64) -> Result<Header, String> {
+    fn send(&mut self, echo_of: u64) -> Result<Header, LatencyError> {
         self.seq += 1;
         self.tx_buf[16..24].copy_from_slice(&echo_of.to_ne_bytes());
         let header = Header {
@@ -456,14 +481,14 @@ impl Link for UdsLink {
                 if e.raw_os_error() == Some(libc::EINTR) {
                     continue;
                 }
-                return Err(format!("uds send: {e}"));
+                return Err(LatencyError::UdsSend(e));
             }
             off += n as usize;
         }
         Ok(header)
     }
 
-    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Msg>, String> {
+    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Msg>, LatencyError> {
         let total = self.rx_buf.len();
         let mut got = 0;
         let mut tries = 0u32;
@@ -477,9 +502,7 @@ impl Link for UdsLink {
                     if got == 0 {
                         return Ok(None);
                     }
-                    return Err(format!(
-                        "uds: the other process stalled after {got} of {total} bytes"
-                    ));
+                    return Err(LatencyError::UdsStalled { got, total });
                 }
             }
         }

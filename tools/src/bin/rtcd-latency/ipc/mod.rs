@@ -11,7 +11,7 @@
 //! lost samples are counted from the sequence numbers on both sides.
 
 mod link;
-mod payload;
+pub(crate) mod payload;
 pub mod peer;
 mod report;
 
@@ -26,9 +26,11 @@ use rtcd::telemetry::summary::LatencyHistogram;
 use rtcd_hal::wire::SonarFrame;
 
 use link::{socket_pair, BareLink, Link, Mode, RtcdLink, Transport, UdsLink};
-use payload::{size_info, with_payload, Payload, SizeInfo, PROBE_MIN_BYTES, SIZES};
+use payload::{size_info, with_payload, Payload, SizeInfo, PROBE_MIN_BYTES};
 use peer::Peer;
 use report::{match_echo, EchoMatch, RunResult};
+
+use crate::error::LatencyError;
 
 /// The sizes measured unless --sizes says otherwise: 64 B, the actuator command, 1 KiB,
 /// 64 KiB, the sonar frame, 1 MiB.
@@ -89,30 +91,16 @@ struct Plan {
 }
 
 /// Parses a comma-separated size list against the compiled-in sizes.
-fn parse_sizes(s: &str) -> Result<Vec<SizeInfo>, String> {
-    let supported = || {
-        SIZES
-            .iter()
-            .map(|s| s.bytes.to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+fn parse_sizes(s: &str) -> Result<Vec<SizeInfo>, LatencyError> {
     let mut out: Vec<SizeInfo> = Vec::new();
     for item in s.split(',').map(str::trim) {
-        let bytes: usize = item
-            .parse()
-            .map_err(|_| format!("--sizes: '{item}' is not a number of bytes"))?;
-        if bytes < PROBE_MIN_BYTES {
-            return Err(format!(
-                "--sizes: {bytes} B is below the {PROBE_MIN_BYTES} B every message needs (16 B header, 8 B echo sequence)"
-            ));
-        }
-        let info = size_info(bytes).ok_or_else(|| {
-            format!(
-                "--sizes: {bytes} B is not compiled in (rtcd's ports are typed); one of {}",
-                supported()
-            )
+        let bytes: usize = item.parse().map_err(|_| LatencyError::SizeNotANumber {
+            item: item.to_string(),
         })?;
+        if bytes < PROBE_MIN_BYTES {
+            return Err(LatencyError::SizeTooSmall { bytes });
+        }
+        let info = size_info(bytes).ok_or(LatencyError::SizeNotCompiledIn { bytes })?;
         if !out.contains(&info) {
             out.push(info);
         }
@@ -123,18 +111,22 @@ fn parse_sizes(s: &str) -> Result<Vec<SizeInfo>, String> {
 /// Parses a comma-separated list of names, or `all_word` for all of them.
 fn parse_names<T: Copy + PartialEq>(
     s: &str,
-    flag: &str,
+    flag: &'static str,
     all_word: &str,
     all: &[T],
     parse: fn(&str) -> Option<T>,
-    names: &str,
-) -> Result<Vec<T>, String> {
+    names: &'static str,
+) -> Result<Vec<T>, LatencyError> {
     if s.trim() == all_word {
         return Ok(all.to_vec());
     }
     let mut out = Vec::new();
     for item in s.split(',').map(str::trim) {
-        let v = parse(item).ok_or_else(|| format!("{flag}: unknown '{item}' ({names})"))?;
+        let v = parse(item).ok_or_else(|| LatencyError::UnknownName {
+            flag,
+            item: item.to_string(),
+            names,
+        })?;
         if !out.contains(&v) {
             out.push(v);
         }
@@ -142,27 +134,26 @@ fn parse_names<T: Copy + PartialEq>(
     Ok(out)
 }
 
-fn parse_cpus(s: &str, ncpu: usize) -> Result<(usize, usize), String> {
+fn parse_cpus(s: &str, ncpu: usize) -> Result<(usize, usize), LatencyError> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     let [a, b] = parts.as_slice() else {
-        return Err(format!("--cpus: expected two CPUs A,B, got '{s}'"));
+        return Err(LatencyError::CpusNotTwo {
+            given: s.to_string(),
+        });
     };
-    let cpu = |x: &str| -> Result<usize, String> {
-        let c: usize = x
-            .parse()
-            .map_err(|_| format!("--cpus: '{x}' is not a CPU number"))?;
+    let cpu = |x: &str| -> Result<usize, LatencyError> {
+        let c: usize = x.parse().map_err(|_| LatencyError::CpuNotANumber {
+            item: x.to_string(),
+        })?;
         if c >= ncpu {
-            return Err(format!(
-                "--cpus: CPU {c} is out of range (this machine has CPUs 0-{})",
-                ncpu - 1
-            ));
+            return Err(LatencyError::CpuOutOfRange { cpu: c, ncpu });
         }
         Ok(c)
     };
     Ok((cpu(a)?, cpu(b)?))
 }
 
-fn plan(a: &IpcArgs, ncpu: usize) -> Result<Plan, String> {
+fn plan(a: &IpcArgs, ncpu: usize) -> Result<Plan, LatencyError> {
     let sizes = parse_sizes(&a.sizes)?;
     let modes = parse_names(
         &a.mode,
@@ -190,25 +181,18 @@ fn plan(a: &IpcArgs, ncpu: usize) -> Result<Plan, String> {
         None => true,
     };
     if shared && modes.contains(&Mode::Poll) {
-        return Err(
-            "busy-polling needs the two processes on two different CPUs (--cpus A,B), or use --mode event"
-                .into(),
-        );
+        return Err(LatencyError::PollNeedsTwoCpus);
     }
     if a.samples == 0 {
-        return Err("--samples must be at least 1".into());
+        return Err(LatencyError::NoSamples);
     }
     if !(a.rate_hz >= 0.0 && a.rate_hz.is_finite()) {
-        return Err(format!(
-            "--rate-hz: {} is not a rate (0 for back to back)",
-            a.rate_hz
-        ));
+        return Err(LatencyError::Rate { rate_hz: a.rate_hz });
     }
     if a.priority > 99 {
-        return Err(format!(
-            "--priority: {} is beyond SCHED_FIFO's 1-99 (0: none)",
-            a.priority
-        ));
+        return Err(LatencyError::Priority {
+            priority: a.priority,
+        });
     }
     Ok(Plan {
         sizes,
@@ -246,10 +230,7 @@ pub fn run(a: IpcArgs) -> ExitCode {
     let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
     let plan = match plan(&a, ncpu) {
         Ok(p) => p,
-        Err(e) => {
-            eprintln!("rtcd-latency: ipc: {e}");
-            return rtcd::cli::exit_code(rtcd::process::EXIT_USAGE);
-        }
+        Err(e) => return fail(&e),
     };
     let p = plan.clone();
     let joined = std::thread::Builder::new()
@@ -258,10 +239,7 @@ pub fn run(a: IpcArgs) -> ExitCode {
         .map(|h| h.join());
     let (runs, rt) = match joined {
         Ok(Ok(r)) => r,
-        _ => {
-            eprintln!("rtcd-latency: ipc: the measuring thread failed");
-            return rtcd::cli::exit_code(rtcd::process::EXIT_SOFTWARE);
-        }
+        _ => return fail(&LatencyError::MeasuringThread),
     };
     let failed: Vec<String> = rt
         .outcomes
@@ -270,10 +248,7 @@ pub fn run(a: IpcArgs) -> ExitCode {
         .collect();
     let runs = match runs {
         Ok(r) => r,
-        Err(e) => {
-            eprintln!("rtcd-latency: ipc: {e}");
-            return rtcd::cli::exit_code(rtcd::process::EXIT_SOFTWARE);
-        }
+        Err(e) => return fail(&e),
     };
     let mut ratios = Vec::new();
     for s in &plan.sizes {
@@ -361,7 +336,13 @@ pub fn run(a: IpcArgs) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-type Measured = (Result<Vec<RunResult>, String>, RtReport);
+/// Prints `e` on one line and gives its exit status.
+fn fail(e: &LatencyError) -> ExitCode {
+    eprintln!("rtcd-latency: ipc: {e}");
+    rtcd::cli::exit_code(e.exit_code())
+}
+
+type Measured = (Result<Vec<RunResult>, LatencyError>, RtReport);
 
 fn measure(plan: &Plan) -> Measured {
     let mut rt = RtReport::default();
@@ -376,7 +357,7 @@ fn measure(plan: &Plan) -> Measured {
                 let tag = format!("latency-{}-{n}", std::process::id());
                 let r = with_payload!(
                     s.bytes,
-                    Err(format!("unsupported size {} B", s.bytes)),
+                    Err(LatencyError::UnsupportedSize { bytes: s.bytes }),
                     run_one(plan, t, m, &tag)
                 );
                 match r {
@@ -394,7 +375,12 @@ fn measure(plan: &Plan) -> Measured {
                         runs.push(r);
                     }
                     Err(e) => {
-                        let e = format!("{} {} B {}: {e}", t.as_str(), s.bytes, m.as_str());
+                        let e = LatencyError::Run {
+                            transport: t.as_str(),
+                            bytes: s.bytes,
+                            mode: m.as_str(),
+                            source: Box::new(e),
+                        };
                         return (Err(e), rt);
                     }
                 }
@@ -404,7 +390,12 @@ fn measure(plan: &Plan) -> Measured {
     (Ok(runs), rt)
 }
 
-fn run_one<T: Payload>(plan: &Plan, t: Transport, m: Mode, tag: &str) -> Result<RunResult, String> {
+fn run_one<T: Payload>(
+    plan: &Plan,
+    t: Transport,
+    m: Mode,
+    tag: &str,
+) -> Result<RunResult, LatencyError> {
     let total = plan.warmup + plan.samples;
     let mut args: Vec<String> = [
         "--transport",
@@ -453,10 +444,10 @@ fn ping_pong<T: Payload>(
     plan: &Plan,
     t: Transport,
     m: Mode,
-) -> Result<RunResult, String> {
+) -> Result<RunResult, LatencyError> {
     let ready = peer.line(PEER_START_TIMEOUT)?;
     if ready != "ready" {
-        return Err(format!("the peer said '{ready}' instead of 'ready'"));
+        return Err(LatencyError::NotReady { said: ready });
     }
     let total = plan.warmup + plan.samples;
     let mut one_way = LatencyHistogram::default();
@@ -475,10 +466,10 @@ fn ping_pong<T: Payload>(
                 in_a_row += 1;
                 peer.check_alive()?;
                 if in_a_row >= MAX_TIMEOUTS_IN_A_ROW {
-                    return Err(format!(
-                        "no echo for {in_a_row} pings in a row ({} s each)",
-                        ECHO_TIMEOUT.as_secs()
-                    ));
+                    return Err(LatencyError::NoEcho {
+                        in_a_row,
+                        timeout_s: ECHO_TIMEOUT.as_secs(),
+                    });
                 }
                 break;
             };
@@ -493,10 +484,10 @@ fn ping_pong<T: Payload>(
                 }
                 EchoMatch::Stale => stale += 1,
                 EchoMatch::Future => {
-                    return Err(format!(
-                        "an echo of ping {} came while ping {} was the newest",
-                        echo.echo_of, ping.seq
-                    ))
+                    return Err(LatencyError::FutureEcho {
+                        echo_of: echo.echo_of,
+                        newest: ping.seq,
+                    })
                 }
             }
         }
@@ -551,13 +542,16 @@ mod tests {
         assert_eq!(s[4].bytes, core::mem::size_of::<SonarFrame>());
         assert_eq!(s[4].kind, "SonarFrame");
         assert_eq!(parse_sizes(" 64, 64 ,128").unwrap().len(), 2);
-        assert!(parse_sizes("8").unwrap_err().contains("below the 24 B"));
-        let e = parse_sizes("64,100").unwrap_err();
+        assert!(parse_sizes("8")
+            .unwrap_err()
+            .to_string()
+            .contains("below the 24 B"));
+        let e = parse_sizes("64,100").unwrap_err().to_string();
         assert!(
             e.contains("100 B is not compiled in") && e.contains("467232"),
             "{e}"
         );
-        assert!(parse_sizes("64,x").unwrap_err().contains("'x'"));
+        assert!(parse_sizes("64,x").unwrap_err().to_string().contains("'x'"));
         assert!(parse_sizes("").is_err());
     }
 
@@ -572,7 +566,7 @@ mod tests {
         assert_eq!(p.period_ns, 100_000);
         let p = plan(&args(|a| a.transport = "uds,rtcd".into()), 2).unwrap();
         assert_eq!(p.transports, vec![Transport::Uds, Transport::Rtcd]);
-        let err = |f: fn(&mut IpcArgs), ncpu| plan(&args(f), ncpu).unwrap_err();
+        let err = |f: fn(&mut IpcArgs), ncpu| plan(&args(f), ncpu).unwrap_err().to_string();
         assert!(err(|a| a.transport = "tcp".into(), 2).contains("unknown 'tcp'"));
         assert!(err(|a| a.mode = "spin".into(), 2).contains("--mode: unknown 'spin'"));
         assert!(err(|a| a.cpus = Some("0,2".into()), 2).contains("CPU 2 is out of range"));

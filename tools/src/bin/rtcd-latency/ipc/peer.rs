@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use super::link::{BareLink, Link, Mode, RtcdLink, Transport, UdsLink};
 use super::payload::{with_payload, Payload};
 use super::setup_thread;
+use crate::error::LatencyError;
 
 /// How long the peer waits for a ping before it gives up.
 pub const PEER_IDLE_TIMEOUT: Duration = Duration::from_secs(5);
@@ -63,15 +64,19 @@ pub fn run(a: PeerArgs) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("rtcd-latency ipc-peer: {e}");
-            rtcd::cli::exit_code(rtcd::process::EXIT_SOFTWARE)
+            rtcd::cli::exit_code(e.exit_code())
         }
     }
 }
 
-fn peer(a: &PeerArgs) -> Result<(), String> {
-    let transport = Transport::parse(&a.transport)
-        .ok_or_else(|| format!("unknown transport '{}'", a.transport))?;
-    let mode = Mode::parse(&a.mode).ok_or_else(|| format!("unknown mode '{}'", a.mode))?;
+fn peer(a: &PeerArgs) -> Result<(), LatencyError> {
+    let transport =
+        Transport::parse(&a.transport).ok_or_else(|| LatencyError::UnknownTransport {
+            name: a.transport.clone(),
+        })?;
+    let mode = Mode::parse(&a.mode).ok_or_else(|| LatencyError::UnknownMode {
+        name: a.mode.clone(),
+    })?;
     let mut rt = RtReport::default();
     lock_memory(&mut rt);
     setup_thread(a.priority, a.cpu, &mut rt);
@@ -82,13 +87,13 @@ fn peer(a: &PeerArgs) -> Result<(), String> {
         .collect();
     let mut stats = with_payload!(
         a.size,
-        Err(format!("unsupported size {} B", a.size)),
+        Err(LatencyError::UnsupportedSize { bytes: a.size }),
         echo_typed(a, transport, mode)
     )?;
     stats.rt_failures = rt_failures;
     println!(
         "{}",
-        serde_json::to_string(&stats).map_err(|e| e.to_string())?
+        serde_json::to_string(&stats).map_err(LatencyError::ReportJson)?
     );
     // Hold the ports until the measuring side is done with the last echo.
     let mut sink = [0u8; 64];
@@ -100,12 +105,12 @@ fn echo_typed<T: Payload>(
     a: &PeerArgs,
     transport: Transport,
     mode: Mode,
-) -> Result<PeerStats, String> {
+) -> Result<PeerStats, LatencyError> {
     match transport {
         Transport::Rtcd => echo(RtcdLink::<T>::open(&a.tag, false, mode)?, a.total),
         Transport::Bare => echo(BareLink::<T>::open(&a.tag, false, mode)?, a.total),
         Transport::Uds => {
-            let fd = a.fd.ok_or("the uds transport needs --fd")?;
+            let fd = a.fd.ok_or(LatencyError::NoFd)?;
             // SAFETY: the measuring side passed this descriptor to us for our sole use.
             let fd = unsafe { OwnedFd::from_raw_fd(fd) };
             echo(
@@ -116,7 +121,7 @@ fn echo_typed<T: Payload>(
     }
 }
 
-fn echo(mut link: impl Link, total: u64) -> Result<PeerStats, String> {
+fn echo(mut link: impl Link, total: u64) -> Result<PeerStats, LatencyError> {
     println!("ready");
     let mut received = 0;
     while received < total {
@@ -126,10 +131,11 @@ fn echo(mut link: impl Link, total: u64) -> Result<PeerStats, String> {
                 link.send(m.seq)?;
             }
             None => {
-                return Err(format!(
-                    "no ping for {} s after {received} of {total}",
-                    PEER_IDLE_TIMEOUT.as_secs()
-                ))
+                return Err(LatencyError::NoPing {
+                    idle_s: PEER_IDLE_TIMEOUT.as_secs(),
+                    received,
+                    total,
+                })
             }
         }
     }
@@ -151,9 +157,8 @@ pub struct Peer {
 impl Peer {
     /// Starts `current_exe ipc-peer args`; `fd` is handed down (close-on-exec cleared in the
     /// child only).
-    pub fn spawn(args: &[String], fd: Option<&OwnedFd>) -> Result<Self, String> {
-        let exe =
-            std::env::current_exe().map_err(|e| format!("cannot find my own executable: {e}"))?;
+    pub fn spawn(args: &[String], fd: Option<&OwnedFd>) -> Result<Self, LatencyError> {
+        let exe = std::env::current_exe().map_err(LatencyError::OwnExecutable)?;
         let mut cmd = Command::new(exe);
         cmd.arg("ipc-peer")
             .args(args)
@@ -175,13 +180,11 @@ impl Peer {
                 });
             }
         }
-        let mut child = cmd
-            .spawn()
-            .map_err(|e| format!("cannot start the peer process: {e}"))?;
+        let mut child = cmd.spawn().map_err(LatencyError::StartPeer)?;
         let (Some(stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
             let _ = child.kill();
             let _ = child.wait();
-            return Err("the peer process has no pipes".into());
+            return Err(LatencyError::PeerPipes);
         };
         Ok(Self {
             child,
@@ -192,7 +195,7 @@ impl Peer {
     }
 
     /// The next line the peer prints, within `timeout`.
-    pub fn line(&mut self, timeout: Duration) -> Result<String, String> {
+    pub fn line(&mut self, timeout: Duration) -> Result<String, LatencyError> {
         let deadline = monotonic_ns() + timeout.as_nanos() as u64;
         loop {
             if let Some(i) = self.buf.iter().position(|&b| b == b'\n') {
@@ -201,10 +204,7 @@ impl Peer {
             }
             let now = monotonic_ns();
             if now >= deadline {
-                return Err(format!(
-                    "the peer process did not answer within {:.1} s",
-                    timeout.as_secs_f64()
-                ));
+                return Err(LatencyError::PeerSilent { timeout });
             }
             let mut pfd = libc::pollfd {
                 fd: self.stdout.as_raw_fd(),
@@ -222,35 +222,37 @@ impl Peer {
                 Ok(0) => return Err(self.exited()),
                 Ok(n) => self.buf.extend_from_slice(&chunk[..n]),
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(format!("reading the peer's output: {e}")),
+                Err(e) => return Err(LatencyError::PeerOutput(e)),
             }
         }
     }
 
     /// Err if the peer has exited.
-    pub fn check_alive(&mut self) -> Result<(), String> {
+    pub fn check_alive(&mut self) -> Result<(), LatencyError> {
         match self.child.try_wait() {
             Ok(None) => Ok(()),
             _ => Err(self.exited()),
         }
     }
 
-    fn exited(&mut self) -> String {
+    fn exited(&mut self) -> LatencyError {
         // Give it a moment to be reaped so that its status can be told.
         for _ in 0..50 {
             if let Ok(Some(st)) = self.child.try_wait() {
-                return format!("the peer process exited ({st})");
+                return LatencyError::PeerExited(st);
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        "the peer process closed its output".into()
+        LatencyError::PeerClosedOutput
     }
 
     /// Reads the peer's final report, lets it go, and reaps it.
-    pub fn finish(mut self, timeout: Duration) -> Result<PeerStats, String> {
+    pub fn finish(mut self, timeout: Duration) -> Result<PeerStats, LatencyError> {
         let line = self.line(timeout)?;
-        let stats: PeerStats = serde_json::from_str(&line)
-            .map_err(|e| format!("the peer's report '{line}' does not parse: {e}"))?;
+        let stats: PeerStats = match serde_json::from_str(&line) {
+            Ok(s) => s,
+            Err(source) => return Err(LatencyError::PeerReport { line, source }),
+        };
         self.stdin = None;
         let deadline = monotonic_ns() + timeout.as_nanos() as u64;
         while monotonic_ns() < deadline {
