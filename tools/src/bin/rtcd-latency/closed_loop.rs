@@ -29,6 +29,7 @@ pub struct LoopArgs {
     /// A servo plant's commands must arrive within this, s, or the plant is reported absent.
     #[arg(long, default_value_t = 2)]
     wait: u64,
+    /// Print the result as JSON.
     #[arg(long)]
     json: bool,
 }

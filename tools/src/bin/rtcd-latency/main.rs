@@ -39,3 +39,13 @@ fn main() -> ExitCode {
         Cmd::IpcPeer(a) => ipc::peer::run(a),
     }
 }
+
+#[cfg(test)]
+mod cli_tests {
+    use clap::CommandFactory;
+
+    #[test]
+    fn every_flag_has_help_and_the_command_line_is_consistent() {
+        rtcd::cli::check_command_line(super::Cli::command());
+    }
+}

@@ -33,6 +33,7 @@ pub struct WakeupArgs {
     /// Run cyclictest on another CPU at the same time and print both with their ratio.
     #[arg(long)]
     vs_cyclictest: bool,
+    /// Print the result as JSON.
     #[arg(long)]
     json: bool,
 }

@@ -71,6 +71,7 @@ pub struct IpcArgs {
     /// SCHED_FIFO priority of both processes; 0 leaves them SCHED_OTHER.
     #[arg(long, default_value_t = 80)]
     priority: u8,
+    /// Print the result as JSON.
     #[arg(long)]
     json: bool,
 }

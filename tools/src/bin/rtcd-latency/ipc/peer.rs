@@ -26,17 +26,22 @@ pub const PEER_IDLE_TIMEOUT: Duration = Duration::from_secs(5);
 
 #[derive(Args, Debug)]
 pub struct PeerArgs {
+    /// The transport to echo on: rtcd, bare or uds.
     #[arg(long)]
     transport: String,
+    /// The message size, bytes (one of the sizes compiled in).
     #[arg(long)]
     size: usize,
+    /// poll or event.
     #[arg(long)]
     mode: String,
     /// Names this run's services.
     #[arg(long)]
     tag: String,
+    /// The CPU to pin to.
     #[arg(long)]
     cpu: Option<usize>,
+    /// SCHED_FIFO priority (0: none).
     #[arg(long)]
     priority: u8,
     /// Pings to echo.
