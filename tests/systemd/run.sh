@@ -188,7 +188,7 @@ RESTARTS=$(show rtcd NRestarts)
 in_c kill -STOP "$PID"
 wait_for 30 "the watchdog restart" sh -c \
   "[ \$(nsenter -t $INIT -a systemctl show -p NRestarts --value rtcd) -gt $RESTARTS ]"
-in_c journalctl --no-pager -u rtcd -o cat | grep -q "Watchdog timeout" || fail "no watchdog timeout in the journal"
+wait_for 5 "a watchdog timeout in the journal" journal_has rtcd "Watchdog timeout"
 wait_for 20 "the daemon Active after the watchdog restart" status_has "conveyor Active"
 
 step "shared memory survives the rtcd user's processes coming and going (RemoveIPC=no)"
