@@ -26,9 +26,10 @@ pub struct LoopArgs {
     /// How long to measure: 10s, 5m, or seconds.
     #[arg(short = 'D', long, default_value = "10s", value_parser = rtcd::cli::parse_duration)]
     duration: Duration,
-    /// A servo plant's commands must arrive within this, s, or the plant is reported absent.
-    #[arg(long, default_value_t = 2)]
-    wait: u64,
+    /// A servo plant's commands must arrive within this (2s, 500ms, or seconds), or the plant
+    /// is reported absent.
+    #[arg(long, default_value = "2s", value_parser = rtcd::cli::parse_duration)]
+    wait: Duration,
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
@@ -251,12 +252,10 @@ fn measure(a: &LoopArgs) -> Result<(), LatencyError> {
             return Err(LatencyError::ReadServices(e));
         }
         let now = Instant::now();
-        if start.elapsed() >= Duration::from_secs(a.wait)
-            && servos.iter().all(|s| s.stats.commands == 0)
-        {
+        if start.elapsed() >= a.wait && servos.iter().all(|s| s.stats.commands == 0) {
             return Err(LatencyError::NoCommands {
                 instance: a.instance.clone(),
-                wait_s: a.wait,
+                wait_s: a.wait.as_secs_f64(),
             });
         }
         if tty && now >= next_progress {

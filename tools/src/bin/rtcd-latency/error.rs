@@ -55,7 +55,7 @@ pub enum LatencyError {
     /// The daemon published no command within the wait.
     NoCommands {
         instance: String,
-        wait_s: u64,
+        wait_s: f64,
     },
 
     // ipc: the arguments
@@ -509,7 +509,7 @@ mod tests {
         assert_eq!(
             LatencyError::NoCommands {
                 instance: "main".into(),
-                wait_s: 2
+                wait_s: 2.0
             }
             .exit_code(),
             69
