@@ -79,8 +79,8 @@ impl std::error::Error for WorldError {
 pub enum BenchError {
     World(WorldError),
     Config(ConfigError),
-    /// An error of the daemon's code, which words its errors as text.
-    Daemon(String),
+    /// A daemon task could not be built from its parameters.
+    Task(rtcd::tasks::TaskError),
     /// A trace could not be written.
     Trace(rtcd::telemetry::TraceError),
     /// Signal handlers or the closing figures of a process.
@@ -175,7 +175,7 @@ impl fmt::Display for BenchError {
         match self {
             E::World(e) => e.fmt(f),
             E::Config(e) => e.fmt(f),
-            E::Daemon(why) => f.write_str(why),
+            E::Task(e) => e.fmt(f),
             E::Trace(e) => e.fmt(f),
             E::Process(e) => e.fmt(f),
             E::Ipc(e) => e.fmt(f),
@@ -230,6 +230,7 @@ impl std::error::Error for BenchError {
             E::Config(e) => Some(e),
             E::Ipc(e) => Some(e),
             E::Trace(e) => Some(e),
+            E::Task(e) => Some(e),
             E::Process(e) => Some(e),
             E::Model { source, .. } => Some(source),
             E::System(e)

@@ -369,13 +369,6 @@ impl std::fmt::Display for BeamformerError {
 
 impl std::error::Error for BeamformerError {}
 
-/// Callers that report errors as text keep using `?` into `String`.
-impl From<BeamformerError> for String {
-    fn from(e: BeamformerError) -> String {
-        e.to_string()
-    }
-}
-
 /// The model pulse at `fs_hz` (computed 8 times oversampled, like the simulator).
 fn model_pulse(pulse: &Pulse, f0: f64, fs_hz: f64) -> Result<Vec<f64>, BeamformerError> {
     const FINE: usize = 8;

@@ -57,6 +57,12 @@ impl std::fmt::Display for DaemonError {
     }
 }
 
+impl From<IpcError> for DaemonError {
+    fn from(e: IpcError) -> Self {
+        DaemonError::Ipc(e)
+    }
+}
+
 impl std::error::Error for DaemonError {
     fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
         match self {

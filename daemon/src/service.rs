@@ -11,7 +11,9 @@ use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 use rtcd_hal::device::Sink;
-use rtcd_hal::ipc::{clean_dead_nodes, live_node_exists, IpcNode, IpcPublisher, IpcSubscriber};
+use rtcd_hal::ipc::{
+    clean_dead_nodes, live_node_exists, IpcError, IpcNode, IpcPublisher, IpcSubscriber,
+};
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{
     ActuatorCommand, ActuatorReport, ConveyorSensors, SonarDetections, SonarFrame, SrmsSensors,
@@ -870,7 +872,7 @@ fn task_thread<S: Stamped, T: Task, R>(
     plant: Plant,
     role: &str,
     links: TaskLinks<T::Params>,
-    build: impl FnOnce(TaskPorts<S>) -> Result<T, String>,
+    build: impl FnOnce(TaskPorts<S>) -> Result<T, crate::tasks::TaskError>,
     finish: impl FnOnce(&T) -> R,
 ) -> Option<R> {
     let TaskLinks {
@@ -892,19 +894,21 @@ fn task_thread<S: Stamped, T: Task, R>(
         let commands = node.publisher::<ActuatorCommand>(plant, Channel::Commands)?;
         let reports = node.subscriber::<ActuatorReport>(plant, Channel::Reports)?;
         let detections = node.subscriber::<SonarDetections>(Plant::Sonar, Channel::Detections)?;
-        Ok::<_, String>((node, (sensors, commands, reports, detections)))
+        Ok::<_, IpcError>((node, (sensors, commands, reports, detections)))
     })();
     let (_node, ports) = match ports {
         Ok(p) => p,
         Err(e) => {
-            let _ = ready.send(Err(DaemonError::Unavailable(e)));
+            let _ = ready.send(Err(DaemonError::Ipc(e)));
             return None;
         }
     };
     let mut task = match build(ports) {
         Ok(task) => task,
         Err(e) => {
-            let _ = ready.send(Err(DaemonError::Config(ConfigError::Invalid(e))));
+            let _ = ready.send(Err(DaemonError::Config(ConfigError::Invalid(
+                e.to_string(),
+            ))));
             return None;
         }
     };
@@ -1000,14 +1004,15 @@ fn sonar_thread(
         let node = IpcNode::open(&cfg.instance, "daemon-sonar")?;
         let frames = node.subscriber::<SonarFrame>(Plant::Sonar, Channel::Frames)?;
         let detections = node.publisher::<SonarDetections>(Plant::Sonar, Channel::Detections)?;
-        Ok::<_, String>((node, frames, detections, Locator::new()?))
+        let locator = Locator::new().map_err(|e| DaemonError::Unavailable(e.to_string()))?;
+        Ok::<_, DaemonError>((node, frames, detections, locator))
     })();
     let (_node, mut frames, mut detections, mut locator) = match setup {
         Ok(s) => s,
         Err(e) => {
             writer_done.store(true, Ordering::Release);
             let _ = writer.join();
-            let _ = ready.send(Err(DaemonError::Unavailable(e)));
+            let _ = ready.send(Err(e));
             return SonarSummary::default();
         }
     };
@@ -1022,10 +1027,12 @@ fn sonar_thread(
         let located = frames.with_latest(|f| {
             // A frame whose shape does not fit its buffer is counted as an error, not located.
             if f.validate().is_err() {
-                return Err(String::new());
+                return Err(());
             }
             let n = (f.channels as usize * f.samples_per_channel as usize).min(f.samples.len());
-            locator.locate(f.ping, f.header.stamp_ns, &f.samples[..n], &mut msg)
+            locator
+                .locate(f.ping, f.header.stamp_ns, &f.samples[..n], &mut msg)
+                .map_err(|_| ())
         });
         match located {
             Ok(Some(Ok(()))) => {

@@ -167,6 +167,9 @@ RUN1=$(in_c readlink /var/lib/rtcd/trace/main-latest)
 RESTARTS=$(show rtcd NRestarts)
 ARMED_BEFORE=$(in_c journalctl --no-pager -u rtcd-actuator@conveyor -o cat | grep -c "armed by the daemon" || true)
 ACT_PID=$(show rtcd-actuator@conveyor MainPID)
+# Killed while Active, the drive latches on freshness (killed in a SafeStop it holds the safe
+# output it was commanded, which is safe but not this check).
+wait_for 20 "the conveyor Active before the kill" status_has "conveyor Active"
 in_c systemctl kill -s KILL rtcd
 wait_for 10 "the drive latched" journal_has rtcd-actuator@conveyor "safe output latched until the daemon re-arms"
 wait_for 15 "systemd restarted the daemon" sh -c \

@@ -52,6 +52,9 @@ fn sigterm_during_motion_stops_safely_exits_zero_and_leaves_nothing_in_shared_me
 #[test]
 fn a_killed_daemon_leaves_the_actuator_latched_at_its_safe_output() {
     let b = Bench::new("sigkill");
+    // Budgets wide enough that a loaded machine's late wake-ups do not SafeStop the daemon
+    // before the kill: a daemon killed in SafeStop leaves the drive commanded safe, not latched.
+    b.write_config(&[("conveyor.task", "stale_after_periods", "50")]);
     let mut act = b.start_actuator();
     let _plant = b.start_plant();
     let mut d = b.start_daemon();

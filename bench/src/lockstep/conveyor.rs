@@ -117,7 +117,7 @@ impl Lockstep<LockstepTask, ConveyorSim> {
             deadline_ns: p.period_ns * c.actuator.freshness_periods as u64,
         });
         let task = ConveyorTask::guarded(p, sensors_rx, commands_tx, reports_rx, detections_rx)
-            .map_err(BenchError::Daemon)?;
+            .map_err(BenchError::Task)?;
         let sim = ConveyorSim {
             clock,
             cell,

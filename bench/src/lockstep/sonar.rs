@@ -40,7 +40,7 @@ impl SonarLockstep {
         let frame = vec![0i16; array.frame_len()];
         Ok(Some(SonarLockstep {
             array,
-            locator: Locator::new().map_err(BenchError::Daemon)?,
+            locator: Locator::new().map_err(BenchError::Task)?,
             frame,
             every: ((1e9 / cfg.sonar.ping_rate_hz) as u64 / period_ns).max(1),
             cycle: 0,

@@ -140,7 +140,7 @@ impl<S, C, R, D> ConveyorTask<S, C, R, D> {
         commands: C,
         reports: R,
         detections: D,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, super::TaskError> {
         Ok(Runner::new(
             ConveyorPlantLaw::new(p)?,
             sensors,
@@ -172,12 +172,12 @@ pub struct ConveyorPlantLaw {
 
 impl ConveyorPlantLaw {
     /// `p` from [`ConveyorParams::from_config`], whose checks the estimator relies on.
-    pub fn new(p: ConveyorParams) -> Result<Self, String> {
+    pub fn new(p: ConveyorParams) -> Result<Self, super::TaskError> {
         let dt_s = p.period_ns as f64 * 1e-9;
         Ok(Self {
             pd: Pd::new(gains(&p.control), dt_s),
             hinf: p.hinf,
-            est: PredictiveEstimator::new(p.predictive)?,
+            est: PredictiveEstimator::new(p.predictive).map_err(super::TaskError::Predictive)?,
             e_est_m: 0.0,
             e_used_m: 0.0,
             p,

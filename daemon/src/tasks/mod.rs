@@ -11,3 +11,33 @@ pub mod srms;
 
 /// The periodic task's contract, as the scheduler runs it.
 pub use crate::scheduler::Task;
+
+use rtcd_control::beamformer::BeamformerError;
+use rtcd_control::predictive::PredictiveError;
+
+/// Why a task could not be built from its parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TaskError {
+    /// The sonar's beam former refused its configuration.
+    Beamformer(BeamformerError),
+    /// The conveyor's predictive estimator refused its parameters.
+    Predictive(PredictiveError),
+}
+
+impl std::fmt::Display for TaskError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TaskError::Beamformer(e) => write!(f, "sonar: beam former: {e}"),
+            TaskError::Predictive(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for TaskError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            TaskError::Beamformer(e) => Some(e),
+            TaskError::Predictive(e) => Some(e),
+        }
+    }
+}

@@ -4,7 +4,7 @@
 //! It runs at the ping rate on its own thread, below the servo tasks' priority, woken by the
 //! frame's event.
 
-use rtcd_control::beamformer::{Beamformer, BeamformerConfig, Detections};
+use rtcd_control::beamformer::{Beamformer, BeamformerConfig, BeamformerError, Detections};
 use rtcd_hal::wire::{SonarDetection, SonarDetections, MAX_DETECTIONS};
 
 /// The beam former and its output buffer, preallocated: `locate` does not allocate.
@@ -15,10 +15,10 @@ pub struct Locator {
 
 impl Locator {
     /// The beam former for the 16-element, 2-lambda array.
-    pub fn new() -> Result<Self, String> {
+    pub fn new() -> Result<Self, super::TaskError> {
         Ok(Self {
             bf: Beamformer::new(BeamformerConfig::default())
-                .map_err(|e| format!("sonar: beam former: {e}"))?,
+                .map_err(super::TaskError::Beamformer)?,
             dets: Detections::default(),
         })
     }
@@ -30,7 +30,7 @@ impl Locator {
         frame_stamp_ns: u64,
         frame: &[i16],
         out: &mut SonarDetections,
-    ) -> Result<(), String> {
+    ) -> Result<(), BeamformerError> {
         self.bf.process(frame, &mut self.dets)?;
         out.ping = ping;
         out.frame_stamp_ns = frame_stamp_ns;
