@@ -235,28 +235,14 @@ fn trace_files(dir: &Path) -> Result<BTreeMap<String, Vec<PathBuf>>, ExportError
         dir: dir.to_path_buf(),
         source: e,
     })?;
-    let mut found: BTreeMap<String, Vec<(u64, PathBuf)>> = BTreeMap::new();
+    let mut found: BTreeMap<String, Vec<(u32, PathBuf)>> = BTreeMap::new();
     for entry in entries {
         let entry = entry.map_err(|e| ExportError::Read {
             file: dir.to_path_buf(),
             source: e,
         })?;
         let name = entry.file_name();
-        let Some(stem) = name
-            .to_str()
-            .and_then(|n| n.strip_prefix("trace-"))
-            .and_then(|n| n.strip_suffix(".csv"))
-        else {
-            continue;
-        };
-        let (plant, part) = match stem.split_once('.') {
-            None => (stem, 0),
-            Some((p, n)) => match n.parse::<u64>() {
-                Ok(n) => (p, n),
-                Err(_) => continue,
-            },
-        };
-        if !plant.is_empty() {
+        if let Some((plant, part)) = name.to_str().and_then(crate::trace::trace_part) {
             found
                 .entry(plant.to_string())
                 .or_default()
