@@ -795,7 +795,14 @@ pub fn check(cfg: &Config, opts: &CheckOptions) -> MachineReport {
         let b: Vec<Option<Result<wakeup::Baseline, crate::error::BenchError>>> = plans
             .iter()
             .enumerate()
-            .map(|(i, p)| Some(wakeup::start_cyclictest(p, seconds, ncpu, i)))
+            .map(|(i, p)| {
+                Some(wakeup::start_cyclictest(
+                    p,
+                    seconds,
+                    wakeup::other_cpu(p.cpu, ncpu),
+                    i,
+                ))
+            })
             .collect();
         (b, None)
     };

@@ -8,7 +8,7 @@ use std::process::Child;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::cyclictest::{self, CyclictestFigures};
+use crate::cyclictest::{self, CyclictestFigures, UsHistogram};
 use crate::error::BenchError;
 use rtcd::rt::setup::{setup_current_thread, RtReport};
 use rtcd::rt::ticker::{RealTicker, Ticker};
@@ -44,6 +44,12 @@ pub struct RateMeasurement {
     pub wakeups: u64,
     /// Wake-up latency (actual wake-up minus deadline), us.
     pub latency: Percentiles,
+    /// The same wake-ups read as cyclictest reads its own (whole microseconds): what the ratios
+    /// beside cyclictest compare.
+    pub as_cyclictest: Option<CyclictestFigures>,
+    /// Those wake-ups' histogram, for adding runs together.
+    #[serde(skip)]
+    pub histogram_us: UsHistogram,
     pub min_ns: u64,
     pub p999_ns: u64,
     pub max_ns: u64,
@@ -87,6 +93,7 @@ pub fn measure(plan: &RatePlan, seconds: f64, prefault_stack_kib: u32) -> RateMe
         .filter_map(|o| o.failure.as_ref().map(|f| format!("{}: {f}", o.what)))
         .collect();
     let mut h = LatencyHistogram::default();
+    let mut us = UsHistogram::default();
     let (mut wakeups, mut late, mut skipped) = (0u64, 0u64, 0u64);
     let (mut min_ns, mut max_ns) = (u64::MAX, 0u64);
     let mut ticker = RealTicker::new(plan.period_ns);
@@ -98,6 +105,7 @@ pub fn measure(plan: &RatePlan, seconds: f64, prefault_stack_kib: u32) -> RateMe
         }
         let l = t.latency_ns();
         h.record_ns(l);
+        us.record_ns(l);
         wakeups += 1;
         skipped += t.skipped;
         if l > plan.period_ns {
@@ -117,6 +125,8 @@ pub fn measure(plan: &RatePlan, seconds: f64, prefault_stack_kib: u32) -> RateMe
         seconds,
         wakeups,
         latency: h.percentiles(),
+        as_cyclictest: us.figures().ok(),
+        histogram_us: us,
         min_ns: if wakeups == 0 { 0 } else { min_ns },
         p999_ns: if wakeups == 0 {
             0
@@ -162,12 +172,12 @@ pub fn other_cpu(task_cpu: Option<usize>, ncpu: usize) -> Option<usize> {
     })
 }
 
-/// Starts cyclictest at the plan's period and priority for (at most) `seconds`; it is stopped
-/// with SIGINT when our measurement ends ([`finish`]), and prints its histogram then.
+/// Starts cyclictest at the plan's period and priority on `cpu` for (at most) `seconds`; it is
+/// stopped with SIGINT when our measurement ends ([`finish`]), and prints its histogram then.
 pub fn start_cyclictest(
     plan: &RatePlan,
     seconds: f64,
-    ncpu: usize,
+    cpu: Option<usize>,
     index: usize,
 ) -> Result<Baseline, BenchError> {
     let out = std::env::temp_dir().join(format!(
@@ -175,7 +185,6 @@ pub fn start_cyclictest(
         std::process::id()
     ));
     let file = std::fs::File::create(&out).map_err(BenchError::io(&out))?;
-    let cpu = other_cpu(plan.cpu, ncpu);
     // cyclictest's -D takes whole seconds: round up, and stop it at our end.
     let whole = seconds.ceil().max(1.0) as u64;
     let interval_us = (plan.period_ns / 1000).max(1);
@@ -195,7 +204,41 @@ pub fn start_cyclictest(
 
 /// Stops cyclictest (SIGINT: it prints its histogram and exits), reads its figures, and sets
 /// them beside ours.
-pub fn finish(mut b: Baseline, ours: &RateMeasurement) -> CyclictestRun {
+pub fn finish(b: Baseline, ours: &RateMeasurement) -> CyclictestRun {
+    let cpu = b.cpu;
+    match stop(b) {
+        Ok(h) => beside(cpu, &ours.histogram_us, &h),
+        Err(e) => CyclictestRun {
+            cpu,
+            figures: None,
+            error: Some(format!(
+                "{e} (it needs SCHED_FIFO and mlockall, as the measurement does)"
+            )),
+            ratio: None,
+        },
+    }
+}
+
+/// cyclictest's figures beside ours, with the ratios.
+fn beside(cpu: Option<usize>, ours: &UsHistogram, theirs: &UsHistogram) -> CyclictestRun {
+    match (ours.figures(), theirs.figures()) {
+        (o, Ok(t)) => CyclictestRun {
+            cpu,
+            ratio: o.ok().map(|o| ratios(&o, &t)),
+            figures: Some(t),
+            error: None,
+        },
+        (_, Err(e)) => CyclictestRun {
+            cpu,
+            figures: None,
+            error: Some(e.to_string()),
+            ratio: None,
+        },
+    }
+}
+
+/// Stops cyclictest and reads its histogram.
+fn stop(mut b: Baseline) -> Result<UsHistogram, BenchError> {
     if let Ok(None) = b.child.try_wait() {
         // SAFETY: kill on the pid of our own child, which has not been reaped yet.
         unsafe { libc::kill(b.child.id() as libc::pid_t, libc::SIGINT) };
@@ -216,26 +259,74 @@ pub fn finish(mut b: Baseline, ours: &RateMeasurement) -> CyclictestRun {
     }
     let text = std::fs::read_to_string(&b.out).unwrap_or_default();
     let _ = std::fs::remove_file(&b.out);
-    match cyclictest::parse_histogram(&text) {
-        Ok(f) => CyclictestRun {
-            cpu: b.cpu,
-            ratio: Some(ratios(&ours.latency, &f)),
-            figures: Some(f),
-            error: None,
-        },
-        Err(e) => CyclictestRun {
-            cpu: b.cpu,
-            figures: None,
-            error: Some(format!(
-                "{e} (it needs SCHED_FIFO and mlockall, as the measurement does)"
-            )),
-            ratio: None,
-        },
-    }
+    cyclictest::parse_us_histogram(&text)
 }
 
-/// Ours over cyclictest's (cyclictest's microsecond buckets read as at least 1 us).
-pub fn ratios(ours: &Percentiles, ct: &CyclictestFigures) -> Ratios {
+/// Ours and cyclictest measured at the same time, each on each of two CPUs for half the time,
+/// swapping every second. Two CPUs of one virtual machine differ by whatever else runs on each
+/// (one may carry a compiler, the other nothing), and the host's load changes by the minute:
+/// with each tool held on one CPU a comparison measures the CPUs, and with one swap half-way it
+/// measures the two halves.
+#[derive(Debug, Clone, Serialize)]
+pub struct Swapped {
+    /// Each stretch between swaps; each holds ours, and cyclictest beside it (`cyclictest.cpu`).
+    pub stretches: Vec<RateMeasurement>,
+    /// Ours over the whole time, read as cyclictest reads its own.
+    pub ours: CyclictestFigures,
+    pub cyclictest: CyclictestFigures,
+    pub ratio: Ratios,
+}
+
+/// Measures `plan` beside cyclictest for `seconds` in an even number of stretches of about a
+/// second: ours on `cpus[0]` and cyclictest on `cpus[1]`, then the other way round, and so on.
+pub fn compare_swapped(
+    plan: &RatePlan,
+    seconds: f64,
+    prefault_stack_kib: u32,
+    cpus: [usize; 2],
+) -> Result<Swapped, BenchError> {
+    let stretches = ((seconds / 2.0).round().max(1.0) as usize) * 2;
+    let stretch_s = seconds / stretches as f64;
+    let (mut ours, mut theirs) = (UsHistogram::default(), UsHistogram::default());
+    let mut runs = Vec::with_capacity(stretches);
+    for i in 0..stretches {
+        let (mine, other) = if i % 2 == 0 {
+            (cpus[0], cpus[1])
+        } else {
+            (cpus[1], cpus[0])
+        };
+        let p = RatePlan {
+            cpu: Some(mine),
+            ..plan.clone()
+        };
+        let baseline = start_cyclictest(&p, stretch_s, Some(other), i)?;
+        let mut m = spawn(p, stretch_s, prefault_stack_kib)
+            .map_err(|source| BenchError::Thread {
+                what: "the measuring thread",
+                source,
+            })?
+            .join()
+            .map_err(|_| BenchError::Thread {
+                what: "the measuring thread",
+                source: std::io::Error::other("it panicked"),
+            })?;
+        let h = stop(baseline)?;
+        ours.add(&m.histogram_us);
+        theirs.add(&h);
+        m.cyclictest = Some(beside(Some(other), &m.histogram_us, &h));
+        runs.push(m);
+    }
+    let (o, t) = (ours.figures()?, theirs.figures()?);
+    Ok(Swapped {
+        ratio: ratios(&o, &t),
+        ours: o,
+        cyclictest: t,
+        stretches: runs,
+    })
+}
+
+/// Ours over cyclictest's, both read in whole microseconds (a bucket read as at least 1 us).
+pub fn ratios(ours: &CyclictestFigures, ct: &CyclictestFigures) -> Ratios {
     let r = |a: f64, b: f64| a / b.max(1.0);
     Ratios {
         p50: r(ours.p50_us, ct.p50_us),
@@ -285,7 +376,7 @@ mod tests {
 
     #[test]
     fn ratios_are_ours_over_theirs() {
-        let ours = Percentiles {
+        let ours = CyclictestFigures {
             p50_us: 20.0,
             p99_us: 30.0,
             p999_us: 90.0,

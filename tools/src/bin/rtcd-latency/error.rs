@@ -5,7 +5,6 @@
 
 use std::fmt;
 use std::io;
-use std::path::PathBuf;
 use std::process::ExitStatus;
 use std::time::Duration;
 
@@ -18,7 +17,7 @@ use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
 use iceoryx2::service::service_name::ServiceNameError;
-use rtcd::process::{EXIT_CANTCREAT, EXIT_SOFTWARE, EXIT_UNAVAILABLE, EXIT_USAGE};
+use rtcd::process::{EXIT_SOFTWARE, EXIT_UNAVAILABLE, EXIT_USAGE};
 use rtcd_hal::device::PortError;
 use rtcd_hal::ipc::IpcError;
 use rtcd_hal::services::InstanceNameError;
@@ -33,13 +32,10 @@ pub enum LatencyError {
     ZeroIntervalOrDuration,
     /// --vs-cyclictest without cyclictest on the PATH.
     NoCyclictest,
-    /// cyclictest's output file could not be created.
-    CyclictestOutput {
-        path: PathBuf,
-        source: io::Error,
-    },
-    /// cyclictest could not be started.
-    StartCyclictest(io::Error),
+    /// cyclictest could not be run beside the measurement, or printed nothing to read.
+    Baseline(rtcd_bench::error::BenchError),
+    /// The measurement's thread could not be started or ended without its figures.
+    WakeupThread(rtcd_bench::error::BenchError),
 
     // loop
     /// The daemon's instance name is refused.
@@ -242,8 +238,8 @@ impl fmt::Display for LatencyError {
             E::NoCyclictest => f.write_str(
                 "--vs-cyclictest: cyclictest is not installed (apt-get install rt-tests)",
             ),
-            E::CyclictestOutput { path, source } => write!(f, "{}: {source}", path.display()),
-            E::StartCyclictest(e) => write!(f, "cannot start cyclictest: {e}"),
+            E::Baseline(e) => write!(f, "cyclictest beside the measurement: {e}"),
+            E::WakeupThread(e) => e.fmt(f),
 
             E::Instance(e) => e.fmt(f),
             E::NoDaemon { instance } => write!(
@@ -389,9 +385,7 @@ impl std::error::Error for LatencyError {
     fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
         use LatencyError as E;
         match self {
-            E::CyclictestOutput { source: e, .. }
-            | E::StartCyclictest(e)
-            | E::OwnExecutable(e)
+            E::OwnExecutable(e)
             | E::StartPeer(e)
             | E::PeerOutput(e)
             | E::SocketPair(e)
@@ -399,6 +393,7 @@ impl std::error::Error for LatencyError {
             | E::UdsRecv(e)
             | E::UdsSend(e) => Some(e),
             E::Instance(e) => Some(e),
+            E::Baseline(e) | E::WakeupThread(e) => Some(e),
             E::Attach(e) | E::Open(e) => Some(e),
             E::ReadServices(e) | E::RtcdPort { source: e, .. } => Some(e),
             E::Run { source, .. } => Some(source.as_ref()),
@@ -442,12 +437,11 @@ impl LatencyError {
             | E::Rate { .. }
             | E::Priority { .. } => EXIT_USAGE,
             E::NoCyclictest
-            | E::StartCyclictest(_)
+            | E::Baseline(_)
             | E::NoDaemon { .. }
             | E::Attach(_)
             | E::ReadServices(_)
             | E::NoCommands { .. } => EXIT_UNAVAILABLE,
-            E::CyclictestOutput { .. } => EXIT_CANTCREAT,
             _ => EXIT_SOFTWARE,
         }
     }
@@ -505,7 +499,11 @@ mod tests {
     fn each_cause_keeps_its_exit_code() {
         let io = || io::Error::new(io::ErrorKind::NotFound, "absent");
         assert_eq!(LatencyError::NoSamples.exit_code(), 64);
-        assert_eq!(LatencyError::StartCyclictest(io()).exit_code(), 69);
+        assert_eq!(
+            LatencyError::Baseline(rtcd_bench::error::BenchError::StartCyclictest(io()))
+                .exit_code(),
+            69
+        );
         assert_eq!(
             LatencyError::NoCommands {
                 instance: "main".into(),
@@ -513,14 +511,6 @@ mod tests {
             }
             .exit_code(),
             69
-        );
-        assert_eq!(
-            LatencyError::CyclictestOutput {
-                path: "/tmp/ct.txt".into(),
-                source: io(),
-            }
-            .exit_code(),
-            73
         );
         assert_eq!(LatencyError::StartPeer(io()).exit_code(), 70);
         assert_eq!(LatencyError::MeasuringThread.exit_code(), 70);

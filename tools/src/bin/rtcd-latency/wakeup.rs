@@ -1,15 +1,20 @@
 //! `rtcd-latency wakeup`: how late the machine wakes a real-time thread, measured the way
-//! cyclictest does (and, with --vs-cyclictest, beside cyclictest in the same run).
+//! cyclictest does and, with --vs-cyclictest, beside cyclictest in the same run.
+//!
+//! The measurement is the machine check's (`rtcd_bench::machine::wakeup`): the daemon's ticker
+//! at the given interval and priority, one latency per wake-up (a wake-up so late that it passes
+//! over deadlines is one sample, the deadlines passed over are counted apart, as cyclictest does),
+//! read in whole microseconds as cyclictest reads its own. Beside cyclictest the two swap CPUs
+//! every second: each CPU of a shared machine carries different other work, and a comparison with
+//! each tool held on one CPU compares the CPUs.
 
 use std::process::ExitCode;
-use std::time::Duration;
 
 use clap::Args;
-use rtcd::rt::setup::{lock_memory, setup_current_thread, RtReport};
-use rtcd::rt::ticker::{RealTicker, Ticker};
-use rtcd::telemetry::summary::LatencyHistogram;
-use rtcd_bench::cyclictest;
-use rtcd_hal::clock::monotonic_ns;
+use rtcd::rt::setup::{lock_memory, RtReport};
+use rtcd_bench::cyclictest::{self, CyclictestFigures, UsHistogram};
+use rtcd_bench::machine::wakeup::{self, RateMeasurement, RatePlan, Ratios};
+use serde_json::json;
 
 use crate::error::LatencyError;
 
@@ -21,7 +26,7 @@ pub struct WakeupArgs {
     /// SCHED_FIFO priority.
     #[arg(short, long, default_value_t = 80)]
     priority: u8,
-    /// CPU to pin to.
+    /// CPU to pin to (with --vs-cyclictest: no swap, cyclictest on another CPU throughout).
     #[arg(short, long)]
     affinity: Option<usize>,
     /// How long to measure: 10s, 5m, or seconds.
@@ -30,7 +35,8 @@ pub struct WakeupArgs {
     /// Also print cyclictest's -h style histogram with this many us buckets.
     #[arg(short = 'H', long)]
     histogram: Option<u64>,
-    /// Run cyclictest on another CPU at the same time and print both with their ratio.
+    /// Run cyclictest at the same time and print both with their ratio; on two CPUs or more
+    /// the two swap CPUs every second.
     #[arg(long)]
     vs_cyclictest: bool,
     /// Print the result as JSON.
@@ -39,16 +45,7 @@ pub struct WakeupArgs {
 }
 
 pub fn run(a: WakeupArgs) -> ExitCode {
-    let done = wakeup(
-        a.interval,
-        a.priority,
-        a.affinity,
-        a.duration.as_secs().max(1),
-        a.histogram,
-        a.vs_cyclictest,
-        a.json,
-    );
-    match done {
+    match wakeup(&a) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("rtcd-latency: {e}");
@@ -57,157 +54,186 @@ pub fn run(a: WakeupArgs) -> ExitCode {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn wakeup(
-    interval_us: u64,
-    priority: u8,
-    cpu: Option<usize>,
-    seconds: u64,
-    hist_us: Option<u64>,
-    vs: bool,
-    json: bool,
-) -> Result<(), LatencyError> {
-    if interval_us == 0 || seconds == 0 {
+/// What was measured: ours alone, or beside cyclictest in one or two halves.
+struct Outcome {
+    /// One measurement, or the two halves of a swapped comparison.
+    runs: Vec<RateMeasurement>,
+    ours: UsHistogram,
+    /// cyclictest's figures and our ratio to them, over the whole time.
+    baseline: Option<(CyclictestFigures, Ratios)>,
+    swapped: bool,
+}
+
+fn wakeup(a: &WakeupArgs) -> Result<(), LatencyError> {
+    let seconds = a.duration.as_secs_f64();
+    if a.interval == 0 || seconds < 1e-3 {
         return Err(LatencyError::ZeroIntervalOrDuration);
     }
-    let baseline = if vs {
-        if !cyclictest::installed() {
-            return Err(LatencyError::NoCyclictest);
-        }
-        let out_path =
-            std::env::temp_dir().join(format!("rtcd-latency-ct-{}.txt", std::process::id()));
-        let f =
-            std::fs::File::create(&out_path).map_err(|source| LatencyError::CyclictestOutput {
-                path: out_path.clone(),
-                source,
-            })?;
-        // Another CPU than ours: the last one when we are pinned to 0 or unpinned.
-        let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let other = match cpu {
-            Some(c) if c + 1 < ncpu => c + 1,
-            Some(_) => 0,
-            None => ncpu - 1,
-        };
-        let child = cyclictest::spawn(interval_us, priority, Some(other), seconds, f)
-            .map_err(LatencyError::StartCyclictest)?;
-        Some((child, out_path, other))
-    } else {
-        None
+    if a.vs_cyclictest && !cyclictest::installed() {
+        return Err(LatencyError::NoCyclictest);
+    }
+    // mlockall for the process, as cyclictest -m.
+    let mut rt = RtReport::default();
+    lock_memory(&mut rt);
+    let plan = RatePlan {
+        rate_hz: 1e6 / a.interval as f64,
+        period_ns: a.interval * 1000,
+        priority: a.priority,
+        cpu: a.affinity,
+        plants: Vec::new(),
     };
-    let handle = std::thread::spawn(move || {
-        let mut rt = RtReport::default();
-        lock_memory(&mut rt);
-        setup_current_thread(priority, cpu, 256, &mut rt);
-        let mut h = LatencyHistogram::default();
-        let period_ns = interval_us * 1000;
-        let mut ticker = RealTicker::new(period_ns);
-        let end = monotonic_ns() + seconds * 1_000_000_000;
-        let mut late_100us = 0u64;
-        let mut min_ns = u64::MAX;
-        while monotonic_ns() < end {
-            let t = ticker.wait();
-            let l = t.latency_ns();
-            // Periods skipped by a late wake-up are wake-ups that came late too.
-            for _ in 0..=t.skipped {
-                h.record_ns(l);
-            }
-            if l > 100_000 {
-                late_100us += 1 + t.skipped;
-            }
-            min_ns = min_ns.min(l);
-        }
-        (h, rt, late_100us, min_ns, ticker.overruns())
-    });
-    let (h, rt, late, min_ns, overruns) = handle.join().expect("the measuring thread panicked");
-    let p = h.percentiles();
-    let ct = baseline.map(|(mut child, path, other)| {
-        let _ = child.wait();
-        std::thread::sleep(Duration::from_millis(10));
-        let text = std::fs::read_to_string(&path).unwrap_or_default();
-        let _ = std::fs::remove_file(&path);
-        (cyclictest::parse_histogram(&text), other)
-    });
-    let failed: Vec<String> = rt
+    let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let out = measure(&plan, seconds, a.vs_cyclictest, ncpu)?;
+    // What did not take effect: the process' mlockall, each measuring thread's set-up.
+    let mut failed: Vec<String> = rt
         .outcomes
         .iter()
         .filter_map(|o| o.failure.as_ref().map(|f| format!("{}: {f}", o.what)))
         .collect();
-    if json {
-        let mut v = serde_json::json!({
-            "interval_us": interval_us,
-            "priority": priority,
-            "cpu": cpu,
-            "seconds": seconds,
-            "rtcd": p,
-            "min_us": min_ns as f64 / 1e3,
-            "later_than_100us": late,
-            "overruns": overruns,
-            "rt_failures": failed,
-        });
-        if let Some((res, other)) = &ct {
-            match res {
-                Ok(c) => {
-                    v["cyclictest"] = serde_json::json!(c);
-                    v["cyclictest_cpu"] = serde_json::json!(other);
-                    v["ratio"] = serde_json::json!({
-                        "p50": p.p50_us / c.p50_us.max(1e-9),
-                        "p99": p.p99_us / c.p99_us.max(1e-9),
-                        "p999": p.p999_us / c.p999_us.max(1e-9),
-                        "max": p.max_us / c.max_us.max(1e-9),
-                    });
-                }
-                Err(e) => v["cyclictest_error"] = serde_json::json!(e.to_string()),
-            }
-        }
-        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-    } else {
-        for f in &failed {
-            eprintln!("rtcd-latency: warning: {f}");
-        }
-        // cyclictest's summary line format.
-        println!(
-            "T: 0 ({:5}) P:{priority:2} I:{interval_us} C:{:7} Min:{:7} Act:{:5} Avg:{:5} Max:{:8}",
-            std::process::id(),
-            p.count,
-            min_ns / 1000,
-            (p.p50_us) as u64,
-            (p.p50_us) as u64,
-            p.max_us as u64
-        );
-        if let Some(buckets) = hist_us {
-            let hist = h.histogram();
-            let mut overflow = 0;
-            for us in 0..buckets {
-                let n = hist.count_between(us * 1000, us * 1000 + 999);
-                println!("{us:06} {n:06}");
-            }
-            overflow += hist.count_between(buckets * 1000, u64::MAX);
-            println!("# Min Latencies: {:05}", min_ns / 1000);
-            println!("# Max Latencies: {:05}", p.max_us as u64);
-            println!("# Histogram Overflows: {overflow:05}");
-        }
-        println!(
-            "rtcd:       p50 {:8.1} us  p99 {:8.1} us  p99.9 {:8.1} us  max {:8.1} us  (>100 us: {late})",
-            p.p50_us, p.p99_us, p.p999_us, p.max_us
-        );
-        if let Some((res, other)) = &ct {
-            match res {
-                Ok(c) => {
-                    println!(
-                        "cyclictest: p50 {:8.1} us  p99 {:8.1} us  p99.9 {:8.1} us  max {:8.1} us  (>100 us: {}, CPU {other})",
-                        c.p50_us, c.p99_us, c.p999_us, c.max_us, c.later_than_100us
-                    );
-                    println!(
-                        "ratio rtcd/cyclictest: p50 x{:.2}  p99 x{:.2}  p99.9 x{:.2}  max x{:.2}",
-                        p.p50_us / c.p50_us.max(1e-9),
-                        p.p99_us / c.p99_us.max(1e-9),
-                        p.p999_us / c.p999_us.max(1e-9),
-                        p.max_us / c.max_us.max(1e-9)
-                    );
-                }
-                Err(e) => println!("cyclictest: {e}"),
-            }
+    for f in out.runs.iter().flat_map(|m| &m.setup_failures) {
+        if !failed.contains(f) {
+            failed.push(f.clone());
         }
     }
+    let ours = out.ours.figures().map_err(LatencyError::Baseline)?;
+    let skipped: u64 = out.runs.iter().map(|m| m.skipped_periods).sum();
+    let min_ns = out.runs.iter().map(|m| m.min_ns).min().unwrap_or(0);
+    if a.json {
+        let mut v = json!({
+            "interval_us": a.interval,
+            "priority": a.priority,
+            "cpu": a.affinity,
+            "seconds": seconds,
+            "method": if out.swapped { "swapped CPUs every second" } else { "one CPU" },
+            "rtcd": ours,
+            "min_us": min_ns as f64 / 1e3,
+            "later_than_100us": ours.later_than_100us,
+            "skipped_periods": skipped,
+            "rt_failures": failed,
+            "runs": out.runs,
+        });
+        if let Some((ct, ratio)) = &out.baseline {
+            v["cyclictest"] = json!(ct);
+            v["ratio"] = json!(ratio);
+        }
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+        return Ok(());
+    }
+    for f in &failed {
+        eprintln!("rtcd-latency: warning: {f}");
+    }
+    // cyclictest's summary line format.
+    println!(
+        "T: 0 ({:5}) P:{:2} I:{} C:{:7} Min:{:7} Act:{:5} Avg:{:5} Max:{:8}",
+        std::process::id(),
+        a.priority,
+        a.interval,
+        ours.samples,
+        min_ns / 1000,
+        ours.p50_us as u64,
+        ours.p50_us as u64,
+        ours.max_us as u64
+    );
+    if let Some(buckets) = a.histogram {
+        let counts = out.ours.counts();
+        for us in 0..buckets {
+            println!(
+                "{us:06} {:06}",
+                counts.get(us as usize).copied().unwrap_or(0)
+            );
+        }
+        let beyond: u64 = counts.iter().skip(buckets as usize).sum::<u64>() + out.ours.overflows();
+        println!("# Min Latencies: {:05}", min_ns / 1000);
+        println!("# Max Latencies: {:05}", ours.max_us as u64);
+        println!("# Histogram Overflows: {beyond:05}");
+    }
+    line("rtcd", &ours, skipped);
+    if let Some((ct, r)) = &out.baseline {
+        line("cyclictest", ct, 0);
+        println!(
+            "ratio rtcd/cyclictest: p50 x{:.2}  p99 x{:.2}  p99.9 x{:.2}  max x{:.2}{}",
+            r.p50,
+            r.p99,
+            r.p999,
+            r.max,
+            if out.swapped {
+                " (each on each CPU half the time, swapped every second)"
+            } else {
+                " (each on its own CPU throughout)"
+            }
+        );
+    }
     Ok(())
+}
+
+fn line(who: &str, f: &CyclictestFigures, skipped: u64) {
+    println!(
+        "{:<11} p50 {:6.0} us  p99 {:6.0} us  p99.9 {:6.0} us  max {:6.0} us  (>100 us: {}{})",
+        format!("{who}:"),
+        f.p50_us,
+        f.p99_us,
+        f.p999_us,
+        f.max_us,
+        f.later_than_100us,
+        if skipped > 0 {
+            format!(", deadlines passed over: {skipped}")
+        } else {
+            String::new()
+        }
+    );
+}
+
+fn measure(plan: &RatePlan, seconds: f64, vs: bool, ncpu: usize) -> Result<Outcome, LatencyError> {
+    let thread_err = |source| {
+        LatencyError::WakeupThread(rtcd_bench::BenchError::Thread {
+            what: "the measuring thread",
+            source,
+        })
+    };
+    let alone = |plan: &RatePlan| -> Result<RateMeasurement, LatencyError> {
+        wakeup::spawn(plan.clone(), seconds, 256)
+            .map_err(thread_err)?
+            .join()
+            .map_err(|_| thread_err(std::io::Error::other("it panicked")))
+    };
+    if vs && plan.cpu.is_none() && ncpu >= 2 {
+        let s = wakeup::compare_swapped(plan, seconds, 256, [0, ncpu - 1])
+            .map_err(LatencyError::Baseline)?;
+        let mut ours = UsHistogram::default();
+        for m in &s.stretches {
+            ours.add(&m.histogram_us);
+        }
+        return Ok(Outcome {
+            runs: s.stretches,
+            ours,
+            baseline: Some((s.cyclictest, s.ratio)),
+            swapped: true,
+        });
+    }
+    let baseline = if vs {
+        let other = wakeup::other_cpu(plan.cpu, ncpu);
+        Some(wakeup::start_cyclictest(plan, seconds, other, 0).map_err(LatencyError::Baseline)?)
+    } else {
+        None
+    };
+    let mut m = alone(plan)?;
+    let ours = m.histogram_us.clone();
+    let baseline = match baseline {
+        Some(b) => {
+            let run = wakeup::finish(b, &m);
+            let pair = match (&run.figures, run.ratio) {
+                (Some(f), Some(r)) => Some((f.clone(), r)),
+                _ => return Err(LatencyError::Baseline(rtcd_bench::BenchError::NoHistogram)),
+            };
+            m.cyclictest = Some(run);
+            pair
+        }
+        None => None,
+    };
+    Ok(Outcome {
+        runs: vec![m],
+        ours,
+        baseline,
+        swapped: false,
+    })
 }
