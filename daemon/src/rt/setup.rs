@@ -164,6 +164,7 @@ pub fn setup_current_thread(
             .map_err(|e| format!("{e:?} (needs CAP_SYS_NICE or LimitRTPRIO)"))
         });
     report.push(format!("SCHED_FIFO priority {priority}"), result);
+    report.push("timer slack 1 ns".into(), set_timer_slack_ns(1));
     if let Some(cpu) = cpu {
         report.push(format!("affinity to CPU {cpu}"), pin_to_cpu(cpu));
     }
@@ -171,6 +172,25 @@ pub fn setup_current_thread(
         prefault_stack(prefault_stack_kib as usize * 1024);
         report.push(format!("stack pre-fault {prefault_stack_kib} KiB"), Ok(()));
     }
+}
+
+/// The calling thread's timer slack (PR_SET_TIMERSLACK). Under SCHED_FIFO the kernel uses none;
+/// a thread left at normal priority (SCHED_FIFO refused) would otherwise wake up to 50 us after
+/// its deadline by the default slack.
+pub fn set_timer_slack_ns(ns: u64) -> Result<(), String> {
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument and changes only the calling thread.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error().to_string())
+    }
+}
+
+/// The calling thread's timer slack, ns.
+pub fn timer_slack_ns() -> u64 {
+    // SAFETY: PR_GET_TIMERSLACK takes no argument and returns the slack.
+    unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) as u64 }
 }
 
 /// sched_setaffinity of the calling thread to one CPU.
@@ -249,6 +269,30 @@ mod tests {
         assert_eq!(mask >> CAP_SYS_NICE & 1, 1);
         assert_eq!(mask & 1, 0);
         assert_eq!(parse_cap_eff("Name:\tx\n"), None);
+    }
+
+    #[test]
+    fn a_real_time_thread_has_no_timer_slack() {
+        std::thread::spawn(|| {
+            let default = timer_slack_ns();
+            let mut r = RtReport::default();
+            setup_current_thread(10, None, 0, &mut r);
+            assert!(
+                r.outcomes
+                    .iter()
+                    .any(|o| o.what == "timer slack 1 ns" && o.failure.is_none()),
+                "{r:?}"
+            );
+            // A SCHED_FIFO thread reads 0 (the kernel gives real-time tasks none); one left at
+            // normal priority reads the 1 ns set, not the default 50 us.
+            assert!(
+                timer_slack_ns() <= 1,
+                "{} ns (the default was {default} ns)",
+                timer_slack_ns()
+            );
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]
