@@ -20,6 +20,79 @@ pub struct World {
     pub conveyor: ConveyorWorld,
     pub sonar: SonarScene,
     pub srms: SrmsWorld,
+    pub placement: Placement,
+}
+
+/// Where the demo and the latency set run each process. A hardware-in-the-loop bench's plant is
+/// other hardware: the simulated plant, the drives and the sonar's rendering run on
+/// `bench_cpus`, away from the CPU of the daemon's real-time tasks, so that the daemon's figures
+/// are its own.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Placement {
+    /// Pin at all (on a machine with one CPU nothing is pinned).
+    pub enabled: bool,
+    /// The CPU of the daemon's real-time tasks (those its rtcd.toml leaves unpinned); none: the
+    /// last CPU.
+    pub daemon_cpu: Option<usize>,
+    /// The CPUs of the bench's processes; empty: every CPU but the daemon's.
+    pub bench_cpus: Vec<usize>,
+}
+
+impl Default for Placement {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            daemon_cpu: None,
+            bench_cpus: Vec::new(),
+        }
+    }
+}
+
+/// The CPUs the placement resolves to on one machine.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct Cpus {
+    pub daemon: usize,
+    pub bench: Vec<usize>,
+}
+
+impl Placement {
+    /// The CPUs on a machine of `ncpu` CPUs; None when nothing is to be pinned.
+    pub fn resolve(&self, ncpu: usize) -> Option<Cpus> {
+        if !self.enabled || ncpu < 2 {
+            return None;
+        }
+        let daemon = self.daemon_cpu.unwrap_or(ncpu - 1);
+        let bench = if self.bench_cpus.is_empty() {
+            (0..ncpu).filter(|&c| c != daemon).collect()
+        } else {
+            self.bench_cpus.clone()
+        };
+        Some(Cpus { daemon, bench })
+    }
+
+    /// Every CPU named exists on a machine of `ncpu` CPUs, and the bench's exclude the daemon's.
+    pub fn validate(&self, ncpu: usize) -> Result<(), WorldError> {
+        let check = |key: &'static str, cpu: usize| {
+            if cpu >= ncpu {
+                Err(WorldError::NoSuchCpu { key, cpu, ncpu })
+            } else {
+                Ok(())
+            }
+        };
+        if let Some(d) = self.daemon_cpu {
+            check("placement.daemon_cpu", d)?;
+        }
+        for &c in &self.bench_cpus {
+            check("placement.bench_cpus", c)?;
+        }
+        match self.resolve(ncpu) {
+            Some(c) if c.bench.contains(&c.daemon) => {
+                Err(WorldError::BenchOnDaemonCpu { cpu: c.daemon })
+            }
+            _ => Ok(()),
+        }
+    }
 }
 
 /// The simulated conveyor cell's true parameters.
@@ -181,7 +254,9 @@ impl World {
                 substeps: s.substeps,
             });
         }
-        s.faults.validate("srms.faults")
+        s.faults.validate("srms.faults")?;
+        let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
+        self.placement.validate(ncpu)
     }
 }
 
@@ -244,5 +319,49 @@ mod tests {
                 .contains("sonar.reflectors[0].bearing_deg")
         );
         assert!(err("[conveyor]\nbogus = 1\n").contains("bogus"));
+    }
+
+    #[test]
+    fn the_bench_runs_beside_the_daemon_cpu() {
+        let p = Placement::default();
+        assert_eq!(p.resolve(1), None);
+        assert_eq!(
+            p.resolve(2),
+            Some(Cpus {
+                daemon: 1,
+                bench: vec![0]
+            })
+        );
+        let q = Placement {
+            daemon_cpu: Some(0),
+            ..Placement::default()
+        };
+        assert_eq!(q.resolve(4).unwrap().bench, vec![1, 2, 3]);
+        let off = Placement {
+            enabled: false,
+            ..Placement::default()
+        };
+        assert_eq!(off.resolve(8), None);
+        assert_eq!(
+            Placement {
+                daemon_cpu: Some(2),
+                ..Placement::default()
+            }
+            .validate(2)
+            .unwrap_err()
+            .to_string(),
+            "placement.daemon_cpu: CPU 2 does not exist (this machine has 2)"
+        );
+        assert_eq!(
+            Placement {
+                daemon_cpu: Some(1),
+                bench_cpus: vec![0, 1],
+                ..Placement::default()
+            }
+            .validate(2)
+            .unwrap_err()
+            .to_string(),
+            "placement.bench_cpus: holds CPU 1, the daemon's (placement.daemon_cpu)"
+        );
     }
 }

@@ -33,6 +33,14 @@ pub enum WorldError {
     },
     /// More fault kinds listed than a schedule holds.
     TooManyKinds { listed: usize },
+    /// A CPU of the placement that the machine does not have.
+    NoSuchCpu {
+        key: &'static str,
+        cpu: usize,
+        ncpu: usize,
+    },
+    /// The bench's CPUs include the daemon's.
+    BenchOnDaemonCpu { cpu: usize },
 }
 
 impl fmt::Display for WorldError {
@@ -40,6 +48,13 @@ impl fmt::Display for WorldError {
         match self {
             WorldError::Conveyor(e) => write!(f, "conveyor.{e}"),
             WorldError::Range(why) => f.write_str(why),
+            WorldError::NoSuchCpu { key, cpu, ncpu } => {
+                write!(f, "{key}: CPU {cpu} does not exist (this machine has {ncpu})")
+            }
+            WorldError::BenchOnDaemonCpu { cpu } => write!(
+                f,
+                "placement.bench_cpus: holds CPU {cpu}, the daemon's (placement.daemon_cpu)"
+            ),
             WorldError::Substeps { substeps } => {
                 write!(f, "srms.substeps: {substeps} is outside 1..=100")
             }

@@ -18,6 +18,7 @@ pub mod error;
 pub mod hardware;
 pub mod lockstep;
 pub mod machine;
+pub mod placement;
 pub mod procs;
 pub mod sensor_faults;
 pub mod soak;

@@ -56,10 +56,15 @@ impl Proc {
         exe: &Path,
         args: &[&str],
         dir: &Path,
+        cpus: Option<&[usize]>,
     ) -> Result<Self, BenchError> {
         let log = dir.join(format!("{name}.log"));
         let f = std::fs::File::create(&log).map_err(BenchError::io(&log))?;
-        let child = Command::new(exe)
+        let mut cmd = Command::new(exe);
+        if let Some(cpus) = cpus {
+            crate::placement::restrict(&mut cmd, cpus);
+        }
+        let child = cmd
             .args(args)
             .env(
                 "RUST_LOG",
@@ -251,7 +256,36 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join(format!("rtcd-demo-{}", std::process::id())));
     std::fs::create_dir_all(&dir).map_err(BenchError::io(&dir))?;
-    let (table, cfg) = demo_config(opts.config.as_deref(), &dir)?;
+    let (mut table, cfg) = demo_config(opts.config.as_deref(), &dir)?;
+    // The world the plant runs is a copy in the run's folder, checked before anything starts.
+    let world_text = match &opts.world {
+        Some(p) => rtcd::config::load_with(p, |t| {
+            crate::config::World::parse(t)?;
+            Ok(t.to_string())
+        })?,
+        None => crate::config::EXAMPLE.to_string(),
+    };
+    let world = crate::config::World::parse(&world_text)?;
+    let world_path = dir.join("bench.toml");
+    std::fs::write(&world_path, &world_text).map_err(BenchError::io(&world_path))?;
+    // The bench's processes away from the daemon's real-time tasks' CPU.
+    let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cpus = world.placement.resolve(ncpu);
+    let pinned: Vec<&str> = match &cpus {
+        Some(c) => {
+            let keys = crate::placement::unpinned([
+                (crate::placement::TASK_CPU_KEYS[0], cfg.conveyor.task.cpu),
+                (crate::placement::TASK_CPU_KEYS[1], cfg.srms.task.cpu),
+                (crate::placement::TASK_CPU_KEYS[2], cfg.sonar.cpu),
+            ]);
+            for k in &keys {
+                set_key(&mut table, k, c.daemon as u32)?;
+            }
+            keys
+        }
+        None => Vec::new(),
+    };
+    let cfg = Config::parse(&toml::to_string(&table)?)?;
     if !opts.json {
         eprintln!(
             "rtcd-bench demo: measuring this machine's wake-up latency for {CHECK_SECONDS} s first ..."
@@ -283,18 +317,8 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
     let opt_seconds = seconds_run;
     let cfg_path = dir.join("rtcd.toml");
     std::fs::write(&cfg_path, text).map_err(BenchError::io(&cfg_path))?;
-    // The world the plant runs is a copy in the run's folder, checked before anything starts.
-    let world_text = match &opts.world {
-        Some(p) => rtcd::config::load_with(p, |t| {
-            crate::config::World::parse(t)?;
-            Ok(t.to_string())
-        })?,
-        None => crate::config::EXAMPLE.to_string(),
-    };
-    let world = crate::config::World::parse(&world_text)?;
-    let world_path = dir.join("bench.toml");
-    std::fs::write(&world_path, &world_text).map_err(BenchError::io(&world_path))?;
     let worlds = world_path.display().to_string();
+    let bench_cpus = cpus.as_ref().map(|c| c.bench.as_slice());
     let exe = match &opts.exe {
         Some(p) => p.clone(),
         None => std::env::current_exe().map_err(BenchError::OwnBinary)?,
@@ -332,6 +356,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
                 "actuator", "--config", &cfgs, "--plant", "conveyor", "--stats", &a_stats,
             ],
             &dir,
+            bench_cpus,
         )?,
         Proc::spawn(
             "plant",
@@ -340,6 +365,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
                 "plant", "--config", &cfgs, "--world", &worlds, "--stats", &p_stats,
             ],
             &dir,
+            bench_cpus,
         )?,
     ];
     if cfg.srms.enabled {
@@ -350,6 +376,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
                 "actuator", "--config", &cfgs, "--plant", "srms", "--stats", &sa_stats,
             ],
             &dir,
+            bench_cpus,
         )?);
     }
     std::thread::sleep(Duration::from_millis(200));
@@ -358,20 +385,18 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
         &exe,
         &["daemon", "--config", &cfgs],
         &dir,
+        None,
     )?);
     let daemon_ix = procs.len() - 1;
 
     let seconds = opt_seconds.ceil() as u64;
+    let mut cyclictest_at = None;
     let cyclic = if cyclictest::installed() {
         let out = std::fs::File::create(dir.join("cyclictest.txt"))?;
         let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
-        Some(cyclictest::spawn(
-            period_us,
-            cfg.conveyor.task.priority,
-            Some(1),
-            seconds,
-            out,
-        )?)
+        let (cpu, priority) = cyclictest_place(&cfg, cpus.as_ref(), ncpu);
+        cyclictest_at = Some((cpu, priority));
+        Some(cyclictest::spawn(period_us, priority, cpu, seconds, out)?)
     } else {
         say("rtcd-bench demo: cyclictest is not installed (apt-get install rt-tests): no baseline in this run");
         None
@@ -381,11 +406,13 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
     let start = Instant::now();
     let mut early_exit = None;
     let mut rss_start: Option<Vec<Option<u64>>> = None;
+    let mut places: Option<Value> = None;
     let mut last_line = Instant::now();
     while start.elapsed().as_secs_f64() < opt_seconds {
         std::thread::sleep(Duration::from_millis(100));
         if rss_start.is_none() && start.elapsed().as_secs_f64() >= rss_warmup_s(opt_seconds) {
             rss_start = Some(procs.iter().map(Proc::rss_kib).collect());
+            places = Some(where_they_run(&procs));
         }
         // Off a terminal (a long soak under a supervisor), a progress line every minute.
         if !tty && !opts.json && last_line.elapsed() >= Duration::from_secs(60) {
@@ -443,14 +470,15 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
         None
     };
     let (plant_code, _) = procs[1].stop(Duration::from_secs(2));
-    let cyclic_figures = match cyclic {
+    let cyclic_hist = match cyclic {
         Some(mut c) => {
             let _ = c.wait();
             let text = std::fs::read_to_string(dir.join("cyclictest.txt")).unwrap_or_default();
-            cyclictest::parse_histogram(&text).ok()
+            cyclictest::parse_us_histogram(&text).ok()
         }
         None => None,
     };
+    let cyclic_figures = cyclic_hist.as_ref().and_then(|h| h.figures().ok());
     if let Some(e) = early_exit {
         return Err(e);
     }
@@ -473,11 +501,20 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
             _ => Value::Null,
         }
     };
+    // An overrun is a cycle that woke and computed past its period; cyclictest's wake-ups later
+    // than a period are the machine's own share of those.
+    let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
     let versus = cyclic_figures.as_ref().map(|c| {
+        let late = cyclic_hist.as_ref().map_or(0, |h| h.later_than_us(period_us));
         json!({
             "cyclictest": c,
+            "cyclictest_at": cyclictest_at.map(|(cpu, priority)| json!({"cpu": cpu, "priority": priority})),
             "ratio_p50": ratio(&conv["wakeup_latency"]["p50_us"], c.p50_us),
             "ratio_p99": ratio(&conv["wakeup_latency"]["p99_us"], c.p99_us),
+            "period_us": period_us,
+            "cyclictest_later_than_period": late,
+            "cyclictest_share_later_than_period": late as f64 / c.samples.max(1) as f64,
+            "daemon_overrun_share": conv["overruns"].as_f64().unwrap_or(0.0) / conv["cycles"].as_f64().unwrap_or(1.0).max(1.0),
         })
     });
     let sent = conv["commands_sent"].as_u64().unwrap_or(0)
@@ -614,9 +651,59 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
         "verdict": verdict_json,
         "machine_check": machine_check,
         "widened": widened,
+        "placement": {
+            "cpus": cpus,
+            "tasks_pinned_to_the_daemon_cpu": pinned,
+            "summary": cpus.as_ref().map(|c| crate::placement::describe(c, &pinned)),
+            "cyclictest": cyclictest_at.map(|(cpu, priority)| json!({"cpu": cpu, "priority": priority})),
+            "processes": places,
+        },
         "clean": clean,
     });
     Ok(report)
+}
+
+/// Where cyclictest runs beside the demo, and at what priority. With the daemon's tasks on a
+/// CPU of their own it runs there one priority above them: it then sees that CPU's own tails,
+/// and the daemon's cycles cannot delay it (its wake-ups cost the daemon a few microseconds a
+/// period, which count against the daemon, not for it). Without, on the last CPU at the
+/// conveyor's priority.
+fn cyclictest_place(
+    cfg: &Config,
+    cpus: Option<&crate::config::Cpus>,
+    ncpu: usize,
+) -> (Option<usize>, u8) {
+    match cpus {
+        Some(c) => {
+            let top = cfg.conveyor.task.priority.max(if cfg.srms.enabled {
+                cfg.srms.task.priority
+            } else {
+                0
+            });
+            (Some(c.daemon), (top + 1).min(99))
+        }
+        None => ((ncpu >= 2).then_some(ncpu - 1), cfg.conveyor.task.priority),
+    }
+}
+
+/// Each process' allowed CPUs, and the daemon's threads one by one.
+fn where_they_run(procs: &[Proc]) -> Value {
+    procs
+        .iter()
+        .map(|p| {
+            let pid = p.child.id();
+            let v = if p.name == "daemon" {
+                json!({
+                    "allowed": crate::placement::allowed(pid),
+                    "threads": crate::placement::threads(pid),
+                })
+            } else {
+                json!({ "allowed": crate::placement::allowed(pid) })
+            };
+            (p.name.to_string(), v)
+        })
+        .collect::<serde_json::Map<String, Value>>()
+        .into()
 }
 
 /// The run report (HTML and PNG plots of the trace), or why there is none.
@@ -707,6 +794,20 @@ pub fn print_summary(r: &Value) {
         r["seconds"],
         r["run_dir"].as_str().unwrap_or("")
     );
+    if let Some(p) = r["placement"]["summary"].as_str() {
+        let ct = &r["placement"]["cyclictest"];
+        println!(
+            "placement: {p}{}",
+            if ct.is_object() {
+                format!(
+                    "; cyclictest on CPU {} at priority {}",
+                    ct["cpu"], ct["priority"]
+                )
+            } else {
+                String::new()
+            }
+        );
+    }
     println!("conveyor tracking:");
     let tracks = c["tracks"].as_array().cloned().unwrap_or_default();
     for (i, t) in tracks.iter().enumerate() {
@@ -749,6 +850,23 @@ pub fn print_summary(r: &Value) {
             b["ratio_p99"]
                 .as_f64()
                 .map_or("-".into(), |v| format!("{v:.2}"))
+        );
+        let (d, m) = (
+            b["daemon_overrun_share"].as_f64().unwrap_or(0.0),
+            b["cyclictest_share_later_than_period"]
+                .as_f64()
+                .unwrap_or(0.0),
+        );
+        println!(
+            "  overruns {:.3} % of cycles; cyclictest later than a period ({} us) {:.3} % of wake-ups{}",
+            d * 100.0,
+            b["period_us"],
+            m * 100.0,
+            if m > 0.0 {
+                format!(" (x{:.1})", d / m)
+            } else {
+                String::new()
+            }
         );
     } else {
         println!("  cyclictest: not installed, no baseline (apt-get install rt-tests)");
