@@ -527,24 +527,22 @@ impl<T: Stamped> IpcPublisher<T> {
         self.send_stamped(value, || stamp_ns)
     }
 
-    /// The sequence number first (a failed loan still leaves its gap), then the loan, then the
-    /// stamp `stamp()` gives, then the send and the event.
-    fn send_stamped(
-        &mut self,
-        mut value: T,
-        stamp: impl FnOnce() -> u64,
-    ) -> Result<Header, PortError> {
+    /// The sequence number first (a failed loan still leaves its gap), then the loan and the
+    /// copy into it, then the stamp `stamp()` gives, written in place, then the send and the
+    /// event: the copy is not in the receiver's latency.
+    fn send_stamped(&mut self, value: T, stamp: impl FnOnce() -> u64) -> Result<Header, PortError> {
         self.seq += 1;
-        let sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|_| PortError::Loan)?
+            .write_payload(value);
         let header = Header {
             seq: self.seq,
             stamp_ns: stamp(),
         };
-        *value.header_mut() = header;
-        sample
-            .write_payload(value)
-            .send()
-            .map_err(|_| PortError::Send)?;
+        *sample.payload_mut().header_mut() = header;
+        sample.send().map_err(|_| PortError::Send)?;
         self.notifier.notify().map_err(|_| PortError::Notify)?;
         Ok(header)
     }
@@ -593,11 +591,17 @@ impl<T: Stamped> IpcSubscriber<T> {
 
     /// The oldest pending sample, for readers that must see every one (the actuator).
     pub fn receive_one(&mut self) -> Result<Option<T>, PortError> {
+        self.with_oldest(|v| *v)
+    }
+
+    /// The oldest pending sample handed to `f` in place (shared memory, no copy), for readers
+    /// that must see every one.
+    pub fn with_oldest<R>(&mut self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, PortError> {
         match self.subscriber.receive() {
             Ok(Some(sample)) => {
-                let value: T = *sample;
-                self.gaps.record(value.header().seq);
-                Ok(Some(value))
+                let r = f(&sample);
+                self.gaps.record(Stamped::header(&*sample).seq);
+                Ok(Some(r))
             }
             Ok(None) => Ok(None),
             Err(_) => Err(PortError::Receive),

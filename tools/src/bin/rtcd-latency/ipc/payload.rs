@@ -159,12 +159,12 @@ fn rtcd_send_by_value<T: Payload>(
 }
 
 /// Receives through rtcd's subscriber the way rtcd reads a type of this size: the command's
-/// `receive_one` (a copy out) or the frame's `with_latest` (in place).
+/// `with_oldest` (every one, in place) or the frame's `with_latest` (the newest, in place).
 pub fn rtcd_receive<T: Payload>(s: &mut IpcSubscriber<T>) -> Result<Option<Msg>, PortError> {
     if T::IN_PLACE {
         rtcd_receive_in_place(s)
     } else {
-        rtcd_receive_copy(s)
+        rtcd_receive_oldest(s)
     }
 }
 
@@ -182,10 +182,9 @@ fn rtcd_receive_in_place<T: Payload>(s: &mut IpcSubscriber<T>) -> Result<Option<
     s.with_latest(|v| msg(v, monotonic_ns()))
 }
 
-/// In its own frame for the same reason as [`rtcd_send_by_value`].
 #[inline(never)]
-fn rtcd_receive_copy<T: Payload>(s: &mut IpcSubscriber<T>) -> Result<Option<Msg>, PortError> {
-    Ok(s.receive_one()?.map(|v| msg(&v, monotonic_ns())))
+fn rtcd_receive_oldest<T: Payload>(s: &mut IpcSubscriber<T>) -> Result<Option<Msg>, PortError> {
+    s.with_oldest(|v| msg(v, monotonic_ns()))
 }
 
 // The commands go rtcd's command way, the frames its frame way; and every message starts with

@@ -67,7 +67,7 @@ pub fn ratio(a: f64, b: f64) -> Option<f64> {
 pub struct GroupRatios {
     pub bytes: usize,
     pub mode: &'static str,
-    /// One-way, rtcd over bare iceoryx2 (target <= 1.2).
+    /// One-way, rtcd over bare iceoryx2 (target: [`RTCD_OVER_BARE_TARGET`]).
     pub rtcd_over_bare_p50: Option<f64>,
     pub rtcd_over_bare_p99: Option<f64>,
     /// One-way, the socket over rtcd (target >= 5 at 64 B).
@@ -186,17 +186,20 @@ pub fn table(runs: &[&RunResult], ratios: &GroupRatios) -> String {
     s
 }
 
+/// rtcd's typed ports' one-way latency over bare iceoryx2's, at p50 and p99, at most.
+pub const RTCD_OVER_BARE_TARGET: f64 = 1.1;
+
 /// The targets against the ratios, one line each.
 pub fn targets(ratios: &[GroupRatios], flat: &[Flatness]) -> Vec<String> {
     let verdict = |ok: bool| if ok { "met" } else { "NOT met" };
     let mut out = Vec::new();
     for g in ratios {
-        if let Some(r) = g.rtcd_over_bare_p50 {
+        if let (Some(p50), Some(p99)) = (g.rtcd_over_bare_p50, g.rtcd_over_bare_p99) {
             out.push(format!(
-                "rtcd one-way within 1.2x bare, {} B {}: p50 x{r:.2} {}",
+                "rtcd one-way within {RTCD_OVER_BARE_TARGET}x bare, {} B {}: p50 x{p50:.2} p99 x{p99:.2} {}",
                 g.bytes,
                 g.mode,
-                verdict(r <= 1.2)
+                verdict(p50 <= RTCD_OVER_BARE_TARGET && p99 <= RTCD_OVER_BARE_TARGET)
             ));
         }
     }
