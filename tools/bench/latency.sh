@@ -46,8 +46,10 @@ else
   echo null > "$work/ipc.json"
 fi
 
-step "rtcd-bench demo at 1 kHz for $((secs + 3)) s, rtcd-latency loop attached for ${secs} s"
-"$bin/rtcd-bench" demo --duration "$((secs + 3))" --dir "$work/demo_1khz" --json > "$work/demo_1khz.json" &
+# The 1 kHz demo runs its default length, the SRMS manoeuvre and 3 s, so that its verdict means
+# what the demo's always means.
+step "rtcd-bench demo at 1 kHz (the SRMS manoeuvre and 3 s), rtcd-latency loop attached for ${secs} s"
+"$bin/rtcd-bench" demo --dir "$work/demo_1khz" --json > "$work/demo_1khz.json" &
 demo=$!
 # The demo writes its configuration after its machine check (3 s).
 for _ in $(seq 150); do [ -f "$work/demo_1khz/rtcd.toml" ] && break; sleep 0.1; done

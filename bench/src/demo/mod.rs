@@ -14,7 +14,7 @@ use rtcd::config::{Config, EXAMPLE};
 
 pub mod verdict;
 
-use verdict::{judge, Manoeuvre, PlantFacts};
+use verdict::{judge, timing_stops, Manoeuvre, PlantFacts, TimingBudgets, TimingStop};
 
 pub use rtcd::process::{EXIT_DEMO_FAILED, EXIT_NOT_CLEAN};
 
@@ -613,6 +613,27 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
             }),
         });
     }
+    // SafeStops from timing beside cyclictest's worst wake-up on the daemon's CPU.
+    let timing: Vec<TimingStop> = match cyclic_figures.as_ref().map(|c| c.max_us) {
+        Some(max_us) => facts
+            .iter()
+            .flat_map(|f| {
+                let (task, freshness_periods) = if f.plant == "srms" {
+                    (&cfg.srms.task, cfg.srms.actuator.freshness_periods)
+                } else {
+                    (&cfg.conveyor.task, cfg.conveyor.actuator.freshness_periods)
+                };
+                let budgets = TimingBudgets {
+                    period_us: 1e6 / task.rate_hz,
+                    stale_after_periods: task.stale_after_periods,
+                    freshness_periods,
+                    actuator_timeout_ms: task.actuator_timeout_ms,
+                };
+                timing_stops(&f.plant, &f.safe_stop_causes, &budgets, max_us)
+            })
+            .collect(),
+        None => Vec::new(),
+    };
     let mut exits = vec![
         ("daemon", daemon_code),
         ("actuator", act_code),
@@ -651,6 +672,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
         "verdict": verdict_json,
         "machine_check": machine_check,
         "widened": widened,
+        "timing_safe_stops": timing,
         "placement": {
             "cpus": cpus,
             "tasks_pinned_to_the_daemon_cpu": pinned,
@@ -837,6 +859,21 @@ pub fn print_summary(r: &Value) {
     };
     if let Some(line) = causes_line(c) {
         println!("  SafeStops by cause: {line}");
+    }
+    for t in r["timing_safe_stops"].as_array().into_iter().flatten() {
+        println!(
+            "  {} SafeStop \"{}\" x{}: budget {:.0} us, cyclictest's worst wake-up on the daemon's CPU {:.0} us: {}",
+            t["plant"].as_str().unwrap_or(""),
+            t["cause"].as_str().unwrap_or(""),
+            t["count"],
+            t["budget_us"].as_f64().unwrap_or(0.0),
+            t["cyclictest_max_us"].as_f64().unwrap_or(0.0),
+            if t["explained_by_the_machine"].as_bool() == Some(true) {
+                "the machine's own tail"
+            } else {
+                "within the machine's tail: the daemon's own"
+            }
+        );
     }
     row("wake-up latency (daemon)", &c["wakeup_latency"]);
     if let Some(b) = r["baseline"].as_object() {

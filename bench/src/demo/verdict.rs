@@ -171,6 +171,68 @@ pub fn judge(
     }
 }
 
+/// A plant's SafeStops from one timing cause, beside the machine's own worst wake-up on the
+/// daemon's CPU in the same run: a SafeStop whose budget cyclictest's worst wake-up exceeds is
+/// one the machine's tails explain; one within it is the daemon's own.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TimingStop {
+    pub plant: String,
+    pub cause: String,
+    pub count: u64,
+    /// How late the cause's message may be before the SafeStop, us.
+    pub budget_us: f64,
+    pub cyclictest_max_us: f64,
+    pub explained_by_the_machine: bool,
+}
+
+/// A plant's timing budgets: its period and the periods or time each timing cause allows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimingBudgets {
+    pub period_us: f64,
+    pub stale_after_periods: u32,
+    pub freshness_periods: u32,
+    pub actuator_timeout_ms: u32,
+}
+
+impl TimingBudgets {
+    /// The budget of a SafeStop cause, us (None: not a timing cause).
+    pub fn of(&self, cause: &str) -> Option<f64> {
+        use rtcd::lifecycle::StopCause as C;
+        if cause == C::StaleSensors.as_str() {
+            Some(self.stale_after_periods as f64 * self.period_us)
+        } else if cause == C::ActuatorLatched.as_str() {
+            Some(self.freshness_periods as f64 * self.period_us)
+        } else if cause == C::ActuatorMissing.as_str() {
+            Some(self.actuator_timeout_ms as f64 * 1e3)
+        } else {
+            None
+        }
+    }
+}
+
+/// Each timing cause among `causes`, with whether cyclictest's worst wake-up explains it.
+pub fn timing_stops(
+    plant: &str,
+    causes: &[(String, u64)],
+    budgets: &TimingBudgets,
+    cyclictest_max_us: f64,
+) -> Vec<TimingStop> {
+    causes
+        .iter()
+        .filter_map(|(cause, count)| {
+            let budget_us = budgets.of(cause)?;
+            Some(TimingStop {
+                plant: plant.to_string(),
+                cause: cause.clone(),
+                count: *count,
+                budget_us,
+                cyclictest_max_us,
+                explained_by_the_machine: cyclictest_max_us > budget_us,
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -262,5 +324,30 @@ mod tests {
             "unsafe commands at the drive: 0 invalid, 1 clamped to its limit"
         );
         assert!(!judge(&[], &[("daemon", Some(1))], 0).clean);
+    }
+
+    #[test]
+    fn a_timing_stop_is_the_machine_s_when_cyclictest_woke_later_than_its_budget() {
+        let b = TimingBudgets {
+            period_us: 100.0,
+            stale_after_periods: 18,
+            freshness_periods: 18,
+            actuator_timeout_ms: 100,
+        };
+        let causes = vec![
+            ("actuator latched (commands were late)".to_string(), 1),
+            ("stop requested".to_string(), 1),
+            ("stale sensors".to_string(), 2),
+        ];
+        let t = timing_stops("conveyor", &causes, &b, 2995.0);
+        assert_eq!(t.len(), 2, "{t:?}");
+        assert!(t
+            .iter()
+            .all(|s| s.budget_us == 1800.0 && s.explained_by_the_machine));
+        assert_eq!(t[1].count, 2);
+        let within = timing_stops("conveyor", &causes, &b, 1200.0);
+        assert!(within.iter().all(|s| !s.explained_by_the_machine));
+        assert_eq!(b.of("actuator missing"), Some(100_000.0));
+        assert_eq!(b.of("fault"), None);
     }
 }
