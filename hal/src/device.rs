@@ -66,8 +66,10 @@ pub trait Sink<T: Stamped> {
     /// Sends `value` with its header filled in; returns the header that was sent.
     fn send(&mut self, value: T) -> Result<Header, PortError>;
 
-    /// Takes the port's next slot, zeroes it, lets `fill` write the sample in place, stamps and
-    /// sends it: for payloads too large to build on the stack (a sonar frame). Nothing is copied.
+    /// Takes the port's next slot, lets `fill` write the sample in place, stamps and sends it:
+    /// for payloads too large to build on the stack (a sonar frame). Nothing is copied. The slot
+    /// holds zeros the first time the port uses it and, after that, either zeros or the sample
+    /// this port last sent from it: `fill` writes every field the receiver reads.
     fn send_in_place(&mut self, fill: impl FnOnce(&mut T)) -> Result<Header, PortError>
     where
         T: ZeroValid;

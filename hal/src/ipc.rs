@@ -318,6 +318,7 @@ impl Backend for IpcBackend {
             publisher,
             notifier,
             seq: 0,
+            written: WrittenSlots::default(),
         })
     }
 }
@@ -477,6 +478,42 @@ pub struct IpcPublisher<T: Stamped> {
     publisher: Publisher<Ipc, T, ()>,
     notifier: Notifier<Ipc>,
     seq: u64,
+    written: WrittenSlots,
+}
+
+/// The slots of a publisher's pool that already hold a whole value it wrote, by address. A
+/// publisher's pool is its own data segment, mapped once; a slot not recorded (more slots than
+/// there is room for) is zeroed at every use.
+#[derive(Debug, Clone, Copy)]
+pub struct WrittenSlots {
+    addrs: [usize; WRITTEN_SLOTS],
+    n: usize,
+}
+
+/// Slots remembered; a frame channel's pool holds a handful.
+const WRITTEN_SLOTS: usize = 64;
+
+impl Default for WrittenSlots {
+    fn default() -> Self {
+        Self {
+            addrs: [0; WRITTEN_SLOTS],
+            n: 0,
+        }
+    }
+}
+
+impl WrittenSlots {
+    /// Whether the slot at `addr` is used for the first time (it must be zeroed); records it.
+    pub fn first_use(&mut self, addr: usize) -> bool {
+        if self.addrs[..self.n].contains(&addr) {
+            return false;
+        }
+        if self.n < WRITTEN_SLOTS {
+            self.addrs[self.n] = addr;
+            self.n += 1;
+        }
+        true
+    }
 }
 
 impl<T: Stamped> IpcPublisher<T> {
@@ -493,15 +530,24 @@ impl<T: Stamped> IpcPublisher<T> {
 }
 
 impl<T: Stamped + ZeroValid> IpcPublisher<T> {
-    /// Loans a sample from shared memory, zeroes it, lets `fill` write it in place, stamps and
-    /// sends it: for payloads too large to build on the stack (a sonar frame). Nothing is copied.
+    /// Loans a sample from shared memory, lets `fill` write it in place, stamps and sends it:
+    /// for payloads too large to build on the stack (a sonar frame). Nothing is copied. The slot
+    /// holds zeros the first time this publisher uses it, and the value it last sent from it
+    /// after that ([`Sink::send_in_place`]): zeroing the whole frame before every send would
+    /// cost a memset of it each time (about 7 us for the sonar frame's 467 KB on this project's
+    /// 2-core VM, 18 us for 1 MiB, measured in `rtcd-latency ipc`'s round trip).
     pub fn send_in_place(&mut self, fill: impl FnOnce(&mut T)) -> Result<Header, PortError> {
         let mut sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
         let slot = sample.payload_mut().as_mut_ptr();
-        // SAFETY: the slot is a loaned, exclusively owned payload of size_of::<T>(); all-zero
-        // bytes are a valid T (ZeroValid), so after write_bytes it is initialised.
+        let first_use = self.written.first_use(slot as usize);
+        // SAFETY: the slot is a loaned, exclusively owned payload of size_of::<T>(). On its
+        // first use it is zeroed, and all-zero bytes are a valid T (ZeroValid); after that it
+        // holds the whole T this publisher wrote into it before (its pool is its own segment,
+        // never written by another process), so it is initialised either way.
         let value = unsafe {
-            core::ptr::write_bytes(slot, 0, 1);
+            if first_use {
+                core::ptr::write_bytes(slot, 0, 1);
+            }
             &mut *slot
         };
         fill(value);
@@ -662,5 +708,25 @@ impl<T: Stamped> Source<T> for IpcSubscriber<T> {
 
     fn totals(&self) -> GapCounter {
         self.gaps
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_slot_is_zeroed_on_its_first_use_only_and_unrecorded_slots_always() {
+        let mut w = WrittenSlots::default();
+        assert!(w.first_use(0x1000));
+        assert!(!w.first_use(0x1000));
+        assert!(w.first_use(0x2000));
+        for i in 0..2 * WRITTEN_SLOTS {
+            w.first_use(0x10_0000 + i * 64);
+        }
+        // Beyond the room: a slot that could not be recorded is a first use every time.
+        let late = 0x10_0000 + (2 * WRITTEN_SLOTS - 1) * 64;
+        assert!(w.first_use(late) && w.first_use(late));
+        assert!(!w.first_use(0x2000));
     }
 }

@@ -262,9 +262,10 @@ fn first_mismatch(f: &SonarFrame) -> Option<usize> {
         .position(|(i, &s)| s != pattern(f.ping, i))
 }
 
-/// A frame too large for the stack is written in place into a zeroed slot and read in place,
-/// intact across its whole payload; the slots are reused (more frames than the buffer holds), and
-/// the frame the reader could not keep is counted.
+/// A frame too large for the stack is written in place and read in place, intact across its
+/// whole payload; the slots are reused (more frames than the buffer holds), each holding zeros or
+/// a whole frame sent before, never anything else; and the frame the reader could not keep is
+/// counted.
 fn zero_copy_frames<B: Fixture>(ep: &B::Endpoint) {
     let (mut rx, mut tx) = open::<B, SonarFrame>(ep, Plant::Sonar, Channel::Frames);
     let cap = Channel::Frames.subscriber_buffer() as u64;
@@ -272,9 +273,14 @@ fn zero_copy_frames<B: Fixture>(ep: &B::Endpoint) {
         let mut zeroed = false;
         let h = tx
             .send_in_place(|f| {
-                zeroed = f.ping == 0
+                let zeros = f.ping == 0
                     && f.header == Header::default()
                     && f.samples.iter().all(|&s| s == 0);
+                let earlier_frame = f.ping > 0
+                    && f.ping < ping
+                    && f.header.seq == f.ping
+                    && first_mismatch(f).is_none();
+                zeroed = zeros || earlier_frame;
                 f.ping = ping;
                 f.channels = SONAR_CHANNELS as u32;
                 f.samples_per_channel = SONAR_SAMPLES_PER_CHANNEL as u32;
@@ -283,7 +289,10 @@ fn zero_copy_frames<B: Fixture>(ep: &B::Endpoint) {
                 }
             })
             .unwrap();
-        assert!(zeroed, "frame {ping} was not written into a zeroed slot");
+        assert!(
+            zeroed,
+            "frame {ping} was written into a slot holding neither zeros nor an earlier frame"
+        );
         assert_eq!(h.seq, ping);
     };
     let read = |rx: &mut B::Source<SonarFrame>| {

@@ -420,6 +420,11 @@ fn sonar_array(
             f.channels = SONAR_CHANNELS as u32;
             f.samples_per_channel = SONAR_SAMPLES_PER_CHANNEL as u32;
             result = array.render(ping, &mut f.samples);
+            // A ping that could not be rendered goes out silent (and counted as an error), never
+            // holding the slot's earlier ping.
+            if result.is_err() {
+                f.samples.fill(0);
+            }
         });
         match (sent_ok, result) {
             (Ok(_), Ok(())) => sent += 1,

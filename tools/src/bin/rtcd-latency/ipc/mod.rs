@@ -330,7 +330,7 @@ pub fn run(a: IpcArgs) -> ExitCode {
         && plan.transports.contains(&Transport::Rtcd)
     {
         println!(
-            "note: above {} B rtcd sends with send_in_place, which zeroes the whole payload before it stamps: not in the one-way figure, in the RTT (the peer zeroes its echo)",
+            "note: above {} B rtcd sends with send_in_place: the message is written in its shared-memory slot (zeroed on the slot's first use only); every size is read in place (with_oldest)",
             payload::IN_PLACE_ABOVE_BYTES
         );
     }

@@ -12,10 +12,11 @@ use rtcd_hal::ipc::{IpcPublisher, IpcSubscriber};
 use rtcd_hal::services::{Channel, Plant};
 use rtcd_hal::wire::{ActuatorCommand, Header, SonarFrame, Stamped, ZeroValid};
 
-/// Payloads larger than this go rtcd's sonar-frame way (loaned, zeroed and written in place by
-/// `send_in_place`, read in place by `with_latest`, on the frame channel's QoS); smaller ones
-/// go its command way (built on the stack, `Sink::send` copies it in, `receive_one` copies it
-/// out, on the command channel's QoS).
+/// Payloads larger than this go rtcd's sonar-frame way (loaned and written in place by
+/// `send_in_place`, on the frame channel's QoS); smaller ones go its command way (built on the
+/// stack, `Sink::send` copies it in, on the command channel's QoS). Both are read in place by
+/// `with_oldest`: one message is in flight at a time, so the oldest is the newest, and the
+/// frame reader's `with_latest` would add only the receive that finds nothing newer.
 pub const IN_PLACE_ABOVE_BYTES: usize = 4096;
 
 /// A probe: the header, the sequence number of the sample it answers, filler to the size.
@@ -158,14 +159,9 @@ fn rtcd_send_by_value<T: Payload>(
     p.send(v)
 }
 
-/// Receives through rtcd's subscriber the way rtcd reads a type of this size: the command's
-/// `with_oldest` (every one, in place) or the frame's `with_latest` (the newest, in place).
+/// Receives through rtcd's subscriber, in place.
 pub fn rtcd_receive<T: Payload>(s: &mut IpcSubscriber<T>) -> Result<Option<Msg>, PortError> {
-    if T::IN_PLACE {
-        rtcd_receive_in_place(s)
-    } else {
-        rtcd_receive_oldest(s)
-    }
+    rtcd_receive_oldest(s)
 }
 
 fn msg<T: Payload>(v: &T, recv_ns: u64) -> Msg {
@@ -175,11 +171,6 @@ fn msg<T: Payload>(v: &T, recv_ns: u64) -> Msg {
         echo_of: v.echo_of(),
         recv_ns,
     }
-}
-
-#[inline(never)]
-fn rtcd_receive_in_place<T: Payload>(s: &mut IpcSubscriber<T>) -> Result<Option<Msg>, PortError> {
-    s.with_latest(|v| msg(v, monotonic_ns()))
 }
 
 #[inline(never)]
