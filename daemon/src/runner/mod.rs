@@ -76,7 +76,8 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     }
 
     /// Clamps the law's command to the limit. A non-finite channel is a fault: then no channel
-    /// is commanded, and the law's held command is dropped.
+    /// is commanded, and the law's held command is dropped. (Safety: a phase of its own.)
+    #[inline(never)]
     fn limit(&mut self, fault: &mut Fault) -> [f64; MAX_CHANNELS] {
         let mut cmd = [0.0; MAX_CHANNELS];
         for (out, raw) in cmd[..L::CHANNELS].iter_mut().zip(&self.raw) {
@@ -119,6 +120,142 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     }
 }
 
+/// The cycle's phases, each its own function so that a profiler counts them apart
+/// (`rtcd-bench cycle-cost`); a call each is all that costs.
+impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
+    /// Read: the newest sensor sample and actuator report. Whether a new sample arrived, and
+    /// the port's fault.
+    #[inline(never)]
+    fn read_inputs(&mut self, now_ns: u64) -> (bool, Fault)
+    where
+        S: Source<L::Sensors>,
+        R: Source<ActuatorReport>,
+    {
+        let read = self.sensors.read(now_ns);
+        self.reports.read(now_ns, L::CHANNELS as u32);
+        read
+    }
+
+    /// Freshness and checks: the plant's checks of a fresh sample `s`, the sensors'
+    /// freshness and the zone's verdict. Returns the fault so far, whether the sensors are
+    /// fresh and whether the zone is occupied.
+    #[inline(never)]
+    fn check_inputs(
+        &mut self,
+        now_ns: u64,
+        s: &L::Sensors,
+        fresh: bool,
+        mut fault: Fault,
+    ) -> (Fault, bool, bool)
+    where
+        S: Source<L::Sensors>,
+        D: Source<SonarDetections>,
+    {
+        if fresh && fault == Fault::None {
+            fault = self.law.check(s, &self.sensors.last_good);
+            if fault == Fault::None {
+                self.sensors.last_good = *s;
+            }
+        }
+        let sensors_fresh = self.sensors.fresh(now_ns, self.params.stale_after_ns);
+        let zone_occupied = self.detections.must_stop(now_ns);
+        (fault, sensors_fresh, zone_occupied)
+    }
+
+    /// The law: the command before limits.
+    #[inline(never)]
+    fn run_law(&mut self, cx: &Cycle<'_, L::Sensors>) {
+        self.law.control(cx, &mut self.raw[..L::CHANNELS]);
+    }
+
+    /// The plant's look at the limited command (the SRMS arm's tracking measures).
+    #[inline(never)]
+    fn note_limited(&mut self, cx: &Cycle<'_, L::Sensors>, cmd: &[f64; MAX_CHANNELS]) {
+        self.law.limited(cx, &cmd[..L::CHANNELS]);
+    }
+
+    /// The lifecycle's step and the plant's reactions to it.
+    #[inline(never)]
+    fn step_lifecycle(
+        &mut self,
+        cx: &Cycle<'_, L::Sensors>,
+        sensors_fresh: bool,
+        rec: &mut Record,
+    ) {
+        let step = self.life.step(
+            cx.now_ns(),
+            &Seen {
+                sensors_fresh,
+                report: cx.report,
+                report_rx_ns: self.reports.rx_ns,
+                actuator_timeout_ns: self.params.actuator_timeout_ns,
+                fault: cx.fault != Fault::None,
+                stop_requested: self.stop_requested,
+            },
+            &self.params.timing,
+        );
+        if let Some(cause) = step.stop_cause {
+            rec.stop_cause = cause as u8;
+            self.law.on_stopped(cx);
+        }
+        if step.armed() {
+            self.law.on_armed(cx);
+        }
+    }
+
+    /// Publish: the limited command `cmd`, shaped by the plant, when the state drives the
+    /// plant; the safe command when it only publishes. Returns what drove the plant (0 where
+    /// it was not driven).
+    #[inline(never)]
+    fn publish(
+        &mut self,
+        cx: &Cycle<'_, L::Sensors>,
+        cmd: &mut [f64; MAX_CHANNELS],
+        rec: &mut Record,
+    ) -> [f64; MAX_CHANNELS]
+    where
+        C: Sink<ActuatorCommand>,
+    {
+        let publish = self.life.state().publishes();
+        let mut commanded = [0.0; MAX_CHANNELS];
+        if publish == Publish::Drive {
+            self.law.drive(cx, &mut cmd[..L::CHANNELS]);
+            commanded = *cmd;
+        }
+        if publish != Publish::Nothing {
+            if let Ok(h) = self
+                .commands
+                .send(self.command(cx.tick, publish, commanded))
+            {
+                rec.cmd_seq = h.seq;
+                rec.cmd_stamp_ns = h.stamp_ns;
+            }
+        }
+        commanded
+    }
+
+    /// Record: the cycle's common fields and the plant's signals.
+    #[inline(never)]
+    fn record(
+        &self,
+        cx: &Cycle<'_, L::Sensors>,
+        commanded: &[f64; MAX_CHANNELS],
+        rec: &mut Record,
+    ) {
+        let header = cx.sample.header();
+        rec.state = self.life.state() as u8;
+        rec.fault = cx.fault as u8;
+        rec.mode = self.law.mode();
+        rec.sensor_fresh = cx.fresh;
+        rec.sensor_seq = header.seq;
+        rec.sensor_stamp_ns = header.stamp_ns;
+        rec.sensor_gaps = self.sensors.gaps;
+        rec.note_report(cx.report);
+        rec.arm_epoch = self.life.epoch();
+        self.law.record(cx, &commanded[..L::CHANNELS], rec);
+    }
+}
+
 impl<L, S, C, R, D> Task for Runner<L, S, C, R, D>
 where
     L: PlantLaw,
@@ -131,19 +268,10 @@ where
 
     fn cycle(&mut self, tick: &Tick, rec: &mut Record) {
         let now = tick.wake_ns;
-        // Read.
         let prev_stamp_ns = self.sensors.last.header().stamp_ns;
-        let (fresh, mut fault) = self.sensors.read(now);
-        self.reports.read(now, L::CHANNELS as u32);
+        let (fresh, fault) = self.read_inputs(now);
         let (s, report) = (self.sensors.last, self.reports.last);
-        if fresh && fault == Fault::None {
-            fault = self.law.check(&s, &self.sensors.last_good);
-            if fault == Fault::None {
-                self.sensors.last_good = s;
-            }
-        }
-        let sensors_fresh = self.sensors.fresh(now, self.params.stale_after_ns);
-        let zone_occupied = self.detections.must_stop(now);
+        let (mut fault, sensors_fresh, zone_occupied) = self.check_inputs(now, &s, fresh, fault);
 
         // Control (in every state, so the trace shows what the law wants), then the limit.
         let mut cx = Cycle {
@@ -156,57 +284,13 @@ where
             state: self.life.state(),
             report: &report,
         };
-        self.law.control(&cx, &mut self.raw[..L::CHANNELS]);
+        self.run_law(&cx);
         let mut cmd = self.limit(&mut fault);
         cx.fault = fault;
-        self.law.limited(&cx, &cmd[..L::CHANNELS]);
-
-        // Lifecycle.
-        let step = self.life.step(
-            now,
-            &Seen {
-                sensors_fresh,
-                report: &report,
-                report_rx_ns: self.reports.rx_ns,
-                actuator_timeout_ns: self.params.actuator_timeout_ns,
-                fault: fault != Fault::None,
-                stop_requested: self.stop_requested,
-            },
-            &self.params.timing,
-        );
-        if let Some(cause) = step.stop_cause {
-            rec.stop_cause = cause as u8;
-            self.law.on_stopped(&cx);
-        }
-        if step.armed() {
-            self.law.on_armed(&cx);
-        }
-
-        // Publish.
-        let publish = self.life.state().publishes();
-        let mut commanded = [0.0; MAX_CHANNELS];
-        if publish == Publish::Drive {
-            self.law.drive(&cx, &mut cmd[..L::CHANNELS]);
-            commanded = cmd;
-        }
-        if publish != Publish::Nothing {
-            if let Ok(h) = self.commands.send(self.command(tick, publish, commanded)) {
-                rec.cmd_seq = h.seq;
-                rec.cmd_stamp_ns = h.stamp_ns;
-            }
-        }
-
-        // Record.
-        rec.state = self.life.state() as u8;
-        rec.fault = fault as u8;
-        rec.mode = self.law.mode();
-        rec.sensor_fresh = fresh;
-        rec.sensor_seq = s.header().seq;
-        rec.sensor_stamp_ns = s.header().stamp_ns;
-        rec.sensor_gaps = self.sensors.gaps;
-        rec.note_report(&report);
-        rec.arm_epoch = self.life.epoch();
-        self.law.record(&cx, &commanded[..L::CHANNELS], rec);
+        self.note_limited(&cx, &cmd);
+        self.step_lifecycle(&cx, sensors_fresh, rec);
+        let commanded = self.publish(&cx, &mut cmd, rec);
+        self.record(&cx, &commanded, rec);
     }
 
     fn state(&self) -> State {
