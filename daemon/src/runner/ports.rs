@@ -31,18 +31,26 @@ impl<T: Default, S> SensorPort<T, S> {
 
 impl<T: Stamped, S: Source<T>> SensorPort<T, S> {
     /// Reads the port: whether a new sample arrived, and the stuck-sequence fault (the stamp
-    /// moved on while the sequence number did not).
+    /// moved on while the sequence number did not). The sample is taken where it lies, and
+    /// copied once, when it is new.
     pub fn read(&mut self, now_ns: u64) -> (bool, Fault) {
-        if let Ok((Some(s), stats)) = self.port.read_latest() {
-            self.gaps += stats.gaps;
-            if s.header().seq != self.last.header().seq {
+        let last = &mut self.last;
+        if let Ok((Some(read), stats)) = self.port.read_latest_with(|s| {
+            if s.header().seq != last.header().seq {
                 // Advanced (or a restarted plant starting again from 1).
-                self.last = s;
-                self.rx_ns = now_ns;
-                return (true, Fault::None);
-            } else if s.header().stamp_ns != self.last.header().stamp_ns {
-                return (false, Fault::StuckSequence);
+                *last = *s;
+                (true, Fault::None)
+            } else if s.header().stamp_ns != last.header().stamp_ns {
+                (false, Fault::StuckSequence)
+            } else {
+                (false, Fault::None)
             }
+        }) {
+            self.gaps += stats.gaps;
+            if read.0 {
+                self.rx_ns = now_ns;
+            }
+            return read;
         }
         (false, Fault::None)
     }
@@ -74,13 +82,18 @@ impl<R> ReportPort<R> {
 impl<R: Source<ActuatorReport>> ReportPort<R> {
     /// Reads the port. A report that does not validate (for `channels`) is not the actuator's
     /// word: it is ignored, and an actuator that only sends such reports goes missing after the
-    /// timeout.
+    /// timeout. The report is checked where it lies, and copied once, when it validates.
     pub fn read(&mut self, now_ns: u64, channels: u32) {
-        if let Ok((Some(r), _)) = self.port.read_latest() {
-            if r.validate(channels).is_ok() {
-                self.last = r;
-                self.rx_ns = now_ns;
+        let last = &mut self.last;
+        let read = self.port.read_latest_with(|r| {
+            let valid = r.validate(channels).is_ok();
+            if valid {
+                *last = *r;
             }
+            valid
+        });
+        if let Ok((Some(true), _)) = read {
+            self.rx_ns = now_ns;
         }
     }
 }
@@ -105,12 +118,16 @@ impl<D> DetectionPort<D> {
 }
 
 impl<D: Source<SonarDetections>> DetectionPort<D> {
-    /// Reads the port: the guard's verdict, whether the plant must stop now.
+    /// Reads the port: the guard's verdict, whether the plant must stop now. New detections
+    /// are judged where they lie, not copied out.
     pub fn must_stop(&mut self, now_ns: u64) -> bool {
-        let detections = match self.port.read_latest() {
-            Ok((m, _)) => m,
-            Err(_) => None,
-        };
-        self.guard.must_stop(now_ns, detections.as_ref())
+        let guard = &mut self.guard;
+        match self
+            .port
+            .read_latest_with(|d| guard.must_stop(now_ns, Some(d)))
+        {
+            Ok((Some(stop), _)) => stop,
+            Ok((None, _)) | Err(_) => self.guard.must_stop(now_ns, None),
+        }
     }
 }
