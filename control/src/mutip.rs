@@ -374,13 +374,25 @@ impl MuTip {
 
     /// `P_t^T M_t P_t w` for the rigid pose `f_theta`: three matrix-vector products (the law's
     /// per-cycle path), equal to `gain_matrix(f_theta) * w`.
+    #[cfg(test)]
     fn apply_gain_matrix(&self, f_theta: &Pose, w: &Vec6) -> Vec6 {
+        self.apply_gain(&self.gain_p_t(f_theta), w)
+    }
+
+    /// `P_t(f_theta)` of the gains (34) under the configured reading, once for every product
+    /// of a cycle (None: the terminal pose's matrix, precomputed).
+    fn gain_p_t(&self, f_theta: &Pose) -> Option<Mat6> {
         match self.cfg.gain_pose {
-            GainPose::Terminal => self.g_terminal * w,
-            GainPose::Rigid => {
-                let p = p_t(f_theta);
-                p.tr_mul(&(self.mt * (p * w)))
-            }
+            GainPose::Terminal => None,
+            GainPose::Rigid => Some(p_t(f_theta)),
+        }
+    }
+
+    /// `P_t^T M_t P_t w` with `p` from [`MuTip::gain_p_t`].
+    fn apply_gain(&self, p: &Option<Mat6>, w: &Vec6) -> Vec6 {
+        match p {
+            None => self.g_terminal * w,
+            Some(p) => p.tr_mul(&(self.mt * (p * w))),
         }
     }
 
@@ -543,18 +555,21 @@ impl MuTip {
             // K_d ed + K_p e = P_t^T M_t P_t (2 zeta Omega ed + Omega^2 e), (34).
             let w = self.cfg.omega_rad_s;
             let v = ed * (2.0 * self.cfg.zeta * w) + e * (w * w);
-            tau -= j_fb.transpose() * self.apply_gain_matrix(&f_theta, &v);
+            // One P_t(F(theta)) for both products: its trigonometry is the law's dearest part.
+            let p = self.gain_p_t(&f_theta);
+            tau -= j_fb.transpose() * self.apply_gain(&p, &v);
             if drives_run_rate_part {
-                tau -= self.inner_rate(&f_theta, &j0, &thd);
+                tau -= self.inner_rate(&p, &j0, &thd);
             }
         }
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
     }
 
-    /// `-(1 - mu) J_theta^T K_d J_theta theta'` from the rigid kinematics `f_theta`, `j0`.
-    fn inner_rate(&self, f_theta: &Pose, j0: &Mat6, thd: &Vec6) -> Vec6 {
-        let kd_jthd = self.apply_gain_matrix(f_theta, &(j0 * thd))
-            * (2.0 * self.cfg.zeta * self.cfg.omega_rad_s);
+    /// `-(1 - mu) J_theta^T K_d J_theta theta'` from the rigid kinematics `j0` and the gains'
+    /// `p` ([`MuTip::gain_p_t`]).
+    fn inner_rate(&self, p: &Option<Mat6>, j0: &Mat6, thd: &Vec6) -> Vec6 {
+        let kd_jthd =
+            self.apply_gain(p, &(j0 * thd)) * (2.0 * self.cfg.zeta * self.cfg.omega_rad_s);
         -(j0.transpose() * kd_jthd) * (1.0 - self.cfg.mu)
     }
 }
@@ -570,7 +585,11 @@ impl MuTip {
             return [0.0; 6];
         }
         let (f_theta, j0, _) = self.model.rigid_kinematics(theta_rad);
-        let tau = self.inner_rate(&f_theta, &j0, &Vec6::from_column_slice(theta_dot_rad_s));
+        let tau = self.inner_rate(
+            &self.gain_p_t(&f_theta),
+            &j0,
+            &Vec6::from_column_slice(theta_dot_rad_s),
+        );
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
     }
 
