@@ -20,8 +20,13 @@
 //! The array mismatch is drawn once from the seed in [`SonarSim::new`]; the noise of ping `k`
 //! from `(seed, k)`, so a ping renders the same whatever was rendered before it.
 //!
+//! The noise-free part of a frame (crosstalk and echoes) depends on the scene alone: it is
+//! rendered once per distinct scene and kept; each ping draws fresh noise on top of it, from a
+//! vectorised generator (`NoiseLanes`) because a frame takes 233 600 Gaussian draws.
+//!
 //! Pure code: no threads, no I/O, no clocks; [`SonarSim::render`] writes into the caller's
-//! buffer (channel-major `[channel][sample]`) and allocates nothing.
+//! buffer (channel-major `[channel][sample]`) and allocates nothing (a scene of more than 32
+//! reflectors excepted).
 
 use crate::SimError;
 use rand::{Rng, SeedableRng};
@@ -333,7 +338,168 @@ pub struct SonarSim {
     pulse_energy: f64,
     c_m_per_s: f64,
     absorption_db_per_m: f64,
+    /// The noise-free frame (channel-major, LSB) of the reflectors in `clean_for`, in `f32`
+    /// (1e-4 LSB at full scale, far below the noise).
+    clean: Vec<f32>,
+    /// The reflectors `clean` holds (none yet while `clean_valid` is false), with room for
+    /// [`SCENE_CAPACITY`] of them so that a scene change allocates nothing.
+    clean_for: Vec<Reflector>,
+    clean_valid: bool,
+    /// One channel's noise-free signal in `f64` while it is summed.
     scratch: Vec<f64>,
+}
+
+/// Reflectors a scene may have before a change of scene allocates.
+const SCENE_CAPACITY: usize = 32;
+/// Gaussian draws per block of [`NoiseLanes::fill_normal`].
+const NOISE_BLOCK: usize = 256;
+/// Independent generators side by side (one SIMD register of 32-bit lanes on AVX2).
+const LANES: usize = 8;
+
+/// The sonar's noise: eight xoshiro128++ generators (Blackman and Vigna) side by side, their
+/// states filled from a 64-bit seed by SplitMix64, turned into standard normal draws by the
+/// Box-Muller transform in `f32`. Branch-free, so the compiler vectorises it: a draw costs a
+/// fraction of a nanosecond. The radius `sqrt(-2 ln u1)` is taken from a uniform with 31 bits
+/// (tails to 6.6 sigma); `ln`, `sin` and `cos` are polynomials good to the `f32` rounding.
+#[derive(Debug, Clone)]
+struct NoiseLanes {
+    s: [[u32; LANES]; 4],
+}
+
+impl NoiseLanes {
+    fn new(seed: u64) -> Self {
+        let mut x = seed;
+        let mut next = || {
+            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = x;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        };
+        // Lane by lane, two SplitMix64 outputs give its four words (the last odd: never all zero).
+        let lanes: [[u32; 4]; LANES] = std::array::from_fn(|_| {
+            let (a, b) = (next(), next());
+            [a as u32, (a >> 32) as u32, b as u32, (b >> 32) as u32 | 1]
+        });
+        NoiseLanes {
+            s: std::array::from_fn(|w| std::array::from_fn(|l| lanes[l][w])),
+        }
+    }
+
+    /// One output of every lane.
+    #[inline(always)]
+    fn next(&mut self) -> [u32; LANES] {
+        let [s0, s1, s2, s3] = &mut self.s;
+        let mut out = [0u32; LANES];
+        for l in 0..LANES {
+            out[l] = s0[l].wrapping_add(s3[l]).rotate_left(7).wrapping_add(s0[l]);
+            let t = s1[l] << 9;
+            s2[l] ^= s0[l];
+            s3[l] ^= s1[l];
+            s1[l] ^= s2[l];
+            s0[l] ^= s3[l];
+            s2[l] ^= t;
+            s3[l] = s3[l].rotate_left(11);
+        }
+        out
+    }
+
+    /// Fills `z` with independent standard normal draws.
+    #[inline(always)]
+    fn fill_normal(&mut self, z: &mut [f32; NOISE_BLOCK]) {
+        for pair in z.chunks_exact_mut(2 * LANES) {
+            let a = self.next();
+            let b = self.next();
+            let (z0, z1) = pair.split_at_mut(LANES);
+            for l in 0..LANES {
+                // u1 in (0, 1]: the radius; b's top two bits the quadrant, the rest the angle.
+                let u1 = ((a[l] >> 1) as i32 as f32 + 0.5) * (1.0 / 2_147_483_648.0);
+                let r = (-2.0 * ln_f32(u1)).max(0.0).sqrt();
+                let quadrant = b[l] >> 30;
+                let frac = (b[l] & 0x3FFF_FFFF) as i32 as f32 * (1.0 / 1_073_741_824.0);
+                let (s, c) = sin_cos_quarter(frac);
+                let odd = (quadrant & 1) as f32;
+                let sign = 1.0 - (quadrant >> 1) as f32 * 2.0;
+                // Rotation by quadrant * pi / 2: (c, s), (-s, c), (-c, -s), (s, -c).
+                z0[l] = sign * (c * (1.0 - odd) - s * odd) * r;
+                z1[l] = sign * (s * (1.0 - odd) + c * odd) * r;
+            }
+        }
+    }
+}
+
+/// Natural logarithm of a positive normal `f32`: exponent and mantissa in [sqrt(1/2), sqrt(2)),
+/// `ln m = 2 atanh((m - 1) / (m + 1))` by its series to t^11 (error below 1e-9).
+#[inline(always)]
+fn ln_f32(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let mut e = ((bits >> 23) & 0xFF) as i32 - 127;
+    let mut m = f32::from_bits((bits & 0x007F_FFFF) | 0x3F80_0000);
+    let big = (m > std::f32::consts::SQRT_2) as i32;
+    m *= 1.0 - 0.5 * big as f32;
+    e += big;
+    let t = (m - 1.0) / (m + 1.0);
+    let t2 = t * t;
+    let series =
+        1.0 + t2 * (1.0 / 3.0 + t2 * (1.0 / 5.0 + t2 * (1.0 / 7.0 + t2 * (1.0 / 9.0 + t2 / 11.0))));
+    e as f32 * std::f32::consts::LN_2 + 2.0 * t * series
+}
+
+/// `sin` and `cos` of `frac * pi / 2` for `frac` in [0, 1): about the quarter's middle, Taylor
+/// series to the ninth power (error below 1e-8), then rotated by pi / 4.
+#[inline(always)]
+fn sin_cos_quarter(frac: f32) -> (f32, f32) {
+    let x = (frac - 0.5) * std::f32::consts::FRAC_PI_2;
+    let x2 = x * x;
+    let s = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0))));
+    let c = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0)));
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    ((s + c) * h, (c - s) * h)
+}
+
+/// `out = quantise(clean + sigma z)` with fresh normal draws `z` from `rng`; the number of samples
+/// that hit a rail. With AVX2 where the CPU has it (no fused multiply-add: the same bits).
+fn noisy_frame(clean: &[f32], sigma: f32, rng: &mut NoiseLanes, out: &mut [i16]) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked above), all this function requires.
+        return unsafe { noisy_frame_avx2(clean, sigma, rng, out) };
+    }
+    noisy_frame_lanes(clean, sigma, rng, out)
+}
+
+/// [`noisy_frame`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn noisy_frame_avx2(
+    clean: &[f32],
+    sigma: f32,
+    rng: &mut NoiseLanes,
+    out: &mut [i16],
+) -> usize {
+    noisy_frame_lanes(clean, sigma, rng, out)
+}
+
+#[inline(always)]
+fn noisy_frame_lanes(clean: &[f32], sigma: f32, rng: &mut NoiseLanes, out: &mut [i16]) -> usize {
+    let mut clipped = 0;
+    let mut z = [0f32; NOISE_BLOCK];
+    for (o, v) in out.chunks_mut(NOISE_BLOCK).zip(clean.chunks(NOISE_BLOCK)) {
+        rng.fill_normal(&mut z);
+        for ((o, v), z) in o.iter_mut().zip(v).zip(&z) {
+            // Rounded half away from zero, clipped to the rails; branch-free, since the noise
+            // makes every branch on the value unpredictable. `max` and `min` map NaN to a rail.
+            #[allow(clippy::manual_clamp)]
+            let c = (v + sigma * z).max(-4096.0).min(4096.0);
+            // SAFETY: |c| + 0.5 is finite and within 4096.5, well inside i32.
+            let t: i32 = unsafe { (c.abs() + 0.5).to_int_unchecked() };
+            let q = if c < 0.0 { -t } else { t };
+            let k = q.clamp(ADC_MIN as i32, ADC_MAX as i32);
+            clipped += (k != q) as usize;
+            *o = k as i16;
+        }
+    }
+    clipped
 }
 
 /// Second-order resonator `(w/Q) s / (s^2 + (w/Q) s + w^2)` (unit gain at resonance),
@@ -506,6 +672,7 @@ impl SonarSim {
         }
         let c_m_per_s = config.speed_of_sound_m_per_s();
         let absorption_db_per_m = config.absorption_db_per_m();
+        let clean = vec![0.0; n * config.samples_per_channel];
         let scratch = vec![0.0; config.samples_per_channel];
         Ok(SonarSim {
             config,
@@ -517,6 +684,9 @@ impl SonarSim {
             pulse_energy,
             c_m_per_s,
             absorption_db_per_m,
+            clean,
+            clean_for: Vec::with_capacity(SCENE_CAPACITY),
+            clean_valid: false,
             scratch,
         })
     }
@@ -597,7 +767,6 @@ impl SonarSim {
         ping: u64,
         out: &mut [i16],
     ) -> Result<RenderStats, SimError> {
-        let ns = self.config.samples_per_channel;
         if out.len() != self.frame_len() {
             return Err(SimError::FrameSize {
                 got: out.len(),
@@ -615,14 +784,25 @@ impl SonarSim {
                 return Err(SimError::ReflectorOutOfRange(*r));
             }
         }
-        let fs = self.config.sample_rate_hz;
-        let fine_fs = fs * FINE as f64;
-        let mut rng = ChaCha8Rng::seed_from_u64(
-            self.config.seed ^ ping.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5EED,
-        );
-        let mut clipped = 0;
-        for ch in 0..self.channels() {
-            let mut buf = std::mem::take(&mut self.scratch);
+        if !self.clean_valid || self.clean_for != scene.reflectors {
+            self.render_clean(scene);
+        }
+        let mut rng =
+            NoiseLanes::new(self.config.seed ^ ping.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5EED);
+        let sigma = self.config.noise_rms_lsb as f32;
+        let clipped = noisy_frame(&self.clean, sigma, &mut rng, out);
+        Ok(RenderStats {
+            clipped_samples: clipped,
+        })
+    }
+
+    /// The noise-free frame of `scene` (crosstalk and echoes, LSB) into `clean`.
+    fn render_clean(&mut self, scene: &Scene) {
+        let ns = self.config.samples_per_channel;
+        let fine_fs = self.config.sample_rate_hz * FINE as f64;
+        let mut buf = std::mem::take(&mut self.scratch);
+        let mut clean = std::mem::take(&mut self.clean);
+        for (ch, dst) in clean.chunks_exact_mut(ns).enumerate() {
             buf.iter_mut().for_each(|v| *v = 0.0);
             let xt = self.config.crosstalk_peak_lsb * self.crosstalk_gains[ch];
             if xt > 0.0 {
@@ -633,26 +813,15 @@ impl SonarSim {
                 let a = self.echo_amplitude_lsb(r, ch);
                 self.add_pulse(&mut buf, tau, a, fine_fs);
             }
-            let sigma = self.config.noise_rms_lsb;
-            let dst = &mut out[ch * ns..(ch + 1) * ns];
-            for (o, v) in dst.iter_mut().zip(buf.iter()) {
-                let z: f64 = rng.sample(StandardNormal);
-                let q = (v + sigma * z).round();
-                *o = if q > ADC_MAX as f64 {
-                    clipped += 1;
-                    ADC_MAX
-                } else if q < ADC_MIN as f64 {
-                    clipped += 1;
-                    ADC_MIN
-                } else {
-                    q as i16
-                };
+            for (d, v) in dst.iter_mut().zip(&buf) {
+                *d = *v as f32;
             }
-            self.scratch = buf;
         }
-        Ok(RenderStats {
-            clipped_samples: clipped,
-        })
+        self.clean = clean;
+        self.scratch = buf;
+        self.clean_for.clear();
+        self.clean_for.extend_from_slice(&scene.reflectors);
+        self.clean_valid = true;
     }
 
     /// Adds `amplitude * pulse(t - delay)` to `buf` (linear interpolation of the fine pulse).
@@ -764,6 +933,98 @@ mod tests {
         .unwrap();
         c.render(&scene, 7, &mut fb).unwrap();
         assert_ne!(fa, fb, "different seeds must differ");
+    }
+
+    /// The noise-free part is kept per scene: a scene rendered after another gives the frame a
+    /// fresh simulator gives, and a changed scene a different frame.
+    #[test]
+    fn clean_signal_follows_the_scene() {
+        let a = Scene {
+            reflectors: vec![Reflector {
+                range_m: 1.5,
+                bearing_rad: 0.3,
+                strength: 3000.0,
+            }],
+        };
+        let mut b = a.clone();
+        b.reflectors.push(Reflector {
+            range_m: 2.5,
+            bearing_rad: -0.2,
+            strength: 2000.0,
+        });
+        let fresh = |scene: &Scene| {
+            let mut sim = SonarSim::new(SonarConfig::default()).unwrap();
+            let mut f = vec![0i16; sim.frame_len()];
+            sim.render(scene, 5, &mut f).unwrap();
+            f
+        };
+        let mut sim = SonarSim::new(SonarConfig::default()).unwrap();
+        let mut f = vec![0i16; sim.frame_len()];
+        for scene in [&a, &b, &a, &Scene::default(), &b] {
+            sim.render(scene, 5, &mut f).unwrap();
+            assert!(f == fresh(scene), "{} reflectors", scene.reflectors.len());
+        }
+        assert!(fresh(&a) != fresh(&b));
+    }
+
+    /// The ADC noise is white Gaussian of the configured RMS: moments, tails and correlations
+    /// of noise-only frames (rounded to LSB: variance sigma^2 + 1/12).
+    #[test]
+    fn noise_is_white_gaussian_of_the_configured_rms() {
+        let sigma = 4.0;
+        let mut sim = SonarSim::new(SonarConfig {
+            crosstalk_peak_lsb: 0.0,
+            noise_rms_lsb: sigma,
+            ..SonarConfig::default()
+        })
+        .unwrap();
+        let mut f = vec![0i16; sim.frame_len()];
+        let mut x = Vec::new();
+        for ping in 0..4 {
+            sim.render(&Scene::default(), ping, &mut f).unwrap();
+            x.extend(f.iter().map(|v| *v as f64));
+        }
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+        let kurt = x.iter().map(|v| (v - mean).powi(4)).sum::<f64>() / n / (var * var);
+        let want_var = sigma * sigma + 1.0 / 12.0;
+        assert!(mean.abs() < 0.02, "mean {mean}");
+        assert!(
+            (var / want_var - 1.0).abs() < 0.01,
+            "variance {var}, want {want_var}"
+        );
+        assert!((kurt - 3.0).abs() < 0.03, "kurtosis {kurt}");
+        // |x| >= 16 LSB: |z| >= 3.875, probability 1.07e-4 (about 100 of 934 400 samples).
+        let tail = x.iter().filter(|v| v.abs() >= 16.0).count() as f64;
+        let want = 1.066e-4 * n;
+        assert!(
+            (tail - want).abs() < 4.0 * want.sqrt(),
+            "{tail} beyond 3.9 sigma, want {want:.0}"
+        );
+        for lag in [1, 2, 8, 16, 256] {
+            let c = x.windows(lag + 1).map(|w| w[0] * w[lag]).sum::<f64>() / (n * var);
+            assert!(c.abs() < 5.0 / n.sqrt(), "correlation {c} at lag {lag}");
+        }
+    }
+
+    #[test]
+    fn noise_transcendentals_are_good_to_f32_rounding() {
+        for k in 1..=2000 {
+            let u = (k as f32 / 2000.0).powi(7);
+            let want = (u as f64).ln();
+            let got = ln_f32(u) as f64;
+            assert!(
+                (got - want).abs() <= 3e-7 * want.abs().max(1.0),
+                "ln {u}: {got} vs {want}"
+            );
+            let frac = k as f32 / 2001.0;
+            let (s, c) = sin_cos_quarter(frac);
+            let a = frac as f64 * std::f64::consts::FRAC_PI_2;
+            assert!((s as f64 - a.sin()).abs() < 3e-7, "sin {a}");
+            assert!((c as f64 - a.cos()).abs() < 3e-7, "cos {a}");
+        }
+        assert_eq!(ln_f32(1.0), 0.0);
     }
 
     #[test]
