@@ -441,11 +441,12 @@ fn model_pulse(pulse: &Pulse, f0: f64, fs_hz: f64) -> Result<Vec<f64>, Beamforme
 /// Catmull-Rom interpolation of `x` at fractional index `p` (0 outside).
 #[inline]
 fn interp(x: &[Complex32], p: f64) -> Complex32 {
-    let i = p.floor();
-    if i < 1.0 || i + 2.0 >= x.len() as f64 {
+    // p >= 1 here, so truncation is the floor (without the library call `floor` is on targets
+    // without a rounding instruction).
+    if !(p >= 1.0 && p < x.len().saturating_sub(2) as f64) {
         return Complex32::new(0.0, 0.0);
     }
-    let i = i as usize;
+    let i = p as usize;
     let t = (p - i as f64) as f32;
     let (p0, p1, p2, p3) = (x[i - 1], x[i], x[i + 1], x[i + 2]);
     let t2 = t * t;
@@ -842,18 +843,20 @@ impl Beamformer {
                 samples_per_channel: ns,
             });
         }
-        let taps = self.kern_re.len();
         let h = self.half_taps;
         for ch in 0..self.n {
             let src = &frame[ch * ns..(ch + 1) * ns];
             for (d, s) in self.xbuf[h..h + ns].iter_mut().zip(src) {
                 *d = *s as f32;
             }
-            for i in 0..self.m {
-                let seg = &self.xbuf[i * self.decim..i * self.decim + taps];
-                let (re, im) = dot2(seg, &self.kern_re, &self.kern_im);
-                self.fft_buf[i] = self.rot[i] * Complex32::new(re, im);
+            Decimator {
+                x: &self.xbuf,
+                re: &self.kern_re,
+                im: &self.kern_im,
+                rot: &self.rot,
+                decim: self.decim,
             }
+            .run(&mut self.fft_buf[..self.m]);
             for v in self.fft_buf[self.m..].iter_mut() {
                 *v = Complex32::new(0.0, 0.0);
             }
@@ -864,11 +867,12 @@ impl Beamformer {
             }
             self.ifft
                 .process_with_scratch(&mut self.fft_buf, &mut self.fft_scratch);
+            // Lag l of the correlation is at index (l - m0) mod nfft: the last m0 entries, then
+            // the first m - m0.
             let dst = &mut self.mf[ch * self.m..(ch + 1) * self.m];
-            for (l, d) in dst.iter_mut().enumerate() {
-                let idx = (l + self.nfft - self.m0) % self.nfft;
-                *d = self.fft_buf[idx];
-            }
+            let (wrapped, direct) = dst.split_at_mut(self.m0);
+            wrapped.copy_from_slice(&self.fft_buf[self.nfft - self.m0..]);
+            direct.copy_from_slice(&self.fft_buf[..self.m - self.m0]);
         }
         for l in 0..self.m {
             self.stat[l] = (0..self.n)
@@ -1360,8 +1364,48 @@ impl Beamformer {
     }
 }
 
+/// The front end's low-pass, decimation and mixing to baseband of one channel: `out[i] = rot[i]
+/// sum_j x[i decim + j] (re_j + i im_j)`.
+struct Decimator<'a> {
+    x: &'a [f32],
+    re: &'a [f32],
+    im: &'a [f32],
+    rot: &'a [Complex32],
+    decim: usize,
+}
+
+impl Decimator<'_> {
+    /// With AVX where the CPU has it: the same 8-lane sums in one register each (no fused
+    /// multiply-add), so the same bits as without.
+    fn run(&self, out: &mut [Complex32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU has AVX (checked above), all `run_avx` requires.
+            unsafe { self.run_avx(out) };
+            return;
+        }
+        self.run_lanes(out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn run_avx(&self, out: &mut [Complex32]) {
+        self.run_lanes(out);
+    }
+
+    #[inline(always)]
+    fn run_lanes(&self, out: &mut [Complex32]) {
+        let taps = self.re.len();
+        for (i, (o, r)) in out.iter_mut().zip(self.rot).enumerate() {
+            let seg = &self.x[i * self.decim..i * self.decim + taps];
+            let (re, im) = dot2(seg, self.re, self.im);
+            *o = *r * Complex32::new(re, im);
+        }
+    }
+}
+
 /// Two dot products of `x` with `a` and `b` (lengths multiples of 8), in 8 lanes.
-#[inline]
+#[inline(always)]
 fn dot2(x: &[f32], a: &[f32], b: &[f32]) -> (f32, f32) {
     let mut ar = [0f32; 8];
     let mut ai = [0f32; 8];
@@ -1381,7 +1425,7 @@ fn dot2(x: &[f32], a: &[f32], b: &[f32]) -> (f32, f32) {
 /// sin and cos of `x` (any size) to about 1e-9: reduction to [-pi/4, pi/4] and Taylor series.
 #[inline]
 fn fast_sin_cos(x: f64) -> (f64, f64) {
-    let q = (x * (2.0 / PI)).round();
+    let q = round_half_away(x * (2.0 / PI));
     let r = x - q * (PI / 2.0);
     let r2 = r * r;
     let s = r
@@ -1398,6 +1442,16 @@ fn fast_sin_cos(x: f64) -> (f64, f64) {
         2 => (-s, -c),
         _ => (-c, s),
     }
+}
+
+/// `x.round()` (half away from zero) for |x| < 2^52, branch-free and without the library call
+/// `round` is on targets without a rounding instruction: the truncation is exact, and so is
+/// the fraction left.
+#[inline]
+fn round_half_away(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    let f = x - t;
+    t + (f >= 0.5) as i64 as f64 - (f <= -0.5) as i64 as f64
 }
 
 /// The grid's local maximum with the highest parabola-interpolated peak (in dB): (u, index).
