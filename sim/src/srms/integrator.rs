@@ -95,6 +95,8 @@ impl Srms {
         if ws.last_h != h_s {
             ws.lu = None;
             ws.last_dv = VecQ::zeros();
+            ws.prev_dv = VecQ::zeros();
+            ws.history = 0;
             ws.last_h = h_s;
         }
         let tm = t + 0.5 * h_s;
@@ -115,8 +117,14 @@ impl Srms {
             }
             g * (0.5 * h_s)
         };
-        // Predictor: the previous step's velocity change.
-        let x_pred = v0 + ws.last_dv * 0.5;
+        // Predictor: the velocity change extrapolated from the last two steps (quadratic in
+        // time, so the iteration starts an order of h closer than with the last change alone),
+        // or the last change while there is one only.
+        let x_pred = if ws.history >= 2 {
+            v0 + (ws.last_dv * 2.0 - ws.prev_dv) * 0.5
+        } else {
+            v0 + ws.last_dv * 0.5
+        };
         let mut x = x_pred;
         let mut evals = 0;
         let mut refreshed = false;
@@ -194,7 +202,9 @@ impl Srms {
             if converged {
                 *q = q0 + x * h_s;
                 *qd = x * 2.0 - v0;
+                ws.prev_dv = ws.last_dv;
                 ws.last_dv = *qd - v0;
+                ws.history = (ws.history + 1).min(2);
                 ws.evals += evals as u64;
                 return Ok(evals);
             }
@@ -209,7 +219,10 @@ impl Srms {
 pub struct MidpointWorkspace {
     /// Inverse Newton matrix (finite-difference Jacobian, then Broyden updates).
     lu: Option<MatQ>,
+    /// The velocity changes of the last two steps of length `last_h` (`history` of them).
     last_dv: VecQ,
+    prev_dv: VecQ,
+    history: usize,
     last_h: f64,
     steps_since_refresh: usize,
     /// Steps between refreshes of the Newton matrix (it is also refreshed on slow convergence).
@@ -227,6 +240,8 @@ impl Default for MidpointWorkspace {
         MidpointWorkspace {
             lu: None,
             last_dv: VecQ::zeros(),
+            prev_dv: VecQ::zeros(),
+            history: 0,
             last_h: 0.0,
             steps_since_refresh: 0,
             refresh_every: 20,
