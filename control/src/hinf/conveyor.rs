@@ -11,6 +11,7 @@
 use super::discretise::{tustin, zoh, DiscreteController};
 use super::error::HinfError;
 use super::plant::GeneralizedPlant;
+use super::reduce::{disk_margin_sampled, residualise_fast_modes, DiskMargin};
 use super::state_space::{eigenvalues, spectral_abscissa, spectral_radius, StateSpace};
 use super::synthesis::{central_controller, gamma_optimal, HinfSolution};
 use nalgebra::{Complex, DMatrix};
@@ -269,6 +270,10 @@ pub struct ConveyorHinfConfig {
     pub rate_hz: f64,
     /// Observer-form anti-windup on the voltage limit.
     pub anti_windup: bool,
+    /// Residualise the controller's real modes above the loop's Nyquist frequency (pi * rate)
+    /// before discretising: W3's pole at 24,000 rad/s would otherwise become a controller pole
+    /// near z = -0.85 at 1 kHz, ringing at half the sample rate.
+    pub reduce_above_nyquist: bool,
 }
 
 impl ConveyorHinfConfig {
@@ -297,6 +302,7 @@ impl Default for ConveyorHinfConfig {
             gamma_rel_tol: 1e-4,
             rate_hz: 1000.0,
             anti_windup: true,
+            reduce_above_nyquist: true,
         }
     }
 }
@@ -310,7 +316,11 @@ pub struct ConveyorHinfDesign {
     /// Two-Riccati tests the bisection ran.
     pub bisection_tests: usize,
     pub solution: HinfSolution,
-    /// Continuous controller e (m) -> u (V).
+    /// The central controller as synthesised, e (m) -> u (V).
+    pub controller_full: StateSpace,
+    /// Its poles removed by the reduction, rad/s (none when off or none is above Nyquist).
+    pub removed_poles_rad_s: Vec<f64>,
+    /// Continuous controller e (m) -> u (V): the reduced one when reduction is on.
     pub controller: StateSpace,
     /// Its Tustin discretisation at the task rate.
     pub controller_discrete: StateSpace,
@@ -350,7 +360,13 @@ pub fn design(cfg: &ConveyorHinfConfig) -> Result<ConveyorHinfDesign, HinfError>
     )?;
     let (gamma_opt, tests) = gamma_optimal(&plant, cfg.gamma_rel_tol)?;
     let solution = central_controller(&plant, gamma_opt * cfg.gamma_margin)?;
-    let controller = solution.controller.clone();
+    let controller_full = solution.controller.clone();
+    let (controller, removed_poles_rad_s) = if cfg.reduce_above_nyquist {
+        let r = residualise_fast_modes(&controller_full, std::f64::consts::PI * cfg.rate_hz)?;
+        (r.controller, r.removed_poles_rad_s)
+    } else {
+        (controller_full.clone(), Vec::new())
+    };
     let dt_s = 1.0 / cfg.rate_hz;
     let controller_discrete = tustin(&controller, dt_s)?;
     let discrete = DiscreteController::new(
@@ -364,6 +380,8 @@ pub fn design(cfg: &ConveyorHinfConfig) -> Result<ConveyorHinfDesign, HinfError>
         gamma_opt,
         bisection_tests: tests,
         solution,
+        controller_full,
+        removed_poles_rad_s,
         controller,
         controller_discrete,
         discrete,
@@ -417,6 +435,18 @@ pub fn loop_stability(
     let ac = loop_matrix_continuous(&p, k);
     let ad = loop_matrix_sampled(&p, kd, dt_s)?;
     Ok((spectral_abscissa(&ac), spectral_radius(&ad)))
+}
+
+/// The disk margin of the sampled loop on the exact plant with gain K and tau: ZOH plant, the
+/// discrete controller, its output applied one cycle later.
+pub fn sampled_disk_margin(
+    gain_m_per_v_s: f64,
+    tau_s: f64,
+    kd: &StateSpace,
+    dt_s: f64,
+) -> Result<DiskMargin, HinfError> {
+    let p = table_plant(gain_m_per_v_s, tau_s, 0.0)?;
+    disk_margin_sampled(&p, kd, dt_s, 1)
 }
 
 /// (continuous, sampled) closed-loop poles.
@@ -567,6 +597,56 @@ mod tests {
         k.reset();
         assert_eq!(k.step(0.0), 0.0);
         assert_eq!(k.step(f64::NAN), 0.0);
+    }
+
+    #[test]
+    fn reduction_removes_the_weights_fast_pole_and_keeps_the_loop() {
+        for cfg in [ConveyorHinfConfig::reference(), ConveyorHinfConfig::tuned()] {
+            let d = design(&cfg).unwrap();
+            let full = design(&ConveyorHinfConfig {
+                reduce_above_nyquist: false,
+                ..cfg.clone()
+            })
+            .unwrap();
+            // W3's pole 240 / 0.01 = 24,000 rad/s, above pi * 1000.
+            assert_eq!(d.removed_poles_rad_s.len(), 1);
+            assert!((d.removed_poles_rad_s[0] / -24_000.0 - 1.0).abs() < 0.05);
+            assert_eq!(d.controller.order() + 1, full.controller.order());
+            // No discrete controller pole near z = -1 any more; the unreduced one has it.
+            let most_negative = |ss: &StateSpace| {
+                ss.poles()
+                    .iter()
+                    .map(|z| z.re)
+                    .fold(f64::INFINITY, f64::min)
+            };
+            assert!(most_negative(&full.controller_discrete) < -0.8);
+            assert!(most_negative(&d.controller_discrete) > -0.5);
+            // The same controller below the loop's bandwidth (DC exactly).
+            for w in [0.01, 1.0, 30.0, 100.0] {
+                let s = Complex::new(0.0, w);
+                let a = d.controller.response(s).unwrap()[(0, 0)];
+                let b = full.controller.response(s).unwrap()[(0, 0)];
+                assert!((a - b).norm() < 0.02 * b.norm(), "w {w}: {a} vs {b}");
+            }
+            // The closed loop with the reduced controller: stable, norm within 5 % of gamma.
+            let cl = closed_loop(&d.plant, &d.controller).unwrap();
+            assert!(spectral_abscissa(&cl.a) < 0.0);
+            let est = hinf_norm_sweep(&cl, 1e-5, 1e6, 1500, None).unwrap();
+            assert!(
+                est.norm <= 1.05 * d.gamma(),
+                "{} vs {}",
+                est.norm,
+                d.gamma()
+            );
+            // The sampled loop's disk margin is no worse with the reduced controller.
+            let m_red = sampled_disk_margin(0.1, 0.05, &d.controller_discrete, 1e-3).unwrap();
+            let m_full = sampled_disk_margin(0.1, 0.05, &full.controller_discrete, 1e-3).unwrap();
+            assert!(
+                m_red.alpha > 0.3 && m_full.alpha > 0.3,
+                "{m_red:?} {m_full:?}"
+            );
+            assert!(m_red.alpha >= 0.95 * m_full.alpha, "{m_red:?} {m_full:?}");
+        }
     }
 
     #[test]

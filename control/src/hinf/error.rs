@@ -151,6 +151,8 @@ pub enum HinfError {
     Coupling { rho: f64, gamma_sq: f64 },
     /// The gamma iteration found no upper end of the bracket.
     NoGamma,
+    /// A controller mode above the reduction's threshold that is complex or unstable.
+    FastModeNotResidualisable { pole: Complex<f64> },
 }
 
 impl fmt::Display for HinfError {
@@ -295,6 +297,10 @@ impl fmt::Display for HinfError {
                 "rho(XY) = {rho:.6} is not below gamma^2 = {gamma_sq:.6}"
             ),
             E::NoGamma => f.write_str("no gamma below 1e8 passes the two-Riccati test"),
+            E::FastModeNotResidualisable { pole } => write!(
+                f,
+                "controller pole {pole} above the reduction's threshold is complex or unstable"
+            ),
         }
     }
 }

@@ -4,7 +4,8 @@
 //! Riccati solver for the indefinite quadratic term (matrix sign function by scaled Newton
 //! iteration, then Newton-Kleinman refinement), an independent H-infinity norm (frequency sweep
 //! with local refinement), discretisation (Tustin, ZOH) and an allocation-free discrete SISO
-//! controller for the cycle.
+//! controller for the cycle, the reduction of fast controller modes before discretisation and the
+//! sampled loop's disk margin.
 //!
 //! Synthesis allocates (start-up); [`DiscreteController::step`] does not.
 //!
@@ -15,6 +16,7 @@ pub mod discretise;
 pub mod error;
 pub mod norm;
 pub mod plant;
+pub mod reduce;
 pub mod riccati;
 pub mod state_space;
 pub mod synthesis;
@@ -23,6 +25,7 @@ pub use discretise::{tustin, zoh, DiscreteController, MAX_ORDER};
 pub use error::{HinfError, Riccati};
 pub use norm::{hinf_norm_sweep, NormEstimate};
 pub use plant::{closed_loop, GeneralizedPlant};
+pub use reduce::{disk_margin_sampled, residualise_fast_modes, DiskMargin, Reduced};
 pub use riccati::{care, care_residual, lyapunov};
 pub use state_space::{eigenvalues, spectral_abscissa, spectral_radius, StateSpace};
 pub use synthesis::{central_controller, gamma_optimal, HinfSolution};
