@@ -4,6 +4,7 @@
 //! daemon's tasks call these with measured values and publish what they return.
 
 pub mod beamformer;
+pub mod catchup;
 pub mod hinf;
 pub mod mutip;
 pub mod pd;
