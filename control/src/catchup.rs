@@ -398,6 +398,37 @@ impl CatchUp {
         (self.e_prior, self.r_prior)
     }
 
+    /// The sampled closed loop in the linear region (v_b = 0, small signals) on a plant with gain
+    /// `k` and time constant `tau`: the exact ZOH plant, the observer, the delay and the integral,
+    /// as the Jacobian of one cycle's map (exact: the map is linear there). State
+    /// [e, r (plant), e_prior, r_prior, integral, u_prev]; stable iff its spectral radius < 1.
+    pub fn linear_loop_matrix(&self, k: f64, tau: f64) -> nalgebra::DMatrix<f64> {
+        let dt = self.cfg.dt_s;
+        let map = |x: &[f64; 6]| -> [f64; 6] {
+            let mut c = *self;
+            c.started = true;
+            (c.e_prior, c.r_prior, c.integral, c.u_prev) = (x[2], x[3], x[4], x[5]);
+            let u = c.step(x[0], 0.0, 0.0);
+            let a = (-dt / tau).exp();
+            // With no delay the new command acts over this cycle, else the previous one does.
+            let applied = if self.cfg.delay_cycles == 1 { x[5] } else { u };
+            let r1 = a * x[1] + (1.0 - a) * k * applied;
+            let e1 = x[0] - tau * (1.0 - a) * x[1] - k * applied * (dt - tau * (1.0 - a));
+            [e1, r1, c.e_prior, c.r_prior, c.integral, u]
+        };
+        let scale = [1e-6, 1e-5, 1e-6, 1e-5, 1e-9, 1e-4];
+        let mut m = nalgebra::DMatrix::zeros(6, 6);
+        for j in 0..6 {
+            let mut x = [0.0; 6];
+            x[j] = scale[j];
+            let y = map(&x);
+            for i in 0..6 {
+                m[(i, j)] = y[i] / scale[j];
+            }
+        }
+        m
+    }
+
     /// The linear region's continuous characteristic polynomial's roots, rad/s (the loop without
     /// sampling, observer or delay): tau s^3 + (1 + m) s^2 + K k1 s + K ki.
     pub fn linear_region_poles(&self) -> [nalgebra::Complex<f64>; 3] {
@@ -606,36 +637,12 @@ mod tests {
         assert!(c.step(f64::NAN, f64::INFINITY, f64::NAN).abs() <= U);
     }
 
-    /// The sampled closed loop in the linear region (v_b = 0, small signals): the exact ZOH
-    /// plant, the observer, the delay and the integral, as the Jacobian of one cycle's map.
     fn linear_loop_matrix(k: f64, tau: f64) -> DMatrix<f64> {
-        linear_loop_matrix_of(CatchUpConfig::new(K, TAU, U, DT), k, tau)
+        law().linear_loop_matrix(k, tau)
     }
 
     fn linear_loop_matrix_of(cfg: CatchUpConfig, k: f64, tau: f64) -> DMatrix<f64> {
-        // State: [e, r (plant), e_prior, r_prior, integral, u_prev].
-        let map = |x: &[f64; 6]| -> [f64; 6] {
-            let mut c = CatchUp::new(cfg).unwrap();
-            c.started = true;
-            (c.e_prior, c.r_prior, c.integral, c.u_prev) = (x[2], x[3], x[4], x[5]);
-            let u = c.step(x[0], 0.0, 0.0);
-            let a = (-DT / tau).exp();
-            let applied = x[5];
-            let r1 = a * x[1] + (1.0 - a) * k * applied;
-            let e1 = x[0] - tau * (1.0 - a) * x[1] - k * applied * (DT - tau * (1.0 - a));
-            [e1, r1, c.e_prior, c.r_prior, c.integral, u]
-        };
-        let scale = [1e-6, 1e-5, 1e-6, 1e-5, 1e-9, 1e-4];
-        let mut m = DMatrix::zeros(6, 6);
-        for j in 0..6 {
-            let mut x = [0.0; 6];
-            x[j] = scale[j];
-            let y = map(&x);
-            for i in 0..6 {
-                m[(i, j)] = y[i] / scale[j];
-            }
-        }
-        m
+        CatchUp::new(cfg).unwrap().linear_loop_matrix(k, tau)
     }
 
     #[test]
