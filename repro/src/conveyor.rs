@@ -9,9 +9,11 @@
 //! the table is at rest then), after a pre-roll with the belt running so that the belt-speed
 //! estimate has settled. Errors are evaluated on the true e.
 
+use crate::catchup::CatchUpReport;
 use crate::error::ReproError;
+use rtcd_control::catchup::CatchUp;
 use rtcd_control::hinf::conveyor::{
-    design, loop_poles, loop_stability, ConveyorHinfConfig, ConveyorHinfDesign,
+    design, loop_poles, loop_stability, sampled_disk_margin, ConveyorHinfConfig, ConveyorHinfDesign,
 };
 use rtcd_control::hinf::{closed_loop, hinf_norm_sweep, DiscreteController, StateSpace};
 use rtcd_control::predictive::{Mode, PredictiveConfig, PredictiveEstimator};
@@ -29,6 +31,8 @@ pub const PAPER_SPEEDS_CM_S: (f64, f64) = (9.43, 26.60);
 pub const SPEEDS_M_PER_S: [f64; 10] = [
     0.05, 0.0943, 0.10, 0.125, 0.15, 0.20, 0.2660, 0.30, 0.35, 0.40,
 ];
+/// The catch-up law's braking fraction (chosen from `catchup::DECEL_FRACTIONS`).
+pub const CATCH_UP_DECEL_FRACTION: f64 = 0.6;
 /// Settling band, m.
 pub const SETTLING_BAND_M: f64 = 0.5e-3;
 /// Task rate of the experiments, Hz.
@@ -151,6 +155,9 @@ pub struct HinfReport {
     pub tuned_weights: String,
     pub tuned_gamma_opt: f64,
     pub tuned_gamma: f64,
+    /// The reduction of both designs' controllers before discretisation.
+    pub reduction_reference: ReductionReport,
+    pub reduction_tuned: ReductionReport,
 }
 
 fn weights_text(cfg: &ConveyorHinfConfig) -> String {
@@ -258,6 +265,11 @@ pub fn hinf_design(rate_hz: f64) -> Result<HinfReport, ReproError> {
         tuned_weights: weights_text(&ConveyorHinfConfig::tuned()),
         tuned_gamma_opt: tuned.gamma_opt,
         tuned_gamma: tuned.gamma(),
+        reduction_reference: reduction_report(&cfg)?,
+        reduction_tuned: reduction_report(&ConveyorHinfConfig {
+            rate_hz,
+            ..ConveyorHinfConfig::tuned()
+        })?,
     })
 }
 
@@ -342,6 +354,110 @@ impl fmt::Display for HinfReport {
             f,
             "  tuned weights for the experiments: {}; gamma_opt {:.5}, gamma {:.5}",
             self.tuned_weights, self.tuned_gamma_opt, self.tuned_gamma
+        )?;
+        write!(f, "{}{}", self.reduction_reference, self.reduction_tuned)
+    }
+}
+
+/// The controller reduction: gamma, the achieved norm and the sampled loop's disk margin with
+/// the controller as synthesised and reduced.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReductionReport {
+    pub weights: String,
+    pub gamma: f64,
+    pub removed_poles_rad_s: Vec<f64>,
+    pub order_full: usize,
+    pub order_reduced: usize,
+    /// The most negative real part of the discrete controller's poles (z), full and reduced.
+    pub most_negative_discrete_pole_full: f64,
+    pub most_negative_discrete_pole_reduced: f64,
+    /// Closed-loop H-infinity norm on the synthesis plant (frequency sweep), full and reduced.
+    pub achieved_norm_full: f64,
+    pub achieved_norm_reduced: f64,
+    /// Disk margin of the sampled loop (ZOH plant, one-cycle delay), nominal plant:
+    /// (alpha, +-dB, +-degrees).
+    pub disk_margin_full: (f64, f64, f64),
+    pub disk_margin_reduced: (f64, f64, f64),
+    /// The worst over the 4 corners of the +-30 % box, reduced controller.
+    pub disk_margin_reduced_worst_corner: (f64, f64, f64),
+}
+
+/// The reduction's figures for the design `cfg` (with `reduce_above_nyquist` as given and its
+/// opposite).
+pub fn reduction_report(cfg: &ConveyorHinfConfig) -> Result<ReductionReport, ReproError> {
+    let red = design(&ConveyorHinfConfig {
+        reduce_above_nyquist: true,
+        ..cfg.clone()
+    })?;
+    let full = design(&ConveyorHinfConfig {
+        reduce_above_nyquist: false,
+        ..cfg.clone()
+    })?;
+    let dt_s = 1.0 / cfg.rate_hz;
+    let dm = |k: f64, tau: f64, d: &ConveyorHinfDesign| -> Result<(f64, f64, f64), ReproError> {
+        let m = sampled_disk_margin(k, tau, &d.controller_discrete, dt_s)?;
+        Ok((m.alpha, m.gain_db, m.phase_deg))
+    };
+    let norm = |d: &ConveyorHinfDesign| -> Result<f64, ReproError> {
+        let cl = closed_loop(&d.plant, &d.controller)?;
+        Ok(hinf_norm_sweep(&cl, 1e-5, 1e6, 3000, None)?.norm)
+    };
+    let most_negative = |d: &ConveyorHinfDesign| {
+        d.controller_discrete
+            .poles()
+            .iter()
+            .map(|z| z.re)
+            .fold(f64::INFINITY, f64::min)
+    };
+    let (k0, tau0) = (cfg.gain_m_per_v_s, cfg.tau_s);
+    let mut worst = (f64::INFINITY, 0.0, 0.0);
+    for (k, tau) in [(0.7, 0.7), (0.7, 1.3), (1.3, 0.7), (1.3, 1.3)] {
+        let m = dm(k * k0, tau * tau0, &red)?;
+        if m.0 < worst.0 {
+            worst = m;
+        }
+    }
+    Ok(ReductionReport {
+        weights: weights_text(cfg),
+        gamma: red.gamma(),
+        removed_poles_rad_s: red.removed_poles_rad_s.clone(),
+        order_full: full.controller.order(),
+        order_reduced: red.controller.order(),
+        most_negative_discrete_pole_full: most_negative(&full),
+        most_negative_discrete_pole_reduced: most_negative(&red),
+        achieved_norm_full: norm(&full)?,
+        achieved_norm_reduced: norm(&red)?,
+        disk_margin_full: dm(k0, tau0, &full)?,
+        disk_margin_reduced: dm(k0, tau0, &red)?,
+        disk_margin_reduced_worst_corner: worst,
+    })
+}
+
+impl fmt::Display for ReductionReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let dm =
+            |m: (f64, f64, f64)| format!("alpha {:.3} (+-{:.2} dB, +-{:.1} deg)", m.0, m.1, m.2);
+        writeln!(
+            f,
+            "Controller reduction before Tustin ({}): residualised pole(s) {:?} rad/s above Nyquist; order {} -> {}; most negative discrete pole {:.3} -> {:.3}",
+            self.weights,
+            self.removed_poles_rad_s,
+            self.order_full,
+            self.order_reduced,
+            self.most_negative_discrete_pole_full,
+            self.most_negative_discrete_pole_reduced
+        )?;
+        writeln!(
+            f,
+            "  gamma {:.4}; achieved closed-loop norm {:.4} (full) -> {:.4} (reduced)",
+            self.gamma, self.achieved_norm_full, self.achieved_norm_reduced
+        )?;
+        writeln!(
+            f,
+            "  sampled loop's disk margin, nominal plant: {} (full) -> {} (reduced); worst corner (reduced) {}",
+            dm(self.disk_margin_full),
+            dm(self.disk_margin_reduced),
+            dm(self.disk_margin_reduced_worst_corner)
         )
     }
 }
@@ -367,6 +483,8 @@ pub struct RunResult {
     pub peak_abs_e_m: f64,
     pub final_abs_e_m: f64,
     pub saturated_s: f64,
+    /// Largest |u| commanded, V.
+    pub peak_abs_u_v: f64,
 }
 
 /// Settling time: from the first sample until |e| stays within the band.
@@ -379,11 +497,37 @@ pub fn settling_time(t_s: &[f64], e_m: &[f64], band_m: f64) -> Option<f64> {
     }
 }
 
+/// A tracking law as the daemon's loop calls it: started at the tracking start, then one step
+/// a cycle with the error it is fed (the estimator's output), the belt speed estimate and the
+/// table speed estimate, m/s; returns the voltage.
+pub trait TrackLaw {
+    fn start(&mut self);
+    fn step(&mut self, e_fed_m: f64, belt_v_m_per_s: f64, table_v_m_per_s: f64) -> f64;
+}
+
+impl TrackLaw for DiscreteController {
+    fn start(&mut self) {
+        self.reset();
+    }
+    fn step(&mut self, e_fed_m: f64, _: f64, _: f64) -> f64 {
+        DiscreteController::step(self, e_fed_m)
+    }
+}
+
+impl TrackLaw for CatchUp {
+    fn start(&mut self) {
+        self.reset();
+    }
+    fn step(&mut self, e_fed_m: f64, belt_v_m_per_s: f64, table_v_m_per_s: f64) -> f64 {
+        CatchUp::step(self, e_fed_m, belt_v_m_per_s, table_v_m_per_s)
+    }
+}
+
 /// Runs one tracking cycle at belt speed in `p` (the first workpiece; `p.first_arrival_s` is
-/// overridden by the pre-roll) with a controller and an estimator; returns the trace.
+/// overridden by the pre-roll) with a law and an estimator; returns the trace.
 pub fn run_cycle(
     p: &ConveyorParams,
-    controller: &DiscreteController,
+    law: &mut dyn TrackLaw,
     mode: Mode,
     rate_hz: f64,
     window_s: f64,
@@ -394,8 +538,7 @@ pub fn run_cycle(
         ..p.clone()
     };
     let mut cell = ConveyorCell::new(p.clone())?;
-    let mut k = *controller;
-    k.reset();
+    law.start();
     let mut est = PredictiveEstimator::new(PredictiveConfig::new(
         mode,
         p.sensor_range_m,
@@ -423,7 +566,7 @@ pub fn run_cycle(
         if !tracking && r.workpiece_count >= 1 {
             tracking = true;
             est.reset_episode();
-            k.reset();
+            law.start();
         }
         let u_next = if tracking {
             let tr = cell.truth();
@@ -434,7 +577,7 @@ pub fn run_cycle(
             trace
                 .saturated
                 .push(r.rel_saturated || r.rel_e_m.abs() >= p.sensor_range_m);
-            k.step(e_fed)
+            law.step(e_fed, est.belt_speed_m_per_s(), est.table_speed_m_per_s())
         } else {
             0.0
         };
@@ -460,6 +603,7 @@ fn evaluate(trace: &Trace, dt_s: f64) -> RunResult {
         peak_abs_e_m: peak,
         final_abs_e_m: trace.e_m.last().map(|e| e.abs()).unwrap_or(f64::NAN),
         saturated_s: trace.saturated.iter().filter(|s| **s).count() as f64 * dt_s,
+        peak_abs_u_v: trace.u_v.iter().fold(0.0f64, |m, u| m.max(u.abs())),
     }
 }
 
@@ -650,12 +794,16 @@ pub struct ConveyorReport {
     pub reference_gamma: f64,
     pub reference_rows: Vec<SpeedRow>,
     pub monte_carlo: MonteCarlo,
+    /// The tuned design's controller reduction, gamma and disk margin.
+    pub reduction: ReductionReport,
+    /// The catch-up laws against the linear design and the time-optimal bound.
+    pub catch_up: CatchUpReport,
     pub checks: Vec<Check>,
     pub plots: Vec<String>,
     pub run_time_s: f64,
 }
 
-fn nominal_params(v_b: f64) -> ConveyorParams {
+pub fn nominal_params(v_b: f64) -> ConveyorParams {
     ConveyorParams {
         belt_speed_m_per_s: v_b,
         ..Default::default()
@@ -667,7 +815,16 @@ fn run(
     k: &DiscreteController,
     mode: Mode,
 ) -> Result<(RunResult, Trace), ReproError> {
-    let tr = run_cycle(p, k, mode, RATE_HZ, TRACK_WINDOW_S)?;
+    run_law(p, &mut k.clone(), mode)
+}
+
+/// One tracking cycle of `law` at the experiments' rate and window, evaluated.
+pub fn run_law(
+    p: &ConveyorParams,
+    law: &mut dyn TrackLaw,
+    mode: Mode,
+) -> Result<(RunResult, Trace), ReproError> {
+    let tr = run_cycle(p, law, mode, RATE_HZ, TRACK_WINDOW_S)?;
     Ok((evaluate(&tr, 1.0 / RATE_HZ), tr))
 }
 
@@ -713,6 +870,10 @@ fn sweep(
         });
     }
     Ok((rows_out, traces))
+}
+
+fn fmt_ratio(o: Option<f64>) -> String {
+    o.map_or("not settled".into(), |r| format!("{r:.2}x"))
 }
 
 fn opt_max(a: Option<f64>, b: Option<f64>) -> Option<f64> {
@@ -814,6 +975,15 @@ pub fn reproduce(
         }
     }
 
+    let reduction = reduction_report(&cfg)?;
+    let catch_up = crate::catchup::compare(
+        &d.discrete,
+        &speeds,
+        &plants[4..],
+        CATCH_UP_DECEL_FRACTION,
+        progress,
+    )?;
+
     progress("plots");
     let plots = plot_traces(out_dir, &traces)?;
 
@@ -904,6 +1074,56 @@ pub fn reproduce(
             pass: dd.gamma() / dd.gamma_opt <= 1.02,
         });
     }
+    checks.push(Check {
+        name: "catch-up settling / time-optimal, nominal plant, 5..40 cm/s".into(),
+        target: format!("<= {}x", crate::catchup::NOMINAL_TARGET),
+        measured: format!("worst {}", fmt_ratio(catch_up.nominal_worst())),
+        pass: catch_up
+            .nominal_worst()
+            .is_some_and(|r| r <= crate::catchup::NOMINAL_TARGET),
+    });
+    checks.push(Check {
+        name: "no catch-up settles faster than the band's time-optimal bound".into(),
+        target: "0 speeds".into(),
+        measured: format!("{} speeds", catch_up.beats_band_bound()),
+        pass: catch_up.beats_band_bound() == 0,
+    });
+    checks.push(Check {
+        name: "catch-up settling / own time-optimal, corners and Monte Carlo plants".into(),
+        target: format!("<= {}x", crate::catchup::ROBUST_TARGET),
+        measured: format!(
+            "worst {}; {} of {} Monte Carlo plants over",
+            fmt_ratio(catch_up.robust_worst()),
+            catch_up.mc_over_target,
+            catch_up.mc_plants
+        ),
+        pass: catch_up
+            .robust_worst()
+            .is_some_and(|r| r <= crate::catchup::ROBUST_TARGET)
+            && catch_up.mc_over_target == 0,
+    });
+    checks.push(Check {
+        name: "catch-up stability and voltage".into(),
+        target: "stable linear region on every plant, |u| <= 10 V".into(),
+        measured: format!(
+            "{} unstable linear regions, {} unsettled runs, peak |u| {:.2} V",
+            catch_up.mc_unstable_linear_regions
+                + catch_up
+                    .corners
+                    .iter()
+                    .filter(|r| r.linear_region_spectral_radius >= 1.0)
+                    .count(),
+            catch_up.mc_unsettled_runs,
+            catch_up.peak_abs_u_v()
+        ),
+        pass: catch_up.mc_unstable_linear_regions == 0
+            && catch_up
+                .corners
+                .iter()
+                .all(|r| r.linear_region_spectral_radius < 1.0)
+            && catch_up.mc_unsettled_runs == 0
+            && catch_up.peak_abs_u_v() <= 10.0,
+    });
     let ts = Instant::now();
     let _ = design(&cfg)?;
     let syn = ts.elapsed().as_secs_f64();
@@ -927,6 +1147,8 @@ pub fn reproduce(
         reference_gamma: d_ref.gamma(),
         reference_rows,
         monte_carlo: mc,
+        reduction,
+        catch_up,
         checks,
         plots,
         run_time_s: t0.elapsed().as_secs_f64(),
@@ -1004,6 +1226,8 @@ impl fmt::Display for ConveyorReport {
             s(m.worst_baseline_settling_s),
             m.unsettled_baseline_runs
         )?;
+        write!(f, "{}", self.reduction)?;
+        write!(f, "{}", self.catch_up)?;
         writeln!(f, "Targets (shared/specs/conveyor.md):")?;
         for c in &self.checks {
             writeln!(
@@ -1189,7 +1413,10 @@ mod tests {
         assert!(h.achieved_norm_sweep <= h.gamma * (1.0 + 1e-9));
         assert!(h.closed_loop_sampled_spectral_radius < 1.0);
         assert_eq!(h.generalized_plant.a.len(), 4);
-        assert_eq!(h.controller_poles.len(), 4);
+        // W3's 24,000 rad/s pole residualised: 3 of the 4 states remain.
+        assert_eq!(h.controller_poles.len(), 3);
+        assert_eq!(h.reduction_reference.order_full, 4);
+        assert!(h.reduction_tuned.disk_margin_reduced.0 > 0.3);
         let text = h.to_string();
         assert!(text.contains("gamma_opt") && text.contains("Ak"));
         assert!(serde_json::to_string(&h).unwrap().contains("\"gamma\""));

@@ -6,6 +6,7 @@ use std::io;
 use std::path::{Path, PathBuf};
 
 use rtcd_control::beamformer::BeamformerError;
+use rtcd_control::catchup::CatchUpError;
 use rtcd_control::hinf::HinfError;
 use rtcd_control::mutip::MuTipError;
 use rtcd_control::predictive::PredictiveError;
@@ -108,6 +109,7 @@ pub enum ReproError {
     Beamformer(BeamformerError),
     MuTip(MuTipError),
     Predictive(PredictiveError),
+    CatchUp(CatchUpError),
 }
 
 /// Why a sonar array description was refused.
@@ -200,6 +202,7 @@ impl fmt::Display for ReproError {
             E::Beamformer(e) => e.fmt(f),
             E::MuTip(e) => e.fmt(f),
             E::Predictive(e) => e.fmt(f),
+            E::CatchUp(e) => e.fmt(f),
         }
     }
 }
@@ -221,6 +224,7 @@ impl std::error::Error for ReproError {
             E::Beamformer(e) => Some(e),
             E::MuTip(e) => Some(e),
             E::Predictive(e) => Some(e),
+            E::CatchUp(e) => Some(e),
             _ => None,
         }
     }
@@ -280,6 +284,7 @@ wrap! {
     BeamformerError => Beamformer,
     MuTipError => MuTip,
     PredictiveError => Predictive,
+    CatchUpError => CatchUp,
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 //! Each module runs one plant's experiments and returns plain report structs (printed by
 //! `rtcd-lab`, serialised with `--json`); `plot` draws PNG figures.
 
+pub mod catchup;
 pub mod conveyor;
 pub mod error;
 pub mod plot;
