@@ -68,6 +68,11 @@ fn ten_thousand_lockstep_cycles_allocate_nothing_after_warm_up() {
         cfg.sonar.enabled,
         "the window is meant to include the sonar"
     );
+    assert_eq!(
+        cfg.conveyor.control.law,
+        rtcd::config::ConveyorLaw::Ptos,
+        "the window is meant to run the catch-up law"
+    );
     let mut ls = ConveyorLockstep::new(&cfg, &World::default(), 1 << 15).unwrap();
     let mut telemetry = ls.take_telemetry().unwrap();
     // Warm-up: start-up, Init -> Ready -> Active, the first workpiece.
@@ -93,6 +98,21 @@ fn ten_thousand_lockstep_cycles_allocate_nothing_after_warm_up() {
     }
     assert_eq!(records, 11_000 + 11);
     println!("allocations per cycle: 0 over 10,000 cycles");
+}
+
+#[test]
+fn the_hinf_law_allocates_nothing_either() {
+    let cfg = Config::parse("[conveyor.control]\nlaw = \"hinf\"\n").unwrap();
+    let mut ls = ConveyorLockstep::new(&cfg, &World::default(), 1 << 13).unwrap();
+    let mut telemetry = ls.take_telemetry().unwrap();
+    ls.run(1_000);
+    assert_eq!(ls.task.state(), State::Active);
+    let ((), n) = watched(|| ls.run(4_000));
+    assert_eq!(
+        n, 0,
+        "{n} allocations in 4,000 cycles of the H-infinity law"
+    );
+    while telemetry.pop().is_some() {}
 }
 
 #[test]

@@ -6,6 +6,7 @@
 //!
 //! `config/rtcd.toml` in the repository documents every key; `rtcd-bench demo` uses it.
 
+use rtcd_control::catchup::CatchUpConfig;
 use serde::Deserialize;
 
 use std::path::{Path, PathBuf};
@@ -384,6 +385,9 @@ pub enum ConveyorLaw {
     Pd,
     /// The H-infinity controller synthesised at start-up (mixed sensitivity, Tustin at the rate).
     Hinf,
+    /// The proximate time-optimal servo: full voltage through the catch-up on the model's
+    /// braking curve, a linear region with integral action near the workpiece.
+    Ptos,
 }
 
 /// What the law is fed while the relative sensor is saturated.
@@ -430,12 +434,23 @@ pub struct ConveyorControl {
     pub home_tolerance_m: f64,
     /// Tracking is settled when |e| stays within this, m (the spec: 0.5 mm).
     pub settle_band_m: f64,
+    /// The "ptos" law: share of the braking authority its switching curve plans with (0..1].
+    pub catch_up_decel_fraction: f64,
+    /// Its velocity loop's gain m = K k2 (above 2; the linear region's bandwidth is about
+    /// m / (1.41 tau)).
+    pub catch_up_loop_gain: f64,
+    /// Its linear region's integral action, rad/s (0 = none).
+    pub catch_up_integral_rad_s: f64,
+    /// Its state observer's poles, rad/s (below twice the task rate).
+    pub catch_up_observer_rad_s: f64,
+    /// Cycles from a sample to its command's application that the law predicts over (0 or 1).
+    pub catch_up_delay_cycles: u32,
 }
 
 impl Default for ConveyorControl {
     fn default() -> Self {
         Self {
-            law: ConveyorLaw::Hinf,
+            law: ConveyorLaw::Ptos,
             saturation: SaturationMode::Predictive,
             hinf_weights: HinfWeights::Tuned,
             kp_v_per_m: 450.0,
@@ -445,6 +460,35 @@ impl Default for ConveyorControl {
             track_s: 1.5,
             home_tolerance_m: 1e-3,
             settle_band_m: 0.5e-3,
+            catch_up_decel_fraction: 0.6,
+            catch_up_loop_gain: 12.0,
+            catch_up_integral_rad_s: 15.0,
+            catch_up_observer_rad_s: 400.0,
+            catch_up_delay_cycles: 0,
+        }
+    }
+}
+
+impl ConveyorControl {
+    /// The "ptos" law's configuration on the model, the voltage limit and the task's period.
+    pub fn catch_up(
+        &self,
+        model: &ConveyorModel,
+        limits: &ConveyorLimits,
+        task: &TaskConfig,
+    ) -> CatchUpConfig {
+        CatchUpConfig {
+            decel_fraction: self.catch_up_decel_fraction,
+            loop_gain: self.catch_up_loop_gain,
+            integral_rad_s: self.catch_up_integral_rad_s,
+            observer_rad_s: self.catch_up_observer_rad_s,
+            delay_cycles: self.catch_up_delay_cycles,
+            ..CatchUpConfig::new(
+                model.gain_m_per_v_s,
+                model.tau_s,
+                limits.voltage_limit_v,
+                1.0 / task.rate_hz,
+            )
         }
     }
 }
@@ -749,6 +793,9 @@ impl Config {
             10.0,
         )?;
         finite_in("conveyor.model.table_count_m", m.table_count_m, 1e-12, 1e-1)?;
+        ConveyorControl::catch_up(k, m, l, &c.task)
+            .validate()
+            .map_err(|e| format!("conveyor.control.catch_up_{e}"))?;
         validate_zone("conveyor.protective_zone", &c.protective_zone)?;
         self.validate_srms()
     }
@@ -985,6 +1032,19 @@ mod tests {
         assert!(e.contains("line 2"), "{e}");
         let e = err("[conveyor.model]\ntau_s = -1.0\n");
         assert!(e.contains("conveyor.model.tau_s"), "{e}");
+        let e = err("[conveyor.control]\ncatch_up_decel_fraction = 1.5\n");
+        assert!(
+            e.contains("conveyor.control.catch_up_decel_fraction") && e.contains("(0, 1]"),
+            "{e}"
+        );
+        assert!(!e.contains('\n'), "{e}");
+        let e = err("[conveyor.control]\ncatch_up_observer_rad_s = 5000.0\n");
+        assert!(
+            e.contains("conveyor.control.catch_up_observer_rad_s"),
+            "{e}"
+        );
+        let e = err("[conveyor.control]\ncatch_up_delay_cycles = 2\n");
+        assert!(e.contains("conveyor.control.catch_up_delay_cycles"), "{e}");
         let e = err("[rt]\npolicy = \"maybe\"\n");
         assert!(e.contains("maybe") || e.contains("variant"), "{e}");
     }

@@ -2,11 +2,12 @@
 //!
 //! Modes: Waiting (the table holds home) -> Tracking (a workpiece passed the start mark: follow it
 //! on the relative sensor for `track_s`) -> Returning (back home on the table encoder) -> Waiting.
-//! The law is PD with belt-speed feed-forward (the H-infinity controller takes its
-//! place where configured). Safety: sensor values finite and in range, the table inside its
-//! travel, the command finite and within the voltage limit; stale sensors, a missing or latched
-//! actuator, or a stop request move the plant to SafeStop.
+//! The law is PD with belt-speed feed-forward (the H-infinity controller or the proximate
+//! time-optimal catch-up takes its place where configured). Safety: sensor values finite and in
+//! range, the table inside its travel, the command finite and within the voltage limit; stale
+//! sensors, a missing or latched actuator, or a stop request move the plant to SafeStop.
 
+use rtcd_control::catchup::CatchUp;
 use rtcd_control::hinf::conveyor::{design, ConveyorHinfConfig, ConveyorWeights};
 use rtcd_control::hinf::DiscreteController;
 use rtcd_control::pd::{Pd, PdGains};
@@ -64,6 +65,8 @@ pub struct ConveyorParams {
     pub model_gain_m_per_v_s: f64,
     /// The H-infinity controller, synthesised from the config (law = "hinf").
     pub hinf: Option<DiscreteController>,
+    /// The proximate time-optimal servo (law = "ptos").
+    pub catch_up: Option<CatchUp>,
     pub predictive: PredictiveConfig,
 }
 
@@ -74,8 +77,15 @@ impl ConveyorParams {
         let c = &cfg.conveyor;
         let period_ns = c.task.period_ns();
         let encoders = Encoders::of(&c.model);
+        let catch_up = match c.control.law {
+            ConveyorLaw::Ptos => Some(
+                CatchUp::new(c.control.catch_up(&c.model, &c.limits, &c.task))
+                    .map_err(|e| ConfigError::Invalid(format!("conveyor.control.catch_up_{e}")))?,
+            ),
+            _ => None,
+        };
         let hinf = match c.control.law {
-            ConveyorLaw::Pd => None,
+            ConveyorLaw::Pd | ConveyorLaw::Ptos => None,
             ConveyorLaw::Hinf => {
                 let cfg = ConveyorHinfConfig {
                     gain_m_per_v_s: c.model.gain_m_per_v_s,
@@ -113,6 +123,7 @@ impl ConveyorParams {
             .map_err(|e| ConfigError::Invalid(format!("conveyor: {e}")))?;
         Ok(Self {
             hinf,
+            catch_up,
             predictive,
             period_ns,
             runner: RunnerParams::of(
@@ -157,6 +168,7 @@ pub struct ConveyorPlantLaw {
     p: ConveyorParams,
     pd: Pd,
     hinf: Option<DiscreteController>,
+    catch_up: Option<CatchUp>,
     est: PredictiveEstimator,
     /// The estimator's output this cycle (the raw reading in "raw" mode).
     e_est_m: f64,
@@ -177,6 +189,7 @@ impl ConveyorPlantLaw {
         Ok(Self {
             pd: Pd::new(gains(&p.control), dt_s),
             hinf: p.hinf,
+            catch_up: p.catch_up,
             est: PredictiveEstimator::new(p.predictive).map_err(super::TaskError::Predictive)?,
             e_est_m: 0.0,
             e_used_m: 0.0,
@@ -208,6 +221,9 @@ impl ConveyorPlantLaw {
                 self.est.reset_episode();
                 if let Some(h) = self.hinf.as_mut() {
                     h.reset();
+                }
+                if let Some(c) = self.catch_up.as_mut() {
+                    c.reset();
                 }
             }
         }
@@ -250,6 +266,10 @@ impl ConveyorPlantLaw {
                     return self.law(s, table_x_m, now_ns, false);
                 }
                 let e = self.e_est_m;
+                let (v_b, v_t) = (self.belt_speed(), self.est.table_speed_m_per_s());
+                if let Some(c) = self.catch_up.as_mut() {
+                    return (e, c.step(e, v_b, v_t));
+                }
                 match self.hinf.as_mut() {
                     Some(h) => (e, h.step(e)),
                     None => {
@@ -401,6 +421,9 @@ impl PlantLaw for ConveyorPlantLaw {
         if p.hinf != self.p.hinf {
             // A new design starts from rest.
             self.hinf = p.hinf;
+        }
+        if p.catch_up != self.p.catch_up {
+            self.catch_up = p.catch_up;
         }
         if p.predictive != self.p.predictive {
             if let Ok(est) = PredictiveEstimator::new(p.predictive) {
