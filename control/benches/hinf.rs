@@ -1,8 +1,10 @@
 //! Criterion benchmarks of the conveyor's H-infinity controller (targets: one controller
-//! step under 1 us; synthesis + discretisation at start-up under 50 ms), and of the predictive
-//! estimator's update.
+//! step under 1 us; synthesis + discretisation at start-up under 50 ms), of the predictive
+//! estimator's update and of the catch-up law's step (through the braking curve's Newton
+//! solve, outside the linear region).
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use rtcd_control::catchup::{CatchUp, CatchUpConfig};
 use rtcd_control::hinf::conveyor::{design, ConveyorHinfConfig};
 use rtcd_control::predictive::{Mode, PredictiveConfig, PredictiveEstimator};
 use std::hint::black_box;
@@ -44,5 +46,21 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
+fn bench_catch_up(c: &mut Criterion) {
+    let mut law = CatchUp::new(CatchUpConfig::new(0.1, 0.05, 10.0, 1e-3)).expect("catch-up");
+    let mut i = 0u32;
+    c.bench_function("catch_up_step", |b| {
+        b.iter(|| {
+            i = i.wrapping_add(1);
+            if i.is_multiple_of(64) {
+                law.reset();
+            }
+            // 2..5 mm of error: beyond the linear region, on the braking curve's branch.
+            let e = 2e-3 + 3e-3 * ((i % 64) as f64 / 64.0);
+            black_box(law.step(black_box(e), black_box(0.4), 0.0))
+        })
+    });
+}
+
+criterion_group!(benches, bench, bench_catch_up);
 criterion_main!(benches);
