@@ -155,7 +155,8 @@ pub struct CatchUpRow {
 pub struct PlantRow {
     pub k_m_per_v_s: f64,
     pub tau_s: f64,
-    /// Worst ratio to the plant's own bound, and the speed where it is, cm/s.
+    /// Worst ratio to the plant's own bound, and the speed where it is, cm/s (the linear
+    /// design's only at the corners).
     pub linear_worst_ratio: Option<f64>,
     pub catch_up_worst_ratio: Option<f64>,
     pub catch_up_worst_at_cm_s: f64,
@@ -472,13 +473,17 @@ impl fmt::Display for CatchUpReport {
             f,
             "  plant K m/(V s), tau s | linear worst | catch-up worst (at cm/s) | over nominal bound | peak |u| V | linear-region rho"
         )?;
-        let plant = |f: &mut fmt::Formatter<'_>, label: &str, r: &PlantRow| {
+        let plant = |f: &mut fmt::Formatter<'_>, label: &str, r: &PlantRow, linear_run: bool| {
             writeln!(
                 f,
                 "  {label:<7} {:.3}, {:.4} | {:>12} | {:>8} ({:5.2})         | {:>18} | {:10.2} | {:.5}",
                 r.k_m_per_v_s,
                 r.tau_s,
-                ratio(r.linear_worst_ratio),
+                if linear_run {
+                    ratio(r.linear_worst_ratio)
+                } else {
+                    "-".into()
+                },
                 ratio(r.catch_up_worst_ratio),
                 r.catch_up_worst_at_cm_s,
                 ratio(r.catch_up_worst_ratio_nominal_bound),
@@ -487,10 +492,11 @@ impl fmt::Display for CatchUpReport {
             )
         };
         for r in &self.corners {
-            plant(f, "corner", r)?;
+            plant(f, "corner", r, true)?;
         }
         if let Some(r) = &self.mc_worst {
-            plant(f, "MC worst", r)?;
+            // The linear design's Monte Carlo figures are in the sweep's Monte Carlo line.
+            plant(f, "MC worst", r, false)?;
         }
         writeln!(
             f,
