@@ -9,9 +9,10 @@ use std::process::{Command, ExitStatus, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-/// A binary of this build: next to the test executable's `deps` folder, built with
-/// `cargo build -p <package> --bin <name>` first if it is not there (when only this crate's
-/// tests were asked for).
+/// A binary of this build, next to the test executable's `deps` folder: brought up to date with
+/// `cargo build -p <package> --bin <name>` once per test process, since `cargo test` builds a
+/// package's binaries only for that package's own tests, and one left from an older tree would
+/// be tested in its place.
 fn built_bin(package: &str, name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
     let profile_dir = exe
@@ -19,16 +20,14 @@ fn built_bin(package: &str, name: &str) -> PathBuf {
         .and_then(|d| d.parent())
         .expect("target/<profile>");
     let bin = profile_dir.join(name);
-    if !bin.exists() {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let mut cmd = Command::new(cargo);
-        cmd.args(["build", "-p", package, "--bin", name]);
-        if profile_dir.file_name().is_some_and(|n| n == "release") {
-            cmd.arg("--release");
-        }
-        let st = cmd.status().expect("running cargo build");
-        assert!(st.success(), "cargo build -p {package} failed");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.args(["build", "-q", "-p", package, "--bin", name]);
+    if profile_dir.file_name().is_some_and(|n| n == "release") {
+        cmd.arg("--release");
     }
+    let st = cmd.status().expect("running cargo build");
+    assert!(st.success(), "cargo build -p {package} failed");
     bin
 }
 
