@@ -9,13 +9,17 @@
 # usage: tools/bench/latency.sh [OUT.json]     (default target/bench/latency-<UTC time>.json)
 #        BENCH_SECONDS=N sets each measurement's length (default 10).
 #        BENCH_LOAD=N runs N CPU-bound processes at normal priority throughout, as the other work
-#        of an ordinary machine (default 1; 0 for none).
+#        of an ordinary machine, pinned round-robin to the CPUs so that every CPU carries the same
+#        (default: one per CPU; 0 for none). A CPU that is busy wakes a real-time thread faster
+#        than an idle one (no exit from the idle state: 3 against 8-10 us at p50 on a 2-core VM),
+#        so a single unpinned process favours whichever tool shares its CPU.
 # Run as root for SCHED_FIFO and mlockall; without, the tools say what did not take effect.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
 secs=${BENCH_SECONDS:-10}
-load=${BENCH_LOAD:-1}
+ncpu=$(nproc)
+load=${BENCH_LOAD:-$ncpu}
 out=${1:-target/bench/latency-$(date -u +%Y%m%dT%H%M%SZ).json}
 mkdir -p "$(dirname "$out")"
 work=$(mktemp -d /tmp/rtcd-bench.XXXXXX)
@@ -28,11 +32,11 @@ step "building (release)"
 cargo build --release -q -p rtcd -p rtcd-tools -p rtcd-bench --bins
 command -v cyclictest >/dev/null || step "cyclictest is not installed (apt-get install rt-tests): the baselines will be missing"
 
-for _ in $(seq "$load"); do
-  sh -c 'while :; do :; done' &
+for i in $(seq 0 $((load - 1))); do
+  taskset -c $((i % ncpu)) sh -c 'while :; do :; done' &
   loaders+=($!)
 done
-[ "$load" -gt 0 ] && step "$load CPU-bound process(es) at normal priority run beside every measurement"
+[ "$load" -gt 0 ] && step "$load CPU-bound process(es) at normal priority, pinned round-robin to the $ncpu CPUs, run beside every measurement"
 
 step "wake-up, 1 kHz, ${secs} s, beside cyclictest"
 "$bin/rtcd-latency" wakeup --interval 1000 --duration "$secs" --vs-cyclictest --json > "$work/wakeup_1khz.json"
