@@ -151,6 +151,22 @@ pub fn spawn(
         .spawn(move || measure(&plan, seconds, prefault_stack_kib))
 }
 
+/// Measures one rate on a thread of its own and waits for it.
+pub fn measure_on_thread(
+    plan: &RatePlan,
+    seconds: f64,
+    prefault_stack_kib: u32,
+) -> Result<RateMeasurement, BenchError> {
+    let thread = |source| BenchError::Thread {
+        what: "the measuring thread",
+        source,
+    };
+    spawn(plan.clone(), seconds, prefault_stack_kib)
+        .map_err(thread)?
+        .join()
+        .map_err(|_| thread(std::io::Error::other("it panicked")))
+}
+
 /// A cyclictest run under way.
 pub struct Baseline {
     child: Child,
@@ -271,8 +287,10 @@ fn stop(mut b: Baseline) -> Result<UsHistogram, BenchError> {
 pub struct Swapped {
     /// Each stretch between swaps; each holds ours, and cyclictest beside it (`cyclictest.cpu`).
     pub stretches: Vec<RateMeasurement>,
-    /// Ours over the whole time, read as cyclictest reads its own.
+    /// Ours over the whole time, read as cyclictest reads its own, and its histogram.
     pub ours: CyclictestFigures,
+    #[serde(skip)]
+    pub ours_histogram_us: UsHistogram,
     pub cyclictest: CyclictestFigures,
     pub ratio: Ratios,
 }
@@ -300,16 +318,7 @@ pub fn compare_swapped(
             ..plan.clone()
         };
         let baseline = start_cyclictest(&p, stretch_s, Some(other), i)?;
-        let mut m = spawn(p, stretch_s, prefault_stack_kib)
-            .map_err(|source| BenchError::Thread {
-                what: "the measuring thread",
-                source,
-            })?
-            .join()
-            .map_err(|_| BenchError::Thread {
-                what: "the measuring thread",
-                source: std::io::Error::other("it panicked"),
-            })?;
+        let mut m = measure_on_thread(&p, stretch_s, prefault_stack_kib)?;
         let h = stop(baseline)?;
         ours.add(&m.histogram_us);
         theirs.add(&h);
@@ -320,6 +329,7 @@ pub fn compare_swapped(
     Ok(Swapped {
         ratio: ratios(&o, &t),
         ours: o,
+        ours_histogram_us: ours,
         cyclictest: t,
         stretches: runs,
     })

@@ -184,28 +184,12 @@ fn line(who: &str, f: &CyclictestFigures, skipped: u64) {
 }
 
 fn measure(plan: &RatePlan, seconds: f64, vs: bool, ncpu: usize) -> Result<Outcome, LatencyError> {
-    let thread_err = |source| {
-        LatencyError::WakeupThread(rtcd_bench::BenchError::Thread {
-            what: "the measuring thread",
-            source,
-        })
-    };
-    let alone = |plan: &RatePlan| -> Result<RateMeasurement, LatencyError> {
-        wakeup::spawn(plan.clone(), seconds, 256)
-            .map_err(thread_err)?
-            .join()
-            .map_err(|_| thread_err(std::io::Error::other("it panicked")))
-    };
     if vs && plan.cpu.is_none() && ncpu >= 2 {
         let s = wakeup::compare_swapped(plan, seconds, 256, [0, ncpu - 1])
             .map_err(LatencyError::Baseline)?;
-        let mut ours = UsHistogram::default();
-        for m in &s.stretches {
-            ours.add(&m.histogram_us);
-        }
         return Ok(Outcome {
             runs: s.stretches,
-            ours,
+            ours: s.ours_histogram_us,
             baseline: Some((s.cyclictest, s.ratio)),
             swapped: true,
         });
@@ -216,7 +200,8 @@ fn measure(plan: &RatePlan, seconds: f64, vs: bool, ncpu: usize) -> Result<Outco
     } else {
         None
     };
-    let mut m = alone(plan)?;
+    let mut m =
+        wakeup::measure_on_thread(plan, seconds, 256).map_err(LatencyError::WakeupThread)?;
     let ours = m.histogram_us.clone();
     let baseline = match baseline {
         Some(b) => {
