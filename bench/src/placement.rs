@@ -9,9 +9,6 @@ use serde::Serialize;
 
 use crate::config::Cpus;
 
-/// The daemon's task keys that take a CPU, in rtcd.toml.
-pub const TASK_CPU_KEYS: [&str; 3] = ["conveyor.task.cpu", "srms.task.cpu", "sonar.cpu"];
-
 /// Restricts the process `cmd` starts to `cpus` (sched_setaffinity between fork and exec).
 pub fn restrict(cmd: &mut Command, cpus: &[usize]) {
     let cpus: Vec<usize> = cpus.to_vec();
@@ -85,13 +82,18 @@ pub fn allowed(pid: u32) -> Option<String> {
     parse_allowed(&std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?)
 }
 
-/// The task keys of a daemon configuration that leave their task unpinned (to be pinned to the
-/// daemon's CPU), given each key's current value.
-pub fn unpinned<'a>(keys: impl IntoIterator<Item = (&'a str, Option<usize>)>) -> Vec<&'a str> {
-    keys.into_iter()
-        .filter(|(_, v)| v.is_none())
-        .map(|(k, _)| k)
-        .collect()
+/// The rtcd.toml keys of the daemon's tasks that `cfg` leaves unpinned (to be pinned to the
+/// daemon's CPU).
+pub fn unpinned_tasks(cfg: &rtcd::config::Config) -> Vec<&'static str> {
+    [
+        ("conveyor.task.cpu", cfg.conveyor.task.cpu),
+        ("srms.task.cpu", cfg.srms.task.cpu),
+        ("sonar.cpu", cfg.sonar.cpu),
+    ]
+    .into_iter()
+    .filter(|(_, cpu)| cpu.is_none())
+    .map(|(key, _)| key)
+    .collect()
 }
 
 /// One line saying where everything runs, for the demo's summary.
@@ -156,7 +158,13 @@ mod tests {
 
     #[test]
     fn only_unpinned_tasks_are_pinned() {
-        let keys = [("conveyor.task.cpu", None), ("srms.task.cpu", Some(0))];
-        assert_eq!(unpinned(keys), vec!["conveyor.task.cpu"]);
+        let all = rtcd::config::Config::parse(rtcd::config::EXAMPLE).unwrap();
+        assert_eq!(
+            unpinned_tasks(&all),
+            vec!["conveyor.task.cpu", "srms.task.cpu", "sonar.cpu"]
+        );
+        let mut cfg = all.clone();
+        cfg.srms.task.cpu = Some(0);
+        assert_eq!(unpinned_tasks(&cfg), vec!["conveyor.task.cpu", "sonar.cpu"]);
     }
 }

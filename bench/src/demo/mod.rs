@@ -273,11 +273,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
     let cpus = world.placement.resolve(ncpu);
     let pinned: Vec<&str> = match &cpus {
         Some(c) => {
-            let keys = crate::placement::unpinned([
-                (crate::placement::TASK_CPU_KEYS[0], cfg.conveyor.task.cpu),
-                (crate::placement::TASK_CPU_KEYS[1], cfg.srms.task.cpu),
-                (crate::placement::TASK_CPU_KEYS[2], cfg.sonar.cpu),
-            ]);
+            let keys = crate::placement::unpinned_tasks(&cfg);
             for k in &keys {
                 set_key(&mut table, k, c.daemon as u32)?;
             }
