@@ -485,7 +485,7 @@ pub struct IpcPublisher<T: Stamped> {
 /// publisher's pool is its own data segment, mapped once; a slot not recorded (more slots than
 /// there is room for) is zeroed at every use.
 #[derive(Debug, Clone, Copy)]
-pub struct WrittenSlots {
+struct WrittenSlots {
     addrs: [usize; WRITTEN_SLOTS],
     n: usize,
 }
@@ -504,7 +504,7 @@ impl Default for WrittenSlots {
 
 impl WrittenSlots {
     /// Whether the slot at `addr` is used for the first time (it must be zeroed); records it.
-    pub fn first_use(&mut self, addr: usize) -> bool {
+    fn first_use(&mut self, addr: usize) -> bool {
         if self.addrs[..self.n].contains(&addr) {
             return false;
         }

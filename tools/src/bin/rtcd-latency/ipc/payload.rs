@@ -160,8 +160,9 @@ fn rtcd_send_by_value<T: Payload>(
 }
 
 /// Receives through rtcd's subscriber, in place.
+#[inline(never)]
 pub fn rtcd_receive<T: Payload>(s: &mut IpcSubscriber<T>) -> Result<Option<Msg>, PortError> {
-    rtcd_receive_oldest(s)
+    s.with_oldest(|v| msg(v, monotonic_ns()))
 }
 
 fn msg<T: Payload>(v: &T, recv_ns: u64) -> Msg {
@@ -171,11 +172,6 @@ fn msg<T: Payload>(v: &T, recv_ns: u64) -> Msg {
         echo_of: v.echo_of(),
         recv_ns,
     }
-}
-
-#[inline(never)]
-fn rtcd_receive_oldest<T: Payload>(s: &mut IpcSubscriber<T>) -> Result<Option<Msg>, PortError> {
-    s.with_oldest(|v| msg(v, monotonic_ns()))
 }
 
 // The commands go rtcd's command way, the frames its frame way; and every message starts with
