@@ -795,7 +795,14 @@ impl Config {
         finite_in("conveyor.model.table_count_m", m.table_count_m, 1e-12, 1e-1)?;
         ConveyorControl::catch_up(k, m, l, &c.task)
             .validate()
-            .map_err(|e| format!("conveyor.control.catch_up_{e}"))?;
+            .map_err(|e| match e.name {
+                // The observer's bound is set by the sampling period, so the rate is named too.
+                "observer_rad_s" => format!(
+                    "conveyor.control.catch_up_{e} at conveyor.task.rate_hz = {}",
+                    c.task.rate_hz
+                ),
+                _ => format!("conveyor.control.catch_up_{e}"),
+            })?;
         validate_zone("conveyor.protective_zone", &c.protective_zone)?;
         self.validate_srms()
     }
@@ -1067,6 +1074,17 @@ mod tests {
         assert!(err("[srms.protective_zone]\nrange_min_m = 3.0\n")
             .contains("srms.protective_zone.range_min_m"));
         assert!(err("[srms.actuator]\nbogus = 1\n").contains("bogus"));
+    }
+
+    #[test]
+    fn a_rate_too_slow_for_the_catch_up_observer_names_the_rate() {
+        let e = Config::parse("[conveyor.task]\nrate_hz = 10.86\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("catch_up_observer_rad_s") && e.contains("conveyor.task.rate_hz = 10.86"),
+            "{e}"
+        );
     }
 
     #[test]
