@@ -12,7 +12,10 @@ use crate::wire::{
 /// read as one, and only its `validate` decides whether to use it.
 ///
 /// # Safety
-/// Implement only for `#[repr(C)]` types made of integers, floats and arrays of them.
+/// Implement only for `#[repr(C)]` types made of integers, floats and arrays of them, with no
+/// padding (an explicit `_pad` field where alignment would leave a gap; `layouts_are_fixed` in
+/// wire.rs pins each size to the sum of its fields): every byte of a value is initialised, so a
+/// value may also be read as its bytes ([`as_bytes`]).
 pub unsafe trait AnyBits: ZeroValid + Copy {}
 
 // SAFETY: each is #[repr(C)] of u64/u32/i64/i16/f64 fields and arrays of them (see wire.rs).
@@ -38,6 +41,26 @@ pub fn from_bytes<T: AnyBits>(bytes: &[u8]) -> T {
     unsafe {
         core::ptr::copy_nonoverlapping(bytes.as_ptr(), v.as_mut_ptr().cast::<u8>(), n);
         v.assume_init()
+    }
+}
+
+/// The bytes of a message, as another process or host receives them.
+pub fn as_bytes<T: AnyBits>(value: &T) -> &[u8] {
+    // SAFETY: a T is size_of::<T>() initialised bytes with no padding (AnyBits), borrowed for
+    // as long as `value`.
+    unsafe {
+        core::slice::from_raw_parts((value as *const T).cast::<u8>(), core::mem::size_of::<T>())
+    }
+}
+
+/// Overwrites `value` with the message the first `size_of::<T>()` bytes spell, in place (for a
+/// loaned slot too large for the stack); bytes beyond `bytes.len()` are left as they were.
+pub fn copy_from_bytes<T: AnyBits>(value: &mut T, bytes: &[u8]) {
+    let n = bytes.len().min(core::mem::size_of::<T>());
+    // SAFETY: at most size_of::<T>() bytes are written into `value`, and any bit pattern is a
+    // valid T (AnyBits).
+    unsafe {
+        core::ptr::copy_nonoverlapping(bytes.as_ptr(), (value as *mut T).cast::<u8>(), n);
     }
 }
 
@@ -128,12 +151,8 @@ mod tests {
     use crate::wire::{command_mode, MAX_DETECTIONS, SONAR_FRAME_SAMPLES};
     use proptest::prelude::*;
 
-    fn bytes_of<T>(v: &T) -> Vec<u8> {
-        // SAFETY: reading the bytes of a plain repr(C) value.
-        unsafe {
-            core::slice::from_raw_parts((v as *const T).cast::<u8>(), core::mem::size_of::<T>())
-        }
-        .to_vec()
+    fn bytes_of<T: AnyBits>(v: &T) -> Vec<u8> {
+        as_bytes(v).to_vec()
     }
 
     #[test]
@@ -150,6 +169,16 @@ mod tests {
         let short: ActuatorCommand = from_bytes(&bytes_of(&c)[..16]);
         assert_eq!(short.header.seq, 9);
         assert_eq!(short.mode, 0);
+        let mut into = ActuatorCommand::default();
+        copy_from_bytes(&mut into, &bytes_of(&c));
+        assert_eq!(into, c);
+        into.mode = 7;
+        copy_from_bytes(&mut into, &bytes_of(&c)[..16]);
+        assert_eq!(
+            (into.header.seq, into.mode),
+            (9, 7),
+            "only the bytes given are written"
+        );
         let f: Box<SonarFrame> = boxed_from_bytes(&[1, 0, 0, 0]);
         assert_eq!(f.header.seq, 1);
         assert_eq!(f.samples[SONAR_FRAME_SAMPLES - 1], 0);

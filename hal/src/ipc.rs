@@ -31,16 +31,42 @@ use crate::wire::{Header, Stamped, ZeroValid};
 /// The iceoryx2 service flavour rtcd uses between processes.
 pub type Ipc = ipc::Service;
 
-/// Quiets iceoryx2's own logging to errors unless IOX2_LOG_LEVEL says otherwise (its "no config
-/// file was loaded" warning would otherwise greet every start).
-pub fn init_logging() {
-    set_log_level_from_env_or(LogLevel::Error);
+/// The environment variable naming the iceoryx2 configuration file every rtcd process of one
+/// host reads. Unset: iceoryx2's own search (./config, ~/.config/iceoryx2, /etc/iceoryx2) and its
+/// defaults. Two iceoryx2 instances on one machine (two network namespaces standing for two
+/// hosts, say) need different `[global] root-path` and `prefix` in their files.
+pub const ICEORYX2_CONFIG_ENV: &str = "RTCD_ICEORYX2_CONFIG";
+
+/// Sets iceoryx2 up for this process, once: its logging quieted to errors unless IOX2_LOG_LEVEL
+/// says otherwise (its "no config file was loaded" warning would otherwise greet every start),
+/// and its configuration from the file [`ICEORYX2_CONFIG_ENV`] names, if it is set. Every node
+/// and registry query of this crate calls it first; a process that opens iceoryx2 by itself
+/// calls it before.
+pub fn init() -> Result<(), IpcError> {
+    static DONE: std::sync::OnceLock<Result<(), IpcError>> = std::sync::OnceLock::new();
+    DONE.get_or_init(|| {
+        set_log_level_from_env_or(LogLevel::Error);
+        let Some(path) = std::env::var_os(ICEORYX2_CONFIG_ENV) else {
+            return Ok(());
+        };
+        let path = path.to_string_lossy().into_owned();
+        let config_error = |reason: String| IpcError::Config {
+            path: path.clone(),
+            reason,
+        };
+        let file = FilePath::new(path.as_bytes())
+            .map_err(|e| config_error(format!("not a valid file path ({e:?})")))?;
+        Config::setup_global_config_from_file(&file)
+            .map(|_| ())
+            .map_err(|e| config_error(format!("{e:?}")))
+    })
+    .clone()
 }
 
 /// Removes the resources of dead iceoryx2 nodes (processes killed before they could clean up).
 /// Returns how many dead nodes were cleaned and how many could not be (no permission).
 pub fn clean_dead_nodes() -> Result<(u64, u64), IpcError> {
-    init_logging();
+    init()?;
     let mut cleaned = 0;
     let mut failed = 0;
     Node::<Ipc>::list(Config::global_config(), |state| {
@@ -62,6 +88,7 @@ fn for_each_node_of(
     instance: &str,
     mut f: impl FnMut(&str, NodeState<Ipc>) -> CallbackProgression,
 ) -> Result<(), IpcError> {
+    init()?;
     let prefix = node_name(instance, "");
     Node::<Ipc>::list(Config::global_config(), |state| {
         let details = match &state {
@@ -132,6 +159,7 @@ pub fn instance_resources(instance: &str) -> Result<(u64, u64), IpcError> {
         nodes += 1;
         CallbackProgression::Continue
     })?;
+    init()?;
     let service_prefix = service_prefix(instance);
     let mut services = 0;
     <Ipc as iceoryx2::service::Service>::list(Config::global_config(), |s| {
@@ -162,6 +190,8 @@ fn list_error(e: &iceoryx2::node::NodeListFailure) -> IpcError {
 pub enum IpcError {
     /// iceoryx2's registry of nodes or services could not be read.
     List(String),
+    /// The iceoryx2 configuration file named by [`ICEORYX2_CONFIG_ENV`] could not be used.
+    Config { path: String, reason: String },
     /// The process's node could not be created.
     Node { name: String, reason: String },
     /// A port of instance `instance` could not be opened.
@@ -177,6 +207,10 @@ impl core::fmt::Display for IpcError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             IpcError::List(why) => f.write_str(why),
+            IpcError::Config { path, reason } => write!(
+                f,
+                "cannot use the iceoryx2 configuration {path} (from {ICEORYX2_CONFIG_ENV}): {reason}"
+            ),
             IpcError::Node { name, reason } => {
                 write!(f, "cannot create iceoryx2 node '{name}': {reason}")
             }
@@ -244,7 +278,7 @@ pub fn no_access_to_root() -> Option<String> {
 
 /// Whether a live node of this name exists (another process of the same role and instance).
 pub fn live_node_exists(instance: &str, role: &str) -> Result<bool, IpcError> {
-    init_logging();
+    init()?;
     let mut found = false;
     for_each_node_of(instance, |r, state| {
         if r == role && matches!(state, NodeState::Alive(_)) {
@@ -344,7 +378,7 @@ pub struct IpcNode {
 impl IpcNode {
     /// Opens a node named after the role (e.g. "daemon", "plant", "actuator-conveyor").
     pub fn open(instance: &str, role: &str) -> Result<Self, IpcError> {
-        init_logging();
+        init()?;
         let name = node_name(instance, role);
         let node_name = NodeName::new(&name).map_err(|e| IpcError::Node {
             name: name.clone(),
@@ -537,6 +571,29 @@ impl<T: Stamped + ZeroValid> IpcPublisher<T> {
     /// cost a memset of it each time (about 7 us for the sonar frame's 467 KB on this project's
     /// 2-core VM, 18 us for 1 MiB, measured in `rtcd-latency ipc`'s round trip).
     pub fn send_in_place(&mut self, fill: impl FnOnce(&mut T)) -> Result<Header, PortError> {
+        self.loan_fill_send(fill, |seq| Header {
+            seq,
+            stamp_ns: monotonic_ns(),
+        })
+    }
+
+    /// Like [`Self::send_in_place`], with the header given instead of this publisher's own: a
+    /// message relayed from another host keeps its sequence number (so that the receiver counts
+    /// what the whole path lost) and carries a stamp the relay translated into this host's
+    /// clock. This publisher's sequence continues from the relayed one.
+    pub fn forward_in_place(
+        &mut self,
+        header: Header,
+        fill: impl FnOnce(&mut T),
+    ) -> Result<Header, PortError> {
+        self.loan_fill_send(fill, |_| header)
+    }
+
+    fn loan_fill_send(
+        &mut self,
+        fill: impl FnOnce(&mut T),
+        header: impl FnOnce(u64) -> Header,
+    ) -> Result<Header, PortError> {
         let mut sample = self.publisher.loan_uninit().map_err(|_| PortError::Loan)?;
         let slot = sample.payload_mut().as_mut_ptr();
         let first_use = self.written.first_use(slot as usize);
@@ -551,11 +608,8 @@ impl<T: Stamped + ZeroValid> IpcPublisher<T> {
             &mut *slot
         };
         fill(value);
-        self.seq += 1;
-        let header = Header {
-            seq: self.seq,
-            stamp_ns: monotonic_ns(),
-        };
+        let header = header(self.seq + 1);
+        self.seq = header.seq;
         *value.header_mut() = header;
         // SAFETY: initialised above.
         let sample = unsafe { sample.assume_init() };

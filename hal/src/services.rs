@@ -32,7 +32,7 @@ impl fmt::Display for Plant {
 }
 
 /// What flows on a service.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Channel {
     /// Plant -> daemon: sensor samples.
     Sensors,

@@ -23,6 +23,13 @@ pub struct Header {
     pub stamp_ns: u64,
 }
 
+/// A message type's versioned name (`rtcd.ConveyorSensors.v1`): what iceoryx2 checks when a
+/// port opens a service, and what rtcd-bridge checks on each message from another host.
+pub fn type_name<T: ZeroCopySend>() -> &'static str {
+    // SAFETY: ZeroCopySend::type_name only returns the string its derive was given.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}
+
 /// A message with a [`Header`].
 pub trait Stamped: Copy + core::fmt::Debug + ZeroCopySend + 'static {
     fn header(&self) -> &Header;

@@ -14,7 +14,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use rtcd_hal::clock::monotonic_ns;
 use rtcd_hal::device::{GapCounter, PortError};
-use rtcd_hal::ipc::{init_logging, IpcNode, IpcPublisher, IpcSubscriber};
+use rtcd_hal::ipc::{IpcNode, IpcPublisher, IpcSubscriber};
 use rtcd_hal::services::MAX_NODES;
 use rtcd_hal::wire::Header;
 
@@ -202,7 +202,7 @@ pub struct BareLink<T: Payload> {
 
 impl<T: Payload> BareLink<T> {
     pub fn open(tag: &str, pinger: bool, mode: Mode) -> Result<Self, LatencyError> {
-        init_logging();
+        rtcd_hal::ipc::init().map_err(LatencyError::Open)?;
         let node = NodeBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
