@@ -35,8 +35,8 @@ pub const ROLE: &str = "plant-conveyor";
 #[derive(Debug, Default, Serialize)]
 pub struct PlantStats {
     pub samples_published: u64,
-    pub reports_received: u64,
-    pub report_gaps: u64,
+    #[serde(flatten)]
+    pub reports: ReportCounts,
     pub overruns: u64,
     pub final_table_x_m: f64,
     pub final_true_e_m: f64,
@@ -63,8 +63,8 @@ impl PlantStats {
 #[derive(Debug, Default, Serialize)]
 pub struct SrmsPlantStats {
     pub samples_published: u64,
-    pub reports_received: u64,
-    pub report_gaps: u64,
+    #[serde(flatten)]
+    pub reports: ReportCounts,
     pub overruns: u64,
     /// Wall time of one period's integration (the implicit midpoint with the drives' rate loop).
     pub step_cost: Percentiles,
@@ -160,8 +160,8 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
     // sample is half a period old when the daemon reads it, whatever the wake-up jitter.
     let mut ticker = RealTicker::on_grid(period_ns, period_ns / 2);
     let mut stats = PlantStats::default();
-    let mut u_v = 0.0;
-    let mut report_seq = 0;
+    let latch_ns = u64::from(c.actuator.freshness_periods) * period_ns;
+    let mut held = HeldReport::default();
     let mut faults = SensorFaults::new(world.conveyor.faults);
     let mut last_wake_ns: Option<u64> = None;
     let mut keep_up = KeepUp::default();
@@ -177,6 +177,11 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
         };
         last_wake_ns = Some(tick.wake_ns);
         let t0 = monotonic_ns();
+        let u_v = if held.driving_at(tick.wake_ns, latch_ns, &mut stats.reports) {
+            held.applied[0]
+        } else {
+            0.0
+        };
         cell.step(u_v, physics_dt_s);
         let spent = monotonic_ns().saturating_sub(t0);
         if let Verdict::JustFellBehind { cost_ratio } =
@@ -184,29 +189,17 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
         {
             eprintln!("rtcd-plant: conveyor: the simulated cell cannot keep up with wall time: {cost_ratio:.2} s of work per simulated second, sustained; this run's figures are not valid");
         }
-        let mut sample = conveyor_sample(&mut cell, report_seq);
+        let mut sample = conveyor_sample(&mut cell, held.seq);
         if faults.apply(tick.wake_ns, &mut sample) == Delivery::RepeatSequence {
             sensors.repeat_last_seq();
         }
         if sensors.send_sampled_at(sample, tick.wake_ns).is_ok() {
             stats.samples_published += 1;
         }
-        if let Ok((Some(r), read)) = reports.read_latest() {
-            stats.reports_received += read.taken as u64;
-            stats.report_gaps += read.gaps;
-            report_seq = r.header.seq;
-            u_v = if r.state == actuator_state::DRIVING {
-                r.applied[0]
-            } else {
-                0.0
-            };
-        }
+        held.take(&mut reports, monotonic_ns(), &mut stats.reports);
     }
     // Reports still queued when the stop came were delivered, not lost: take them into the count.
-    if let Ok((_, read)) = reports.read_latest() {
-        stats.reports_received += read.taken as u64;
-        stats.report_gaps += read.gaps;
-    }
+    held.take(&mut reports, monotonic_ns(), &mut stats.reports);
     stats.overruns = ticker.overruns();
     stats.keep_up = keep_up;
     stats.faults_injected = faults.injected_named();
@@ -223,12 +216,34 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
     rtcd::process::write_stats(stats_path, &stats).map_err(BenchError::Process)
 }
 
-/// The drives' newest report as the arm holds it: what they applied and whether they drive.
+/// The drives' newest report as a simulated plant holds it: what they applied, whether they
+/// drive, and when it came. The reports are the simulated plant's wire from the drives: while
+/// they come late the output is held, as a drive's output stage holds it; when they stop for
+/// [`DRIVE_SILENCE_NS`] (and at least the drives' own latch, `actuator.freshness_periods`), the
+/// plant applies no drive output, as a cut wire reads 0 V: on one host the drive died, between
+/// two hosts the link may be cut.
 #[derive(Default)]
 struct HeldReport {
     applied: [f64; 6],
     driving: bool,
     seq: u64,
+    /// When the newest report was taken, ns (0: none yet).
+    rx_ns: u64,
+    /// Whether the reports are overdue now (an episode is counted once, at its start).
+    overdue: bool,
+}
+
+/// Reports silent this long: the drives' output is taken as gone, ns.
+pub const DRIVE_SILENCE_NS: u64 = 100_000_000;
+
+/// What a plant counts of its drives' reports.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct ReportCounts {
+    pub reports_received: u64,
+    pub report_gaps: u64,
+    /// Episodes in which the reports stopped for [`DRIVE_SILENCE_NS`] or longer, so that the
+    /// plant applied no drive output until they came again.
+    pub report_timeouts: u64,
 }
 
 impl HeldReport {
@@ -236,15 +251,30 @@ impl HeldReport {
     fn take(
         &mut self,
         reports: &mut rtcd_hal::ipc::IpcSubscriber<ActuatorReport>,
-        stats: &mut SrmsPlantStats,
+        now_ns: u64,
+        counts: &mut ReportCounts,
     ) {
         if let Ok((Some(r), read)) = reports.read_latest() {
-            stats.reports_received += read.taken as u64;
-            stats.report_gaps += read.gaps;
+            counts.reports_received += read.taken as u64;
+            counts.report_gaps += read.gaps;
             self.seq = r.header.seq;
             self.driving = r.state == actuator_state::DRIVING;
             self.applied.copy_from_slice(&r.applied[..6]);
+            self.rx_ns = now_ns;
+            self.overdue = false;
         }
+    }
+
+    /// Whether the drives drive now: they said so in their newest report, and that report is
+    /// younger than [`DRIVE_SILENCE_NS`] and the drives' latch `latch_ns`.
+    fn driving_at(&mut self, now_ns: u64, latch_ns: u64, counts: &mut ReportCounts) -> bool {
+        let silence_ns = latch_ns.max(DRIVE_SILENCE_NS);
+        let overdue = self.rx_ns != 0 && now_ns.saturating_sub(self.rx_ns) > silence_ns;
+        if overdue && !self.overdue {
+            counts.report_timeouts += 1;
+        }
+        self.overdue = overdue;
+        self.driving && !overdue
     }
 }
 
@@ -287,6 +317,7 @@ fn srms_arm(
     let mut lag = LatencyHistogram::default();
     let mut keep_up = KeepUp::default();
     let mut held = HeldReport::default();
+    let latch_ns = u64::from(cfg.srms.actuator.freshness_periods) * period_ns;
     let mut faults = SensorFaults::new(world.faults);
     // The time the arm's physics stands at, ns (CLOCK_MONOTONIC): the first tick's deadline.
     let mut physics_ns: Option<u64> = None;
@@ -319,8 +350,9 @@ fn srms_arm(
         if due > 0 {
             // A late tick: the periods it missed pass for the arm too, with what the drives
             // report now (they kept running while this process did not).
-            held.take(&mut reports, &mut stats);
-            if !integrate(&mut arm, &held.applied, held.driving, due, &mut stats) {
+            held.take(&mut reports, tick.wake_ns, &mut stats.reports);
+            let driving = held.driving_at(tick.wake_ns, latch_ns, &mut stats.reports);
+            if !integrate(&mut arm, &held.applied, driving, due, &mut stats) {
                 break;
             }
             stats.periods_caught_up += due;
@@ -339,10 +371,11 @@ fn srms_arm(
         }
         // What the drives applied (computed from an earlier sample: the daemon has not answered
         // this one yet), held over the coming period.
-        held.take(&mut reports, &mut stats);
+        held.take(&mut reports, monotonic_ns(), &mut stats.reports);
         // The coming period, ahead of its tick, unless a stall is still being caught up.
         if owed == 0 {
-            failed = !integrate(&mut arm, &held.applied, held.driving, 1, &mut stats);
+            let driving = held.driving_at(monotonic_ns(), latch_ns, &mut stats.reports);
+            failed = !integrate(&mut arm, &held.applied, driving, 1, &mut stats);
             physics_ns = Some(at + period_ns);
         }
     }
@@ -433,4 +466,40 @@ fn sonar_array(
         ping += 1;
     }
     (sent, errors)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_silent_drive_is_held_then_taken_as_gone_once_per_episode() {
+        let mut held = HeldReport {
+            applied: [2.5, 0.0, 0.0, 0.0, 0.0, 0.0],
+            driving: true,
+            seq: 1,
+            rx_ns: 1_000_000,
+            overdue: false,
+        };
+        let mut counts = ReportCounts::default();
+        let latch_ns = 3_000_000;
+        // Late, but within the silence: the output is held.
+        assert!(held.driving_at(1_000_000 + 50_000_000, latch_ns, &mut counts));
+        assert_eq!(counts.report_timeouts, 0);
+        // Silent past it: no drive output, counted once however long it lasts.
+        let gone = 1_000_000 + DRIVE_SILENCE_NS + 1;
+        assert!(!held.driving_at(gone, latch_ns, &mut counts));
+        assert!(!held.driving_at(gone + 1_000_000_000, latch_ns, &mut counts));
+        assert_eq!(counts.report_timeouts, 1);
+        // A latch longer than the silence is waited for.
+        let mut slow = HeldReport {
+            overdue: false,
+            ..held
+        };
+        assert!(slow.driving_at(gone, 2 * DRIVE_SILENCE_NS, &mut counts));
+        // Never a report: not driving, and not a timeout.
+        let mut none = HeldReport::default();
+        assert!(!none.driving_at(gone, latch_ns, &mut counts));
+        assert_eq!(counts.report_timeouts, 1);
+    }
 }
