@@ -14,21 +14,41 @@ use std::time::{Duration, Instant};
 /// package's binaries only for that package's own tests, and one left from an older tree would
 /// be tested in its place.
 fn built_bin(package: &str, name: &str) -> PathBuf {
+    cargo_build(package, "--bin", name).join(name)
+}
+
+/// Any binary of the workspace, brought up to date as the daemon's is.
+pub fn built_bin_of(package: &str, name: &str) -> PathBuf {
+    built_bin(package, name)
+}
+
+/// An example program of a package, brought up to date as [`built_bin`] does binaries.
+pub fn built_example(package: &str, name: &str) -> PathBuf {
+    cargo_build(package, "--example", name)
+        .join("examples")
+        .join(name)
+}
+
+/// Builds one target of `package` in this test's profile; returns the profile's folder.
+fn cargo_build(package: &str, kind: &str, name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
     let profile_dir = exe
         .parent()
         .and_then(|d| d.parent())
-        .expect("target/<profile>");
-    let bin = profile_dir.join(name);
+        .expect("target/<profile>")
+        .to_path_buf();
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let mut cmd = Command::new(cargo);
-    cmd.args(["build", "-q", "-p", package, "--bin", name]);
+    cmd.args(["build", "-q", "-p", package, kind, name]);
     if profile_dir.file_name().is_some_and(|n| n == "release") {
         cmd.arg("--release");
     }
     let st = cmd.status().expect("running cargo build");
-    assert!(st.success(), "cargo build -p {package} failed");
-    bin
+    assert!(
+        st.success(),
+        "cargo build -p {package} {kind} {name} failed"
+    );
+    profile_dir
 }
 
 /// The daemon's binary, `rtcd`.
@@ -47,6 +67,12 @@ pub fn bench_bin() -> &'static Path {
 pub fn lab_bin() -> &'static Path {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
     BIN.get_or_init(|| built_bin("rtcd-tools", "rtcd-lab"))
+}
+
+/// The bridge's binary, `rtcd-bridge`: rtcd's services to and from Zenoh.
+pub fn bridge_bin() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| built_bin("rtcd-bridge", "rtcd-bridge"))
 }
 
 /// A scratch folder with a configuration of its own instance.

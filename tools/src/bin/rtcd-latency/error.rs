@@ -171,6 +171,19 @@ pub enum LatencyError {
     /// The peer's report could not be written as JSON.
     ReportJson(serde_json::Error),
 
+    // bridge
+    /// --transport zenoh without --listen.
+    ZenohNeedsListen,
+    /// No echo within --wait on a transport.
+    EchoSilent {
+        transport: &'static str,
+        wait_s: f64,
+    },
+    /// A Zenoh session, publisher or subscriber.
+    Zenoh(rtcd_bridge::error::BridgeError),
+    /// The stop signal's handler could not be installed.
+    Signal(String),
+
     // ipc: the transports
     /// rtcd's node or ports of a run.
     Open(IpcError),
@@ -296,6 +309,16 @@ impl fmt::Display for LatencyError {
                 f,
                 "--priority: {priority} is beyond SCHED_FIFO's 1-99 (0: none)"
             ),
+
+            E::ZenohNeedsListen => f.write_str(
+                "--transport zenoh needs --listen, the endpoint the echo on the other host connects to",
+            ),
+            E::EchoSilent { transport, wait_s } => write!(
+                f,
+                "{transport}: no echo within {wait_s} s (is rtcd-latency bridge-echo running there, and for bridged both hosts' rtcd-bridge with the instance's conveyor commands and reports routed?)"
+            ),
+            E::Zenoh(e) => e.fmt(f),
+            E::Signal(e) => f.write_str(e),
 
             E::MeasuringThread => f.write_str("the measuring thread failed"),
             E::Run {
@@ -435,13 +458,16 @@ impl LatencyError {
             | E::PollNeedsTwoCpus
             | E::NoSamples
             | E::Rate { .. }
-            | E::Priority { .. } => EXIT_USAGE,
+            | E::Priority { .. }
+            | E::ZenohNeedsListen => EXIT_USAGE,
             E::NoCyclictest
             | E::Baseline(_)
             | E::NoDaemon { .. }
             | E::Attach(_)
             | E::ReadServices(_)
-            | E::NoCommands { .. } => EXIT_UNAVAILABLE,
+            | E::NoCommands { .. }
+            | E::EchoSilent { .. }
+            | E::Zenoh(_) => EXIT_UNAVAILABLE,
             _ => EXIT_SOFTWARE,
         }
     }

@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod bridge;
 mod closed_loop;
 mod error;
 mod ipc;
@@ -25,6 +26,11 @@ enum Cmd {
     /// One-way and round-trip latency between two processes over rtcd's iceoryx2 services,
     /// bare iceoryx2 and a Unix domain socket, busy-polling and event wake-up.
     Ipc(ipc::IpcArgs),
+    /// Round trip of rtcd's command and report between two hosts through rtcd-bridge, beside
+    /// the same on this host's iceoryx2 and Zenoh's own ping-pong on the same link.
+    Bridge(bridge::BridgeArgs),
+    /// The echo side of `bridge`, on the other host (and started by `bridge` for `local`).
+    BridgeEcho(bridge::EchoArgs),
     /// The echo side of `ipc` (started by it).
     #[command(hide = true)]
     IpcPeer(ipc::peer::PeerArgs),
@@ -36,6 +42,8 @@ fn main() -> ExitCode {
         Cmd::Wakeup(a) => wakeup::run(a),
         Cmd::Loop(a) => closed_loop::run(a),
         Cmd::Ipc(a) => ipc::run(a),
+        Cmd::Bridge(a) => bridge::run(a),
+        Cmd::BridgeEcho(a) => bridge::echo(a),
         Cmd::IpcPeer(a) => ipc::peer::run(a),
     }
 }

@@ -110,7 +110,7 @@ fn parse_sizes(s: &str) -> Result<Vec<SizeInfo>, LatencyError> {
 }
 
 /// Parses a comma-separated list of names, or `all_word` for all of them.
-fn parse_names<T: Copy + PartialEq>(
+pub(crate) fn parse_names<T: Copy + PartialEq>(
     s: &str,
     flag: &'static str,
     all_word: &str,
