@@ -85,7 +85,7 @@ echo "container up: systemd $(in_c systemctl --version | head -1 | awk '{print $
 dump() {
   [ -n "$INIT" ] || return 0
   echo "--- journal of the rtcd units (last 60 lines)" >&2
-  in_c journalctl --no-pager -n 60 -u rtcd -u 'rtcd-actuator@*' -u rtcd-plant >&2 || true
+  in_c journalctl --no-pager -n 60 -u rtcd -u 'rtcd-actuator@*' -u rtcd-plant -u rtcd-bridge >&2 || true
 }
 show() { in_c systemctl show -p "$2" --value "$1"; }
 # wait_for SECONDS WHAT COMMAND...: until the command succeeds.
@@ -136,6 +136,16 @@ assert set(plants) == {"conveyor", "srms"}, plants
 assert all(p["state"] == "Active" and p["cycles"] > 0 for p in plants.values()), plants
 print("rtcd status --json:", {k: (p["state"], p["cycles"], p["overruns"]) for k, p in plants.items()})
 EOF
+
+step "the bridge under systemd: the daemon's status seen through Zenoh"
+in_c sh -c 'printf "instance = \"main\"\nprogress_s = 0\n[zenoh]\nlisten = [\"tcp/127.0.0.1:7447\"]\n[status]\ndaemon_config = \"/etc/rtcd/rtcd.toml\"\n" > /etc/rtcd/bridge.toml'
+in_c systemctl start rtcd-bridge.service || fail "rtcd-bridge.service did not start"
+wait_for 20 "rtcd-bridge active" sh -c "[ \"\$(nsenter -t $INIT -a systemctl is-active rtcd-bridge)\" = active ]"
+wait_for 20 "rtcd-bridge monitor sees both plants Active" sh -c \
+  "nsenter -t $INIT -a rtcd-bridge monitor --connect tcp/127.0.0.1:7447 --once --silence 5s | grep -q 'srms .*Active'"
+in_c rtcd-bridge monitor --connect tcp/127.0.0.1:7447 --once --silence 5s || fail "rtcd-bridge monitor"
+in_c systemctl stop rtcd-bridge.service
+[ "$(show rtcd-bridge ExecMainStatus)" = 0 ] || fail "rtcd-bridge exited $(show rtcd-bridge ExecMainStatus) at stop"
 
 step "structured journal fields and priorities"
 in_c journalctl --no-pager -u rtcd -o json PLANT=srms >"$WORK/journal-srms.json"

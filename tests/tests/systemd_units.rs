@@ -5,12 +5,13 @@
 use std::path::Path;
 use std::process::Command;
 
-use rtcd_tests::{bench_bin, rtcd_bin};
+use rtcd_tests::{bench_bin, bridge_bin, rtcd_bin};
 
-const UNITS: [&str; 3] = [
+const UNITS: [&str; 4] = [
     "rtcd.service",
     "rtcd-plant.service",
     "rtcd-actuator@.service",
+    "rtcd-bridge.service",
 ];
 
 fn analyze_available() -> bool {
@@ -60,6 +61,10 @@ fn units_pass_systemd_analyze_verify() {
             };
             fixed = fixed.replace(&format!("/usr/local/bin/{tool} "), &format!("{target} "));
         }
+        fixed = fixed.replace(
+            "/usr/local/bin/rtcd-bridge ",
+            &format!("{} ", bridge_bin().display()),
+        );
         assert_ne!(fixed, text, "{unit}: no ExecStart path replaced");
         std::fs::write(dir.join(unit), fixed).unwrap();
     }
@@ -69,6 +74,7 @@ fn units_pass_systemd_analyze_verify() {
             "rtcd.service",
             "rtcd-plant.service",
             "rtcd-actuator@conveyor.service",
+            "rtcd-bridge.service",
         ],
     );
     assert!(ok, "systemd-analyze verify found:\n{text}");
