@@ -160,7 +160,8 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
     // sample is half a period old when the daemon reads it, whatever the wake-up jitter.
     let mut ticker = RealTicker::on_grid(period_ns, period_ns / 2);
     let mut stats = PlantStats::default();
-    let latch_ns = u64::from(c.actuator.freshness_periods) * period_ns;
+    let silence_ns =
+        u64::from(c.task.stale_after_periods + c.actuator.freshness_periods) * period_ns;
     let mut held = HeldReport::default();
     let mut faults = SensorFaults::new(world.conveyor.faults);
     let mut last_wake_ns: Option<u64> = None;
@@ -177,7 +178,7 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
         };
         last_wake_ns = Some(tick.wake_ns);
         let t0 = monotonic_ns();
-        let u_v = if held.driving_at(tick.wake_ns, latch_ns, &mut stats.reports) {
+        let u_v = if held.driving_at(tick.wake_ns, silence_ns, &mut stats.reports) {
             held.applied[0]
         } else {
             0.0
@@ -217,11 +218,12 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
 }
 
 /// The drives' newest report as a simulated plant holds it: what they applied, whether they
-/// drive, and when it came. The reports are the simulated plant's wire from the drives: while
-/// they come late the output is held, as a drive's output stage holds it; when they stop for
-/// [`DRIVE_SILENCE_NS`] (and at least the drives' own latch, `actuator.freshness_periods`), the
-/// plant applies no drive output, as a cut wire reads 0 V: on one host the drive died, between
-/// two hosts the link may be cut.
+/// drive, and when it came. The reports are the simulated plant's only wire from the drives:
+/// while they come late the output is held, as a drive's output stage holds it; once they have
+/// been silent for longer than a working rtcd takes to reach the safe output (the daemon's
+/// freshness budget on the plant's samples, `task.stale_after_periods`, then the drive's latch,
+/// `actuator.freshness_periods`), the plant applies no drive output: between two hosts the link
+/// is cut (and the drive beside the daemon has gone safe by then), on one host the drive died.
 #[derive(Default)]
 struct HeldReport {
     applied: [f64; 6],
@@ -233,16 +235,14 @@ struct HeldReport {
     overdue: bool,
 }
 
-/// Reports silent this long: the drives' output is taken as gone, ns.
-pub const DRIVE_SILENCE_NS: u64 = 100_000_000;
-
 /// What a plant counts of its drives' reports.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct ReportCounts {
     pub reports_received: u64,
     pub report_gaps: u64,
-    /// Episodes in which the reports stopped for [`DRIVE_SILENCE_NS`] or longer, so that the
-    /// plant applied no drive output until they came again.
+    /// Episodes in which the reports stopped for longer than the daemon's freshness budget and
+    /// the drive's latch together, so that the plant applied no drive output until they came
+    /// again.
     pub report_timeouts: u64,
 }
 
@@ -266,9 +266,8 @@ impl HeldReport {
     }
 
     /// Whether the drives drive now: they said so in their newest report, and that report is
-    /// younger than [`DRIVE_SILENCE_NS`] and the drives' latch `latch_ns`.
-    fn driving_at(&mut self, now_ns: u64, latch_ns: u64, counts: &mut ReportCounts) -> bool {
-        let silence_ns = latch_ns.max(DRIVE_SILENCE_NS);
+    /// no older than `silence_ns`.
+    fn driving_at(&mut self, now_ns: u64, silence_ns: u64, counts: &mut ReportCounts) -> bool {
         let overdue = self.rx_ns != 0 && now_ns.saturating_sub(self.rx_ns) > silence_ns;
         if overdue && !self.overdue {
             counts.report_timeouts += 1;
@@ -317,7 +316,8 @@ fn srms_arm(
     let mut lag = LatencyHistogram::default();
     let mut keep_up = KeepUp::default();
     let mut held = HeldReport::default();
-    let latch_ns = u64::from(cfg.srms.actuator.freshness_periods) * period_ns;
+    let silence_ns =
+        u64::from(t.stale_after_periods + cfg.srms.actuator.freshness_periods) * period_ns;
     let mut faults = SensorFaults::new(world.faults);
     // The time the arm's physics stands at, ns (CLOCK_MONOTONIC): the first tick's deadline.
     let mut physics_ns: Option<u64> = None;
@@ -351,7 +351,7 @@ fn srms_arm(
             // A late tick: the periods it missed pass for the arm too, with what the drives
             // report now (they kept running while this process did not).
             held.take(&mut reports, tick.wake_ns, &mut stats.reports);
-            let driving = held.driving_at(tick.wake_ns, latch_ns, &mut stats.reports);
+            let driving = held.driving_at(tick.wake_ns, silence_ns, &mut stats.reports);
             if !integrate(&mut arm, &held.applied, driving, due, &mut stats) {
                 break;
             }
@@ -374,7 +374,7 @@ fn srms_arm(
         held.take(&mut reports, monotonic_ns(), &mut stats.reports);
         // The coming period, ahead of its tick, unless a stall is still being caught up.
         if owed == 0 {
-            let driving = held.driving_at(monotonic_ns(), latch_ns, &mut stats.reports);
+            let driving = held.driving_at(monotonic_ns(), silence_ns, &mut stats.reports);
             failed = !integrate(&mut arm, &held.applied, driving, 1, &mut stats);
             physics_ns = Some(at + period_ns);
         }
@@ -482,24 +482,18 @@ mod tests {
             overdue: false,
         };
         let mut counts = ReportCounts::default();
-        let latch_ns = 3_000_000;
+        let silence_ns = 5_000_000;
         // Late, but within the silence: the output is held.
-        assert!(held.driving_at(1_000_000 + 50_000_000, latch_ns, &mut counts));
+        assert!(held.driving_at(1_000_000 + silence_ns, silence_ns, &mut counts));
         assert_eq!(counts.report_timeouts, 0);
         // Silent past it: no drive output, counted once however long it lasts.
-        let gone = 1_000_000 + DRIVE_SILENCE_NS + 1;
-        assert!(!held.driving_at(gone, latch_ns, &mut counts));
-        assert!(!held.driving_at(gone + 1_000_000_000, latch_ns, &mut counts));
+        let gone = 1_000_000 + silence_ns + 1;
+        assert!(!held.driving_at(gone, silence_ns, &mut counts));
+        assert!(!held.driving_at(gone + 1_000_000_000, silence_ns, &mut counts));
         assert_eq!(counts.report_timeouts, 1);
-        // A latch longer than the silence is waited for.
-        let mut slow = HeldReport {
-            overdue: false,
-            ..held
-        };
-        assert!(slow.driving_at(gone, 2 * DRIVE_SILENCE_NS, &mut counts));
         // Never a report: not driving, and not a timeout.
         let mut none = HeldReport::default();
-        assert!(!none.driving_at(gone, latch_ns, &mut counts));
+        assert!(!none.driving_at(gone, silence_ns, &mut counts));
         assert_eq!(counts.report_timeouts, 1);
     }
 }
