@@ -182,3 +182,66 @@ fn lying_sensors_and_their_detection_allocate_nothing() {
     }
     assert!(faulted > 0);
 }
+
+/// The sonar's per-ping path in a real channel allocates nothing: the simulated array over a
+/// reflecting ground with a side wall, ambient noise and drifting air renders each ping (the
+/// noise-free part again every ping, as the temperature moves), and the sonar task's beam
+/// former locates it with that ping's measured temperature, multipath rule included.
+#[test]
+fn sonar_pings_over_ground_in_drifting_air_allocate_nothing() {
+    use rtcd::tasks::sonar::Locator;
+    use rtcd_hal::wire::SonarDetections;
+    use rtcd_sim::sonar::{Reflector, Scene, SonarConfig, SonarSim, Surface};
+    let mut sim = SonarSim::new(SonarConfig {
+        surfaces: vec![Surface::ground(0.3, 0.5), Surface::side_wall(-1.5, 0.7)],
+        ambient_noise_rms_lsb: 2.0,
+        temperature_drift_c: 3.0,
+        temperature_drift_period_s: 4.0,
+        ..SonarConfig::default()
+    })
+    .unwrap();
+    let scene = Scene {
+        reflectors: vec![
+            Reflector {
+                range_m: 2.0,
+                bearing_rad: 0.5,
+                strength: 400.0,
+            },
+            Reflector {
+                range_m: 3.1,
+                bearing_rad: -0.3,
+                strength: 900.0,
+            },
+        ],
+    };
+    let mut locator = Locator::new().unwrap();
+    let mut frame = vec![0i16; sim.frame_len()];
+    let mut msg = SonarDetections::default();
+    let mut ping = |ping: u64, sim: &mut SonarSim, locator: &mut Locator| {
+        let air_c = sim
+            .render(&scene, ping, &mut frame)
+            .unwrap()
+            .measured_air_temperature_c;
+        locator.locate(ping, ping, air_c, &frame, &mut msg).unwrap();
+        (air_c, msg.n)
+    };
+    ping(0, &mut sim, &mut locator);
+    let ((found, first_c, last_c), n) = watched(|| {
+        let (mut found, mut first_c, mut last_c) = (0u32, f64::NAN, f64::NAN);
+        for p in 1..=20 {
+            let (air_c, k) = ping(p, &mut sim, &mut locator);
+            found += k;
+            if p == 1 {
+                first_c = air_c;
+            }
+            last_c = air_c;
+        }
+        (found, first_c, last_c)
+    });
+    assert_eq!(n, 0, "{n} allocations in 20 pings");
+    assert!(found > 0, "the pings must find their echoes");
+    assert!(
+        (last_c - first_c).abs() > 0.5,
+        "the air must have moved: {first_c} -> {last_c} C"
+    );
+}

@@ -2,7 +2,7 @@
 //! (target: at most 2 ms on one core).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use rtcd_control::beamformer::{Beamformer, BeamformerConfig, Detections, Method};
+use rtcd_control::beamformer::{Beamformer, BeamformerConfig, Detections, Method, Pulse};
 use rtcd_sim::sonar::{Reflector, Scene, SonarConfig, SonarSim};
 use std::hint::black_box;
 
@@ -13,8 +13,7 @@ fn config_for(sim: &SonarSim, method: Method) -> BeamformerConfig {
         carrier_hz: s.carrier_hz,
         sample_rate_hz: s.sample_rate_hz,
         samples_per_channel: s.samples_per_channel,
-        speed_of_sound_m_per_s: s.speed_of_sound_m_per_s(),
-        absorption_db_per_m: s.absorption_db_per_m(),
+        pulse: Pulse::Transmitted(s.excitation),
         element_radius_m: s.element_radius_m,
         transmitter_radius_m: s.transmitter_radius_m,
         method,
@@ -62,10 +61,16 @@ fn bench(c: &mut Criterion) {
         ),
     ];
     for (name, scene) in scenes {
-        sim.render(&scene, 1, &mut frame).expect("render");
+        let air_c = sim
+            .render(&scene, 1, &mut frame)
+            .expect("render")
+            .measured_air_temperature_c;
         let mut bf = Beamformer::new(config_for(&sim, Method::WidebandDas)).expect("beamformer");
         c.bench_function(&format!("beamformer_16x14600_{name}"), |b| {
-            b.iter(|| bf.process(black_box(&frame), &mut out).expect("process"))
+            b.iter(|| {
+                bf.process(black_box(&frame), air_c, &mut out)
+                    .expect("process")
+            })
         });
     }
 }

@@ -69,15 +69,27 @@
 //!
 //! The default burst cannot use a wider band: a Q = 20 transducer passes about 2 kHz. A vernier
 //! geometry (two spacings) is supported by the same code since the beam is evaluated from
-//! element positions; a 30-50 kHz chirp ([`Pulse::Chirp`]) resolves the ambiguity from the
+//! element positions; a 30-50 kHz chirp ([`Waveform::Chirp`]) resolves the ambiguity from the
 //! envelope with a much wider margin (range resolution c / 2B = 8.6 mm instead of about 10 cm)
 //! but needs a wideband electrostatic emitter. Neither was put through the Monte Carlo.
+//!
+//! The air: the replica is the transmit waveform of [`rtcd_hal::sonar_waveform`] (the one the
+//! array transmits), never a pulse taken from a simulator; the speed of sound and the absorption
+//! come from each frame's measured air temperature ([`Beamformer::process`]), since 5 C off the
+//! assumed air costs 10 x the Cramer-Rao bound in bearing at 20 dB (`rtcd-lab reproduce sonar`:
+//! 0.23 deg assumed, 0.032 deg = 1.41 x CRB on a +-0.5 C sensor). Multipath: bounces off a
+//! horizontal surface and their aliases are dropped by the rule in [`Beamformer::process`]
+//! (met at -6 dB; at 0 dB 84.5 % of pings are clean, short of the 99 % aimed at).
 //!
 //! Limits: the blind zone (`min_range_m`, default 0.5 m) covers the transmit crosstalk; several
 //! echoes at one range can still lock together onto a grating lobe (tested against by shifting
 //! the fitted set by whole grating periods and keeping the least residual); strength assumes the
 //! reflector on the beam's axis model (piston directivity, spherical spreading, absorption).
 
+use rtcd_hal::air::{air_absorption_db_per_m, air_temperature_ok, speed_of_sound_m_per_s};
+use rtcd_hal::sonar_waveform::{
+    transmit_receive_pulse, Waveform, WaveformError, CARRIER_HZ, DEFAULT_WAVEFORM,
+};
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 use std::f64::consts::PI;
@@ -87,6 +99,9 @@ use std::sync::Arc;
 pub const MAX_DETECTIONS: usize = 16;
 /// Most elements the beam former accepts.
 pub const MAX_ELEMENTS: usize = 64;
+/// A detection this much weaker (dB) than one it overlaps within the multipath window is taken
+/// for what the fit of that echo and its bounces left behind.
+const MULTIPATH_RESIDUE_DB: f64 = 10.0;
 /// Most echo candidates examined per ping.
 const MAX_CANDIDATES: usize = 48;
 
@@ -104,14 +119,9 @@ pub enum Method {
 /// The transmit-receive pulse the matched filter is built from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Pulse {
-    /// `cycles` cycles at the carrier through two resonators of quality `q` (transmitter, receiver).
-    Burst { cycles: u32, q: f64 },
-    /// Linear chirp `start_hz` to `end_hz` over `duration_s`, 10% cosine taper, flat transducers.
-    Chirp {
-        start_hz: f64,
-        end_hz: f64,
-        duration_s: f64,
-    },
+    /// The array's transmit waveform through its transducers, built from the one definition in
+    /// [`rtcd_hal::sonar_waveform`] (the waveform the array transmits).
+    Transmitted(Waveform),
     /// A measured pulse at the ADC rate, starting at the start of the drive.
     Measured(Vec<f64>),
 }
@@ -124,9 +134,12 @@ pub struct BeamformerConfig {
     pub carrier_hz: f64,
     pub sample_rate_hz: f64,
     pub samples_per_channel: usize,
-    pub speed_of_sound_m_per_s: f64,
-    /// Air absorption at the carrier (for the strength estimate).
-    pub absorption_db_per_m: f64,
+    /// The air temperature the search grid is laid out for, C; each frame's measured
+    /// temperature sets the speed of sound and absorption [`Beamformer::process`] uses.
+    pub nominal_air_temperature_c: f64,
+    /// Humidity and pressure assumed for the absorption (strength estimate only).
+    pub relative_humidity_pct: f64,
+    pub pressure_pa: f64,
     pub pulse: Pulse,
     /// Piston radii for the directivity correction of the strength (0: omnidirectional).
     pub element_radius_m: f64,
@@ -145,24 +158,25 @@ pub struct BeamformerConfig {
     pub max_dynamic_range_db: f64,
     /// Echoes fitted per candidate range (1 disables the multi-echo fit).
     pub max_echoes_per_range: usize,
+    /// How far behind an echo its bounces off a horizontal surface (ground, ceiling) and their
+    /// grating-lobe aliases are looked for and dropped, m (0: none dropped). See
+    /// [`Beamformer::process`].
+    pub multipath_window_m: f64,
 }
 
 impl Default for BeamformerConfig {
     /// 16 elements 2 lambda apart at 20 C, 16-cycle burst with Q 20, 500 kHz, 14,600 samples.
     fn default() -> Self {
-        let c = 331.3 * (1.0f64 + 20.0 / 273.15).sqrt();
-        let lambda = c / 40_000.0;
+        let lambda = speed_of_sound_m_per_s(20.0) / CARRIER_HZ;
         BeamformerConfig {
             element_positions_m: (0..16).map(|i| (i as f64 - 7.5) * 2.0 * lambda).collect(),
-            carrier_hz: 40_000.0,
+            carrier_hz: CARRIER_HZ,
             sample_rate_hz: 500_000.0,
             samples_per_channel: 14_600,
-            speed_of_sound_m_per_s: c,
-            absorption_db_per_m: 1.32,
-            pulse: Pulse::Burst {
-                cycles: 16,
-                q: 20.0,
-            },
+            nominal_air_temperature_c: 20.0,
+            relative_humidity_pct: 50.0,
+            pressure_pa: 101_325.0,
+            pulse: Pulse::Transmitted(DEFAULT_WAVEFORM),
             element_radius_m: 0.003,
             transmitter_radius_m: 0.005,
             method: Method::WidebandDas,
@@ -173,6 +187,7 @@ impl Default for BeamformerConfig {
             min_array_snr_db: 12.0,
             max_dynamic_range_db: 20.0,
             max_echoes_per_range: 3,
+            multipath_window_m: 0.35,
         }
     }
 }
@@ -235,6 +250,18 @@ impl Detections {
         self.noise_rms = 0.0;
         self.overflowed = false;
     }
+    /// Keeps the detections whose `keep` entry is true, in order.
+    fn retain(&mut self, keep: &[bool; MAX_DETECTIONS]) {
+        let mut w = 0;
+        for (r, k) in keep.iter().enumerate().take(self.len) {
+            if *k {
+                self.items[w] = self.items[r];
+                w += 1;
+            }
+        }
+        self.len = w;
+    }
+
     fn push(&mut self, d: Detection) {
         if self.len < MAX_DETECTIONS {
             self.items[self.len] = d;
@@ -270,46 +297,23 @@ fn piston(k: f64, a: f64, angle: f64) -> f64 {
     }
 }
 
-fn resonate(x: &mut [f64], f_res_hz: f64, q: f64, fs_hz: f64) {
-    let w = 2.0 * PI * f_res_hz;
-    let k = w / (PI * f_res_hz / fs_hz).tan();
-    let a = w / q;
-    let d = k * k + a * k + w * w;
-    let b0 = a * k / d;
-    let a1 = (2.0 * w * w - 2.0 * k * k) / d;
-    let a2 = (k * k - a * k + w * w) / d;
-    let (mut x1, mut x2, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0);
-    for v in x.iter_mut() {
-        let x0 = *v;
-        let y0 = b0 * (x0 - x2) - a1 * y1 - a2 * y2;
-        x2 = x1;
-        x1 = x0;
-        y2 = y1;
-        y1 = y0;
-        *v = y0;
-    }
-}
-
 /// What the beam former refused, in kind; `Display` gives the one-line text. Built without
 /// allocating, as `process` runs in the cycle.
 #[derive(Debug, Clone, PartialEq)]
 pub enum BeamformerError {
     /// A measured pulse that is too short, too long or not finite.
     MeasuredPulse,
-    /// A tone burst's cycle count or quality factor.
-    Burst { cycles: u32, q: f64 },
-    /// A chirp's frequencies or duration.
-    Chirp,
-    /// A model pulse with no energy.
-    EmptyPulse,
+    /// The transmit waveform cannot be rendered (its one-line reason).
+    Waveform(WaveformError),
     /// The element count or positions.
     Elements { n: usize },
     /// The carrier against the sample rate.
     Carrier,
     /// The samples per channel of a frame.
     SamplesPerChannel { samples: usize },
-    /// The speed of sound or the absorption.
-    Medium,
+    /// An air temperature (nominal or a frame's measurement) that is not finite or outside
+    /// the models' range, or a humidity or pressure out of range.
+    Air { temperature_c: f64 },
     /// The range and bearing limits, the thresholds or the radii.
     Limits,
     /// An aperture under a quarter wavelength.
@@ -334,11 +338,7 @@ impl std::fmt::Display for BeamformerError {
         f.write_str("beamformer: ")?;
         match self {
             E::MeasuredPulse => f.write_str("measured pulse must have 4 to 100000 finite samples"),
-            E::Burst { cycles, q } => {
-                write!(f, "burst of {cycles} cycles with Q {q} is out of range")
-            }
-            E::Chirp => f.write_str("chirp frequencies or duration out of range"),
-            E::EmptyPulse => f.write_str("model pulse is empty"),
+            E::Waveform(e) => write!(f, "transmit waveform: {e}"),
             E::Elements { n } => write!(
                 f,
                 "{n} elements; need 2 to {MAX_ELEMENTS} finite positions within 1 m"
@@ -347,7 +347,10 @@ impl std::fmt::Display for BeamformerError {
             E::SamplesPerChannel { samples } => {
                 write!(f, "{samples} samples per channel is out of range")
             }
-            E::Medium => f.write_str("speed of sound or absorption out of range"),
+            E::Air { temperature_c } => write!(
+                f,
+                "air temperature {temperature_c} C (or humidity, pressure) out of range"
+            ),
             E::Limits => {
                 f.write_str("range limits, bearing limit, thresholds or radii out of range")
             }
@@ -369,73 +372,24 @@ impl std::fmt::Display for BeamformerError {
 
 impl std::error::Error for BeamformerError {}
 
-/// The model pulse at `fs_hz` (computed 8 times oversampled, like the simulator).
+/// The replica pulse at `fs_hz`: the transmitted waveform's transmit-receive pulse computed 8
+/// times oversampled and taken at the ADC rate (as the array's echoes are rendered), or the
+/// measured one.
 fn model_pulse(pulse: &Pulse, f0: f64, fs_hz: f64) -> Result<Vec<f64>, BeamformerError> {
     const FINE: usize = 8;
-    let ffs = fs_hz * FINE as f64;
-    let fine: Vec<f64> = match *pulse {
-        Pulse::Measured(ref p) => {
+    match pulse {
+        Pulse::Measured(p) => {
             if p.len() < 4 || p.len() > 100_000 || p.iter().any(|v| !v.is_finite()) {
                 return Err(BeamformerError::MeasuredPulse);
             }
-            return Ok(p.clone());
+            Ok(p.clone())
         }
-        Pulse::Burst { cycles, q } => {
-            if cycles == 0 || cycles > 1000 || !(q > 0.5 && q < 1000.0) {
-                return Err(BeamformerError::Burst { cycles, q });
-            }
-            let drive_s = cycles as f64 / f0;
-            let n = ((drive_s + 14.0 * q / (PI * f0)) * ffs).ceil() as usize + 1;
-            let mut x: Vec<f64> = (0..n)
-                .map(|i| {
-                    if (i as f64) / ffs < drive_s {
-                        (2.0 * PI * f0 * i as f64 / ffs).sin()
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-            resonate(&mut x, f0, q, ffs);
-            resonate(&mut x, f0, q, ffs);
-            x
+        Pulse::Transmitted(w) => {
+            let fine = transmit_receive_pulse(w, f0, fs_hz * FINE as f64)
+                .map_err(BeamformerError::Waveform)?;
+            Ok(fine.iter().step_by(FINE).copied().collect())
         }
-        Pulse::Chirp {
-            start_hz,
-            end_hz,
-            duration_s,
-        } => {
-            if !(start_hz > 0.0
-                && end_hz > 0.0
-                && start_hz < fs_hz / 2.0
-                && end_hz < fs_hz / 2.0
-                && duration_s > 0.0
-                && duration_s < 0.01)
-            {
-                return Err(BeamformerError::Chirp);
-            }
-            let n = (duration_s * ffs).ceil() as usize;
-            let rate = (end_hz - start_hz) / duration_s;
-            let taper = 0.1 * duration_s;
-            (0..n)
-                .map(|i| {
-                    let t = i as f64 / ffs;
-                    let w = if t < taper {
-                        0.5 - 0.5 * (PI * t / taper).cos()
-                    } else if t > duration_s - taper {
-                        0.5 - 0.5 * (PI * (duration_s - t) / taper).cos()
-                    } else {
-                        1.0
-                    };
-                    w * (2.0 * PI * (start_hz * t + 0.5 * rate * t * t)).sin()
-                })
-                .collect()
-        }
-    };
-    let peak = fine.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    if peak.is_nan() || peak <= 0.0 {
-        return Err(BeamformerError::EmptyPulse);
     }
-    Ok(fine.iter().step_by(FINE).map(|v| v / peak).collect())
 }
 
 /// Catmull-Rom interpolation of `x` at fractional index `p` (0 outside).
@@ -512,12 +466,19 @@ pub struct Beamformer {
     grating_period_u: f64,
     /// lambda / aperture: the main lobe's null-to-peak width in u.
     beamwidth_u: f64,
-    /// Range offsets (m) at which the coarse grid is evaluated (several for short pulses).
-    r_offsets: [f64; 5],
+    /// Range offsets (baseband lags) at which the coarse grid is evaluated (several for short
+    /// pulses).
+    r_offset_lags: [f64; 5],
     r_offset_count: usize,
     /// Delay spread across the aperture at the widest bearing, baseband lags.
     spread_lags: usize,
     noise_var: f64,
+    aperture_m: f64,
+    mean_gap_m: f64,
+    /// The air of the frame being processed: its measured temperature and what follows from it.
+    air_temperature_c: f64,
+    c_m_per_s: f64,
+    absorption_db_per_m: f64,
 }
 
 impl std::fmt::Debug for Beamformer {
@@ -556,11 +517,17 @@ impl Beamformer {
                 samples: cfg.samples_per_channel,
             });
         }
-        let c = cfg.speed_of_sound_m_per_s;
-        let medium_ok = c > 200.0 && c < 500.0 && (0.0..100.0).contains(&cfg.absorption_db_per_m);
-        if !medium_ok {
-            return Err(BeamformerError::Medium);
+        let t_nom = cfg.nominal_air_temperature_c;
+        let air_ok = air_temperature_ok(t_nom)
+            && (0.0..=100.0).contains(&cfg.relative_humidity_pct)
+            && cfg.pressure_pa > 50_000.0
+            && cfg.pressure_pa < 120_000.0;
+        if !air_ok {
+            return Err(BeamformerError::Air {
+                temperature_c: t_nom,
+            });
         }
+        let c = speed_of_sound_m_per_s(t_nom);
         let limits_ok = cfg.min_range_m >= 0.0
             && cfg.max_range_m > cfg.min_range_m
             && cfg.max_range_m < 100.0
@@ -571,6 +538,7 @@ impl Beamformer {
             && cfg.min_array_snr_db.is_finite()
             && cfg.max_dynamic_range_db > 0.0
             && (1..=8).contains(&cfg.max_echoes_per_range)
+            && (0.0..2.0).contains(&cfg.multipath_window_m)
             && cfg.element_radius_m >= 0.0
             && cfg.transmitter_radius_m >= 0.0;
         if !limits_ok {
@@ -578,9 +546,9 @@ impl Beamformer {
         }
         // Front end: decimation and low-pass for the pulse's band.
         let half_band_hz = match cfg.pulse {
-            Pulse::Chirp {
+            Pulse::Transmitted(Waveform::Chirp {
                 start_hz, end_hz, ..
-            } => (start_hz - f0).abs().max((end_hz - f0).abs()) + 2000.0,
+            }) => (start_hz - f0).abs().max((end_hz - f0).abs()) + 2000.0,
             _ => 3000.0,
         };
         let decim = ((fs / (2.6 * half_band_hz)).floor() as usize).clamp(1, 25);
@@ -699,19 +667,15 @@ impl Beamformer {
         let hw = (0..tmpl_len)
             .find(|s| acf[tmpl_len + s].norm() < 0.7)
             .unwrap_or(tmpl_len) as f64;
-        let lag_m = c / (2.0 * bb);
-        let (r_offsets, r_offset_count) = if hw < 3.0 {
-            ([-hw, -0.5 * hw, 0.0, 0.5 * hw, hw].map(|v| v * lag_m), 5)
+        let (r_offset_lags, r_offset_count) = if hw < 3.0 {
+            ([-hw, -0.5 * hw, 0.0, 0.5 * hw, hw], 5)
         } else {
             ([0.0; 5], 1)
         };
         let u_max = cfg.max_bearing_rad.sin();
         let grid_len = (2.0 * u_max / u_step).ceil() as usize + 1;
         let mean_gap = aperture / (n as f64 - 1.0);
-        let lobe_width_u = (0.75 * lambda / mean_gap)
-            .min(3.0 * lambda / aperture)
-            .max(2.0 * lambda / aperture);
-        Ok(Beamformer {
+        let mut bf = Beamformer {
             n,
             x,
             decim,
@@ -740,18 +704,62 @@ impl Beamformer {
             grid_env: vec![0.0; grid_len],
             u_step,
             u_max,
-            k_rad_per_m: 2.0 * PI * f0 / c,
+            k_rad_per_m: 0.0,
             bb_rate_hz: bb,
             sum_x2,
-            lobe_width_u,
-            beamwidth_u: lambda / aperture,
-            grating_period_u: lambda / mean_gap,
-            r_offsets,
+            lobe_width_u: 0.0,
+            beamwidth_u: 0.0,
+            grating_period_u: 0.0,
+            r_offset_lags,
             r_offset_count,
-            spread_lags: (aperture * u_max / c * bb).ceil() as usize + 1,
+            spread_lags: 0,
             noise_var: 0.0,
+            aperture_m: aperture,
+            mean_gap_m: mean_gap,
+            air_temperature_c: f64::NAN,
+            c_m_per_s: c,
+            absorption_db_per_m: 0.0,
             cfg,
-        })
+        };
+        bf.set_air(t_nom)?;
+        Ok(bf)
+    }
+
+    /// The air of the next frames: speed of sound, absorption and every figure that scales with
+    /// the wavelength, from the measured air temperature. Scalars only: allocates nothing.
+    pub fn set_air(&mut self, air_temperature_c: f64) -> Result<(), BeamformerError> {
+        if !air_temperature_ok(air_temperature_c) {
+            return Err(BeamformerError::Air {
+                temperature_c: air_temperature_c,
+            });
+        }
+        if air_temperature_c == self.air_temperature_c {
+            return Ok(());
+        }
+        let c = speed_of_sound_m_per_s(air_temperature_c);
+        let f0 = self.cfg.carrier_hz;
+        let lambda = c / f0;
+        self.air_temperature_c = air_temperature_c;
+        self.c_m_per_s = c;
+        self.absorption_db_per_m = air_absorption_db_per_m(
+            f0,
+            air_temperature_c,
+            self.cfg.relative_humidity_pct,
+            self.cfg.pressure_pa,
+        );
+        self.k_rad_per_m = 2.0 * PI * f0 / c;
+        self.beamwidth_u = lambda / self.aperture_m;
+        self.grating_period_u = lambda / self.mean_gap_m;
+        self.lobe_width_u = (0.75 * lambda / self.mean_gap_m)
+            .min(3.0 * lambda / self.aperture_m)
+            .max(2.0 * lambda / self.aperture_m);
+        self.spread_lags = (self.aperture_m * self.u_max / c * self.bb_rate_hz).ceil() as usize + 1;
+        Ok(())
+    }
+
+    /// The speed of sound of the current air, m/s.
+    pub fn speed_of_sound_m_per_s(&self) -> f64 {
+        self.c_m_per_s
     }
 
     pub fn config(&self) -> &BeamformerConfig {
@@ -768,9 +776,30 @@ impl Beamformer {
         self.bb_rate_hz
     }
 
-    /// Processes one ping: fills `out` with its echoes, strongest first within each range.
-    pub fn process(&mut self, frame: &[i16], out: &mut Detections) -> Result<(), BeamformerError> {
+    /// Processes one ping in air of the measured temperature `air_temperature_c`: fills `out`
+    /// with its echoes, strongest first within each range.
+    ///
+    /// Multipath: an echo that also comes back by a horizontal surface below or above the line
+    /// array (the ground) arrives again 2 to 15 cm later in range: out by the surface and back
+    /// directly at the echo's own bearing, back by the surface from the surface's image of the
+    /// reflector, at `sin(bearing') = sin(bearing) r / (r + 2 behind)` (that image sits out of the
+    /// array's plane, so the line array sees it at a smaller cone angle), and twice by it further
+    /// behind, between the two. Those arrivals overlap the direct echo's pulse and the fit of
+    /// the mixture can also land on a grating lobe of them. So a detection `behind` 1 cm to
+    /// `multipath_window_m` behind another whose `sin(bearing)` lies between the two predicted
+    /// cones (within 0.75 beamwidth) is taken for its bounce and dropped, whatever its strength,
+    /// and a weaker detection up to that far behind (or 3 cm in front) within 2 beamwidths of a
+    /// whole number of grating periods from that span, for an ambiguity alias, and one more
+    /// than 10 dB weaker there anywhere, for what the fit of the mixture left over. A real reflector in that thin cone a few cm behind
+    /// another is dropped with the bounces: the one in front still stands for both.
+    pub fn process(
+        &mut self,
+        frame: &[i16],
+        air_temperature_c: f64,
+        out: &mut Detections,
+    ) -> Result<(), BeamformerError> {
         out.clear();
+        self.set_air(air_temperature_c)?;
         self.front_end(frame)?;
         out.noise_rms = self.noise_var.sqrt();
         let nvar = self.noise_var.max(1e-30);
@@ -807,8 +836,7 @@ impl Beamformer {
             if s < thr as f64 {
                 continue;
             }
-            let r0 =
-                self.centroid_lag(l0) / self.bb_rate_hz * self.cfg.speed_of_sound_m_per_s / 2.0;
+            let r0 = self.centroid_lag(l0) / self.bb_rate_hz * self.c_m_per_s / 2.0;
             let count = self.fit_range(r0, l0, thr as f64, &mut echoes);
             for e in echoes.iter().take(count) {
                 let det = self.to_detection(e);
@@ -822,12 +850,54 @@ impl Beamformer {
                 }
             }
         }
+        if self.cfg.multipath_window_m > 0.0 {
+            self.drop_multipath(out);
+        }
         Ok(())
     }
 
+    /// Drops the detections that are bounces, or aliases of bounces, of another one in front
+    /// (the rule in [`Self::process`]'s docs). Allocates nothing.
+    fn drop_multipath(&self, out: &mut Detections) {
+        let mut keep = [true; MAX_DETECTIONS];
+        let d = out.as_slice();
+        let tol = 0.75 * self.beamwidth_u;
+        // An alias's fit is pulled by the echo it overlaps: a wider window around the lobe.
+        let alias_tol = 2.0 * self.beamwidth_u;
+        let period = self.grating_period_u;
+        for (i, b) in d.iter().enumerate() {
+            let ub = b.bearing_rad.sin();
+            for (j, f) in d.iter().enumerate() {
+                if i == j || !keep[j] {
+                    continue;
+                }
+                let behind = b.range_m - f.range_m;
+                if behind > self.cfg.multipath_window_m || behind < -0.03 {
+                    continue;
+                }
+                // The span of cones the bounces of `f` arrive from, at `b`'s range.
+                let uf = f.bearing_rad.sin();
+                let u_image = uf * f.range_m / (f.range_m + 2.0 * behind.max(0.0));
+                let (lo, hi) = (uf.min(u_image) - tol, uf.max(u_image) + tol);
+                let bounce = behind >= 0.01 && (lo..=hi).contains(&ub);
+                // Far weaker and overlapping: what the fit of the mixture left over.
+                let residue = b.snr_db < f.snr_db - MULTIPATH_RESIDUE_DB;
+                let alias = b.snr_db < f.snr_db
+                    && [-3.0f64, -2.0, -1.0, 1.0, 2.0, 3.0].iter().any(|m| {
+                        let ua = ub - m * period;
+                        ua >= lo - alias_tol + tol && ua <= hi + alias_tol - tol
+                    });
+                if bounce || alias || residue {
+                    keep[i] = false;
+                    break;
+                }
+            }
+        }
+        out.retain(&keep);
+    }
+
     fn search_lags(&self) -> (usize, usize) {
-        let to_lag =
-            |r: f64| (2.0 * r / self.cfg.speed_of_sound_m_per_s * self.bb_rate_hz) as usize;
+        let to_lag = |r: f64| (2.0 * r / self.c_m_per_s * self.bb_rate_hz) as usize;
         let lo = to_lag(self.cfg.min_range_m).max(2);
         let hi = to_lag(self.cfg.max_range_m).min(self.m.saturating_sub(2));
         (lo, hi.max(lo))
@@ -894,7 +964,7 @@ impl Beamformer {
     /// Exact two-way delays for (r, u) at each element, in baseband samples, into `tau_buf`.
     #[inline]
     fn delays(&mut self, r: f64, u: f64) {
-        let c = self.cfg.speed_of_sound_m_per_s;
+        let c = self.c_m_per_s;
         let k = self.bb_rate_hz / c;
         for (t, x) in self.tau_buf.iter_mut().zip(&self.x) {
             let back = (r * r - 2.0 * r * x * u + x * x).sqrt();
@@ -995,7 +1065,7 @@ impl Beamformer {
                 let mut r_best = r0;
                 let mut p_best = -1.0;
                 for oi in 0..self.r_offset_count {
-                    let rr = r0 + self.r_offsets[oi];
+                    let rr = r0 + self.r_offset_lags[oi] * self.c_m_per_s / (2.0 * self.bb_rate_hz);
                     let mut pmax = 0.0f64;
                     for i in 0..len {
                         let u = -self.u_max + i as f64 * step;
@@ -1043,8 +1113,8 @@ impl Beamformer {
         };
         let span = if start.is_some() { 0.5 * step } else { step };
         u = self.golden(u - span, u + span, 14, |s, uu| s.pow_at(r, uu, narrow));
-        let dr = 2.5 / self.bb_rate_hz * self.cfg.speed_of_sound_m_per_s / 2.0
-            * if start.is_some() { 0.5 } else { 1.0 };
+        let dr =
+            2.5 / self.bb_rate_hz * self.c_m_per_s / 2.0 * if start.is_some() { 0.5 } else { 1.0 };
         r = self.golden(r - dr, r + dr, 14, |s, rr| s.pow_at(rr, u, None));
         u = self.golden(u - 0.25 * step, u + 0.25 * step, 10, |s, uu| {
             s.pow_at(r, uu, narrow)
@@ -1301,11 +1371,9 @@ impl Beamformer {
         let d = piston(k, self.cfg.transmitter_radius_m, theta)
             * piston(k, self.cfg.element_radius_m, theta);
         let path = 2.0 * e.range_m;
-        let strength = sig.sqrt()
-            * e.range_m
-            * e.range_m
-            * 10f64.powf(self.cfg.absorption_db_per_m * path / 20.0)
-            / d.abs().max(1e-3);
+        let strength =
+            sig.sqrt() * e.range_m * e.range_m * 10f64.powf(self.absorption_db_per_m * path / 20.0)
+                / d.abs().max(1e-3);
         Detection {
             range_m: e.range_m,
             bearing_rad: theta,
@@ -1319,9 +1387,11 @@ impl Beamformer {
     /// Beam patterns at `range_m` for plots: normalised powers of the narrowband (phase-only,
     /// snapshot at the echo peak), envelope and coherent wideband beams at each `sin(bearing)` in
     /// `u_grid`. Runs the front end on `frame` (no detection).
+    #[allow(clippy::too_many_arguments)]
     pub fn beam_patterns(
         &mut self,
         frame: &[i16],
+        air_temperature_c: f64,
         range_m: f64,
         u_grid: &[f64],
         narrowband: &mut [f64],
@@ -1339,9 +1409,10 @@ impl Beamformer {
         {
             return Err(BeamformerError::PatternRange);
         }
+        self.set_air(air_temperature_c)?;
         self.front_end(frame)?;
         // Snapshot lag: the peak of S near the range.
-        let l_nom = (2.0 * range_m / self.cfg.speed_of_sound_m_per_s * self.bb_rate_hz) as usize;
+        let l_nom = (2.0 * range_m / self.c_m_per_s * self.bb_rate_hz) as usize;
         let a = l_nom.saturating_sub(self.tmpl_len / 4);
         let b = (l_nom + self.tmpl_len / 4).min(self.m - 1);
         let l0 = (a..=b)
@@ -1498,8 +1569,7 @@ mod tests {
             carrier_hz: s.carrier_hz,
             sample_rate_hz: s.sample_rate_hz,
             samples_per_channel: s.samples_per_channel,
-            speed_of_sound_m_per_s: s.speed_of_sound_m_per_s(),
-            absorption_db_per_m: s.absorption_db_per_m(),
+            pulse: Pulse::Transmitted(s.excitation),
             element_radius_m: s.element_radius_m,
             transmitter_radius_m: s.transmitter_radius_m,
             method,
@@ -1519,7 +1589,15 @@ mod tests {
         (10f64.powf(snr_db / 10.0) * 2.0 * s2 / e1).sqrt()
     }
 
-    fn one_echo(sim: &mut SonarSim, frame: &mut [i16], r: f64, th: f64, snr_db: f64, ping: u64) {
+    /// Renders one echo; returns the measured air temperature of the ping.
+    fn one_echo(
+        sim: &mut SonarSim,
+        frame: &mut [i16],
+        r: f64,
+        th: f64,
+        snr_db: f64,
+        ping: u64,
+    ) -> f64 {
         let st = strength_for(sim, r, th, snr_db);
         sim.render(
             &Scene {
@@ -1532,7 +1610,8 @@ mod tests {
             ping,
             frame,
         )
-        .unwrap();
+        .unwrap()
+        .measured_air_temperature_c
     }
 
     /// The detection nearest in bearing to `th`, if any.
@@ -1556,8 +1635,8 @@ mod tests {
         for (i, deg) in bearings.iter().enumerate() {
             let r = 1.1 + 0.3 * i as f64;
             let th = deg.to_radians();
-            one_echo(&mut sim, &mut frame, r, th, 25.0, i as u64);
-            bf.process(&frame, &mut out).unwrap();
+            let t_c = one_echo(&mut sim, &mut frame, r, th, 25.0, i as u64);
+            bf.process(&frame, t_c, &mut out).unwrap();
             assert_eq!(out.len(), 1, "{deg} deg: {:?}", out.as_slice());
             let d = out.as_slice()[0];
             assert!(
@@ -1578,7 +1657,7 @@ mod tests {
                 vec![0.0; grid.len()],
                 vec![0.0; grid.len()],
             );
-            das.beam_patterns(&frame, r, &grid, &mut nb, &mut env, &mut wb)
+            das.beam_patterns(&frame, t_c, r, &grid, &mut nb, &mut env, &mut wb)
                 .unwrap();
             let rival = |p: &[f64]| {
                 grid.iter()
@@ -1612,16 +1691,19 @@ mod tests {
         let mut out = Detections::new();
         let (mut sq_err, mut sq_crb, mut gross, trials) = (0.0, 0.0, 0, 40);
         for t in 0..trials {
+            // An exact temperature sensor: the bound is the beam former's alone.
             let mut sim = SonarSim::new(SonarConfig {
                 seed: 100 + t,
+                temperature_sensor_accuracy_c: 0.0,
+                temperature_sensor_noise_c: 0.0,
                 ..SonarConfig::uniform(16, 2.0)
             })
             .unwrap();
             let mut bf = bf_for(&sim, BeamformerConfig::default().method);
             let th = rng.random_range(-60f64..60.0).to_radians();
             let r = rng.random_range(1.0..4.0);
-            one_echo(&mut sim, &mut frame, r, th, 20.0, t);
-            bf.process(&frame, &mut out).unwrap();
+            let t_c = one_echo(&mut sim, &mut frame, r, th, 20.0, t);
+            bf.process(&frame, t_c, &mut out).unwrap();
             let Some(d) = nearest(&out, th) else {
                 gross += 1;
                 continue;
@@ -1676,8 +1758,11 @@ mod tests {
                     },
                 ],
             };
-            sim.render(&scene, i as u64, &mut frame).unwrap();
-            bf.process(&frame, &mut out).unwrap();
+            let t_c = sim
+                .render(&scene, i as u64, &mut frame)
+                .unwrap()
+                .measured_air_temperature_c;
+            bf.process(&frame, t_c, &mut out).unwrap();
             let ok = |u: f64| {
                 out.as_slice().iter().any(|d| {
                     (d.bearing_rad.sin() - u).abs() < du / 2.0 && (d.range_m - r).abs() < 0.05
@@ -1697,8 +1782,11 @@ mod tests {
         let mut out = Detections::new();
         let mut bf = bf_for(&sim, BeamformerConfig::default().method);
         for ping in 0..5 {
-            sim.render(&Scene::default(), ping, &mut frame).unwrap();
-            bf.process(&frame, &mut out).unwrap();
+            let t_c = sim
+                .render(&Scene::default(), ping, &mut frame)
+                .unwrap()
+                .measured_air_temperature_c;
+            bf.process(&frame, t_c, &mut out).unwrap();
             assert!(out.is_empty(), "false alarms: {:?}", out.as_slice());
             let want = sim.config().noise_rms_lsb;
             // Matched-filter noise is the ADC noise scaled by the filter: just check it is sane.
@@ -1712,6 +1800,11 @@ mod tests {
 
     #[test]
     fn chirp_at_four_lambda() {
+        let chirp = Waveform::Chirp {
+            start_hz: 30e3,
+            end_hz: 50e3,
+            duration_s: 1e-3,
+        };
         let cfg = SonarConfig {
             excitation: rtcd_sim::sonar::Excitation::Chirp {
                 start_hz: 30e3,
@@ -1726,18 +1819,14 @@ mod tests {
         let mut frame = vec![0i16; sim.frame_len()];
         let mut out = Detections::new();
         let mut bcfg = bf_for(&sim, Method::WidebandDas).config().clone();
-        bcfg.pulse = Pulse::Chirp {
-            start_hz: 30e3,
-            end_hz: 50e3,
-            duration_s: 1e-3,
-        };
+        assert_eq!(bcfg.pulse, Pulse::Transmitted(chirp));
         bcfg.element_radius_m = 0.0;
         bcfg.transmitter_radius_m = 0.0;
         let mut bf = Beamformer::new(bcfg).unwrap();
         for (i, deg) in [-47.0f64, 8.0, 33.0].iter().enumerate() {
             let (r, th) = (1.5 + 0.7 * i as f64, deg.to_radians());
-            one_echo(&mut sim, &mut frame, r, th, 20.0, i as u64);
-            bf.process(&frame, &mut out).unwrap();
+            let t_c = one_echo(&mut sim, &mut frame, r, th, 20.0, i as u64);
+            bf.process(&frame, t_c, &mut out).unwrap();
             let d = nearest(&out, th).expect("a detection");
             assert!(
                 (d.bearing_rad - th).abs().to_degrees() < 0.1,
@@ -1752,12 +1841,96 @@ mod tests {
         }
     }
 
+    /// A reflector over a reflecting ground whose first bounce comes `behind_m` behind.
+    fn over_ground(seed: u64, r: f64, behind_m: f64, reflection: f64) -> SonarSim {
+        let depth_m = (behind_m * (r + behind_m)).sqrt();
+        SonarSim::new(SonarConfig {
+            seed,
+            surfaces: vec![rtcd_sim::sonar::Surface::ground(depth_m, reflection)],
+            ..SonarConfig::uniform(16, 2.0)
+        })
+        .unwrap()
+    }
+
+    /// With a ground bounce at about the direct echo's strength (two single bounces of 0.5 each)
+    /// a few cm behind, no detection strays more than 3 deg from the target; without the
+    /// multipath rule the same frames give ghosts.
+    #[test]
+    fn ground_bounce_gives_no_ghosts() {
+        let cases = [
+            (-52.0f64, 1.6, 0.03),
+            (-27.0, 2.2, 0.12),
+            (3.0, 3.1, 0.07),
+            (21.0, 1.3, 0.05),
+            (44.0, 2.7, 0.10),
+            (57.0, 1.9, 0.14),
+        ];
+        let mut out = Detections::new();
+        let mut ghosts_without = 0;
+        for (i, (deg, r, behind)) in cases.iter().enumerate() {
+            let mut sim = over_ground(40 + i as u64, *r, *behind, 0.5);
+            let mut frame = vec![0i16; sim.frame_len()];
+            let th = deg.to_radians();
+            let t_c = one_echo(&mut sim, &mut frame, *r, th, 20.0, i as u64);
+            let mut bf = bf_for(&sim, Method::WidebandDas);
+            bf.process(&frame, t_c, &mut out).unwrap();
+            let off = |d: &Detection| (d.bearing_rad - th).abs().to_degrees();
+            assert!(
+                out.as_slice().iter().all(|d| off(d) <= 3.0),
+                "{deg} deg, {behind} m behind: {:?}",
+                out.as_slice()
+            );
+            assert!(
+                out.as_slice()
+                    .iter()
+                    .any(|d| off(d) <= 3.0 && (d.range_m - r).abs() < 0.1),
+                "{deg} deg: target missed"
+            );
+            let mut cfg = bf.config().clone();
+            cfg.multipath_window_m = 0.0;
+            let mut plain = Beamformer::new(cfg).unwrap();
+            plain.process(&frame, t_c, &mut out).unwrap();
+            ghosts_without += out.as_slice().iter().any(|d| off(d) > 3.0) as usize;
+        }
+        assert!(ghosts_without >= 1, "the frames must hold ghosts to drop");
+    }
+
+    /// The beam former focuses with the speed of sound of the temperature it is given: in air
+    /// at 25 C a reflector at 50 deg is found on its bearing with the measured 25 C and about
+    /// (c25 / c20 - 1) tan(50 deg) = 0.6 deg off with the 20 C it was built for.
+    #[test]
+    fn speed_of_sound_follows_the_measured_temperature() {
+        let mut sim = SonarSim::new(SonarConfig {
+            temperature_c: 25.0,
+            temperature_drift_c: 0.0,
+            temperature_sensor_accuracy_c: 0.0,
+            temperature_sensor_noise_c: 0.0,
+            ..SonarConfig::uniform(16, 2.0)
+        })
+        .unwrap();
+        let mut frame = vec![0i16; sim.frame_len()];
+        let th = 50f64.to_radians();
+        let t_c = one_echo(&mut sim, &mut frame, 2.0, th, 30.0, 0);
+        assert_eq!(t_c, 25.0);
+        let mut bf = bf_for(&sim, Method::WidebandDas);
+        let mut out = Detections::new();
+        bf.process(&frame, t_c, &mut out).unwrap();
+        let good = nearest(&out, th).unwrap();
+        assert!((good.bearing_rad - th).abs().to_degrees() < 0.1, "{good:?}");
+        bf.process(&frame, 20.0, &mut out).unwrap();
+        let bad = nearest(&out, th).unwrap();
+        let err = (bad.bearing_rad - th).abs().to_degrees();
+        assert!(err > 0.4 && err < 0.9, "assumed 20 C: {err} deg off");
+    }
+
     #[test]
     fn bad_input_is_an_error() {
         let mut bf = Beamformer::new(BeamformerConfig::default()).unwrap();
         let mut out = Detections::new();
         assert_eq!(
-            bf.process(&[0i16; 100], &mut out).unwrap_err().to_string(),
+            bf.process(&[0i16; 100], 20.0, &mut out)
+                .unwrap_err()
+                .to_string(),
             format!(
                 "beamformer: frame has 100 samples, expected 16 x {}",
                 BeamformerConfig::default().samples_per_channel
@@ -1782,5 +1955,19 @@ mod tests {
             ..BeamformerConfig::default()
         })
         .is_err());
+        let frame = vec![0i16; bf.frame_len()];
+        assert_eq!(
+            bf.process(&frame, f64::NAN, &mut out)
+                .unwrap_err()
+                .to_string(),
+            "beamformer: air temperature NaN C (or humidity, pressure) out of range"
+        );
+        assert!(Beamformer::new(BeamformerConfig {
+            pulse: Pulse::Transmitted(Waveform::Burst { cycles: 0, q: 20.0 }),
+            ..BeamformerConfig::default()
+        })
+        .unwrap_err()
+        .to_string()
+        .starts_with("beamformer: transmit waveform: burst of 0 cycles"));
     }
 }

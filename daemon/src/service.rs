@@ -1031,7 +1031,13 @@ fn sonar_thread(
             }
             let n = (f.channels as usize * f.samples_per_channel as usize).min(f.samples.len());
             locator
-                .locate(f.ping, f.header.stamp_ns, &f.samples[..n], &mut msg)
+                .locate(
+                    f.ping,
+                    f.header.stamp_ns,
+                    f.air_temperature_c,
+                    &f.samples[..n],
+                    &mut msg,
+                )
                 .map_err(|_| ())
         });
         match located {

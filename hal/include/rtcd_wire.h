@@ -241,6 +241,11 @@ typedef struct rtcd_SonarFrame {
     uint64_t ping;
     uint32_t channels;
     uint32_t samples_per_channel;
+    /**
+     * The air temperature the array's sensor measured at this ping, C: the beam former takes
+     * its speed of sound (and absorption) from it.
+     */
+    double air_temperature_c;
     int16_t samples[RTCD_SONAR_FRAME_SAMPLES];
 } rtcd_SonarFrame;
 
@@ -286,7 +291,7 @@ typedef struct rtcd_SonarDetections {
 #define RTCD_TYPE_NAME_SRMS_SENSORS "rtcd.SrmsSensors.v1"
 #define RTCD_TYPE_NAME_ACTUATOR_COMMAND "rtcd.ActuatorCommand.v2"
 #define RTCD_TYPE_NAME_ACTUATOR_REPORT "rtcd.ActuatorReport.v1"
-#define RTCD_TYPE_NAME_SONAR_FRAME "rtcd.SonarFrame.v1"
+#define RTCD_TYPE_NAME_SONAR_FRAME "rtcd.SonarFrame.v2"
 #define RTCD_TYPE_NAME_SONAR_DETECTION "rtcd.SonarDetection.v1"
 #define RTCD_TYPE_NAME_SONAR_DETECTIONS "rtcd.SonarDetections.v1"
 
@@ -383,13 +388,14 @@ RTCD_STATIC_ASSERT(offsetof(rtcd_ActuatorReport, commands_refused) == 136, "rtcd
 RTCD_STATIC_ASSERT(offsetof(rtcd_ActuatorReport, clamps) == 144, "rtcd_ActuatorReport.clamps at byte 144");
 RTCD_STATIC_ASSERT(offsetof(rtcd_ActuatorReport, latches) == 152, "rtcd_ActuatorReport.latches at byte 152");
 
-RTCD_STATIC_ASSERT(sizeof(rtcd_SonarFrame) == 467232, "rtcd_SonarFrame is 467232 bytes");
+RTCD_STATIC_ASSERT(sizeof(rtcd_SonarFrame) == 467240, "rtcd_SonarFrame is 467240 bytes");
 RTCD_STATIC_ASSERT(RTCD_ALIGNOF(rtcd_SonarFrame) == 8, "rtcd_SonarFrame is aligned to 8 bytes");
 RTCD_STATIC_ASSERT(offsetof(rtcd_SonarFrame, header) == 0, "rtcd_SonarFrame.header at byte 0");
 RTCD_STATIC_ASSERT(offsetof(rtcd_SonarFrame, ping) == 16, "rtcd_SonarFrame.ping at byte 16");
 RTCD_STATIC_ASSERT(offsetof(rtcd_SonarFrame, channels) == 24, "rtcd_SonarFrame.channels at byte 24");
 RTCD_STATIC_ASSERT(offsetof(rtcd_SonarFrame, samples_per_channel) == 28, "rtcd_SonarFrame.samples_per_channel at byte 28");
-RTCD_STATIC_ASSERT(offsetof(rtcd_SonarFrame, samples) == 32, "rtcd_SonarFrame.samples at byte 32");
+RTCD_STATIC_ASSERT(offsetof(rtcd_SonarFrame, air_temperature_c) == 32, "rtcd_SonarFrame.air_temperature_c at byte 32");
+RTCD_STATIC_ASSERT(offsetof(rtcd_SonarFrame, samples) == 40, "rtcd_SonarFrame.samples at byte 40");
 
 RTCD_STATIC_ASSERT(sizeof(rtcd_SonarDetection) == 40, "rtcd_SonarDetection is 40 bytes");
 RTCD_STATIC_ASSERT(RTCD_ALIGNOF(rtcd_SonarDetection) == 8, "rtcd_SonarDetection is aligned to 8 bytes");

@@ -117,6 +117,9 @@ pub mod promises {
 
     pub fn frame(f: &SonarFrame) -> bool {
         f.header.seq != 0
+            && f.air_temperature_c.is_finite()
+            && f.air_temperature_c > crate::air::MIN_AIR_TEMPERATURE_C
+            && f.air_temperature_c < crate::air::MAX_AIR_TEMPERATURE_C
             && f.channels as usize <= SONAR_CHANNELS
             && f.channels as usize * f.samples_per_channel as usize <= SONAR_FRAME_SAMPLES
     }
@@ -239,7 +242,7 @@ mod tests {
 
         #[test]
         fn a_valid_frame_keeps_its_promise(
-            head in proptest::collection::vec(any::<u8>(), 0..40),
+            head in proptest::collection::vec(any::<u8>(), 0..48),
             channels in 0u32..20,
             samples in prop_oneof![0u32..20_000, any::<u32>()],
         ) {
@@ -274,6 +277,11 @@ mod tests {
         f.channels = 16;
         f.samples_per_channel = 14_601;
         assert!(f.validate().is_err() && !promises::frame(&f));
+        f.samples_per_channel = 100;
+        f.air_temperature_c = f64::NAN;
+        assert!(f.validate().is_err() && !promises::frame(&f));
+        f.air_temperature_c = 21.5;
+        assert!(f.validate().is_ok() && promises::frame(&f));
         let mut s = ConveyorSensors::default();
         s.header.seq = 3;
         s.rel_e_m = f64::INFINITY;

@@ -17,7 +17,11 @@
 //! - [`drive`]: the output stage of an actuator process ([`drive::Drive`]).
 //! - [`clock`]: CLOCK_MONOTONIC in nanoseconds.
 //! - [`bytes`]: messages from raw bytes, for the fuzz targets and property tests.
+//! - [`air`]: the speed of sound and the air absorption, from the air temperature.
+//! - [`sonar_waveform`]: the ultrasonic array's transmit waveform and the pulse it returns as,
+//!   defined once for the simulated array and the beam former.
 
+pub mod air;
 pub mod backend;
 pub mod bytes;
 pub mod clock;
@@ -27,4 +31,5 @@ pub mod inproc;
 pub mod ipc;
 pub mod ipc_open;
 pub mod services;
+pub mod sonar_waveform;
 pub mod wire;

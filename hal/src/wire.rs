@@ -176,13 +176,16 @@ pub const SONAR_FRAME_SAMPLES: usize = SONAR_CHANNELS * SONAR_SAMPLES_PER_CHANNE
 /// read in place, never copied on the way.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("rtcd.SonarFrame.v1")]
+#[type_name("rtcd.SonarFrame.v2")]
 pub struct SonarFrame {
     pub header: Header,
     /// Ping number since the array started.
     pub ping: u64,
     pub channels: u32,
     pub samples_per_channel: u32,
+    /// The air temperature the array's sensor measured at this ping, C: the beam former takes
+    /// its speed of sound (and absorption) from it.
+    pub air_temperature_c: f64,
     pub samples: [i16; SONAR_FRAME_SAMPLES],
 }
 
@@ -231,7 +234,7 @@ impl SonarDetections {
 /// Implement only for `#[repr(C)]` types made of integers, floats and arrays of them.
 pub unsafe trait ZeroValid {}
 
-// SAFETY: integers and integer arrays only.
+// SAFETY: integers, one float and an integer array only.
 unsafe impl ZeroValid for SonarFrame {}
 
 stamped!(
@@ -258,6 +261,8 @@ pub enum WireError {
     Count { got: u64, max: u64 },
     /// A detection's range is negative or its bearing outside +-90 degrees.
     OutOfRange { item: u32 },
+    /// A sonar frame's air temperature is not finite or outside the models' range.
+    AirTemperature,
 }
 
 impl core::fmt::Display for WireError {
@@ -276,6 +281,12 @@ impl core::fmt::Display for WireError {
                     "detection {item} outside range >= 0, bearing +-90 degrees"
                 )
             }
+            WireError::AirTemperature => write!(
+                f,
+                "air_temperature_c not finite or outside {} to {} C",
+                crate::air::MIN_AIR_TEMPERATURE_C,
+                crate::air::MAX_AIR_TEMPERATURE_C
+            ),
         }
     }
 }
@@ -388,9 +399,12 @@ impl SonarDetections {
 
 impl SonarFrame {
     /// Checks a received frame's shape against its buffer (the samples themselves are ADC codes:
-    /// any value is one). Does not allocate.
+    /// any value is one) and its air temperature. Does not allocate.
     pub fn validate(&self) -> Result<(), WireError> {
         check_sequence(&self.header)?;
+        if !crate::air::air_temperature_ok(self.air_temperature_c) {
+            return Err(WireError::AirTemperature);
+        }
         if self.channels as usize > SONAR_CHANNELS {
             return Err(WireError::Count {
                 got: self.channels as u64,
@@ -466,7 +480,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<SrmsSensors>(), 16 + 8 * 36 + 8);
         assert_eq!(
             core::mem::size_of::<SonarFrame>(),
-            32 + 2 * SONAR_FRAME_SAMPLES
+            40 + 2 * SONAR_FRAME_SAMPLES
         );
         assert_eq!(
             core::mem::size_of::<SonarDetections>(),

@@ -121,6 +121,7 @@ fn layouts() -> Vec<Layout> {
             ping,
             channels,
             samples_per_channel,
+            air_temperature_c,
             samples,
         }),
         layout!(SonarDetection {

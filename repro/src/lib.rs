@@ -8,6 +8,7 @@ pub mod conveyor;
 pub mod error;
 pub mod plot;
 pub mod sonar;
+pub mod sonar_channel;
 pub mod srms;
 
 pub use error::ReproError;

@@ -20,6 +20,12 @@
 //! relative_humidity_pct = 50.0
 //! gain_mismatch_rms = 0.05
 //! phase_mismatch_deg = 1.0
+//! temperature_drift_c = 0.0       # amplitude of the true temperature's drift (period 600 s)
+//! temperature_sensor_accuracy_c = 0.5   # the sensor's calibration error, uniform in +-
+//! temperature_sensor_noise_c = 0.05     # RMS of its reading noise
+//! ground_depth_m = 0.3             # a reflecting ground this far below the array (none if absent)
+//! ground_reflection = 0.5          # its amplitude reflection coefficient
+//! ambient_noise_rms_lsb = 0.0      # band-limited ambient noise (centre 40 kHz, Q 5)
 //! [[reflectors]]
 //! range_m = 2.0
 //! bearing_deg = 15.0   # from broadside, positive towards the last element
@@ -34,9 +40,11 @@
 //!   `sample_rate_hz` from the start of the transmit burst.
 //! * `sonar_meta.json`: `format` = `"rtcd-sonar-raw/1"`, `pings`, `channels`,
 //!   `samples_per_channel`, `sample_rate_hz`, `carrier_hz`, `speed_of_sound_m_per_s`,
-//!   `absorption_db_per_m`, `element_positions_m` (transmitter at 0), `seed`, the `array`
-//!   section as used, and `reflectors`: the true list (`range_m`, `bearing_deg`, `strength`),
-//!   the same for every ping.
+//!   `absorption_db_per_m` (both at the nominal temperature), `element_positions_m`
+//!   (transmitter at 0), `seed`, the `array` section as used, `reflectors`: the true list
+//!   (`range_m`, `bearing_deg`, `strength`), the same for every ping, and per ping
+//!   `air_temperatures_c` (what the sensor measured: what `locate` gives the beam former) and
+//!   `true_air_temperatures_c`.
 //!
 //! # SNR
 //!
@@ -53,7 +61,7 @@ use rand_chacha::ChaCha8Rng;
 use rtcd_control::beamformer::{
     Beamformer, BeamformerConfig, Detection, Detections, Method, Pulse,
 };
-use rtcd_sim::sonar::{Excitation, Geometry, Reflector, Scene, SonarConfig, SonarSim};
+use rtcd_sim::sonar::{Excitation, Geometry, Reflector, Scene, SonarConfig, SonarSim, Surface};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::fmt;
@@ -63,7 +71,7 @@ use std::time::Instant;
 /// File names in a simulate directory.
 pub const FRAMES_FILE: &str = "sonar_frames.i16";
 pub const META_FILE: &str = "sonar_meta.json";
-pub const FORMAT: &str = "rtcd-sonar-raw/1";
+pub const FORMAT: &str = "rtcd-sonar-raw/2";
 
 /// The `[array]` section of a scene file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -79,6 +87,13 @@ pub struct ArraySpec {
     pub relative_humidity_pct: f64,
     pub gain_mismatch_rms: f64,
     pub phase_mismatch_deg: f64,
+    pub temperature_drift_c: f64,
+    pub temperature_sensor_accuracy_c: f64,
+    pub temperature_sensor_noise_c: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ground_depth_m: Option<f64>,
+    pub ground_reflection: f64,
+    pub ambient_noise_rms_lsb: f64,
 }
 
 impl Default for ArraySpec {
@@ -94,6 +109,12 @@ impl Default for ArraySpec {
             relative_humidity_pct: 50.0,
             gain_mismatch_rms: 0.05,
             phase_mismatch_deg: 1.0,
+            temperature_drift_c: 0.0,
+            temperature_sensor_accuracy_c: 0.5,
+            temperature_sensor_noise_c: 0.05,
+            ground_depth_m: None,
+            ground_reflection: 0.5,
+            ambient_noise_rms_lsb: 0.0,
         }
     }
 }
@@ -138,6 +159,8 @@ struct Meta {
     seed: u64,
     array: ArraySpec,
     reflectors: Vec<ReflectorSpec>,
+    air_temperatures_c: Vec<f64>,
+    true_air_temperatures_c: Vec<f64>,
 }
 
 /// The simulator configuration an array section describes.
@@ -189,33 +212,31 @@ pub fn sonar_config(spec: &ArraySpec, seed: u64) -> Result<SonarConfig, ReproErr
     c.noise_rms_lsb = spec.noise_rms_lsb;
     c.gain_mismatch_rms = spec.gain_mismatch_rms;
     c.phase_mismatch_rms_rad = spec.phase_mismatch_deg.to_radians();
+    c.temperature_drift_c = spec.temperature_drift_c;
+    c.temperature_sensor_accuracy_c = spec.temperature_sensor_accuracy_c;
+    c.temperature_sensor_noise_c = spec.temperature_sensor_noise_c;
+    c.ambient_noise_rms_lsb = spec.ambient_noise_rms_lsb;
+    if let Some(depth_m) = spec.ground_depth_m {
+        c.surfaces = vec![Surface::ground(depth_m, spec.ground_reflection)];
+    }
     Ok(c)
 }
 
-/// The beam-former configuration that matches a simulator configuration (positions, pulse,
-/// speed of sound, absorption, element sizes), default method and thresholds.
+/// The beam-former configuration for the array a simulator configuration describes: its
+/// element positions, the transmit waveform it is driven with (the replica is built from the
+/// shared definition, never taken from the simulator), its sample rate, element sizes and
+/// humidity; default method and thresholds. The speed of sound comes per frame from the
+/// measured air temperature.
 pub fn beamformer_config(sim: &SonarConfig) -> Result<BeamformerConfig, ReproError> {
     let positions = sim.geometry.positions_m()?;
-    let pulse = match sim.excitation {
-        Excitation::Burst { cycles, q } => Pulse::Burst { cycles, q },
-        Excitation::Chirp {
-            start_hz,
-            end_hz,
-            duration_s,
-        } => Pulse::Chirp {
-            start_hz,
-            end_hz,
-            duration_s,
-        },
-    };
     Ok(BeamformerConfig {
         element_positions_m: positions,
         carrier_hz: sim.carrier_hz,
         sample_rate_hz: sim.sample_rate_hz,
         samples_per_channel: sim.samples_per_channel,
-        speed_of_sound_m_per_s: sim.speed_of_sound_m_per_s(),
-        absorption_db_per_m: sim.absorption_db_per_m(),
-        pulse,
+        relative_humidity_pct: sim.relative_humidity_pct,
+        pressure_pa: sim.pressure_pa,
+        pulse: Pulse::Transmitted(sim.excitation),
         element_radius_m: sim.element_radius_m,
         transmitter_radius_m: sim.transmitter_radius_m,
         max_range_m: (sim.max_range_m() - 0.1).max(1.0),
@@ -287,8 +308,13 @@ pub fn simulate(scene_file: &Path, out_dir: &Path) -> Result<SimulateReport, Rep
     let mut frame = vec![0i16; sim.frame_len()];
     let mut bytes = Vec::with_capacity(frame.len() * 2 * scene.pings as usize);
     let mut clipped = 0;
+    let mut air_temperatures_c = Vec::new();
+    let mut true_air_temperatures_c = Vec::new();
     for p in 0..scene.pings {
-        clipped += sim.render(&sc, p, &mut frame)?.clipped_samples;
+        let st = sim.render(&sc, p, &mut frame)?;
+        clipped += st.clipped_samples;
+        air_temperatures_c.push(st.measured_air_temperature_c);
+        true_air_temperatures_c.push(st.air_temperature_c);
         for v in &frame {
             bytes.extend_from_slice(&v.to_le_bytes());
         }
@@ -310,6 +336,8 @@ pub fn simulate(scene_file: &Path, out_dir: &Path) -> Result<SimulateReport, Rep
         seed: scene.seed,
         array: scene.array.clone(),
         reflectors: scene.reflectors.clone(),
+        air_temperatures_c,
+        true_air_temperatures_c,
     };
     let json = serde_json::to_string_pretty(&meta).map_err(ReproError::Serialize)?;
     std::fs::write(&meta_file, json).map_err(ReproError::write(&meta_file))?;
@@ -447,6 +475,7 @@ pub fn locate(dir: &Path) -> Result<LocateReport, ReproError> {
     let frame_len = meta.channels * meta.samples_per_channel;
     if meta.channels != meta.element_positions_m.len()
         || raw.len() != 2 * frame_len * meta.pings as usize
+        || meta.air_temperatures_c.len() != meta.pings as usize
     {
         return Err(ReproError::FramesSize {
             path: frames_path,
@@ -467,7 +496,7 @@ pub fn locate(dir: &Path) -> Result<LocateReport, ReproError> {
             *v = i16::from_le_bytes([b[0], b[1]]);
         }
         let t = Instant::now();
-        bf.process(&frame, &mut out)?;
+        bf.process(&frame, meta.air_temperatures_c[p], &mut out)?;
         secs += t.elapsed().as_secs_f64();
         for (t, s) in meta.reflectors.iter().zip(stats.iter_mut()) {
             let best = out
@@ -570,6 +599,10 @@ pub struct SonarReport {
     pub resolution: Vec<ResolutionCell>,
     /// Resolution at 1.5 beamwidths with the two echoes exactly in phase (worst case).
     pub resolution_in_phase_1p5: ResolutionCell,
+    /// The ground-bounce Monte Carlo (multipath), per bounce level and SNR.
+    pub ground_bounce: Vec<crate::sonar_channel::BounceCell>,
+    /// Bearing accuracy in air 15..25 C: assumed 20 C, then measured.
+    pub air: Vec<crate::sonar_channel::AirCell>,
     pub targets: Vec<TargetRow>,
     pub mean_process_ms: f64,
     pub plots: Vec<PathBuf>,
@@ -622,6 +655,45 @@ impl fmt::Display for SonarReport {
             100.0 * r.resolved_fraction,
             r.trials
         )?;
+        writeln!(f, "ground bounce (d = 2 lambda, bearings -60..60 deg, ranges 1..4 m, first bounce 2-15 cm behind at the level shown, double bounce after it):")?;
+        writeln!(
+            f,
+            "  bounce dB  SNR dB  pings  ghost pings  missed  ghost or missed %  RMSE deg"
+        )?;
+        for c in &self.ground_bounce {
+            writeln!(
+                f,
+                "  {:9.1}  {:6.1}  {:5}  {:11}  {:6}  {:17.2}  {:8.4}",
+                c.level_db,
+                c.snr_db,
+                c.trials,
+                c.ghost_pings,
+                c.missed_pings,
+                100.0 * c.bad_rate(),
+                c.rmse_deg
+            )?;
+        }
+        writeln!(
+            f,
+            "air 15..25 C (drifting 1 C over 60 s), d = 2 lambda, one reflector:"
+        )?;
+        writeln!(
+            f,
+            "  temperature      SNR dB  trials  gross  RMSE deg   CRB deg  RMSE/CRB"
+        )?;
+        for c in &self.air {
+            writeln!(
+                f,
+                "  {:<15}  {:6.1}  {:6}  {:5}  {:8.4}  {:8.4}  {:8.2}",
+                c.temperature_source,
+                c.snr_db,
+                c.trials,
+                c.gross,
+                c.rmse_deg,
+                c.crb_deg,
+                c.rmse_over_crb
+            )?;
+        }
         writeln!(
             f,
             "mean processing time per ping (this run, wall clock): {:.2} ms",
@@ -657,7 +729,7 @@ const SNRS_DB: [f64; 9] = [-10.0, -5.0, 0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0];
 const SPACINGS: [f64; 3] = [0.5, 2.0, 4.0];
 
 /// Strength giving per-element SNR `snr_db` (E / N0) for this reflector on this array.
-fn strength_for(sim: &SonarSim, range_m: f64, bearing_rad: f64, snr_db: f64) -> f64 {
+pub(crate) fn strength_for(sim: &SonarSim, range_m: f64, bearing_rad: f64, snr_db: f64) -> f64 {
     let e1 = sim.mean_echo_energy_lsb2(&Reflector {
         range_m,
         bearing_rad,
@@ -668,7 +740,7 @@ fn strength_for(sim: &SonarSim, range_m: f64, bearing_rad: f64, snr_db: f64) -> 
 }
 
 /// Cramer-Rao variance of the bearing (rad^2) at per-element SNR `snr` (linear).
-fn crb_var_rad2(positions: &[f64], lambda: f64, snr: f64, bearing_rad: f64) -> f64 {
+pub(crate) fn crb_var_rad2(positions: &[f64], lambda: f64, snr: f64, bearing_rad: f64) -> f64 {
     let mean = positions.iter().sum::<f64>() / positions.len() as f64;
     let sx2: f64 = positions.iter().map(|v| (v - mean).powi(2)).sum();
     let k = 2.0 * PI / lambda;
@@ -686,10 +758,14 @@ struct Acc {
     range_sq: f64,
 }
 
-fn array_config(spacing_wavelengths: f64, seed: u64) -> Result<SonarConfig, ReproError> {
+/// The Monte Carlo's array at `spacing_wavelengths`: still air at 20 C and an exact temperature
+/// sensor, so that the bearing rows measure the beam former alone (the air's rows set their own).
+pub(crate) fn array_config(spacing_wavelengths: f64, seed: u64) -> Result<SonarConfig, ReproError> {
     sonar_config(
         &ArraySpec {
             spacing_wavelengths,
+            temperature_sensor_accuracy_c: 0.0,
+            temperature_sensor_noise_c: 0.0,
             ..ArraySpec::default()
         },
         seed,
@@ -742,22 +818,24 @@ pub fn reproduce(
                 let th = rng.random_range(-60f64..=60.0).to_radians();
                 let r = rng.random_range(1.0..4.0);
                 let st = strength_for(&sim, r, th, snr_db);
-                sim.render(
-                    &Scene {
-                        reflectors: vec![Reflector {
-                            range_m: r,
-                            bearing_rad: th,
-                            strength: st,
-                        }],
-                    },
-                    t as u64,
-                    &mut frame,
-                )?;
+                let air_c = sim
+                    .render(
+                        &Scene {
+                            reflectors: vec![Reflector {
+                                range_m: r,
+                                bearing_rad: th,
+                                strength: st,
+                            }],
+                        },
+                        t as u64,
+                        &mut frame,
+                    )?
+                    .measured_air_temperature_c;
                 let snr = 10f64.powf(snr_db / 10.0);
                 let crb = crb_var_rad2(sim.element_positions_m(), lambda, snr, th);
                 for (bf, a) in bfs.iter_mut().zip(acc.iter_mut()) {
                     let t0 = Instant::now();
-                    bf.process(&frame, &mut out)?;
+                    bf.process(&frame, air_c, &mut out)?;
                     proc_secs += t0.elapsed().as_secs_f64();
                     proc_count += 1;
                     a.trials += 1;
@@ -851,6 +929,19 @@ pub fn reproduce(
         resolved_fraction: f_in,
     };
 
+    // The channel: ground bounce and the air's temperature.
+    let levels = [-6.0, 0.0];
+    let ground_bounce = crate::sonar_channel::ground_bounce(
+        &levels,
+        &[10.0, 15.0, 20.0, 25.0, 30.0],
+        trials_for(200.0),
+        rng.random(),
+        progress,
+    )?;
+    progress("sonar: air 15..25 C");
+    let air =
+        crate::sonar_channel::air_temperature(5.0, 20.0, trials_for(800.0), rng.random())?.to_vec();
+
     // Targets.
     let dm = format!("{default_method:?}");
     let cell = |d: f64, snr: f64| {
@@ -909,6 +1000,47 @@ pub fn reproduce(
             met: r.resolved_fraction >= 0.9,
         });
     }
+    for level in levels {
+        let (k, n, up) = crate::sonar_channel::pooled(&ground_bounce, level);
+        let worst = ground_bounce
+            .iter()
+            .filter(|c| c.level_db == level)
+            .fold(0.0f64, |a, c| a.max(c.bad_rate()));
+        targets.push(TargetRow {
+            name: format!(
+                "multipath: ground bounce at {level:+} dB, 2-15 cm behind, SNR >= 10 dB"
+            ),
+            target: "no detection > 3 deg from the true bearing (and the target found) in >= 99% of pings, every SNR cell".into(),
+            measured: format!(
+                "{:.2}% of {n} pings clean pooled over 10..30 dB ({k} ghost or missed, 95% upper bound {:.2}%), worst cell {:.2}% ghost or missed",
+                100.0 * (1.0 - k as f64 / n.max(1) as f64),
+                100.0 * up,
+                100.0 * worst
+            ),
+            met: worst <= 0.01,
+        });
+    }
+    if let [assumed, measured] = air.as_slice() {
+        targets.push(TargetRow {
+            name: "bearing RMSE at 20 dB in air 15..25 C, beam former assuming 20 C (as before)"
+                .into(),
+            target: "<= 1.5 x CRB".into(),
+            measured: format!(
+                "{:.4} deg = {:.2} x CRB ({:.4} deg)",
+                assumed.rmse_deg, assumed.rmse_over_crb, assumed.crb_deg
+            ),
+            met: assumed.rmse_over_crb <= 1.5,
+        });
+        targets.push(TargetRow {
+            name: "bearing RMSE at 20 dB in air 15..25 C, beam former on the measured temperature (+-0.5 C sensor)".into(),
+            target: "<= 1.5 x CRB".into(),
+            measured: format!(
+                "{:.4} deg = {:.2} x CRB ({:.4} deg)",
+                measured.rmse_deg, measured.rmse_over_crb, measured.crb_deg
+            ),
+            met: measured.rmse_over_crb <= 1.5,
+        });
+    }
     let mean_process_ms = 1e3 * proc_secs / proc_count.max(1) as f64;
     targets.push(TargetRow {
         name: "16 x 14,600 frame on one core".into(),
@@ -929,12 +1061,17 @@ pub fn reproduce(
         "each trial draws a new array (gain mismatch 5% rms, phase mismatch 1 deg rms, seeded), so the RMSE includes the uncalibrated mismatch".into(),
         "gross error: strongest detection within 10 cm of the true range more than 3 deg off, or no detection there (misses counted as gross)".into(),
         "element radius 3 mm (2 mm at d = lambda/2 so the elements fit); transmitter radius 5 mm; blind zone 0.5 m".into(),
+        "the bearing, resolution and range rows run in still air at 20 C with an exact temperature sensor: they measure the beam former alone; the air rows draw the air 15..25 C per trial".into(),
+        "ground bounce: the bounce level is the two single-bounce paths' summed amplitude over the direct echo's at the centre element; the path back by the ground arrives from a smaller cone angle (up to 7 deg off at 60 deg), so a detection of it counts as a ghost".into(),
+        "temperature sensor: calibration error uniform in +-0.5 C per array plus 0.05 C rms reading noise; a bearing error of about (dT / 2 (273.15 + T)) tan(theta) follows from it, 0.023 deg rms over -60..60 deg, beside a CRB of about 0.024 deg at 20 dB: the sensor class alone puts the RMSE near 1.4 x CRB".into(),
     ];
     Ok(SonarReport {
         default_method: dm,
         bearing: cells,
         resolution,
         resolution_in_phase_1p5,
+        ground_bounce,
+        air,
         targets,
         mean_process_ms,
         plots,
@@ -942,7 +1079,7 @@ pub fn reproduce(
     })
 }
 
-fn upper95(k: usize, n: usize) -> f64 {
+pub(crate) fn upper95(k: usize, n: usize) -> f64 {
     if n == 0 {
         return 1.0;
     }
@@ -993,8 +1130,10 @@ fn resolution_trials(
                 },
             ],
         };
-        sim.render(&scene, t as u64, frame)?;
-        bf.process(frame, out)?;
+        let air_c = sim
+            .render(&scene, t as u64, frame)?
+            .measured_air_temperature_c;
+        bf.process(frame, air_c, out)?;
         let found = |u: f64| {
             out.as_slice()
                 .iter()
@@ -1018,22 +1157,24 @@ fn plot_beam_patterns(out_dir: &Path) -> Result<PathBuf, ReproError> {
     let (r, th) = (2.5, 25f64.to_radians());
     let st = strength_for(&sim, r, th, 20.0);
     let mut frame = vec![0i16; sim.frame_len()];
-    sim.render(
-        &Scene {
-            reflectors: vec![Reflector {
-                range_m: r,
-                bearing_rad: th,
-                strength: st,
-            }],
-        },
-        0,
-        &mut frame,
-    )?;
+    let air_c = sim
+        .render(
+            &Scene {
+                reflectors: vec![Reflector {
+                    range_m: r,
+                    bearing_rad: th,
+                    strength: st,
+                }],
+            },
+            0,
+            &mut frame,
+        )?
+        .measured_air_temperature_c;
     let mut bf = Beamformer::new(beamformer_config(&cfg)?)?;
     let degs: Vec<f64> = (0..=1600).map(|i| -80.0 + 0.1 * i as f64).collect();
     let u: Vec<f64> = degs.iter().map(|d| d.to_radians().sin()).collect();
     let (mut nb, mut env, mut wb) = (vec![0.0; u.len()], vec![0.0; u.len()], vec![0.0; u.len()]);
-    bf.beam_patterns(&frame, r, &u, &mut nb, &mut env, &mut wb)?;
+    bf.beam_patterns(&frame, air_c, r, &u, &mut nb, &mut env, &mut wb)?;
     let path = out_dir.join("sonar_beam_pattern.png");
     let target = path.clone();
     let root = BitMapBackend::new(&target, (1000, 600)).into_drawing_area();
@@ -1278,10 +1419,12 @@ fn plot_scene(out_dir: &Path) -> Result<PathBuf, ReproError> {
             .collect(),
     };
     let mut frame = vec![0i16; sim.frame_len()];
-    sim.render(&scene, 0, &mut frame)?;
+    let air_c = sim
+        .render(&scene, 0, &mut frame)?
+        .measured_air_temperature_c;
     let mut bf = Beamformer::new(beamformer_config(&cfg)?)?;
     let mut out = Detections::new();
-    bf.process(&frame, &mut out)?;
+    bf.process(&frame, air_c, &mut out)?;
     let path = out_dir.join("sonar_scene_polar.png");
     let target = path.clone();
     let root = BitMapBackend::new(&target, (900, 700)).into_drawing_area();

@@ -15,14 +15,38 @@
 //!   give at 1 m, without absorption), `g_n` the channel's gain mismatch, `D` the piston
 //!   directivity `2 J1(k a sin x) / (k a sin x)` and `alpha` the ISO 9613-1 absorption at the
 //!   carrier; the channel's phase mismatch is a delay `phi_n / omega_0`;
+//! * for every reflecting [`Surface`] (the ground under the array, walls) the same echo along
+//!   the image-source paths: out via the surface, back via the surface, or both, each bounce
+//!   scaling the amplitude by the surface's reflection coefficient, with the spreading,
+//!   absorption and directivity of the path's own length and directions (first-order images on
+//!   each leg; two bounces on one leg are not rendered);
+//! * ambient noise: white Gaussian noise through a resonator at `ambient_noise_centre_hz` of
+//!   quality `ambient_noise_q` (the acoustic background as the resonant receiver passes it),
+//!   of RMS `ambient_noise_rms_lsb`, independent per channel;
 //! * white Gaussian noise, then rounding to 12 bits with clipping at -2048 / +2047.
 //!
-//! The array mismatch is drawn once from the seed in [`SonarSim::new`]; the noise of ping `k`
-//! from `(seed, k)`, so a ping renders the same whatever was rendered before it.
+//! Reflectors and the array lie in one horizontal plane, `z = 0`, with `z` up; a ground surface
+//! `h` below the array is the plane `z = -h`.
 //!
-//! The noise-free part of a frame (crosstalk and echoes) depends on the scene alone: it is
-//! rendered once per distinct scene and kept; each ping draws fresh noise on top of it, from a
-//! vectorised generator (`NoiseLanes`) because a frame takes 233 600 Gaussian draws.
+//! The air: its true temperature drifts over a run, `temperature_c + temperature_drift_c
+//! sin(2 pi t / temperature_drift_period_s)` at `t = ping / ping_rate_hz`, and the echoes of a
+//! ping are rendered with the speed of sound and the absorption of that temperature
+//! ([`rtcd_hal::air`]). The array's temperature sensor reports it with a calibration error drawn
+//! once, uniform in `+-temperature_sensor_accuracy_c`, plus a reading noise of RMS
+//! `temperature_sensor_noise_c`; [`SonarSim::render`] returns both, the measured one to go out
+//! with the frame.
+//!
+//! The transmit waveform and its transmit-receive pulse are [`rtcd_hal::sonar_waveform`]'s, the
+//! definition the beam former builds its replica from.
+//!
+//! The array mismatch and the sensor's calibration error are drawn once from the seed in
+//! [`SonarSim::new`]; the noise of ping `k` from `(seed, k)`, so a ping renders the same whatever
+//! was rendered before it.
+//!
+//! The noise-free part of a frame (crosstalk and echoes) depends on the scene and the air
+//! temperature alone: it is rendered when either changes and kept; each ping draws fresh noise on
+//! top of it, from a vectorised generator (`NoiseLanes`) because a frame takes 233 600 Gaussian
+//! draws.
 //!
 //! Pure code: no threads, no I/O, no clocks; [`SonarSim::render`] writes into the caller's
 //! buffer (channel-major `[channel][sample]`) and allocates nothing (a scene of more than 32
@@ -32,10 +56,10 @@ use crate::SimError;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+pub use rtcd_hal::air::{air_absorption_db_per_m, speed_of_sound_m_per_s};
+pub use rtcd_hal::sonar_waveform::{Waveform as Excitation, CARRIER_HZ, DEFAULT_WAVEFORM};
 use std::f64::consts::PI;
 
-/// Carrier (transducer resonance) frequency.
-pub const CARRIER_HZ: f64 = 40_000.0;
 /// ADC sample rate per channel.
 pub const SAMPLE_RATE_HZ: f64 = 500_000.0;
 /// Samples per channel per ping: 29.2 ms, a round trip to 5 m at 20 C.
@@ -54,40 +78,6 @@ pub const ADC_MIN: i16 = -2048;
 pub const MAX_CHANNELS: usize = 64;
 /// Default ping rate.
 pub const PING_RATE_HZ: f64 = 25.0;
-
-/// Speed of sound in air, `331.3 sqrt(1 + T / 273.15)` m/s.
-pub fn speed_of_sound_m_per_s(temperature_c: f64) -> f64 {
-    331.3 * (1.0 + temperature_c / 273.15).sqrt()
-}
-
-/// Pure-tone atmospheric absorption coefficient of ISO 9613-1:1993 (equations 3 to 5 and
-/// Annex B for the water-vapour concentration), in dB per metre.
-pub fn air_absorption_db_per_m(
-    frequency_hz: f64,
-    temperature_c: f64,
-    relative_humidity_pct: f64,
-    pressure_pa: f64,
-) -> f64 {
-    let t = temperature_c + 273.15;
-    let t0 = 293.15; // reference temperature
-    let t01 = 273.16; // triple-point isotherm
-    let pr = 101_325.0; // reference pressure
-    let pa = pressure_pa / pr;
-    let c = -6.8346 * (t01 / t).powf(1.261) + 4.6151;
-    let psat = 10f64.powf(c);
-    let h = relative_humidity_pct * psat / pa; // molar concentration of water vapour, %
-    let fro = pa * (24.0 + 4.04e4 * h * (0.02 + h) / (0.391 + h));
-    let frn = pa
-        * (t / t0).powf(-0.5)
-        * (9.0 + 280.0 * h * (-4.170 * ((t / t0).powf(-1.0 / 3.0) - 1.0)).exp());
-    let f2 = frequency_hz * frequency_hz;
-    8.686
-        * f2
-        * (1.84e-11 / pa * (t / t0).sqrt()
-            + (t / t0).powf(-2.5)
-                * (0.01275 * (-2239.1 / t).exp() / (fro + f2 / fro)
-                    + 0.1068 * (-3352.0 / t).exp() / (frn + f2 / frn)))
-}
 
 /// Bessel function of the first kind, order 1 (power series; |x| <= 20 is plenty here).
 pub fn bessel_j1(x: f64) -> f64 {
@@ -192,20 +182,90 @@ impl Geometry {
     }
 }
 
-/// The transmitted signal.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Excitation {
-    /// A `cycles`-cycle sine burst at the carrier through a resonant piezo transducer of quality
-    /// factor `q` (the same transducer type receives, so the echo passes the resonance twice).
-    Burst { cycles: u32, q: f64 },
-    /// A linear chirp from `start_hz` to `end_hz` lasting `duration_s` (10% cosine taper) from a
-    /// wideband electrostatic emitter received by wideband elements (flat response).
-    Chirp {
-        start_hz: f64,
-        end_hz: f64,
-        duration_s: f64,
-    },
+/// A plane that reflects sound: the ground under the array or a wall.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Surface {
+    /// A point of the plane (m; array centre at the origin, x along the array, y broadside,
+    /// z up).
+    pub point_m: [f64; 3],
+    /// The plane's unit normal, pointing into the room.
+    pub normal: [f64; 3],
+    /// Amplitude reflection coefficient of one bounce (0..=1): 1 a hard, smooth surface.
+    pub reflection: f64,
 }
+
+impl Surface {
+    /// The ground `depth_m` below the array.
+    pub fn ground(depth_m: f64, reflection: f64) -> Self {
+        Surface {
+            point_m: [0.0, 0.0, -depth_m],
+            normal: [0.0, 0.0, 1.0],
+            reflection,
+        }
+    }
+
+    /// A wall parallel to the broadside direction at `x = x_m` (a side wall), facing the array.
+    pub fn side_wall(x_m: f64, reflection: f64) -> Self {
+        Surface {
+            point_m: [x_m, 0.0, 0.0],
+            normal: [-x_m.signum(), 0.0, 0.0],
+            reflection,
+        }
+    }
+
+    /// A wall facing the array across broadside at `y = y_m` (behind the reflectors).
+    pub fn back_wall(y_m: f64, reflection: f64) -> Self {
+        Surface {
+            point_m: [0.0, y_m, 0.0],
+            normal: [0.0, -1.0, 0.0],
+            reflection,
+        }
+    }
+
+    /// Signed distance of `p` from the plane, positive on the room side.
+    pub fn height_of(&self, p: [f64; 3]) -> f64 {
+        dot(sub(p, self.point_m), self.normal)
+    }
+
+    /// The mirror image of `p` in the plane.
+    pub fn image_of(&self, p: [f64; 3]) -> [f64; 3] {
+        let h = self.height_of(p);
+        [
+            p[0] - 2.0 * h * self.normal[0],
+            p[1] - 2.0 * h * self.normal[1],
+            p[2] - 2.0 * h * self.normal[2],
+        ]
+    }
+
+    /// Where the specular path from `a` to `b` meets the plane (both on the room side).
+    pub fn reflection_point(&self, a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        let bi = self.image_of(b);
+        let (ha, hb) = (self.height_of(a), self.height_of(b));
+        let f = ha / (ha + hb);
+        [
+            a[0] + f * (bi[0] - a[0]),
+            a[1] + f * (bi[1] - a[1]),
+            a[2] + f * (bi[2] - a[2]),
+        ]
+    }
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn norm(a: [f64; 3]) -> f64 {
+    dot(a, a).sqrt()
+}
+/// Angle of direction `d` off the broadside axis (+y), rad.
+fn off_axis_rad(d: [f64; 3]) -> f64 {
+    (d[1] / norm(d).max(1e-300)).clamp(-1.0, 1.0).acos()
+}
+
+/// Most surfaces a simulated room may have.
+pub const MAX_SURFACES: usize = 6;
 
 /// Array, transducers, channel and ADC. SI units; ADC quantities in LSB.
 #[derive(Debug, Clone, PartialEq)]
@@ -231,6 +291,23 @@ pub struct SonarConfig {
     pub noise_rms_lsb: f64,
     /// Peak of the transmit crosstalk at t = 0, LSB (per-channel coupling varies +-20%).
     pub crosstalk_peak_lsb: f64,
+    /// Reflecting planes (ground, walls); none: free field.
+    pub surfaces: Vec<Surface>,
+    /// RMS of the band-limited ambient noise at the ADC input, LSB (0: none).
+    pub ambient_noise_rms_lsb: f64,
+    /// Centre and quality factor of the ambient noise's band.
+    pub ambient_noise_centre_hz: f64,
+    pub ambient_noise_q: f64,
+    /// Amplitude of the true air temperature's drift about `temperature_c`, C.
+    pub temperature_drift_c: f64,
+    /// Period of that drift, s.
+    pub temperature_drift_period_s: f64,
+    /// Pings per second (the drift's clock).
+    pub ping_rate_hz: f64,
+    /// The temperature sensor's calibration error is drawn uniform in +- this, C.
+    pub temperature_sensor_accuracy_c: f64,
+    /// RMS of the temperature sensor's reading noise, C.
+    pub temperature_sensor_noise_c: f64,
     pub seed: u64,
 }
 
@@ -245,8 +322,19 @@ impl SonarConfig {
         c
     }
 
+    /// Speed of sound at the nominal (mean) temperature.
     pub fn speed_of_sound_m_per_s(&self) -> f64 {
         speed_of_sound_m_per_s(self.temperature_c)
+    }
+
+    /// True air temperature at ping `ping`, C.
+    pub fn air_temperature_c(&self, ping: u64) -> f64 {
+        if self.temperature_drift_c == 0.0 {
+            return self.temperature_c;
+        }
+        let t_s = ping as f64 / self.ping_rate_hz;
+        self.temperature_c
+            + self.temperature_drift_c * (2.0 * PI * t_s / self.temperature_drift_period_s).sin()
     }
 
     pub fn wavelength_m(&self) -> f64 {
@@ -277,10 +365,7 @@ impl Default for SonarConfig {
                 count: DEFAULT_CHANNELS,
                 spacing_m: 2.0 * lambda,
             },
-            excitation: Excitation::Burst {
-                cycles: 16,
-                q: 20.0,
-            },
+            excitation: DEFAULT_WAVEFORM,
             carrier_hz: CARRIER_HZ,
             sample_rate_hz: SAMPLE_RATE_HZ,
             samples_per_channel: SAMPLES_PER_CHANNEL,
@@ -293,6 +378,15 @@ impl Default for SonarConfig {
             phase_mismatch_rms_rad: 1f64.to_radians(),
             noise_rms_lsb: 4.0,
             crosstalk_peak_lsb: 1500.0,
+            surfaces: Vec::new(),
+            ambient_noise_rms_lsb: 0.0,
+            ambient_noise_centre_hz: CARRIER_HZ,
+            ambient_noise_q: 5.0,
+            temperature_drift_c: 2.0,
+            temperature_drift_period_s: 600.0,
+            ping_rate_hz: PING_RATE_HZ,
+            temperature_sensor_accuracy_c: 0.5,
+            temperature_sensor_noise_c: 0.05,
             seed: 1,
         }
     }
@@ -319,6 +413,23 @@ pub struct Scene {
 pub struct RenderStats {
     /// Samples that hit a rail.
     pub clipped_samples: usize,
+    /// The true air temperature the ping was rendered with, C.
+    pub air_temperature_c: f64,
+    /// What the array's temperature sensor reported for the ping, C.
+    pub measured_air_temperature_c: f64,
+}
+
+/// One propagation path of a reflector's echo to one element.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EchoPath {
+    /// Transmitter to reflector to element, s (without the channel's phase mismatch).
+    pub delay_s: f64,
+    /// Peak amplitude, LSB (before the ADC).
+    pub amplitude_lsb: f64,
+    /// Path length, m.
+    pub length_m: f64,
+    /// Bounces on surfaces (0: the direct echo).
+    pub bounces: u32,
 }
 
 /// Oversampling of the stored pulse relative to the ADC rate (delay interpolation).
@@ -336,8 +447,12 @@ pub struct SonarSim {
     pulse_fine: Vec<f64>,
     /// Sum of squares of the pulse at the ADC rate (energy of a unit echo, LSB^2).
     pulse_energy: f64,
+    /// The air the echoes are rendered in: its temperature, speed of sound, absorption.
+    air_temperature_c: f64,
     c_m_per_s: f64,
     absorption_db_per_m: f64,
+    /// The temperature sensor's calibration error, C (drawn once).
+    sensor_bias_c: f64,
     /// The noise-free frame (channel-major, LSB) of the reflectors in `clean_for`, in `f32`
     /// (1e-4 LSB at full scale, far below the noise).
     clean: Vec<f32>,
@@ -347,6 +462,12 @@ pub struct SonarSim {
     clean_valid: bool,
     /// One channel's noise-free signal in `f64` while it is summed.
     scratch: Vec<f64>,
+    /// The ambient noise's band and its input scale (output RMS per unit white input).
+    ambient: Option<(Resonator, f32)>,
+    /// The frame before quantisation when there is ambient noise (empty otherwise).
+    ambient_frame: Vec<f32>,
+    /// White draws warming the ambient resonator up before each channel.
+    ambient_warm: Vec<f32>,
 }
 
 /// Reflectors a scene may have before a change of scene allocates.
@@ -502,106 +623,66 @@ fn noisy_frame_lanes(clean: &[f32], sigma: f32, rng: &mut NoiseLanes, out: &mut 
     clipped
 }
 
-/// Second-order resonator `(w/Q) s / (s^2 + (w/Q) s + w^2)` (unit gain at resonance),
-/// bilinear-transformed with prewarping at `fs`, applied in place.
-fn resonate(x: &mut [f64], f_res_hz: f64, q: f64, fs_hz: f64) {
-    let w = 2.0 * PI * f_res_hz;
-    let k = w / (PI * f_res_hz / fs_hz).tan();
-    let a = w / q;
-    let d = k * k + a * k + w * w;
-    let b0 = a * k / d;
-    let b2 = -b0;
-    let a1 = (2.0 * w * w - 2.0 * k * k) / d;
-    let a2 = (k * k - a * k + w * w) / d;
-    let (mut x1, mut x2, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0);
-    for v in x.iter_mut() {
-        let x0 = *v;
-        let y0 = b0 * x0 + b2 * x2 - a1 * y1 - a2 * y2;
-        x2 = x1;
-        x1 = x0;
-        y2 = y1;
-        y1 = y0;
-        *v = y0;
-    }
-}
-
-/// The transmit-receive pulse sampled at `fs_hz`, starting at the start of the drive, normalised
-/// to peak 1 and cut where its envelope has fallen below 1e-4 of the peak.
+/// The transmit-receive pulse of `excitation` sampled at `fs_hz` ([`rtcd_hal::sonar_waveform`]'s
+/// definition), peak 1, starting at the start of the drive.
 pub fn transmit_receive_pulse(
     excitation: &Excitation,
     carrier_hz: f64,
     fs_hz: f64,
 ) -> Result<Vec<f64>, SimError> {
-    match *excitation {
-        Excitation::Burst { cycles, q } => {
-            if cycles == 0 || cycles > 1000 || !(q.is_finite() && q > 0.5 && q < 1000.0) {
-                return Err(SimError::SonarExcitation(format!(
-                    "burst of {cycles} cycles with Q {q} is out of range"
-                )));
-            }
-            let drive_s = cycles as f64 / carrier_hz;
-            let ring_s = 14.0 * q / (PI * carrier_hz); // 14 amplitude time constants
-            let n = ((drive_s + ring_s) * fs_hz).ceil() as usize + 1;
-            let mut x: Vec<f64> = (0..n)
-                .map(|i| {
-                    let t = i as f64 / fs_hz;
-                    if t < drive_s {
-                        (2.0 * PI * carrier_hz * t).sin()
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-            resonate(&mut x, carrier_hz, q, fs_hz);
-            resonate(&mut x, carrier_hz, q, fs_hz);
-            normalise_and_trim(x)
-        }
-        Excitation::Chirp {
-            start_hz,
-            end_hz,
-            duration_s,
-        } => {
-            let ok = start_hz > 0.0
-                && end_hz > 0.0
-                && end_hz < fs_hz / 2.0
-                && start_hz < fs_hz / 2.0
-                && duration_s > 0.0
-                && duration_s < 0.01;
-            if !ok {
-                return Err(SimError::SonarExcitation(
-                    "chirp frequencies or duration out of range".into(),
-                ));
-            }
-            let n = (duration_s * fs_hz).ceil() as usize;
-            let rate = (end_hz - start_hz) / duration_s;
-            let taper = 0.1 * duration_s;
-            let x = (0..n)
-                .map(|i| {
-                    let t = i as f64 / fs_hz;
-                    let w = if t < taper {
-                        0.5 - 0.5 * (PI * t / taper).cos()
-                    } else if t > duration_s - taper {
-                        0.5 - 0.5 * (PI * (duration_s - t) / taper).cos()
-                    } else {
-                        1.0
-                    };
-                    w * (2.0 * PI * (start_hz * t + 0.5 * rate * t * t)).sin()
-                })
-                .collect();
-            normalise_and_trim(x)
-        }
-    }
+    rtcd_hal::sonar_waveform::transmit_receive_pulse(excitation, carrier_hz, fs_hz)
+        .map_err(|e| SimError::SonarExcitation(e.to_string()))
 }
 
-fn normalise_and_trim(mut x: Vec<f64>) -> Result<Vec<f64>, SimError> {
-    let peak = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    if !(peak > 0.0 && peak.is_finite()) {
-        return Err(SimError::SonarExcitation("pulse is empty".into()));
+/// Second-order resonator `(w/Q) s / (s^2 + (w/Q) s + w^2)` as a direct-form biquad (unit gain
+/// at resonance, bilinear with prewarping): the ambient noise's band.
+#[derive(Debug, Clone, Copy)]
+struct Resonator {
+    b0: f64,
+    a1: f64,
+    a2: f64,
+}
+
+impl Resonator {
+    fn new(f_res_hz: f64, q: f64, fs_hz: f64) -> Self {
+        let w = 2.0 * PI * f_res_hz;
+        let k = w / (PI * f_res_hz / fs_hz).tan();
+        let a = w / q;
+        let d = k * k + a * k + w * w;
+        Resonator {
+            b0: a * k / d,
+            a1: (2.0 * w * w - 2.0 * k * k) / d,
+            a2: (k * k - a * k + w * w) / d,
+        }
     }
-    x.iter_mut().for_each(|v| *v /= peak);
-    let last = x.iter().rposition(|v| v.abs() > 1e-4).unwrap_or(0);
-    x.truncate(last + 2);
-    Ok(x)
+
+    /// Filters `x` in place from rest, after `warm_up` samples of `warm` (so that the output is
+    /// stationary from its first sample).
+    fn run(&self, warm: &[f32], x: &mut [f32]) {
+        let (mut x1, mut x2, mut y1, mut y2) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let mut step = |x0: f64| {
+            let y0 = self.b0 * (x0 - x2) - self.a1 * y1 - self.a2 * y2;
+            x2 = x1;
+            x1 = x0;
+            y2 = y1;
+            y1 = y0;
+            y0
+        };
+        for v in warm {
+            step(*v as f64);
+        }
+        for v in x.iter_mut() {
+            *v = step(*v as f64) as f32;
+        }
+    }
+
+    /// Sum of the squared impulse response: the output variance for unit white input.
+    fn noise_gain(&self) -> f64 {
+        let mut h = vec![0f32; 1 << 16];
+        h[0] = 1.0;
+        self.run(&[], &mut h);
+        h.iter().map(|v| (*v as f64).powi(2)).sum()
+    }
 }
 
 fn finite_positive(v: f64) -> bool {
@@ -626,14 +707,21 @@ impl SonarSim {
                 config.samples_per_channel
             )));
         }
-        let air_ok = config.temperature_c > -50.0
-            && config.temperature_c < 60.0
-            && (0.0..=100.0).contains(&config.relative_humidity_pct)
-            && config.pressure_pa > 50_000.0
-            && config.pressure_pa < 120_000.0;
-        if !air_ok {
+        let drift_ok = config.temperature_drift_c.is_finite()
+            && config.temperature_drift_c >= 0.0
+            && finite_positive(config.temperature_drift_period_s)
+            && finite_positive(config.ping_rate_hz);
+        let air_ok =
+            rtcd_hal::air::air_temperature_ok(config.temperature_c - config.temperature_drift_c)
+                && rtcd_hal::air::air_temperature_ok(
+                    config.temperature_c + config.temperature_drift_c,
+                )
+                && (0.0..=100.0).contains(&config.relative_humidity_pct)
+                && config.pressure_pa > 50_000.0
+                && config.pressure_pa < 120_000.0;
+        if !(air_ok && drift_ok) {
             return Err(SimError::SonarConfig(
-                "temperature, humidity or pressure out of range".into(),
+                "temperature (with its drift), humidity, pressure or ping rate out of range".into(),
             ));
         }
         let nonneg = [
@@ -643,13 +731,60 @@ impl SonarSim {
             config.phase_mismatch_rms_rad,
             config.noise_rms_lsb,
             config.crosstalk_peak_lsb,
+            config.ambient_noise_rms_lsb,
+            config.temperature_sensor_accuracy_c,
+            config.temperature_sensor_noise_c,
         ];
         if nonneg.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || config.gain_mismatch_rms > 0.5 {
             return Err(SimError::SonarConfig(
-                "radii, mismatch, noise and crosstalk must be finite, >= 0 (gain mismatch <= 0.5)"
+                "radii, mismatch, noise, crosstalk and sensor errors must be finite, >= 0 (gain mismatch <= 0.5)"
                     .into(),
             ));
         }
+        if config.temperature_sensor_accuracy_c > 10.0 || config.temperature_sensor_noise_c > 10.0 {
+            return Err(SimError::SonarConfig(
+                "temperature sensor errors must be at most 10 C".into(),
+            ));
+        }
+        if config.surfaces.len() > MAX_SURFACES {
+            return Err(SimError::SonarConfig(format!(
+                "{} surfaces, at most {MAX_SURFACES}",
+                config.surfaces.len()
+            )));
+        }
+        for (i, sf) in config.surfaces.iter().enumerate() {
+            let n = norm(sf.normal);
+            let ok = sf.point_m.iter().chain(&sf.normal).all(|v| v.is_finite())
+                && (n - 1.0).abs() < 1e-6
+                && (0.0..=1.0).contains(&sf.reflection)
+                && sf.height_of([0.0; 3]) > 0.01;
+            if !ok {
+                return Err(SimError::SonarConfig(format!(
+                    "surface {i}: needs a unit normal towards the array, the array at least 1 cm in front, reflection in 0..=1"
+                )));
+            }
+        }
+        let ambient = if config.ambient_noise_rms_lsb > 0.0 {
+            let ok = finite_positive(config.ambient_noise_centre_hz)
+                && config.ambient_noise_centre_hz < 0.45 * config.sample_rate_hz
+                && config.ambient_noise_q.is_finite()
+                && (0.5..=200.0).contains(&config.ambient_noise_q);
+            if !ok {
+                return Err(SimError::SonarConfig(
+                    "ambient noise centre must be below 0.45 sample rate and its Q in 0.5..=200"
+                        .into(),
+                ));
+            }
+            let res = Resonator::new(
+                config.ambient_noise_centre_hz,
+                config.ambient_noise_q,
+                config.sample_rate_hz,
+            );
+            let scale = config.ambient_noise_rms_lsb / res.noise_gain().sqrt();
+            Some((res, scale as f32))
+        } else {
+            None
+        };
         let pulse_fine = transmit_receive_pulse(
             &config.excitation,
             config.carrier_hz,
@@ -670,10 +805,20 @@ impl SonarSim {
             phase_delays_s.push(config.phase_mismatch_rms_rad * p / w0);
             crosstalk_gains.push(x);
         }
-        let c_m_per_s = config.speed_of_sound_m_per_s();
+        // Drawn after the array's mismatch, so that the mismatch of a seed is what it was.
+        let sensor_bias_c =
+            config.temperature_sensor_accuracy_c * (2.0 * rng.random::<f64>() - 1.0);
+        let air_temperature_c = config.temperature_c;
+        let c_m_per_s = speed_of_sound_m_per_s(air_temperature_c);
         let absorption_db_per_m = config.absorption_db_per_m();
-        let clean = vec![0.0; n * config.samples_per_channel];
-        let scratch = vec![0.0; config.samples_per_channel];
+        let ns = config.samples_per_channel;
+        let clean = vec![0.0; n * ns];
+        let scratch = vec![0.0; ns];
+        let (ambient_frame, ambient_warm) = if ambient.is_some() {
+            (vec![0.0; n * ns], vec![0.0; AMBIENT_WARM_UP])
+        } else {
+            (Vec::new(), Vec::new())
+        };
         Ok(SonarSim {
             config,
             positions_m,
@@ -682,12 +827,17 @@ impl SonarSim {
             crosstalk_gains,
             pulse_fine,
             pulse_energy,
+            air_temperature_c,
             c_m_per_s,
             absorption_db_per_m,
+            sensor_bias_c,
             clean,
             clean_for: Vec::with_capacity(SCENE_CAPACITY),
             clean_valid: false,
             scratch,
+            ambient,
+            ambient_frame,
+            ambient_warm,
         })
     }
 
@@ -715,42 +865,129 @@ impl SonarSim {
     pub fn pulse(&self) -> Vec<f64> {
         self.pulse_fine.iter().step_by(FINE).copied().collect()
     }
-
-    /// Echo delay of `reflector` at `channel` (transmitter to reflector to element), seconds,
-    /// without the channel's phase mismatch.
-    pub fn echo_delay_s(&self, reflector: &Reflector, channel: usize) -> f64 {
-        let (rx, ry) = (
-            reflector.range_m * reflector.bearing_rad.sin(),
-            reflector.range_m * reflector.bearing_rad.cos(),
-        );
-        let x = self.positions_m.get(channel).copied().unwrap_or(0.0);
-        let back = ((rx - x) * (rx - x) + ry * ry).sqrt();
-        (reflector.range_m + back) / self.c_m_per_s
+    /// The temperature sensor's calibration error drawn for this array, C.
+    pub fn temperature_sensor_bias_c(&self) -> f64 {
+        self.sensor_bias_c
+    }
+    /// The air temperature the echo model currently uses (that of the last rendered ping), C.
+    pub fn air_temperature_c(&self) -> f64 {
+        self.air_temperature_c
     }
 
-    /// Peak echo amplitude (LSB, before the ADC) of `reflector` at `channel`.
-    pub fn echo_amplitude_lsb(&self, reflector: &Reflector, channel: usize) -> f64 {
-        let (rx, ry) = (
+    /// What the temperature sensor reports at ping `ping` for a true temperature `true_c`:
+    /// the calibration error plus a reading noise drawn from `(seed, ping)`.
+    pub fn measured_air_temperature_c(&self, ping: u64, true_c: f64) -> f64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            self.config.seed ^ ping.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ 0x7E3F,
+        );
+        let z: f64 = rng.sample(StandardNormal);
+        true_c + self.sensor_bias_c + self.config.temperature_sensor_noise_c * z
+    }
+
+    fn reflector_point(reflector: &Reflector) -> [f64; 3] {
+        [
             reflector.range_m * reflector.bearing_rad.sin(),
             reflector.range_m * reflector.bearing_rad.cos(),
-        );
+            0.0,
+        ]
+    }
+
+    /// Every path of `reflector`'s echo to `channel` in the current air: the direct one first,
+    /// then out or back (or both) by way of each surface, by their image sources.
+    pub fn for_each_echo_path(
+        &self,
+        reflector: &Reflector,
+        channel: usize,
+        mut f: impl FnMut(EchoPath),
+    ) {
+        let p = Self::reflector_point(reflector);
         let x = self.positions_m.get(channel).copied().unwrap_or(0.0);
-        let back = ((rx - x) * (rx - x) + ry * ry).sqrt();
+        let tx = [0.0; 3];
+        let rx = [x, 0.0, 0.0];
         let k = 2.0 * PI * self.config.carrier_hz / self.c_m_per_s;
-        let arrival = (rx - x).atan2(ry);
-        let d_tx = piston_directivity(k, self.config.transmitter_radius_m, reflector.bearing_rad);
-        let d_rx = piston_directivity(k, self.config.element_radius_m, arrival);
-        let spread = 1.0 / (reflector.range_m * back).max(1e-6);
-        let absorb = 10f64.powf(-self.absorption_db_per_m * (reflector.range_m + back) / 20.0);
-        reflector.strength
-            * self.gains.get(channel).copied().unwrap_or(1.0)
-            * d_tx
-            * d_rx
-            * spread
-            * absorb
+        let g = self.gains.get(channel).copied().unwrap_or(1.0);
+        let legs = self.config.surfaces.len() + 1;
+        for out in 0..legs {
+            // Leg out: the transmitter sees the reflector, or its image in surface `out - 1`.
+            let (seen_out, rho_out) = match self.leg_image(out, p) {
+                Some(v) => v,
+                None => continue,
+            };
+            let d_out = sub(seen_out, tx);
+            let len_out = norm(d_out);
+            let d_tx = piston_directivity(k, self.config.transmitter_radius_m, off_axis_rad(d_out));
+            for back in 0..legs {
+                let (seen_back, rho_back) = match self.leg_image(back, p) {
+                    Some(v) => v,
+                    None => continue,
+                };
+                let d_back = sub(seen_back, rx);
+                let len_back = norm(d_back);
+                let d_rx =
+                    piston_directivity(k, self.config.element_radius_m, off_axis_rad(d_back));
+                let length_m = len_out + len_back;
+                let spread = 1.0 / (len_out * len_back).max(1e-6);
+                let absorb = 10f64.powf(-self.absorption_db_per_m * length_m / 20.0);
+                f(EchoPath {
+                    delay_s: length_m / self.c_m_per_s,
+                    amplitude_lsb: reflector.strength
+                        * g
+                        * d_tx
+                        * d_rx
+                        * spread
+                        * absorb
+                        * rho_out
+                        * rho_back,
+                    length_m,
+                    bounces: (out > 0) as u32 + (back > 0) as u32,
+                });
+            }
+        }
     }
 
-    /// Mean over channels of the echo energy `sum_k s_n[k]^2` (LSB^2) of one reflector.
+    /// For leg index `i` (0 direct, `s + 1` by way of surface `s`): where the array sees the
+    /// reflector at `p` along that leg, and the leg's reflection coefficient; None when the
+    /// reflector is behind the surface.
+    fn leg_image(&self, i: usize, p: [f64; 3]) -> Option<([f64; 3], f64)> {
+        if i == 0 {
+            return Some((p, 1.0));
+        }
+        let sf = &self.config.surfaces[i - 1];
+        if sf.height_of(p) <= 0.0 || sf.reflection == 0.0 {
+            return None;
+        }
+        Some((sf.image_of(p), sf.reflection))
+    }
+
+    /// The paths of [`Self::for_each_echo_path`] as a list (allocates: for tests and analysis).
+    pub fn echo_paths(&self, reflector: &Reflector, channel: usize) -> Vec<EchoPath> {
+        let mut v = Vec::new();
+        self.for_each_echo_path(reflector, channel, |p| v.push(p));
+        v
+    }
+
+    /// Echo delay of `reflector` at `channel` along the direct path (transmitter to reflector to
+    /// element), seconds, without the channel's phase mismatch.
+    pub fn echo_delay_s(&self, reflector: &Reflector, channel: usize) -> f64 {
+        let p = Self::reflector_point(reflector);
+        let x = self.positions_m.get(channel).copied().unwrap_or(0.0);
+        (reflector.range_m + norm(sub(p, [x, 0.0, 0.0]))) / self.c_m_per_s
+    }
+
+    /// Peak amplitude (LSB, before the ADC) of the direct echo of `reflector` at `channel`.
+    pub fn echo_amplitude_lsb(&self, reflector: &Reflector, channel: usize) -> f64 {
+        let mut a = 0.0;
+        let mut first = true;
+        self.for_each_echo_path(reflector, channel, |p| {
+            if first {
+                a = p.amplitude_lsb;
+                first = false;
+            }
+        });
+        a
+    }
+
+    /// Mean over channels of the direct echo's energy `sum_k s_n[k]^2` (LSB^2) of one reflector.
     pub fn mean_echo_energy_lsb2(&self, reflector: &Reflector) -> f64 {
         let n = self.channels();
         (0..n)
@@ -760,7 +997,8 @@ impl SonarSim {
             * self.pulse_energy
     }
 
-    /// Renders ping `ping` of `scene` into `out` (channel-major, `frame_len()` samples).
+    /// Renders ping `ping` of `scene` into `out` (channel-major, `frame_len()` samples), in the
+    /// air of that ping; the stats carry its true and its measured temperature.
     pub fn render(
         &mut self,
         scene: &Scene,
@@ -784,16 +1022,58 @@ impl SonarSim {
                 return Err(SimError::ReflectorOutOfRange(*r));
             }
         }
-        if !self.clean_valid || self.clean_for != scene.reflectors {
+        let air_c = self.config.air_temperature_c(ping);
+        if !self.clean_valid
+            || self.clean_for != scene.reflectors
+            || air_c != self.air_temperature_c
+        {
+            self.set_air(air_c);
             self.render_clean(scene);
         }
         let mut rng =
             NoiseLanes::new(self.config.seed ^ ping.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5EED);
         let sigma = self.config.noise_rms_lsb as f32;
-        let clipped = noisy_frame(&self.clean, sigma, &mut rng, out);
+        let clipped = match self.ambient {
+            None => noisy_frame(&self.clean, sigma, &mut rng, out),
+            Some((res, scale)) => {
+                // Band-limited noise from its own stream, on top of the noise-free frame.
+                let mut amb = NoiseLanes::new(
+                    self.config.seed ^ ping.wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ 0xA3B1,
+                );
+                let ns = self.config.samples_per_channel;
+                let mut frame = std::mem::take(&mut self.ambient_frame);
+                let mut warm = std::mem::take(&mut self.ambient_warm);
+                for (dst, clean) in frame.chunks_exact_mut(ns).zip(self.clean.chunks_exact(ns)) {
+                    fill_normal_slice(&mut amb, &mut warm);
+                    fill_normal_slice(&mut amb, dst);
+                    res.run(&warm, dst);
+                    for (d, c) in dst.iter_mut().zip(clean) {
+                        *d = *c + scale * *d;
+                    }
+                }
+                let clipped = noisy_frame(&frame, sigma, &mut rng, out);
+                self.ambient_frame = frame;
+                self.ambient_warm = warm;
+                clipped
+            }
+        };
         Ok(RenderStats {
             clipped_samples: clipped,
+            air_temperature_c: air_c,
+            measured_air_temperature_c: self.measured_air_temperature_c(ping, air_c),
         })
+    }
+
+    /// The echo model's air: speed of sound and absorption at `temperature_c`.
+    fn set_air(&mut self, temperature_c: f64) {
+        self.air_temperature_c = temperature_c;
+        self.c_m_per_s = speed_of_sound_m_per_s(temperature_c);
+        self.absorption_db_per_m = air_absorption_db_per_m(
+            self.config.carrier_hz,
+            temperature_c,
+            self.config.relative_humidity_pct,
+            self.config.pressure_pa,
+        );
     }
 
     /// The noise-free frame of `scene` (crosstalk and echoes, LSB) into `clean`.
@@ -809,9 +1089,17 @@ impl SonarSim {
                 self.add_pulse(&mut buf, 0.0, xt, fine_fs);
             }
             for r in &scene.reflectors {
-                let tau = self.echo_delay_s(r, ch) + self.phase_delays_s[ch];
-                let a = self.echo_amplitude_lsb(r, ch);
-                self.add_pulse(&mut buf, tau, a, fine_fs);
+                let phase = self.phase_delays_s[ch];
+                self.for_each_echo_path(r, ch, |p| {
+                    add_pulse(
+                        &self.pulse_fine,
+                        self.config.sample_rate_hz,
+                        &mut buf,
+                        p.delay_s + phase,
+                        p.amplitude_lsb,
+                        fine_fs,
+                    );
+                });
             }
             for (d, v) in dst.iter_mut().zip(&buf) {
                 *d = *v as f32;
@@ -824,24 +1112,57 @@ impl SonarSim {
         self.clean_valid = true;
     }
 
-    /// Adds `amplitude * pulse(t - delay)` to `buf` (linear interpolation of the fine pulse).
+    /// Adds `amplitude * pulse(t - delay)` to `buf`.
     fn add_pulse(&self, buf: &mut [f64], delay_s: f64, amplitude: f64, fine_fs: f64) {
-        let fs = self.config.sample_rate_hz;
-        let len = self.pulse_fine.len();
-        let first = (delay_s * fs).ceil().max(0.0) as usize;
-        let last = (((delay_s + len as f64 / fine_fs) * fs).floor() as usize).min(buf.len());
-        for (k, v) in buf.iter_mut().enumerate().take(last).skip(first) {
-            let pos = (k as f64 / fs - delay_s) * fine_fs;
-            if pos < 0.0 {
-                continue;
-            }
-            let i = pos.floor() as usize;
-            if i + 1 >= len {
-                break;
-            }
-            let f = pos - i as f64;
-            *v += amplitude * (self.pulse_fine[i] * (1.0 - f) + self.pulse_fine[i + 1] * f);
+        add_pulse(
+            &self.pulse_fine,
+            self.config.sample_rate_hz,
+            buf,
+            delay_s,
+            amplitude,
+            fine_fs,
+        );
+    }
+}
+
+/// White draws before each channel's ambient noise, to bring its resonator to steady state
+/// (30 time constants of a Q = 200 resonance at 40 kHz would be more; the default Q of 5 needs
+/// about 40 samples).
+const AMBIENT_WARM_UP: usize = 2048;
+
+/// Fills `x` with standard normal draws from `rng`.
+fn fill_normal_slice(rng: &mut NoiseLanes, x: &mut [f32]) {
+    let mut z = [0f32; NOISE_BLOCK];
+    for chunk in x.chunks_mut(NOISE_BLOCK) {
+        rng.fill_normal(&mut z);
+        chunk.copy_from_slice(&z[..chunk.len()]);
+    }
+}
+
+/// Adds `amplitude * pulse(t - delay)` to `buf` (`pulse_fine` at `fine_fs`, `buf` at `fs`; linear
+/// interpolation of the fine pulse).
+fn add_pulse(
+    pulse_fine: &[f64],
+    fs: f64,
+    buf: &mut [f64],
+    delay_s: f64,
+    amplitude: f64,
+    fine_fs: f64,
+) {
+    let len = pulse_fine.len();
+    let first = (delay_s * fs).ceil().max(0.0) as usize;
+    let last = (((delay_s + len as f64 / fine_fs) * fs).floor() as usize).min(buf.len());
+    for (k, v) in buf.iter_mut().enumerate().take(last).skip(first) {
+        let pos = (k as f64 / fs - delay_s) * fine_fs;
+        if pos < 0.0 {
+            continue;
         }
+        let i = pos.floor() as usize;
+        if i + 1 >= len {
+            break;
+        }
+        let f = pos - i as f64;
+        *v += amplitude * (pulse_fine[i] * (1.0 - f) + pulse_fine[i + 1] * f);
     }
 }
 
@@ -857,6 +1178,310 @@ mod tests {
             phase_mismatch_rms_rad: 0.0,
             ..SonarConfig::default()
         }
+    }
+
+    fn still_air() -> SonarConfig {
+        SonarConfig {
+            temperature_drift_c: 0.0,
+            ..quiet()
+        }
+    }
+
+    /// The image-source length of every bounced path equals the length of the geometric path
+    /// through its reflection point, and that point lies on the surface with equal angles.
+    #[test]
+    fn image_source_paths_are_the_geometric_reflection_paths() {
+        let ground = Surface::ground(0.3, 0.5);
+        let wall = Surface::side_wall(-1.2, 0.8);
+        let sim = SonarSim::new(SonarConfig {
+            surfaces: vec![ground, wall],
+            ..still_air()
+        })
+        .unwrap();
+        let r = Reflector {
+            range_m: 2.0,
+            bearing_rad: 20f64.to_radians(),
+            strength: 1000.0,
+        };
+        let p = SonarSim::reflector_point(&r);
+        let ch = 3;
+        let e = [sim.element_positions_m()[ch], 0.0, 0.0];
+        let t = [0.0; 3];
+        let leg = |sf: Option<&Surface>, a: [f64; 3], b: [f64; 3]| match sf {
+            None => norm(sub(b, a)),
+            Some(sf) => {
+                let q = sf.reflection_point(a, b);
+                assert!(
+                    sf.height_of(q).abs() < 1e-12,
+                    "reflection point off the plane"
+                );
+                // Equal angles: the incoming and outgoing rays make the same angle with the normal.
+                let (ia, ib) = (sub(a, q), sub(b, q));
+                let ca = dot(ia, sf.normal) / norm(ia);
+                let cb = dot(ib, sf.normal) / norm(ib);
+                assert!((ca - cb).abs() < 1e-12, "angles {ca} vs {cb}");
+                norm(sub(q, a)) + norm(sub(b, q))
+            }
+        };
+        let surfaces = [None, Some(&ground), Some(&wall)];
+        let paths = sim.echo_paths(&r, ch);
+        assert_eq!(paths.len(), 9);
+        let c = speed_of_sound_m_per_s(20.0);
+        for (i, path) in paths.iter().enumerate() {
+            let (o, b) = (surfaces[i / 3], surfaces[i % 3]);
+            let want = leg(o, t, p) + leg(b, p, e);
+            assert!(
+                (path.length_m - want).abs() < 1e-12,
+                "path {i}: {} vs {want}",
+                path.length_m
+            );
+            assert!((path.delay_s - want / c).abs() < 1e-15);
+            assert_eq!(path.bounces, o.is_some() as u32 + b.is_some() as u32);
+        }
+        // One bounce on the ground scales by its reflection coefficient and a little more
+        // spreading, absorption and directivity loss; two bounces by its square.
+        let (d, g1, g2) = (
+            paths[0].amplitude_lsb,
+            paths[1].amplitude_lsb,
+            paths[4].amplitude_lsb,
+        );
+        assert!(g1 < 0.5 * d && g1 > 0.4 * d, "one bounce {g1} of {d}");
+        assert!(g2 < 0.25 * d && g2 > 0.15 * d, "two bounces {g2} of {d}");
+    }
+
+    /// A ground bounce arrives as late as the geometry says: the echo of an on-axis reflector
+    /// at range r over ground h below the array comes back once directly (2r) and twice at
+    /// `r + sqrt(r^2 + 4 h^2)` (out or back by the ground), which the rendered frame shows.
+    #[test]
+    fn ground_bounce_arrives_at_its_geometric_delay() {
+        let (r, h) = (1.5, 0.25);
+        // A wideband chirp: its correlation peak is a few samples wide, so the single bounces
+        // stand apart from the double bounce (twice as late) and the delay is read directly.
+        let mk = |surfaces| {
+            SonarSim::new(SonarConfig {
+                surfaces,
+                excitation: Excitation::Chirp {
+                    start_hz: 30e3,
+                    end_hz: 50e3,
+                    duration_s: 1e-3,
+                },
+                element_radius_m: 0.0,
+                transmitter_radius_m: 0.0,
+                ..still_air()
+            })
+            .unwrap()
+        };
+        let refl = Reflector {
+            range_m: r,
+            bearing_rad: 0.0,
+            strength: 3000.0,
+        };
+        let scene = Scene {
+            reflectors: vec![refl],
+        };
+        let mut free = mk(Vec::new());
+        let mut over = mk(vec![Surface::ground(h, 0.7)]);
+        let mut f_free = vec![0i16; free.frame_len()];
+        let mut f_over = vec![0i16; over.frame_len()];
+        free.render(&scene, 0, &mut f_free).unwrap();
+        over.render(&scene, 0, &mut f_over).unwrap();
+        let ns = free.samples_per_channel();
+        // Centre-most element: its own delays.
+        let ch = 7;
+        let x = free.element_positions_m()[ch];
+        let back_direct = (r * r + x * x).sqrt();
+        let back_bounce = (r * r + x * x + 4.0 * h * h).sqrt();
+        let out_bounce = (r * r + 4.0 * h * h).sqrt();
+        let c = speed_of_sound_m_per_s(20.0);
+        let fs = SAMPLE_RATE_HZ;
+        // The difference of the two frames is the bounced echoes alone: the direct echo again,
+        // later by the extra path (the two single bounces have nearly one length at this
+        // element; the double bounce comes twice as late and weaker). The cross-correlation's
+        // peak, interpolated, gives the delay.
+        let direct: Vec<f64> = f_free[ch * ns..(ch + 1) * ns]
+            .iter()
+            .map(|v| *v as f64)
+            .collect();
+        let diff: Vec<f64> = (0..ns)
+            .map(|k| (f_over[ch * ns + k] - f_free[ch * ns + k]) as f64)
+            .collect();
+        let xcorr = |a: &[f64], b: &[f64], lag: usize| -> f64 {
+            a[..ns - lag]
+                .iter()
+                .zip(&b[lag..])
+                .map(|(a, b)| a * b)
+                .sum()
+        };
+        let peak = |a: &[f64], b: &[f64], range: std::ops::Range<usize>| -> f64 {
+            let best = range
+                .max_by(|i, j| xcorr(a, b, *i).total_cmp(&xcorr(a, b, *j)))
+                .unwrap();
+            let (ym, y0, yp) = (
+                xcorr(a, b, best - 1),
+                xcorr(a, b, best),
+                xcorr(a, b, best + 1),
+            );
+            best as f64 + 0.5 * (ym - yp) / (ym - 2.0 * y0 + yp)
+        };
+        let want_s =
+            0.5 * ((r + back_bounce) + (out_bounce + back_direct)) / c - (r + back_direct) / c;
+        let want = want_s * fs;
+        let got = peak(&direct, &diff, 40..200);
+        assert!(
+            (got - want).abs() < 0.3,
+            "bounce {got} samples after the direct echo, geometry says {want}"
+        );
+        // The extra path is what h says: sqrt(r^2 + 4 h^2) - r on one leg.
+        assert!((want_s * c - ((r * r + 4.0 * h * h).sqrt() - r)).abs() < 1e-4);
+        // And the bounce is what the image-source list predicts at that element.
+        let paths = over.echo_paths(&refl, ch);
+        let earliest_bounce = paths
+            .iter()
+            .filter(|p| p.bounces > 0)
+            .map(|p| p.delay_s)
+            .fold(f64::MAX, f64::min);
+        let first = (r + back_bounce).min(out_bounce + back_direct) / c;
+        assert!((earliest_bounce - first).abs() < 1e-12);
+    }
+
+    /// Ambient noise has the configured RMS and the resonator's spectrum: flat noise through a
+    /// band at the centre frequency of width f0 / Q, measured by averaged periodograms at the
+    /// centre, at the band edges (half power) and an octave away.
+    #[test]
+    fn ambient_noise_has_its_rms_and_band() {
+        let (f0, q, rms) = (40_000.0, 5.0, 6.0);
+        let mut sim = SonarSim::new(SonarConfig {
+            ambient_noise_rms_lsb: rms,
+            ambient_noise_centre_hz: f0,
+            ambient_noise_q: q,
+            ..still_air()
+        })
+        .unwrap();
+        let mut f = vec![0i16; sim.frame_len()];
+        sim.render(&Scene::default(), 0, &mut f).unwrap();
+        let ns = sim.samples_per_channel();
+        let var = f.iter().map(|v| (*v as f64).powi(2)).sum::<f64>() / f.len() as f64;
+        let want = rms * rms + 1.0 / 12.0;
+        assert!(
+            (var / want - 1.0).abs() < 0.05,
+            "variance {var}, want {want}"
+        );
+        // Goertzel power at f, averaged over 1024-sample Hann segments of every channel.
+        let fs = SAMPLE_RATE_HZ;
+        let power = |freq: f64| {
+            let seg = 1024;
+            let w = 2.0 * PI * freq / fs;
+            let mut acc = 0.0;
+            let mut count = 0;
+            for ch in 0..sim.channels() {
+                for s in (0..ns - seg).step_by(seg) {
+                    let (mut re, mut im) = (0.0, 0.0);
+                    for j in 0..seg {
+                        let hann = 0.5 - 0.5 * (2.0 * PI * j as f64 / seg as f64).cos();
+                        let v = f[ch * ns + s + j] as f64 * hann;
+                        re += v * (w * j as f64).cos();
+                        im -= v * (w * j as f64).sin();
+                    }
+                    acc += re * re + im * im;
+                    count += 1;
+                }
+            }
+            acc / count as f64
+        };
+        let p0 = power(f0);
+        // Band edges of a resonator: f0 (sqrt(1 + 1/(4 Q^2)) +- 1/(2 Q)).
+        let root = (1.0 + 1.0 / (4.0 * q * q)).sqrt();
+        for edge in [f0 * (root - 0.5 / q), f0 * (root + 0.5 / q)] {
+            let r = power(edge) / p0;
+            assert!(
+                (r - 0.5).abs() < 0.1,
+                "{edge} Hz: {r} of the centre's power"
+            );
+        }
+        let far = power(2.0 * f0) / p0;
+        // |H(2 f0)|^2 = 1 / (1 + Q^2 (2 - 1/2)^2) = 0.0175 for Q = 5 (plus the white floor).
+        assert!(far < 0.03, "an octave up: {far}");
+        assert!(far > 0.005, "an octave up: {far}");
+    }
+
+    /// The true air temperature drifts as configured and the frames follow it; the sensor's
+    /// error stays within its accuracy plus a few reading sigmas.
+    #[test]
+    fn air_temperature_drifts_and_is_measured_within_the_sensor_class() {
+        let cfg = SonarConfig {
+            temperature_drift_c: 3.0,
+            temperature_drift_period_s: 40.0,
+            ..quiet()
+        };
+        let mut sim = SonarSim::new(cfg.clone()).unwrap();
+        let mut f = vec![0i16; sim.frame_len()];
+        let r = Reflector {
+            range_m: 3.0,
+            bearing_rad: 0.0,
+            strength: 3000.0,
+        };
+        let scene = Scene {
+            reflectors: vec![r],
+        };
+        let quarter = (10.0 * cfg.ping_rate_hz) as u64; // a quarter period: the drift's peak
+        let mut onsets = Vec::new();
+        for ping in [0, quarter, 3 * quarter] {
+            let st = sim.render(&scene, ping, &mut f).unwrap();
+            let want = 20.0 + 3.0 * (2.0 * PI * ping as f64 / (40.0 * cfg.ping_rate_hz)).sin();
+            assert!((st.air_temperature_c - want).abs() < 1e-9);
+            let err = st.measured_air_temperature_c - st.air_temperature_c;
+            assert!(err.abs() <= 0.5 + 4.0 * 0.05, "sensor error {err}");
+            assert!((err - sim.temperature_sensor_bias_c()).abs() < 4.0 * 0.05);
+            let ns = sim.samples_per_channel();
+            onsets.push(f[7 * ns..8 * ns].iter().position(|v| *v != 0).unwrap());
+        }
+        // Warm air is faster: the 23 C echo comes first, the 17 C one last, by what the speed
+        // of sound says (6 m path at 500 kHz: about 31 samples between 17 and 23 C).
+        assert!(onsets[1] < onsets[0] && onsets[0] < onsets[2], "{onsets:?}");
+        let path = 2.0 * 3.0;
+        let want = path / speed_of_sound_m_per_s(17.0) - path / speed_of_sound_m_per_s(23.0);
+        let got = (onsets[2] - onsets[1]) as f64 / SAMPLE_RATE_HZ;
+        assert!((got - want).abs() < 2.0 / SAMPLE_RATE_HZ, "{got} vs {want}");
+        // Another seed draws another calibration error; none exceeds the class.
+        let biases: Vec<f64> = (0..50)
+            .map(|seed| {
+                SonarSim::new(SonarConfig {
+                    seed,
+                    ..cfg.clone()
+                })
+                .unwrap()
+                .temperature_sensor_bias_c()
+            })
+            .collect();
+        assert!(biases.iter().all(|b| b.abs() <= 0.5));
+        assert!(biases.iter().any(|b| *b > 0.3) && biases.iter().any(|b| *b < -0.3));
+    }
+
+    #[test]
+    fn bad_surfaces_and_air_are_one_line_errors() {
+        let e = SonarSim::new(SonarConfig {
+            surfaces: vec![Surface::ground(0.3, 1.5)],
+            ..SonarConfig::default()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("surface 0") && !e.contains('\n'), "{e}");
+        assert!(SonarSim::new(SonarConfig {
+            surfaces: vec![Surface::ground(-0.3, 0.5)],
+            ..SonarConfig::default()
+        })
+        .is_err());
+        assert!(SonarSim::new(SonarConfig {
+            temperature_drift_c: 50.0,
+            ..SonarConfig::default()
+        })
+        .is_err());
+        assert!(SonarSim::new(SonarConfig {
+            ambient_noise_rms_lsb: 1.0,
+            ambient_noise_q: 0.0,
+            ..SonarConfig::default()
+        })
+        .is_err());
     }
 
     #[test]
@@ -879,33 +1504,6 @@ mod tests {
         assert!((tau - (2.0 + 2.067360) / c).abs() < 1e-8, "tau {tau}");
         // The last element is closer to the reflector.
         assert!(sim.echo_delay_s(&r, 15) < tau);
-    }
-
-    #[test]
-    fn absorption_matches_iso_9613_reference_values() {
-        // ISO 9613-2 Table 2 (computed from ISO 9613-1 at exact mid-band frequencies), dB/km:
-        // 20 C, 70% RH and 10 C, 70% RH.
-        let bands = [
-            1000.0,
-            1000.0 * 10f64.powf(0.3),
-            1000.0 * 10f64.powf(0.6),
-            1000.0 * 10f64.powf(0.9),
-        ];
-        let rows = [
-            (20.0, [5.0, 9.0, 22.9, 76.6]),
-            (10.0, [3.7, 9.7, 32.8, 117.0]),
-        ];
-        for (t, vals) in rows {
-            for (f, want) in bands.iter().zip(vals) {
-                let got = air_absorption_db_per_m(*f, t, 70.0, 101_325.0) * 1000.0;
-                assert!(
-                    (got - want).abs() <= 0.06 + 0.005 * want,
-                    "{t} C {f} Hz: {got} dB/km vs {want}"
-                );
-            }
-        }
-        let a40 = air_absorption_db_per_m(40_000.0, 20.0, 50.0, 101_325.0);
-        assert!((a40 - 1.32).abs() < 0.03, "40 kHz: {a40} dB/m");
     }
 
     #[test]

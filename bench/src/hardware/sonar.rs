@@ -45,8 +45,11 @@ impl SimulatedArray {
         self.scene.reflectors.extend_from_slice(intruders);
     }
 
-    pub fn render(&mut self, ping: u64, out: &mut [i16]) -> Result<(), rtcd_sim::SimError> {
-        self.sim.render(&self.scene, ping, out).map(|_| ())
+    /// Renders ping `ping` into `out`; the air temperature the array's sensor measured, C.
+    pub fn render(&mut self, ping: u64, out: &mut [i16]) -> Result<f64, rtcd_sim::SimError> {
+        self.sim
+            .render(&self.scene, ping, out)
+            .map(|s| s.measured_air_temperature_c)
     }
 }
 

@@ -52,11 +52,11 @@ impl SonarLockstep {
     /// One cycle at `now_ns`: a ping rendered, located and published when one is due.
     pub fn tick(&mut self, now_ns: u64) {
         if self.cycle.is_multiple_of(self.every) {
-            if self.array.render(self.ping, &mut self.frame).is_ok() {
+            if let Ok(air_c) = self.array.render(self.ping, &mut self.frame) {
                 let mut msg = SonarDetections::default();
                 if self
                     .locator
-                    .locate(self.ping, now_ns, &self.frame, &mut msg)
+                    .locate(self.ping, now_ns, air_c, &self.frame, &mut msg)
                     .is_ok()
                 {
                     let _ = self.tx.send(msg);

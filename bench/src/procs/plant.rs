@@ -419,11 +419,14 @@ fn sonar_array(
             f.ping = ping;
             f.channels = SONAR_CHANNELS as u32;
             f.samples_per_channel = SONAR_SAMPLES_PER_CHANNEL as u32;
-            result = array.render(ping, &mut f.samples);
+            result = array.render(ping, &mut f.samples).map(|air_c| {
+                f.air_temperature_c = air_c;
+            });
             // A ping that could not be rendered goes out silent (and counted as an error), never
             // holding the slot's earlier ping.
             if result.is_err() {
                 f.samples.fill(0);
+                f.air_temperature_c = rtcd_sim::sonar::SonarConfig::default().temperature_c;
             }
         });
         match (sent_ok, result) {

@@ -23,15 +23,17 @@ impl Locator {
         })
     }
 
-    /// Locates the echoes of one frame into the wire message.
+    /// Locates the echoes of one frame into the wire message, in air of the frame's measured
+    /// temperature (the speed of sound the beam former focuses with).
     pub fn locate(
         &mut self,
         ping: u64,
         frame_stamp_ns: u64,
+        air_temperature_c: f64,
         frame: &[i16],
         out: &mut SonarDetections,
     ) -> Result<(), BeamformerError> {
-        self.bf.process(frame, &mut self.dets)?;
+        self.bf.process(frame, air_temperature_c, &mut self.dets)?;
         out.ping = ping;
         out.frame_stamp_ns = frame_stamp_ns;
         out.overflowed = self.dets.overflowed as u32;
