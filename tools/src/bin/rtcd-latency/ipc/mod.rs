@@ -34,7 +34,7 @@ use crate::error::LatencyError;
 
 /// The sizes measured unless --sizes says otherwise: 64 B, the actuator command, 1 KiB,
 /// 64 KiB, the sonar frame, 1 MiB.
-pub const DEFAULT_SIZES: &str = "64,128,1024,65536,467232,1048576";
+pub const DEFAULT_SIZES: &str = "64,128,1024,65536,467240,1048576";
 
 /// How long the measuring side waits for one echo before it counts a timeout.
 const ECHO_TIMEOUT: Duration = Duration::from_secs(1);
@@ -46,7 +46,7 @@ const PEER_START_TIMEOUT: Duration = Duration::from_secs(10);
 #[derive(Args, Debug)]
 pub struct IpcArgs {
     /// Payload sizes in bytes, comma-separated, from the compiled-in list (64, 128 =
-    /// ActuatorCommand, 256, 1024, 4096, 16384, 65536, 262144, 467232 = SonarFrame, 524288,
+    /// ActuatorCommand, 256, 1024, 4096, 16384, 65536, 262144, 467240 = SonarFrame, 524288,
     /// 1048576).
     #[arg(long, default_value = DEFAULT_SIZES)]
     sizes: String,
@@ -538,7 +538,7 @@ mod tests {
     fn size_lists_parse_against_the_compiled_in_sizes() {
         let s = parse_sizes(DEFAULT_SIZES).unwrap();
         let bytes: Vec<usize> = s.iter().map(|s| s.bytes).collect();
-        assert_eq!(bytes, vec![64, 128, 1024, 65536, 467232, 1048576]);
+        assert_eq!(bytes, vec![64, 128, 1024, 65536, 467240, 1048576]);
         assert_eq!(s[1].kind, "ActuatorCommand");
         assert_eq!(s[4].bytes, core::mem::size_of::<SonarFrame>());
         assert_eq!(s[4].kind, "SonarFrame");
@@ -549,7 +549,7 @@ mod tests {
             .contains("below the 24 B"));
         let e = parse_sizes("64,100").unwrap_err().to_string();
         assert!(
-            e.contains("100 B is not compiled in") && e.contains("467232"),
+            e.contains("100 B is not compiled in") && e.contains("467240"),
             "{e}"
         );
         assert!(parse_sizes("64,x").unwrap_err().to_string().contains("'x'"));

@@ -281,13 +281,13 @@ mod tests {
     fn flatness_prefers_the_frame_size_and_skips_single_sizes() {
         let runs = vec![
             run("rtcd", 64, "poll", 1.0),
-            run("rtcd", 467232, "poll", 1.5),
+            run("rtcd", 467240, "poll", 1.5),
             run("rtcd", 1048576, "poll", 3.0),
             run("bare", 64, "poll", 1.0),
         ];
-        let f = flatness(&runs, 467232);
+        let f = flatness(&runs, 467240);
         assert_eq!(f.len(), 1);
-        assert_eq!(f[0].large_bytes, 467232);
+        assert_eq!(f[0].large_bytes, 467240);
         assert!((f[0].p50_large_over_small.unwrap() - 1.5).abs() < 1e-12);
         let f = flatness(&runs, 999);
         assert_eq!(f[0].large_bytes, 1048576);
