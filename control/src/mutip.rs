@@ -72,6 +72,36 @@ pub struct MuTipConfig {
     pub theta0_rad: [f64; 6],
     pub theta_final_rad: [f64; 6],
     pub gain_pose: GainPose,
+    /// The drives' joint loop about the planned joint motion ([`JointLoop`]); off in the
+    /// paper's law.
+    pub joint_loop: JointLoop,
+}
+
+/// A joint-space PD in the drives' loop, `-K_j (theta - theta_d) - D_j (theta' - theta_d')`,
+/// added to (32) when the law has feedback: `K_j = omega^2 m_j`, `D_j = 2 zeta omega m_j` with
+/// `m_j` the diagonal of the arm's own joint-space inertia (the links, payload removed) at the
+/// terminal pose. The drives run `-K_j theta - D_j theta'` continuously with the joint-rate part
+/// of (32) ([`MuTip::drive_loop_torque`]); the sampled outer loop feeds `K_j theta_d + D_j
+/// theta_d'` forward ([`MuTip::outer_torque_to`]).
+///
+/// Why: near the straight, singular start the Cartesian gains of (34) reach neither the
+/// elbow's null direction (no stiffness, no damping there) nor, through it, the boom modes it
+/// couples: linearised at rest the loop has eigenvalues up to +0.15 1/s. Scaled by the links'
+/// inertia the loop gives the arm's own motion a bandwidth `omega` whatever the payload, and
+/// takes a negligible share of the 15 t payload's (the links' inertia is ~0.3 % of it).
+/// `omega_rad_s = 0` turns it off.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointLoop {
+    pub omega_rad_s: f64,
+    pub zeta: f64,
+}
+
+impl JointLoop {
+    /// No joint loop: the paper's law.
+    pub const OFF: JointLoop = JointLoop {
+        omega_rad_s: 0.0,
+        zeta: 1.0,
+    };
 }
 
 impl Default for MuTipConfig {
@@ -88,6 +118,7 @@ impl Default for MuTipConfig {
             theta0_rad: [0.0; 6],
             theta_final_rad: [0.4; 6],
             gain_pose: GainPose::Rigid,
+            joint_loop: JointLoop::OFF,
         }
     }
 }
@@ -136,13 +167,17 @@ pub struct SrmsMeasurement {
     pub q_e: [f64; 12],
 }
 
-/// The desired motion at one instant: `rho_d`, `rho_d'`, `v_d = P_t(rho_d) rho_d'` and `v_d'`.
+/// The desired motion at one instant: `rho_d`, `rho_d'`, `v_d = P_t(rho_d) rho_d'` and `v_d'`,
+/// and the planned joint motion `theta_d`, `theta_d'` it is the rigid kinematics of (what the
+/// joint loop follows, [`JointLoop`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Reference {
     pub rho_d: Pose,
     pub rho_d_dot: Pose,
     pub v_d: Vec6,
     pub v_d_dot: Vec6,
+    pub theta_d_rad: [f64; 6],
+    pub theta_d_dot_rad_s: [f64; 6],
 }
 
 /// The mu-tip controller. `Copy`, so a reloaded design travels through a ring by value.
@@ -156,6 +191,9 @@ pub struct MuTip {
     /// The joint rates the manoeuvre starts with, rad/s: zero for (37) itself, the arm's own for
     /// a plan made while it moves ([`MuTip::replan`]).
     start_rate_rad_s: [f64; 6],
+    /// The joint loop's stiffness and damping per joint, N m/rad and N m s/rad (zero when off).
+    joint_k_nm_per_rad: [f64; 6],
+    joint_d_nm_s_per_rad: [f64; 6],
 }
 
 /// An angle wrapped into [-pi, pi) (rad).
@@ -209,11 +247,37 @@ impl MuTip {
                 what: "trajectory end points must be finite",
             });
         }
+        let jl = cfg.joint_loop;
+        if !(fin(jl.omega_rad_s) && jl.omega_rad_s >= 0.0) {
+            return Err(MuTipError::InvalidParameter {
+                name: "joint_loop_omega_rad_s",
+                value: jl.omega_rad_s,
+                requirement: "finite and >= 0",
+            });
+        }
+        if !(fin(jl.zeta) && jl.zeta > 0.0) {
+            return Err(MuTipError::InvalidParameter {
+                name: "joint_loop_zeta",
+                value: jl.zeta,
+                requirement: "finite and > 0",
+            });
+        }
         let params = SrmsParams {
             payload_scale: scale,
             ..params
         };
         let model = Srms::new(params)?;
+        let (joint_k_nm_per_rad, joint_d_nm_s_per_rad) = if cfg.feedback && jl.omega_rad_s > 0.0 {
+            let m = links_inertia_diagonal(&params, &cfg.theta_final_rad)?;
+            let (mut k, mut d) = ([0.0; 6], [0.0; 6]);
+            for i in 0..6 {
+                k[i] = jl.omega_rad_s * jl.omega_rad_s * m[i];
+                d[i] = 2.0 * jl.zeta * jl.omega_rad_s * m[i];
+            }
+            (k, d)
+        } else {
+            ([0.0; 6], [0.0; 6])
+        };
         let mt = params.payload_mass_matrix();
         let (pose_t, _, _) = model.rigid_kinematics(&cfg.theta_final_rad);
         let pbar = p_t(&pose_t);
@@ -224,7 +288,14 @@ impl MuTip {
             mt,
             g_terminal,
             start_rate_rad_s: [0.0; 6],
+            joint_k_nm_per_rad,
+            joint_d_nm_s_per_rad,
         })
+    }
+
+    /// The joint loop's `(K_j, D_j)` per joint, N m/rad and N m s/rad ([`JointLoop`]).
+    pub fn joint_loop_gains(&self) -> ([f64; 6], [f64; 6]) {
+        (self.joint_k_nm_per_rad, self.joint_d_nm_s_per_rad)
     }
 
     /// The configuration.
@@ -492,11 +563,17 @@ impl MuTip {
         for r in rho_d_dot.iter_mut() {
             *r *= rate;
         }
+        let (theta_d_rad, mut theta_d_dot_rad_s) = self.desired_joints(s);
+        for r in theta_d_dot_rad_s.iter_mut() {
+            *r *= rate;
+        }
         Reference {
             rho_d,
             rho_d_dot,
             v_d: v * rate,
             v_d_dot: dv * (rate * rate) + v * rate_dot,
+            theta_d_rad,
+            theta_d_dot_rad_s,
         }
     }
 
@@ -510,14 +587,16 @@ impl MuTip {
         self.law(r, m, false)
     }
 
-    /// (32) towards `r` for `m`; less its joint-rate part ([`MuTip::inner_rate_torque`]) when
-    /// `drives_run_rate_part`, from the same rigid kinematics and gains.
+    /// (32) and the joint loop towards `r` for `m`; less the drives' part
+    /// ([`MuTip::drive_loop_torque`]) when `drives_run_rate_part`, from the same rigid
+    /// kinematics and gains.
     fn law(&self, r: &Reference, m: &SrmsMeasurement, drives_run_rate_part: bool) -> [f64; 6] {
         let Reference {
             rho_d,
             rho_d_dot,
             v_d,
             v_d_dot,
+            ..
         } = *r;
         let rho_dot = Vec6::from_column_slice(&m.rho_dot);
         let v_t = p_t(&m.rho) * rho_dot;
@@ -561,6 +640,16 @@ impl MuTip {
             if drives_run_rate_part {
                 tau -= self.inner_rate(&p, &j0, &thd);
             }
+            // The joint loop: its planned-motion part here, its measured part here or in the
+            // drives.
+            let ff = self.joint_loop_feedforward(r);
+            let (k, d) = (&self.joint_k_nm_per_rad, &self.joint_d_nm_s_per_rad);
+            for i in 0..6 {
+                tau[i] += ff[i];
+                if !drives_run_rate_part {
+                    tau[i] -= k[i] * m.theta_rad[i] + d[i] * m.theta_dot_rad_s[i];
+                }
+            }
         }
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
     }
@@ -593,8 +682,31 @@ impl MuTip {
         [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5]]
     }
 
-    /// `torque - inner_rate_torque`: what a sampled outer loop sends when the drive loop runs
-    /// the joint-rate part.
+    /// What the drives run continuously: [`MuTip::inner_rate_torque`] and the joint loop's
+    /// measured part `-K_j theta - D_j theta'` ([`JointLoop`]), N m. Equal to
+    /// `inner_rate_torque` with the joint loop off.
+    pub fn drive_loop_torque(&self, theta_rad: &[f64; 6], theta_dot_rad_s: &[f64; 6]) -> [f64; 6] {
+        let mut tau = self.inner_rate_torque(theta_rad, theta_dot_rad_s);
+        let (k, d) = (&self.joint_k_nm_per_rad, &self.joint_d_nm_s_per_rad);
+        for i in 0..6 {
+            tau[i] -= k[i] * theta_rad[i] + d[i] * theta_dot_rad_s[i];
+        }
+        tau
+    }
+
+    /// The joint loop's planned-motion part `K_j theta_d + D_j theta_d'` of `r`, N m: what the
+    /// outer loop feeds forward for the drives' `-K_j theta - D_j theta'` (zero when off).
+    pub fn joint_loop_feedforward(&self, r: &Reference) -> [f64; 6] {
+        let (k, d) = (&self.joint_k_nm_per_rad, &self.joint_d_nm_s_per_rad);
+        let mut tau = [0.0; 6];
+        for i in 0..6 {
+            tau[i] = k[i] * r.theta_d_rad[i] + d[i] * r.theta_d_dot_rad_s[i];
+        }
+        tau
+    }
+
+    /// `torque - drive_loop_torque`: what a sampled outer loop sends when the drive loop runs
+    /// the joint-rate part and the joint loop's measured part.
     pub fn outer_torque(&self, t: f64, m: &SrmsMeasurement) -> [f64; 6] {
         self.outer_torque_to(&self.reference(t, 1.0, 0.0), m)
     }
@@ -707,6 +819,28 @@ pub fn measure(plant: &Srms, q: &VecQ, qd: &VecQ) -> SrmsMeasurement {
         m.q_e[i] = q[6 + i];
     }
     m
+}
+
+/// The diagonal of the joint-space inertia of the arm's links alone (payload removed) at
+/// `theta_rad`, kg m^2. The mass matrix is affine in the payload's scale, so the links' part is
+/// `2 M(s) - M(2 s)` for any scale `s` of the model (no model with a zero payload is needed).
+pub fn links_inertia_diagonal(
+    params: &SrmsParams,
+    theta_rad: &[f64; 6],
+) -> Result<[f64; 6], MuTipError> {
+    let mut q = VecQ::zeros();
+    q.fixed_rows_mut::<6>(0).copy_from_slice(theta_rad);
+    let m1 = Srms::new(*params)?.mass_matrix(&q);
+    let m2 = Srms::new(SrmsParams {
+        payload_scale: 2.0 * params.payload_scale,
+        ..*params
+    })?
+    .mass_matrix(&q);
+    let mut d = [0.0; 6];
+    for i in 0..6 {
+        d[i] = 2.0 * m1[(i, i)] - m2[(i, i)];
+    }
+    Ok(d)
 }
 
 /// The share of the move from `theta0` to `theta_final` that `theta_rad` has made: the
@@ -1039,9 +1173,88 @@ mod tests {
         eprintln!("MuTip::torque: {us:.3} us per call ({acc:.3e})");
     }
 
+    /// With the joint loop on, the whole law is (32) plus `-K_j (theta - theta_d) - D_j
+    /// (theta' - theta_d')`, and the drives' part plus the outer loop's is the whole law.
+    #[test]
+    fn the_joint_loop_adds_a_joint_pd_about_the_plan_split_between_drive_and_outer() {
+        let on = MuTipConfig {
+            joint_loop: JointLoop {
+                omega_rad_s: 2.0,
+                zeta: 1.0,
+            },
+            ..Default::default()
+        };
+        let paper = MuTip::new(MuTipConfig::default()).unwrap();
+        let c = MuTip::new(on).unwrap();
+        let plant = Srms::new(SrmsParams::default()).unwrap();
+        let (k, d) = c.joint_loop_gains();
+        let full = plant.mass_matrix(&{
+            let mut q = VecQ::zeros();
+            q.fixed_rows_mut::<6>(0).fill(0.4);
+            q
+        });
+        for i in 0..6 {
+            // The links' own inertia: positive, and far below the payload-laden one.
+            let m = k[i] / 4.0;
+            assert!(m > 0.0 && m < 0.05 * full[(i, i)], "joint {i}: {m}");
+            assert!((d[i] - 4.0 * m).abs() <= 1e-9 * d[i], "2 zeta omega m");
+        }
+        assert_eq!(paper.joint_loop_gains().0, [0.0; 6]);
+        let mut q = VecQ::zeros();
+        let mut qd = VecQ::zeros();
+        for i in 0..NQ {
+            q[i] = 0.1 + 0.01 * i as f64;
+            qd[i] = 0.02 - 0.001 * i as f64;
+        }
+        let m = measure(&plant, &q, &qd);
+        let t = 3.0;
+        let r = c.reference(t, 1.0, 0.0);
+        let (th_d, thd_d) = c.desired_joints(t);
+        assert_eq!((r.theta_d_rad, r.theta_d_dot_rad_s), (th_d, thd_d));
+        let (a, b) = (c.torque(t, &m), paper.torque(t, &m));
+        let (drive, outer) = (
+            c.drive_loop_torque(&m.theta_rad, &m.theta_dot_rad_s),
+            c.outer_torque(t, &m),
+        );
+        for i in 0..6 {
+            let pd = -k[i] * (m.theta_rad[i] - th_d[i]) - d[i] * (m.theta_dot_rad_s[i] - thd_d[i]);
+            assert!(
+                (a[i] - b[i] - pd).abs() <= 1e-9 * a[i].abs().max(1.0),
+                "joint {i}"
+            );
+            assert!((drive[i] + outer[i] - a[i]).abs() <= 1e-9 * a[i].abs().max(1.0));
+        }
+        // Off, the drives' part is the joint-rate part of (32) alone.
+        assert_eq!(
+            paper.drive_loop_torque(&m.theta_rad, &m.theta_dot_rad_s),
+            paper.inner_rate_torque(&m.theta_rad, &m.theta_dot_rad_s)
+        );
+        // Feedforward only: no joint loop either.
+        let ff = MuTip::new(MuTipConfig {
+            feedback: false,
+            ..on
+        })
+        .unwrap();
+        assert_eq!(ff.joint_loop_gains().1, [0.0; 6]);
+    }
+
     #[test]
     fn bad_config_rejected() {
         for cfg in [
+            MuTipConfig {
+                joint_loop: JointLoop {
+                    omega_rad_s: -1.0,
+                    zeta: 1.0,
+                },
+                ..Default::default()
+            },
+            MuTipConfig {
+                joint_loop: JointLoop {
+                    omega_rad_s: 2.0,
+                    zeta: f64::NAN,
+                },
+                ..Default::default()
+            },
             MuTipConfig {
                 mu: 1.5,
                 ..Default::default()

@@ -104,6 +104,14 @@ pub struct SrmsControl {
     /// The protective stop slows the trajectory's clock to a halt over this time, and a resume
     /// brings it back to speed over the same, s.
     pub stop_ramp_s: f64,
+    /// The drives' joint loop about the planned joint motion (`rtcd_control::mutip::JointLoop`):
+    /// its bandwidth on the links' own inertia, rad/s (0: off, the paper's law), and damping
+    /// ratio. Off by default: at 2 rad/s the loop linearised along the manoeuvre is stable but
+    /// for the axial boom modes (`rtcd-lab srms stability`; the paper's law has eigenvalues up
+    /// to +0.24 1/s near the start), but the lockstep runs with it track the start to 1.4 cm
+    /// (1 cm without) and do not hold the pose within 2 cm through a protective stop.
+    pub joint_loop_omega_rad_s: f64,
+    pub joint_loop_zeta: f64,
 }
 
 impl Default for SrmsControl {
@@ -118,6 +126,8 @@ impl Default for SrmsControl {
             t_final_s: m.t_final_s,
             theta_final_rad: m.theta_final_rad,
             stop_ramp_s: 1.0,
+            joint_loop_omega_rad_s: 0.0,
+            joint_loop_zeta: 1.0,
         }
     }
 }
@@ -139,6 +149,10 @@ impl SrmsControl {
             zeta: self.zeta,
             t_final_s: self.t_final_s,
             theta_final_rad: self.theta_final_rad,
+            joint_loop: rtcd_control::mutip::JointLoop {
+                omega_rad_s: self.joint_loop_omega_rad_s,
+                zeta: self.joint_loop_zeta,
+            },
             ..base
         }
     }
@@ -817,6 +831,18 @@ impl Config {
         finite_in("srms.control.zeta", c.zeta, 1e-3, 10.0)?;
         finite_in("srms.control.t_final_s", c.t_final_s, 0.1, 3600.0)?;
         finite_in("srms.control.stop_ramp_s", c.stop_ramp_s, 0.01, 60.0)?;
+        finite_in(
+            "srms.control.joint_loop_omega_rad_s",
+            c.joint_loop_omega_rad_s,
+            0.0,
+            20.0,
+        )?;
+        finite_in(
+            "srms.control.joint_loop_zeta",
+            c.joint_loop_zeta,
+            1e-3,
+            10.0,
+        )?;
         for (i, v) in c.theta_final_rad.iter().enumerate() {
             finite_in(&format!("srms.control.theta_final_rad[{i}]"), *v, -3.0, 3.0)?;
         }
@@ -1070,6 +1096,17 @@ mod tests {
                 .contains("theta_final_rad[5]")
         );
         assert!(err("[srms.limits]\ntorque_limit_nm = -1.0\n").contains("torque_limit_nm"));
+        let e = err("[srms.control]\njoint_loop_omega_rad_s = -2.0\n");
+        assert!(
+            e.contains("srms.control.joint_loop_omega_rad_s") && !e.contains('\n'),
+            "{e}"
+        );
+        assert!(err("[srms.control]\njoint_loop_zeta = nan\n").contains("joint_loop_zeta"));
+        let off = Config::parse("[srms]\nenabled = true\n").unwrap();
+        assert_eq!(off.srms.control.mutip().joint_loop.omega_rad_s, 0.0);
+        let on = Config::parse("[srms.control]\njoint_loop_omega_rad_s = 2.0\n").unwrap();
+        let jl = on.srms.control.mutip().joint_loop;
+        assert_eq!((jl.omega_rad_s, jl.zeta), (2.0, 1.0));
         assert!(err("[srms.protective_zone]\nbrake_v_s_per_m = 5.0\n").contains("stop_ramp_s"));
         assert!(err("[srms.protective_zone]\nrange_min_m = 3.0\n")
             .contains("srms.protective_zone.range_min_m"));

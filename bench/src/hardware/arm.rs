@@ -2,7 +2,8 @@
 //! rule, one or more steps a task period, with the joint drives modelled on it. Each drive
 //! applies the torque its actuator process reports (held over the period) plus its own fast
 //! joint-rate loop, the part `-(1 - mu) J^T K_d J theta'` of the mu-tip law that a 1 kHz sampled
-//! loop cannot run (see [`rtcd::tasks::srms`]). That loop is evaluated inside the integrator, as
+//! loop cannot run (see [`rtcd::tasks::srms`]), and the joint loop's measured part
+//! `-K_j theta - D_j theta'` when configured (`MuTip::drive_loop_torque`). That loop is evaluated inside the integrator, as
 //! an analogue or drive-firmware velocity loop acts continuously; it runs only while the
 //! actuator reports DRIVING (its safe output is 0 N m, loop included).
 
@@ -121,7 +122,7 @@ impl SimulatedArm {
                             th[i] = q[i];
                             thd[i] = qd[i];
                         }
-                        let inner = drive_loop.inner_rate_torque(&th, &thd);
+                        let inner = drive_loop.drive_loop_torque(&th, &thd);
                         for i in 0..JOINTS {
                             tau[i] += inner[i];
                         }

@@ -6,8 +6,10 @@
 //! 1 kHz, held and one cycle late cannot realise (it diverges within 10 ms). The variant that
 //! tracks at 1 kHz runs the joint-rate part `-(1 - mu) J^T K_d J theta'` in the joint drives'
 //! fast rate loop and samples the rest here: this task publishes
-//! [`MuTip::outer_torque_to`], the drives add [`MuTip::inner_rate_torque`] (simulated as part of
-//! the drive's own rate loop).
+//! [`MuTip::outer_torque_to`], the drives add [`MuTip::drive_loop_torque`] (simulated as part of
+//! the drive's own rate loop). With the joint loop (`srms.control.joint_loop_omega_rad_s`) the
+//! drives also run `-K_j theta - D_j theta'` and this task feeds `K_j theta_d + D_j theta_d'`
+//! forward in its torque (off by default; see the key).
 //!
 //! Modes ([`mode`]): Waiting (not yet armed) -> Manoeuvre -> Holding (after T, the final pose).
 //! The protective stop ([`crate::safety::ZoneGuard`], `[srms.protective_zone]`): while the zone
@@ -427,6 +429,8 @@ impl PlantLaw for SrmsPlantLaw {
                         self.start_rate_rad_s = start_rate;
                         // At full rate at once: the plan starts at the arm's own motion.
                         self.clock = TrajectoryClock { s: 0.0, phase: 1.0 };
+                        // The joint loop's feedforward of this cycle follows the new plan.
+                        self.reference = self.p.law.reference(0.0, 1.0, 0.0);
                     }
                 }
             }
@@ -441,12 +445,14 @@ impl PlantLaw for SrmsPlantLaw {
         }
     }
 
-    /// Blends the law's torque in after a re-arm.
+    /// Blends the law's torque in after a re-arm. The joint loop's feedforward is not blended:
+    /// the drives run its measured part at full strength from the first cycle.
     fn drive(&mut self, cx: &Cycle<'_, SrmsSensors>, tau: &mut [f64]) {
         if self.torque_blend < 1.0 {
             let b = TrajectoryClock::rate_of(self.torque_blend);
-            for t in tau.iter_mut() {
-                *t *= b;
+            let ff = self.p.law.joint_loop_feedforward(&self.reference);
+            for (t, f) in tau.iter_mut().zip(ff) {
+                *t = b * (*t - f) + f;
             }
             self.torque_blend =
                 (self.torque_blend + self.dt_s(cx.tick) / self.p.stop_ramp_s).min(1.0);
