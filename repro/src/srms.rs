@@ -547,8 +547,9 @@ pub enum ControllerTiming {
     Continuous,
     /// Sampled every `period_s`, held, applied one period late.
     Sampled { period_s: f64 },
-    /// As `Sampled`, but the joint-rate part `-(1-mu) J^T K_d J theta'` runs continuously in the
-    /// actuators' drive loop ([`MuTip::inner_rate_torque`]).
+    /// As `Sampled`, but the joint-rate part `-(1-mu) J^T K_d J theta'` (and the joint loop's
+    /// measured part, when configured) runs continuously in the actuators' drive loop
+    /// ([`MuTip::drive_loop_torque`]).
     SampledInnerRate { period_s: f64 },
 }
 
@@ -692,7 +693,7 @@ pub fn run_case(
                         th[i] = q[i];
                         thd[i] = qd[i];
                     }
-                    let inner = ctrl.inner_rate_torque(&th, &thd);
+                    let inner = ctrl.drive_loop_torque(&th, &thd);
                     let mut tau = held;
                     for i in 0..6 {
                         tau[i] += inner[i];
@@ -729,7 +730,7 @@ pub fn run_case(
                     th[i] = q[i];
                     thd[i] = qd[i];
                 }
-                let inner = ctrl.inner_rate_torque(&th, &thd);
+                let inner = ctrl.drive_loop_torque(&th, &thd);
                 let mut tau = held;
                 for i in 0..6 {
                     tau[i] += inner[i];
@@ -775,7 +776,7 @@ pub struct EigenColumn {
 
 /// Linearised closed-loop state matrix of (33) with (29) at `theta_n = 0.4`, `v_d = 0`:
 /// `x = [dq; dq']`.
-fn closed_loop_matrix(mu: f64) -> Result<(DMatrix<f64>, Srms, Mat6, Mat6), ReproError> {
+pub(crate) fn closed_loop_matrix(mu: f64) -> Result<(DMatrix<f64>, Srms, Mat6, Mat6), ReproError> {
     closed_loop_matrix_at(mu, 1.0, 0.4, GainPose::Rigid)
 }
 
@@ -834,7 +835,7 @@ fn closed_loop_matrix_at(
 
 /// Osborne balancing `D^-1 A D` (powers of two), which leaves the eigenvalues and improves their
 /// conditioning when the states' scales differ by many orders (rad vs m vs rad/s).
-fn balance(a: &DMatrix<f64>) -> DMatrix<f64> {
+pub(crate) fn balance(a: &DMatrix<f64>) -> DMatrix<f64> {
     let mut b = a.clone();
     let n = b.nrows();
     for _ in 0..50 {
@@ -1012,10 +1013,18 @@ pub struct DamarenReport {
     /// The FB rows of the paper's experiment with the gains (34) fixed at the terminal pose
     /// (the other reading of (34); the rows above evaluate them at `F(theta)`).
     pub table2_terminal_gains: Vec<TableIIRow>,
+    /// Table II as the daemon runs it with the joint loop: the 1 kHz sampled outer loop, the
+    /// drives' part continuous, the drives' joint loop on ([`crate::srms_stability::PROPOSED_JOINT_LOOP`]).
+    pub table2_joint_loop: Vec<TableIIRow>,
     /// The at-rest closed loop's worst eigenvalue along the manoeuvre's diagonal, both readings.
     pub diagonal: Vec<DiagonalRow>,
+    /// The at-rest loop's worst eigenvalue along each Table II manoeuvre, before and after the
+    /// joint loop, continuous and sampled.
+    pub stability: crate::srms_stability::StabilityReport,
     /// Closed-loop eigenvalues for mu = 1, 0.99, 0.
     pub closed_loop: Vec<EigenColumn>,
+    /// The same root by root beside Table III's, with the misprint checks.
+    pub table3: crate::srms_table3::Table3Report,
     pub discrete: Vec<DiscreteEigen>,
     pub step_s: f64,
     pub sampled_step_s: f64,
@@ -1094,6 +1103,7 @@ pub fn reproduce_damaren(
     let modes_n = modes(0.4, 1.0)?;
     let modes_x10 = modes(0.4, 10.0)?;
     progress("closed-loop eigenvalues");
+    let table3 = crate::srms_table3::table3_closed_loop()?;
     let mut closed_loop = Vec::new();
     for mu in [1.0, 0.99, 0.0] {
         let (a, _, _, _) = closed_loop_matrix(mu)?;
@@ -1165,8 +1175,28 @@ pub fn reproduce_damaren(
         let (row, _, _) = run_case(name, cfg, ControllerTiming::Continuous, STEP_S)?;
         table2_terminal_gains.push(row);
     }
+    let mut table2_joint_loop = Vec::new();
+    for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
+        progress(&format!(
+            "Table II {name} beta_t = {} (sampled 1 kHz + drive loop with the joint loop)",
+            cfg.beta_t
+        ));
+        let cfg = MuTipConfig {
+            joint_loop: crate::srms_stability::PROPOSED_JOINT_LOOP,
+            ..*cfg
+        };
+        let (row, _, _) = run_case(
+            name,
+            cfg,
+            ControllerTiming::SampledInnerRate { period_s: 1e-3 },
+            SAMPLED_STEP_S,
+        )?;
+        table2_joint_loop.push(row);
+    }
     progress("closed loop along the diagonal");
     let diagonal = diagonal_rows()?;
+    progress("closed loop along each manoeuvre");
+    let stability = crate::srms_stability::stability_along_manoeuvres()?;
     progress("plots");
     let path = out_dir.join("srms_fig3_rate_errors.png");
     plot_fig3(&path, &fig)?;
@@ -1177,8 +1207,11 @@ pub fn reproduce_damaren(
         table2_digital,
         table2_inner,
         table2_terminal_gains,
+        table2_joint_loop,
         diagonal,
+        stability,
         closed_loop,
+        table3,
         discrete,
         step_s: STEP_S,
         sampled_step_s: SAMPLED_STEP_S,
@@ -1316,6 +1349,18 @@ impl fmt::Display for DamarenReport {
         }
         writeln!(
             f,
+            "Table II as the daemon runs it with the joint loop: 1 kHz sampled outer loop + drive loop (joint-rate part and the joint loop, omega {} rad/s, zeta {}) (h = {} s):",
+            crate::srms_stability::PROPOSED_JOINT_LOOP.omega_rad_s,
+            crate::srms_stability::PROPOSED_JOINT_LOOP.zeta,
+            self.sampled_step_s
+        )?;
+        writeln!(f, "{hdr}")?;
+        for r in &self.table2_joint_loop {
+            writeln!(f, "{r}")?;
+        }
+        write!(f, "{}", self.stability)?;
+        writeln!(
+            f,
             "Closed loop (mu = 0.99) linearised at rest on theta_n: eigenvalue of largest real part (rad/s)"
         )?;
         write!(f, "{:<18}", "gains, beta_t")?;
@@ -1362,6 +1407,7 @@ impl fmt::Display for DamarenReport {
         for c in &self.closed_loop {
             writeln!(f, "mu = {}: max real part {:.4} rad/s", c.mu, c.max_real)?;
         }
+        write!(f, "{}", self.table3)?;
         for d in &self.discrete {
             writeln!(
                 f,

@@ -130,6 +130,21 @@ enum Srms {
         #[arg(long)]
         json: bool,
     },
+    /// The closed loop linearised at rest along each Table II manoeuvre: the eigenvalue of
+    /// largest real part, the paper's law and the daemon's (the drives' joint loop), continuous
+    /// and sampled at 1 kHz.
+    Stability {
+        /// Print the result as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Table III's closed-loop roots (mu = 1, 0.99, 0) root by root beside ours, with the
+    /// relative differences and the misprint checks (powers of ten, trace, determinant).
+    Table3 {
+        /// Print the result as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// M(q) and K at q_e = 0, with the coordinate order.
     Matrices {
         /// Joint angle of the pose (all joints), rad.
@@ -355,6 +370,11 @@ fn main() -> ExitCode {
             } => emit(rtcd_repro::srms::modes(theta, payload_scale), json),
             Srms::Matrices { theta, json } => emit(rtcd_repro::srms::matrices(theta), json),
             Srms::Sensitivity { json } => emit(rtcd_repro::srms::mode_sensitivity(), json),
+            Srms::Table3 { json } => emit(rtcd_repro::srms_table3::table3_closed_loop(), json),
+            Srms::Stability { json } => emit(
+                rtcd_repro::srms_stability::stability_along_manoeuvres(),
+                json,
+            ),
         },
         Cmd::Sonar { what } => match what {
             Sonar::Simulate { scene, out, json } => {
