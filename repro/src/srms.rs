@@ -592,6 +592,18 @@ pub fn run_case(
     timing: ControllerTiming,
     h_s: f64,
 ) -> Result<(TableIIRow, Vec<f64>, Vec<RateErrors>), ReproError> {
+    run_case_observed(name, cfg, timing, h_s, &mut |_, _, _| {})
+}
+
+/// As [`run_case`], calling `observe(k, q, q')` with the plant's state at every recorded
+/// step `k` (t = k h_s, from 0 to T): for measures of the same run beside (38).
+pub fn run_case_observed(
+    name: &str,
+    cfg: MuTipConfig,
+    timing: ControllerTiming,
+    h_s: f64,
+    observe: &mut dyn FnMut(usize, &VecQ, &VecQ),
+) -> Result<(TableIIRow, Vec<f64>, Vec<RateErrors>), ReproError> {
     if !(h_s.is_finite() && h_s > 0.0 && h_s <= 0.01) {
         return Err(ReproError::Step { h_s });
     }
@@ -667,6 +679,7 @@ pub fn run_case(
     };
     let tau0 = torque_of(0.0, &q, &qd);
     record(0, &q, &qd, &tau0, &mut acc, &mut hist);
+    observe(0, &q, &qd);
     for k in 0..n {
         let t = k as f64 * h_s;
         let res = match timing {
@@ -739,6 +752,7 @@ pub fn run_case(
             }
         };
         record(k + 1, &q, &qd, &tau_rec, &mut acc, &mut hist);
+        observe(k + 1, &q, &qd);
     }
     let fig = acc.figures();
     let paper = PAPER_TABLE2

@@ -145,6 +145,13 @@ enum Srms {
         #[arg(long)]
         json: bool,
     },
+    /// Table II's measures under the conventions the paper leaves open (rates, Euler sequence,
+    /// tracked point, normalisation), each varied alone, beside the paper's (about 5 s).
+    Conventions {
+        /// Print the result as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// M(q) and K at q_e = 0, with the coordinate order.
     Matrices {
         /// Joint angle of the pose (all joints), rad.
@@ -371,6 +378,10 @@ fn main() -> ExitCode {
             Srms::Matrices { theta, json } => emit(rtcd_repro::srms::matrices(theta), json),
             Srms::Sensitivity { json } => emit(rtcd_repro::srms::mode_sensitivity(), json),
             Srms::Table3 { json } => emit(rtcd_repro::srms_table3::table3_closed_loop(), json),
+            Srms::Conventions { json } => emit(
+                rtcd_repro::srms_conventions::conventions_study(&mut progress(json)),
+                json,
+            ),
             Srms::Stability { json } => emit(
                 rtcd_repro::srms_stability::stability_along_manoeuvres(),
                 json,
