@@ -10,5 +10,8 @@ pub mod plot;
 pub mod sonar;
 pub mod sonar_channel;
 pub mod srms;
+pub mod srms_conventions;
+pub mod srms_stability;
+pub mod srms_table3;
 
 pub use error::ReproError;
