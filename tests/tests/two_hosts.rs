@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use rtcd_tests::{bench_bin, bridge_bin, built_example, rtcd_bin, Bench};
+use rtcd_tests::{bench_bin, bridge_bin, built_example, rtcd_bin, Bench, Child};
 
 const START: Duration = Duration::from_secs(30);
 
@@ -138,6 +138,20 @@ fn remove_shm(prefix: &str) {
 
 fn count(log: &str, needle: &str) -> usize {
     log.matches(needle).count()
+}
+
+/// Waits, polling every `poll`, until `child`'s log holds one more `needle` than `before` did;
+/// panics with the log after `limit`.
+fn wait_for_another(child: &Child, before: &str, needle: &str, limit: Duration, poll: Duration) {
+    let t = Instant::now();
+    while count(&child.log_text(), needle) <= count(before, needle) {
+        assert!(
+            t.elapsed() < limit,
+            "no further {needle:?} within {limit:?}:\n{}",
+            child.log_text()
+        );
+        std::thread::sleep(poll);
+    }
 }
 
 #[test]
@@ -337,29 +351,25 @@ fn the_conveyor_tracks_through_the_bridge_survives_a_link_cut_and_refuses_unrout
     let cut = Instant::now();
     hosts.link(false);
     let stop_line = "conveyor: Active -> SafeStop: stale sensors";
-    let t = Instant::now();
-    while count(&daemon.log_text(), stop_line) <= count(&before, stop_line) {
-        assert!(
-            t.elapsed() < Duration::from_secs(5),
-            "no SafeStop on the cut:\n{}",
-            daemon.log_text()
-        );
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    wait_for_another(
+        &daemon,
+        &before,
+        stop_line,
+        Duration::from_secs(5),
+        Duration::from_millis(1),
+    );
     let stopped_after = cut.elapsed();
     std::thread::sleep(Duration::from_secs(2).saturating_sub(cut.elapsed()));
     let back = Instant::now();
     hosts.link(true);
     let rearm = "conveyor: SafeStop -> Active: re-armed";
-    let t = Instant::now();
-    while count(&daemon.log_text(), rearm) <= count(&before, rearm) {
-        assert!(
-            t.elapsed() < Duration::from_secs(20),
-            "not re-armed after the link came back:\n{}",
-            daemon.log_text()
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_for_another(
+        &daemon,
+        &before,
+        rearm,
+        Duration::from_secs(20),
+        Duration::from_millis(5),
+    );
     let rearmed_after = back.elapsed();
     println!(
         "link cut: SafeStop {:.1} ms after the cut (stale after 20 periods = 20 ms, plus the log's path); re-armed {:.2} s after the link came back",
