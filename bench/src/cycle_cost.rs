@@ -26,6 +26,7 @@ use rtcd_bench::config::World;
 use rtcd_bench::lockstep::conveyor::ConveyorLockstep;
 use rtcd_bench::lockstep::harness::Lockstep;
 use rtcd_bench::lockstep::srms::SrmsLockstep;
+use rtcd_control::catchup::CatchUp;
 use rtcd_control::hinf::DiscreteController;
 use rtcd_control::mutip::{MuTip, Reference, SrmsMeasurement};
 use rtcd_control::pd::{Pd, PdGains};
@@ -164,7 +165,7 @@ struct PlantCost {
     between_phases: Option<f64>,
     cycle: f64,
     law: f64,
-    law_what: &'static str,
+    law_what: String,
     ratio: f64,
 }
 
@@ -315,15 +316,15 @@ fn count(a: &CycleCostArgs, p: Plant, dir: &Path) -> Result<PlantCost, String> {
         })
         .collect();
     let known: Option<f64> = phases.iter().map(|(_, v)| *v).sum();
-    let (law_fn, law_what) = match p {
-        Plant::Conveyor => (
-            "rtcd_bench::cycle_cost::law_alone_conveyor",
-            "predictive estimator update + H-infinity step",
-        ),
-        Plant::Srms => (
-            "rtcd_bench::cycle_cost::law_alone_srms",
-            "mu-tip law MuTip::outer_torque_to",
-        ),
+    // The workload names the law it evaluated alone (the conveyor's is the configured one).
+    let law_what = window
+        .get("law")
+        .and_then(Value::as_str)
+        .unwrap_or("the law")
+        .to_string();
+    let law_fn = match p {
+        Plant::Conveyor => "rtcd_bench::cycle_cost::law_alone_conveyor",
+        Plant::Srms => "rtcd_bench::cycle_cost::law_alone_srms",
     };
     let law = get(law_fn).ok_or("no count for the law alone")?;
     Ok(PlantCost {
@@ -458,7 +459,8 @@ fn conveyor_workload(cfg: &Config, w: &World, warmup: u64, cycles: u64) -> Resul
     let mut ls = ls.map_err(|e| e.to_string())?;
     let window = run_window(&mut ls, warmup, cycles)?;
     // The law alone on a belt and table in motion, the sensor in range: the estimator's
-    // update and the tracking law (the H-infinity controller, or PD with feed-forward).
+    // update and the tracking law the task runs (the catch-up, the H-infinity controller, or
+    // PD with the belt's feed-forward, in the task's order of precedence).
     let p = ConveyorParams::from_config(cfg).map_err(|e| e.to_string())?;
     let mut est = PredictiveEstimator::new(p.predictive).map_err(|e| e.to_string())?;
     let dt_s = p.period_ns as f64 * 1e-9;
@@ -471,26 +473,48 @@ fn conveyor_workload(cfg: &Config, w: &World, warmup: u64, cycles: u64) -> Resul
             (belt, table, e)
         })
         .collect();
-    let mut hinf = p.hinf;
-    let mut pd = Pd::new(
-        PdGains {
-            kp: p.control.kp_v_per_m,
-            kd: p.control.kd_v_s_per_m,
-            filter_s: p.control.derivative_filter_s,
-        },
-        dt_s,
-    );
-    let acc = law_alone_conveyor(&mut est, hinf.as_mut(), &mut pd, &inputs, dt_s);
-    Ok(serde_json::json!({ "window": window, "law_checksum": acc }))
+    let mut law = match (p.catch_up, p.hinf) {
+        (Some(c), _) => TrackingLaw::CatchUp(c),
+        (None, Some(h)) => TrackingLaw::Hinf(h),
+        (None, None) => TrackingLaw::Pd(
+            Pd::new(
+                PdGains {
+                    kp: p.control.kp_v_per_m,
+                    kd: p.control.kd_v_s_per_m,
+                    filter_s: p.control.derivative_filter_s,
+                },
+                dt_s,
+            ),
+            p.control.feedforward / p.model_gain_m_per_v_s,
+        ),
+    };
+    let acc = law_alone_conveyor(&mut est, &mut law, &inputs, dt_s);
+    Ok(serde_json::json!({ "window": window, "law": law.name(), "law_checksum": acc }))
 }
 
-/// The conveyor's law alone, once per input: the estimator's update and the tracking law (the
-/// H-infinity controller where configured, else PD).
+/// The conveyor's tracking law as configured.
+enum TrackingLaw {
+    CatchUp(CatchUp),
+    Hinf(DiscreteController),
+    /// PD and the feed-forward's volts per belt speed (m/s).
+    Pd(Pd, f64),
+}
+
+impl TrackingLaw {
+    fn name(&self) -> &'static str {
+        match self {
+            TrackingLaw::CatchUp(_) => "predictive estimator update + catch-up (ptos)",
+            TrackingLaw::Hinf(_) => "predictive estimator update + H-infinity step",
+            TrackingLaw::Pd(..) => "predictive estimator update + PD with feed-forward",
+        }
+    }
+}
+
+/// The conveyor's law alone, once per input: the estimator's update and the tracking law.
 #[inline(never)]
 fn law_alone_conveyor(
     est: &mut PredictiveEstimator,
-    mut hinf: Option<&mut DiscreteController>,
-    pd: &mut Pd,
+    law: &mut TrackingLaw,
     inputs: &[(i64, i64, f64)],
     dt_s: f64,
 ) -> f64 {
@@ -498,9 +522,11 @@ fn law_alone_conveyor(
     for &(belt, table, rel_e) in inputs {
         let (belt, table, rel_e) = std::hint::black_box((belt, table, rel_e));
         let e = est.update(belt, table, rel_e, false, dt_s);
-        acc += match hinf.as_deref_mut() {
-            Some(h) => h.step(e),
-            None => pd.step(e, 0.0),
+        let v_b = est.belt_speed_m_per_s();
+        acc += match law {
+            TrackingLaw::CatchUp(c) => c.step(e, v_b, est.table_speed_m_per_s()),
+            TrackingLaw::Hinf(h) => h.step(e),
+            TrackingLaw::Pd(pd, ff_v_per_m_s) => pd.step(e, *ff_v_per_m_s * v_b),
         };
     }
     std::hint::black_box(acc)
@@ -524,6 +550,7 @@ fn srms_workload(cfg: &Config, w: &World, warmup: u64, cycles: u64) -> Result<Va
     Ok(serde_json::json!({
         "window": window,
         "trajectory_s": ls.task.clock().s,
+        "law": "mu-tip law MuTip::outer_torque_to",
         "law_checksum": acc,
     }))
 }
