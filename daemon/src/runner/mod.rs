@@ -15,10 +15,10 @@ pub use law::{Cycle, PlantLaw, RunnerParams};
 
 use rtcd_hal::device::{Sink, Source};
 use rtcd_hal::wire::{
-    command_mode, ActuatorCommand, ActuatorReport, SonarDetections, Stamped, MAX_CHANNELS,
+    command_mode, ActuatorCommand, ActuatorReport, Header, SonarDetections, Stamped, MAX_CHANNELS,
 };
 
-use crate::lifecycle::{Publish, Seen, State, Supervisor};
+use crate::lifecycle::{Publish, Seen, State, Supervisor, Timing};
 use crate::rt::ticker::Tick;
 use crate::safety::{limit_command, Fault};
 use crate::scheduler::Task;
@@ -75,20 +75,25 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
         self.law.mode()
     }
 
-    /// Clamps the law's command to the limit. A non-finite channel is a fault: then no channel
-    /// is commanded, and the law's held command is dropped. (Safety: a phase of its own.)
+    /// Clamps the law's command `raw` to `command_limit`. A non-finite channel is a fault:
+    /// then no channel is commanded, and the law's held command is dropped. (Safety: a phase of
+    /// its own.)
     #[inline(never)]
-    fn limit(&mut self, fault: &mut Fault) -> [f64; MAX_CHANNELS] {
+    fn limit(
+        raw: &mut [f64; MAX_CHANNELS],
+        command_limit: f64,
+        fault: &mut Fault,
+    ) -> [f64; MAX_CHANNELS] {
         let mut cmd = [0.0; MAX_CHANNELS];
-        for (out, raw) in cmd[..L::CHANNELS].iter_mut().zip(&self.raw) {
-            match limit_command(*raw, self.params.command_limit) {
+        for (out, raw) in cmd[..L::CHANNELS].iter_mut().zip(raw.iter()) {
+            match limit_command(*raw, command_limit) {
                 Ok(v) => *out = v,
                 Err(f) => *fault = f,
             }
         }
         if *fault == Fault::NonFiniteCommand {
             cmd = [0.0; MAX_CHANNELS];
-            self.raw = cmd;
+            *raw = cmd;
         }
         cmd
     }
@@ -96,19 +101,19 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     /// The command the state calls for: `values` to drive the plant, or the safe values;
     /// tagged with the arming epoch, the sample it answers and the cycle's timing.
     fn command(
-        &self,
         tick: &Tick,
+        sample: &Header,
+        arm_epoch: u32,
         publish: Publish,
         values: [f64; MAX_CHANNELS],
     ) -> ActuatorCommand {
-        let sample = self.sensors.last.header();
         ActuatorCommand {
             mode: if publish == Publish::Drive {
                 command_mode::DRIVE
             } else {
                 command_mode::SAFE
             },
-            arm_epoch: self.life.epoch(),
+            arm_epoch,
             n_channels: L::CHANNELS as u32,
             sensor_seq: sample.seq,
             sensor_stamp_ns: sample.stamp_ns,
@@ -121,7 +126,9 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
 }
 
 /// The cycle's phases, each its own function so that a profiler counts them apart
-/// (`rtcd-bench cycle-cost`); a call each is all that costs.
+/// (`rtcd-bench cycle-cost`); a call each is all that costs. From the law on they take the
+/// runner's parts they use, so that the cycle's [`Cycle`] can borrow the sample and the report
+/// where the ports keep them instead of a copy of each.
 impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     /// Read: the newest sensor sample and actuator report. Whether a new sample arrived, and
     /// the port's fault.
@@ -136,25 +143,20 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
         read
     }
 
-    /// Freshness and checks: the plant's checks of a fresh sample `s`, the sensors'
-    /// freshness and the zone's verdict. Returns the fault so far, whether the sensors are
-    /// fresh and whether the zone is occupied.
+    /// Freshness and checks: the plant's checks of the newest sample when it is fresh, the
+    /// sensors' freshness and the zone's verdict. Returns the fault so far, whether the sensors
+    /// are fresh and whether the zone is occupied.
     #[inline(never)]
-    fn check_inputs(
-        &mut self,
-        now_ns: u64,
-        s: &L::Sensors,
-        fresh: bool,
-        mut fault: Fault,
-    ) -> (Fault, bool, bool)
+    fn check_inputs(&mut self, now_ns: u64, fresh: bool, mut fault: Fault) -> (Fault, bool, bool)
     where
         S: Source<L::Sensors>,
         D: Source<SonarDetections>,
     {
         if fresh && fault == Fault::None {
-            fault = self.law.check(s, &self.sensors.last_good);
+            let port = &mut self.sensors;
+            fault = self.law.check(&port.last, &port.last_good);
             if fault == Fault::None {
-                self.sensors.last_good = *s;
+                port.last_good = port.last;
             }
         }
         let sensors_fresh = self.sensors.fresh(now_ns, self.params.stale_after_ns);
@@ -164,42 +166,33 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
 
     /// The law: the command before limits.
     #[inline(never)]
-    fn run_law(&mut self, cx: &Cycle<'_, L::Sensors>) {
-        self.law.control(cx, &mut self.raw[..L::CHANNELS]);
+    fn run_law(law: &mut L, raw: &mut [f64; MAX_CHANNELS], cx: &Cycle<'_, L::Sensors>) {
+        law.control(cx, &mut raw[..L::CHANNELS]);
     }
 
     /// The plant's look at the limited command (the SRMS arm's tracking measures).
     #[inline(never)]
-    fn note_limited(&mut self, cx: &Cycle<'_, L::Sensors>, cmd: &[f64; MAX_CHANNELS]) {
-        self.law.limited(cx, &cmd[..L::CHANNELS]);
+    fn note_limited(law: &mut L, cx: &Cycle<'_, L::Sensors>, cmd: &[f64; MAX_CHANNELS]) {
+        law.limited(cx, &cmd[..L::CHANNELS]);
     }
 
-    /// The lifecycle's step and the plant's reactions to it.
+    /// The lifecycle's step on what the cycle `seen`, and the plant's reactions to it.
     #[inline(never)]
     fn step_lifecycle(
-        &mut self,
+        life: &mut Supervisor,
+        law: &mut L,
         cx: &Cycle<'_, L::Sensors>,
-        sensors_fresh: bool,
+        seen: &Seen<'_>,
+        timing: &Timing,
         rec: &mut Record,
     ) {
-        let step = self.life.step(
-            cx.now_ns(),
-            &Seen {
-                sensors_fresh,
-                report: cx.report,
-                report_rx_ns: self.reports.rx_ns,
-                actuator_timeout_ns: self.params.actuator_timeout_ns,
-                fault: cx.fault != Fault::None,
-                stop_requested: self.stop_requested,
-            },
-            &self.params.timing,
-        );
+        let step = life.step(cx.now_ns(), seen, timing);
         if let Some(cause) = step.stop_cause {
             rec.stop_cause = cause as u8;
-            self.law.on_stopped(cx);
+            law.on_stopped(cx);
         }
         if step.armed() {
-            self.law.on_armed(cx);
+            law.on_armed(cx);
         }
     }
 
@@ -208,7 +201,9 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     /// it was not driven).
     #[inline(never)]
     fn publish(
-        &mut self,
+        life: &Supervisor,
+        law: &mut L,
+        commands: &mut C,
         cx: &Cycle<'_, L::Sensors>,
         cmd: &mut [f64; MAX_CHANNELS],
         rec: &mut Record,
@@ -216,17 +211,21 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     where
         C: Sink<ActuatorCommand>,
     {
-        let publish = self.life.state().publishes();
+        let publish = life.state().publishes();
         let mut commanded = [0.0; MAX_CHANNELS];
         if publish == Publish::Drive {
-            self.law.drive(cx, &mut cmd[..L::CHANNELS]);
+            law.drive(cx, &mut cmd[..L::CHANNELS]);
             commanded = *cmd;
         }
         if publish != Publish::Nothing {
-            if let Ok(h) = self
-                .commands
-                .send(self.command(cx.tick, publish, commanded))
-            {
+            let command = Self::command(
+                cx.tick,
+                &cx.sample.header(),
+                life.epoch(),
+                publish,
+                commanded,
+            );
+            if let Ok(h) = commands.send(command) {
                 rec.cmd_seq = h.seq;
                 rec.cmd_stamp_ns = h.stamp_ns;
             }
@@ -234,25 +233,27 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
         commanded
     }
 
-    /// Record: the cycle's common fields and the plant's signals.
+    /// Record: the cycle's common fields, the sensor gaps so far and the plant's signals.
     #[inline(never)]
     fn record(
-        &self,
+        life: &Supervisor,
+        law: &L,
+        sensor_gaps: u64,
         cx: &Cycle<'_, L::Sensors>,
         commanded: &[f64; MAX_CHANNELS],
         rec: &mut Record,
     ) {
         let header = cx.sample.header();
-        rec.state = self.life.state() as u8;
+        rec.state = life.state() as u8;
         rec.fault = cx.fault as u8;
-        rec.mode = self.law.mode();
+        rec.mode = law.mode();
         rec.sensor_fresh = cx.fresh;
         rec.sensor_seq = header.seq;
         rec.sensor_stamp_ns = header.stamp_ns;
-        rec.sensor_gaps = self.sensors.gaps;
+        rec.sensor_gaps = sensor_gaps;
         rec.note_report(cx.report);
-        rec.arm_epoch = self.life.epoch();
-        self.law.record(cx, &commanded[..L::CHANNELS], rec);
+        rec.arm_epoch = life.epoch();
+        law.record(cx, &commanded[..L::CHANNELS], rec);
     }
 }
 
@@ -270,27 +271,45 @@ where
         let now = tick.wake_ns;
         let prev_stamp_ns = self.sensors.last.header().stamp_ns;
         let (fresh, fault) = self.read_inputs(now);
-        let (s, report) = (self.sensors.last, self.reports.last);
-        let (mut fault, sensors_fresh, zone_occupied) = self.check_inputs(now, &s, fresh, fault);
+        let (mut fault, sensors_fresh, zone_occupied) = self.check_inputs(now, fresh, fault);
+        let Self {
+            law,
+            params,
+            sensors,
+            commands,
+            reports,
+            life,
+            stop_requested,
+            raw,
+            ..
+        } = self;
 
         // Control (in every state, so the trace shows what the law wants), then the limit.
         let mut cx = Cycle {
             tick,
-            sample: &s,
+            sample: &sensors.last,
             prev_stamp_ns,
             fresh,
             fault,
             zone_occupied,
-            state: self.life.state(),
-            report: &report,
+            state: life.state(),
+            report: &reports.last,
         };
-        self.run_law(&cx);
-        let mut cmd = self.limit(&mut fault);
+        Self::run_law(law, raw, &cx);
+        let mut cmd = Self::limit(raw, params.command_limit, &mut fault);
         cx.fault = fault;
-        self.note_limited(&cx, &cmd);
-        self.step_lifecycle(&cx, sensors_fresh, rec);
-        let commanded = self.publish(&cx, &mut cmd, rec);
-        self.record(&cx, &commanded, rec);
+        Self::note_limited(law, &cx, &cmd);
+        let seen = Seen {
+            sensors_fresh,
+            report: cx.report,
+            report_rx_ns: reports.rx_ns,
+            actuator_timeout_ns: params.actuator_timeout_ns,
+            fault: fault != Fault::None,
+            stop_requested: *stop_requested,
+        };
+        Self::step_lifecycle(life, law, &cx, &seen, &params.timing, rec);
+        let commanded = Self::publish(life, law, commands, &cx, &mut cmd, rec);
+        Self::record(life, law, sensors.gaps, &cx, &commanded, rec);
     }
 
     fn state(&self) -> State {
