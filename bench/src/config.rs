@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use rtcd::config::{finite_in, load_with, one_line_toml_error, ConfigError};
-use rtcd_sim::sonar::Reflector;
+use rtcd_sim::sonar::{Reflector, Surface, MAX_SURFACES};
 use serde::Deserialize;
 
 pub use crate::sensor_faults::SensorFaultConfig;
@@ -147,7 +147,63 @@ pub struct SonarScene {
     /// A TOML file of further reflectors (`[[reflectors]]` tables) that the plant re-reads at
     /// every ping: put a reflector into the protective zone, or take it out, while running.
     pub intruder_file: Option<String>,
+    /// Reflecting planes of the room (`[[sonar.surfaces]]`): each echo also arrives by them,
+    /// bounced once or twice. None: free field.
+    pub surfaces: Vec<SurfaceConfig>,
+    /// RMS of the band-limited ambient noise (a band about the carrier) at the ADC input, LSB;
+    /// 0: white noise only.
+    pub ambient_noise_rms_lsb: f64,
     pub seed: u64,
+}
+
+/// Which plane a [`SurfaceConfig`] is, in the array's frame (x along the array, y broadside,
+/// z up).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SurfaceKind {
+    /// The ground, `distance_m` below the array.
+    Ground,
+    /// A wall along the broadside direction at x = `distance_m` (negative: on the -x side).
+    SideWall,
+    /// A wall across broadside at y = `distance_m`, behind the reflectors.
+    BackWall,
+}
+
+/// One reflecting plane of the sonar's room.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceConfig {
+    pub kind: SurfaceKind,
+    /// The plane's distance from the array, m (see [`SurfaceKind`]).
+    pub distance_m: f64,
+    /// Amplitude reflection coefficient of one bounce, 0..=1 (1: hard and smooth).
+    pub reflection: f64,
+}
+
+impl SurfaceConfig {
+    pub fn surface(&self) -> Surface {
+        match self.kind {
+            SurfaceKind::Ground => Surface::ground(self.distance_m, self.reflection),
+            SurfaceKind::SideWall => Surface::side_wall(self.distance_m, self.reflection),
+            SurfaceKind::BackWall => Surface::back_wall(self.distance_m, self.reflection),
+        }
+    }
+
+    fn validate(&self, key: &str) -> Result<(), WorldError> {
+        in_range(&format!("{key}.reflection"), self.reflection, 0.0, 1.0)?;
+        let d = format!("{key}.distance_m");
+        match self.kind {
+            SurfaceKind::SideWall => {
+                in_range(&d, self.distance_m.abs(), 0.05, 50.0).map_err(|_| {
+                    WorldError::Range(format!(
+                        "{d}: must be finite, 0.05 to 50 m from the array on either side, got {}",
+                        self.distance_m
+                    ))
+                })
+            }
+            _ => in_range(&d, self.distance_m, 0.05, 50.0),
+        }
+    }
 }
 
 impl Default for SonarScene {
@@ -159,6 +215,8 @@ impl Default for SonarScene {
                 strength: 150.0,
             }],
             intruder_file: None,
+            surfaces: Vec::new(),
+            ambient_noise_rms_lsb: 0.0,
             seed: 1,
         }
     }
@@ -244,6 +302,21 @@ impl World {
         for (i, r) in self.sonar.reflectors.iter().enumerate() {
             validate_reflector(&format!("sonar.reflectors[{i}]"), r)?;
         }
+        if self.sonar.surfaces.len() > MAX_SURFACES {
+            return Err(WorldError::Range(format!(
+                "sonar.surfaces: {} listed, at most {MAX_SURFACES}",
+                self.sonar.surfaces.len()
+            )));
+        }
+        for (i, sf) in self.sonar.surfaces.iter().enumerate() {
+            sf.validate(&format!("sonar.surfaces[{i}]"))?;
+        }
+        in_range(
+            "sonar.ambient_noise_rms_lsb",
+            self.sonar.ambient_noise_rms_lsb,
+            0.0,
+            1000.0,
+        )?;
         let s = &self.srms;
         in_range("srms.payload_scale", s.payload_scale, 1e-4, 100.0)?;
         for (i, v) in s.theta_initial_rad.iter().enumerate() {
@@ -319,6 +392,30 @@ mod tests {
                 .contains("sonar.reflectors[0].bearing_deg")
         );
         assert!(err("[conveyor]\nbogus = 1\n").contains("bogus"));
+    }
+
+    #[test]
+    fn the_rooms_surfaces_and_ambient_noise_are_read_and_checked() {
+        let w = World::parse(
+            "[sonar]\nambient_noise_rms_lsb = 2.0\n\
+             [[sonar.surfaces]]\nkind = \"ground\"\ndistance_m = 0.8\nreflection = 0.5\n\
+             [[sonar.surfaces]]\nkind = \"side_wall\"\ndistance_m = -2.0\nreflection = 0.3\n",
+        )
+        .unwrap();
+        assert_eq!(w.sonar.ambient_noise_rms_lsb, 2.0);
+        assert_eq!(w.sonar.surfaces[0].surface(), Surface::ground(0.8, 0.5));
+        assert_eq!(w.sonar.surfaces[1].surface(), Surface::side_wall(-2.0, 0.3));
+        let ground = |d: &str, r: &str| {
+            format!("[[sonar.surfaces]]\nkind = \"ground\"\ndistance_m = {d}\nreflection = {r}\n")
+        };
+        assert!(err(&ground("0.8", "1.5")).starts_with("sonar.surfaces[0].reflection"));
+        assert!(err(&ground("-0.8", "0.5")).starts_with("sonar.surfaces[0].distance_m"));
+        assert!(err(&ground("0.8", "0.5").replace("ground", "ceiling")).contains("ceiling"));
+        assert!(err(&ground("0.8", "0.5").repeat(MAX_SURFACES + 1)).starts_with("sonar.surfaces"));
+        let wall = "[[sonar.surfaces]]\nkind = \"side_wall\"\ndistance_m = 0.0\nreflection = 0.5\n";
+        assert!(err(wall).starts_with("sonar.surfaces[0].distance_m"));
+        assert!(err("[sonar]\nambient_noise_rms_lsb = -1.0\n")
+            .starts_with("sonar.ambient_noise_rms_lsb"));
     }
 
     #[test]

@@ -3,7 +3,7 @@
 
 use rtcd_sim::sonar::{Reflector, Scene, SonarSim};
 
-use crate::config::{validate_reflector, ReflectorConfig, SonarScene};
+use crate::config::{validate_reflector, ReflectorConfig, SonarScene, SurfaceConfig};
 use crate::error::BenchError;
 
 /// The simulated array and its scene: the configured reflectors plus intruders.
@@ -17,6 +17,8 @@ impl SimulatedArray {
     pub fn new(scene: &SonarScene) -> Result<Self, BenchError> {
         let sim = SonarSim::new(rtcd_sim::sonar::SonarConfig {
             seed: scene.seed,
+            surfaces: scene.surfaces.iter().map(SurfaceConfig::surface).collect(),
+            ambient_noise_rms_lsb: scene.ambient_noise_rms_lsb,
             ..Default::default()
         })
         .map_err(|source| BenchError::Model {
