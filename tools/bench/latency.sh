@@ -44,8 +44,10 @@ step "wake-up, 10 kHz, ${secs} s, beside cyclictest"
 "$bin/rtcd-latency" wakeup --interval 100 --duration "$secs" --vs-cyclictest --json > "$work/wakeup_10khz.json"
 
 if "$bin/rtcd-latency" ipc --help >/dev/null 2>&1; then
-  step "IPC: rtcd / bare iceoryx2 / Unix socket"
-  "$bin/rtcd-latency" ipc --json > "$work/ipc.json"
+  # The transports take turns in ten rounds, so that a load that changes over the run weighs on
+  # each alike (one block per transport measured the host's load as often as the transports).
+  step "IPC: rtcd / bare iceoryx2 / Unix socket, 20000 round trips a row in 10 rounds"
+  "$bin/rtcd-latency" ipc --samples 20000 --rounds 10 --json > "$work/ipc.json"
 else
   echo null > "$work/ipc.json"
 fi

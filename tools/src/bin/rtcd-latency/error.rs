@@ -90,6 +90,11 @@ pub enum LatencyError {
     PollNeedsTwoCpus,
     /// --samples 0.
     NoSamples,
+    /// --rounds 0, or more rounds than samples.
+    Rounds {
+        rounds: u64,
+        samples: u64,
+    },
     /// A negative or non-finite --rate-hz.
     Rate {
         rate_hz: f64,
@@ -302,6 +307,10 @@ impl fmt::Display for LatencyError {
                 "busy-polling needs the two processes on two different CPUs (--cpus A,B), or use --mode event",
             ),
             E::NoSamples => f.write_str("--samples must be at least 1"),
+            E::Rounds { rounds, samples } => write!(
+                f,
+                "--rounds {rounds}: must be at least 1 and at most --samples ({samples})"
+            ),
             E::Rate { rate_hz } => {
                 write!(f, "--rate-hz: {rate_hz} is not a rate (0 for back to back)")
             }
@@ -457,6 +466,7 @@ impl LatencyError {
             | E::CpuOutOfRange { .. }
             | E::PollNeedsTwoCpus
             | E::NoSamples
+            | E::Rounds { .. }
             | E::Rate { .. }
             | E::Priority { .. }
             | E::ZenohNeedsListen => EXIT_USAGE,

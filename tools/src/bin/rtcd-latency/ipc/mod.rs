@@ -53,9 +53,15 @@ pub struct IpcArgs {
     /// Round trips recorded per transport, size and mode.
     #[arg(long, default_value_t = 5000)]
     samples: u64,
-    /// Round trips before those that are not recorded (counted for losses all the same).
+    /// Round trips before those that are not recorded (counted for losses all the same), in
+    /// each round.
     #[arg(long, default_value_t = 100)]
     warmup: u64,
+    /// Split each row's round trips into this many rounds, the transports taking turns (their
+    /// order rotated each round), and pool each transport's rounds: a load that changes during
+    /// the run then weighs on every transport alike.
+    #[arg(long, default_value_t = 1)]
+    rounds: u64,
     /// Pings per second; 0 sends the next ping as soon as the echo is in.
     #[arg(long, default_value_t = 10000.0)]
     rate_hz: f64,
@@ -85,6 +91,7 @@ struct Plan {
     cpus: Option<(usize, usize)>,
     samples: u64,
     warmup: u64,
+    rounds: u64,
     /// 0: back to back.
     period_ns: u64,
     rate_hz: f64,
@@ -187,6 +194,12 @@ fn plan(a: &IpcArgs, ncpu: usize) -> Result<Plan, LatencyError> {
     if a.samples == 0 {
         return Err(LatencyError::NoSamples);
     }
+    if a.rounds == 0 || a.rounds > a.samples {
+        return Err(LatencyError::Rounds {
+            rounds: a.rounds,
+            samples: a.samples,
+        });
+    }
     if !(a.rate_hz >= 0.0 && a.rate_hz.is_finite()) {
         return Err(LatencyError::Rate { rate_hz: a.rate_hz });
     }
@@ -202,6 +215,7 @@ fn plan(a: &IpcArgs, ncpu: usize) -> Result<Plan, LatencyError> {
         cpus,
         samples: a.samples,
         warmup: a.warmup,
+        rounds: a.rounds,
         period_ns: if a.rate_hz > 0.0 {
             (1e9 / a.rate_hz).round().max(1.0) as u64
         } else {
@@ -269,6 +283,7 @@ pub fn run(a: IpcArgs) -> ExitCode {
         let v = serde_json::json!({
             "samples": plan.samples,
             "warmup": plan.warmup,
+            "rounds": plan.rounds,
             "rate_hz": plan.rate_hz,
             "cpus": plan.cpus.map(|(x, y)| [x, y]),
             "priority": plan.priority,
@@ -298,9 +313,17 @@ pub fn run(a: IpcArgs) -> ExitCode {
     } else {
         "back to back".into()
     };
+    let rounds = if plan.rounds > 1 {
+        format!(
+            " in {} rounds (transports in turn, each after {} warm-up)",
+            plan.rounds, plan.warmup
+        )
+    } else {
+        format!(" after {} warm-up", plan.warmup)
+    };
     println!(
-        "rtcd-latency ipc: {} round trips per row after {} warm-up, {rate}, {cpus}, {sched}",
-        plan.samples, plan.warmup
+        "rtcd-latency ipc: {} round trips per row{rounds}, {rate}, {cpus}, {sched}",
+        plan.samples
     );
     println!("one-way: peer's stamp before its send -> the echo is in; RTT: ping stamp -> echo in");
     for s in &plan.sizes {
@@ -351,31 +374,23 @@ fn measure(plan: &Plan) -> Measured {
     setup_thread(plan.priority, plan.cpus.map(|c| c.0), &mut rt);
     let mut runs = Vec::new();
     let mut n = 0;
+    let nt = plan.transports.len();
     for s in &plan.sizes {
         for &m in &plan.modes {
-            for &t in &plan.transports {
-                n += 1;
-                let tag = format!("latency-{}-{n}", std::process::id());
-                let r = with_payload!(
-                    s.bytes,
-                    Err(LatencyError::UnsupportedSize { bytes: s.bytes }),
-                    run_one(plan, t, m, &tag)
-                );
-                match r {
-                    Ok(r) => {
-                        eprintln!(
-                            "rtcd-latency: ipc {:>7} B {:<5} {:<4}: one-way p50 {:8.2} us  p99 {:8.2} us  RTT p50 {:8.2} us  lost {}",
-                            s.bytes,
-                            m.as_str(),
-                            t.as_str(),
-                            r.one_way.p50_us,
-                            r.one_way.p99_us,
-                            r.rtt.p50_us,
-                            r.lost + r.unanswered
-                        );
-                        runs.push(r);
-                    }
-                    Err(e) => {
+            let mut tallies: Vec<Tally> = plan.transports.iter().map(|_| Tally::new()).collect();
+            for round in 0..plan.rounds {
+                let samples = plan.round_samples(round);
+                for k in 0..nt {
+                    let i = (k + round as usize) % nt;
+                    let t = plan.transports[i];
+                    n += 1;
+                    let tag = format!("latency-{}-{n}", std::process::id());
+                    let r = with_payload!(
+                        s.bytes,
+                        Err(LatencyError::UnsupportedSize { bytes: s.bytes }),
+                        run_one(plan, t, m, &tag, samples, &mut tallies[i])
+                    );
+                    if let Err(e) = r {
                         let e = LatencyError::Run {
                             transport: t.as_str(),
                             bytes: s.bytes,
@@ -386,9 +401,83 @@ fn measure(plan: &Plan) -> Measured {
                     }
                 }
             }
+            for (&t, tally) in plan.transports.iter().zip(tallies) {
+                let r = tally.result(t, *s, m, plan.warmup * plan.rounds);
+                eprintln!(
+                    "rtcd-latency: ipc {:>7} B {:<5} {:<4}: one-way p50 {:8.2} us  p99 {:8.2} us  RTT p50 {:8.2} us  lost {}",
+                    s.bytes,
+                    m.as_str(),
+                    t.as_str(),
+                    r.one_way.p50_us,
+                    r.one_way.p99_us,
+                    r.rtt.p50_us,
+                    r.lost + r.unanswered
+                );
+                runs.push(r);
+            }
         }
     }
     (Ok(runs), rt)
+}
+
+impl Plan {
+    /// The round trips recorded in round `round`: the samples shared out, the first rounds
+    /// taking one more where they do not divide.
+    fn round_samples(&self, round: u64) -> u64 {
+        self.samples / self.rounds + u64::from(round < self.samples % self.rounds)
+    }
+}
+
+/// One transport's rounds of one row, pooled.
+struct Tally {
+    one_way: LatencyHistogram,
+    rtt: LatencyHistogram,
+    sent: u64,
+    lost_pings: u64,
+    lost_echoes: u64,
+    unanswered: u64,
+    timeouts: u64,
+    stale: u64,
+    peer_rt_failures: Vec<String>,
+}
+
+impl Tally {
+    fn new() -> Self {
+        Self {
+            one_way: LatencyHistogram::default(),
+            rtt: LatencyHistogram::default(),
+            sent: 0,
+            lost_pings: 0,
+            lost_echoes: 0,
+            unanswered: 0,
+            timeouts: 0,
+            stale: 0,
+            peer_rt_failures: Vec::new(),
+        }
+    }
+
+    fn result(self, t: Transport, s: SizeInfo, m: Mode, warmup: u64) -> RunResult {
+        let mut peer_rt_failures = self.peer_rt_failures;
+        peer_rt_failures.sort();
+        peer_rt_failures.dedup();
+        RunResult {
+            transport: t.as_str(),
+            bytes: s.bytes,
+            kind: s.kind,
+            mode: m.as_str(),
+            one_way: self.one_way.percentiles(),
+            rtt: self.rtt.percentiles(),
+            sent: self.sent,
+            warmup,
+            lost_pings: self.lost_pings,
+            lost_echoes: self.lost_echoes,
+            lost: report::lost(self.lost_pings, self.lost_echoes),
+            unanswered: self.unanswered,
+            timeouts: self.timeouts,
+            stale: self.stale,
+            peer_rt_failures,
+        }
+    }
 }
 
 fn run_one<T: Payload>(
@@ -396,8 +485,10 @@ fn run_one<T: Payload>(
     t: Transport,
     m: Mode,
     tag: &str,
-) -> Result<RunResult, LatencyError> {
-    let total = plan.warmup + plan.samples;
+    samples: u64,
+    tally: &mut Tally,
+) -> Result<(), LatencyError> {
+    let total = plan.warmup + samples;
     let mut args: Vec<String> = [
         "--transport",
         t.as_str(),
@@ -423,36 +514,49 @@ fn run_one<T: Payload>(
     match t {
         Transport::Rtcd => {
             let link = RtcdLink::<T>::open(tag, true, m)?;
-            ping_pong::<T>(link, Peer::spawn(&args, None)?, plan, t, m)
+            ping_pong(
+                link,
+                Peer::spawn(&args, None)?,
+                plan.warmup,
+                total,
+                plan,
+                tally,
+            )
         }
         Transport::Bare => {
             let link = BareLink::<T>::open(tag, true, m)?;
-            ping_pong::<T>(link, Peer::spawn(&args, None)?, plan, t, m)
+            ping_pong(
+                link,
+                Peer::spawn(&args, None)?,
+                plan.warmup,
+                total,
+                plan,
+                tally,
+            )
         }
         Transport::Uds => {
             let (mine, theirs) = socket_pair()?;
             let peer = Peer::spawn(&args, Some(&theirs))?;
             drop(theirs);
             let link = UdsLink::new(mine, T::BYTES, m, ECHO_TIMEOUT)?;
-            ping_pong::<T>(link, peer, plan, t, m)
+            ping_pong(link, peer, plan.warmup, total, plan, tally)
         }
     }
 }
 
-fn ping_pong<T: Payload>(
+/// One round: `total` pings, the first `warmup` not recorded, into `tally`.
+fn ping_pong(
     mut link: impl Link,
     mut peer: Peer,
+    warmup: u64,
+    total: u64,
     plan: &Plan,
-    t: Transport,
-    m: Mode,
-) -> Result<RunResult, LatencyError> {
+    tally: &mut Tally,
+) -> Result<(), LatencyError> {
     let ready = peer.line(PEER_START_TIMEOUT)?;
     if ready != "ready" {
         return Err(LatencyError::NotReady { said: ready });
     }
-    let total = plan.warmup + plan.samples;
-    let mut one_way = LatencyHistogram::default();
-    let mut rtt = LatencyHistogram::default();
     let mut ticker = (plan.period_ns > 0).then(|| RealTicker::new(plan.period_ns));
     let (mut timeouts, mut stale, mut in_a_row) = (0u64, 0u64, 0u32);
     for i in 0..total {
@@ -477,9 +581,13 @@ fn ping_pong<T: Payload>(
             match match_echo(ping.seq, echo.echo_of) {
                 EchoMatch::Current => {
                     in_a_row = 0;
-                    if i >= plan.warmup {
-                        one_way.record_ns(echo.recv_ns.saturating_sub(echo.stamp_ns));
-                        rtt.record_ns(echo.recv_ns.saturating_sub(ping.stamp_ns));
+                    if i >= warmup {
+                        tally
+                            .one_way
+                            .record_ns(echo.recv_ns.saturating_sub(echo.stamp_ns));
+                        tally
+                            .rtt
+                            .record_ns(echo.recv_ns.saturating_sub(ping.stamp_ns));
                     }
                     break;
                 }
@@ -494,24 +602,14 @@ fn ping_pong<T: Payload>(
         }
     }
     let stats = peer.finish(Duration::from_secs(5))?;
-    let lost_echoes = link.gaps();
-    Ok(RunResult {
-        transport: t.as_str(),
-        bytes: T::BYTES,
-        kind: T::KIND,
-        mode: m.as_str(),
-        one_way: one_way.percentiles(),
-        rtt: rtt.percentiles(),
-        sent: total,
-        warmup: plan.warmup,
-        lost_pings: stats.ping_gaps,
-        lost_echoes,
-        lost: report::lost(stats.ping_gaps, lost_echoes),
-        unanswered: total.saturating_sub(stats.received + stats.ping_gaps),
-        timeouts,
-        stale,
-        peer_rt_failures: stats.rt_failures,
-    })
+    tally.sent += total;
+    tally.lost_pings += stats.ping_gaps;
+    tally.lost_echoes += link.gaps();
+    tally.unanswered += total.saturating_sub(stats.received + stats.ping_gaps);
+    tally.timeouts += timeouts;
+    tally.stale += stale;
+    tally.peer_rt_failures.extend(stats.rt_failures);
+    Ok(())
 }
 
 #[cfg(test)]
@@ -523,6 +621,7 @@ mod tests {
             sizes: DEFAULT_SIZES.into(),
             samples: 10,
             warmup: 0,
+            rounds: 1,
             rate_hz: 0.0,
             mode: "both".into(),
             cpus: None,
@@ -557,6 +656,24 @@ mod tests {
     }
 
     #[test]
+    fn rounds_share_out_the_samples() {
+        for (samples, rounds) in [(10, 1), (10, 3), (10, 10), (20_000, 7)] {
+            let p = plan(
+                &args(|a| {
+                    a.samples = samples;
+                    a.rounds = rounds;
+                }),
+                2,
+            )
+            .unwrap();
+            let each: Vec<u64> = (0..rounds).map(|r| p.round_samples(r)).collect();
+            assert_eq!(each.iter().sum::<u64>(), samples, "{each:?}");
+            let (lo, hi) = (each.iter().min().unwrap(), each.iter().max().unwrap());
+            assert!(hi - lo <= 1, "{each:?}");
+        }
+    }
+
+    #[test]
     fn arguments_are_checked_with_one_line_errors() {
         let p = plan(&args(|_| {}), 2).unwrap();
         assert_eq!(p.cpus, Some((0, 1)));
@@ -576,6 +693,8 @@ mod tests {
         assert!(err(|_| {}, 1).contains("two different CPUs"));
         assert!(plan(&args(|a| a.mode = "event".into()), 1).is_ok());
         assert!(err(|a| a.samples = 0, 2).contains("--samples"));
+        assert!(err(|a| a.rounds = 0, 2).contains("--rounds 0"));
+        assert!(err(|a| a.rounds = 11, 2).contains("at most --samples (10)"));
         assert!(err(|a| a.rate_hz = -1.0, 2).contains("--rate-hz"));
         assert!(err(|a| a.priority = 120, 2).contains("--priority"));
         for e in [
