@@ -13,6 +13,7 @@
 #        (default: one per CPU; 0 for none). A CPU that is busy wakes a real-time thread faster
 #        than an idle one (no exit from the idle state: 3 against 8-10 us at p50 on a 2-core VM),
 #        so a single unpinned process favours whichever tool shares its CPU.
+#        BENCH_IPC_SAMPLES=N round trips per IPC row (default 100000, about 7 minutes of the run).
 # Run as root for SCHED_FIFO and mlockall; without, the tools say what did not take effect.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -44,10 +45,12 @@ step "wake-up, 10 kHz, ${secs} s, beside cyclictest"
 "$bin/rtcd-latency" wakeup --interval 100 --duration "$secs" --vs-cyclictest --json > "$work/wakeup_10khz.json"
 
 if "$bin/rtcd-latency" ipc --help >/dev/null 2>&1; then
-  # The transports take turns in ten rounds, so that a load that changes over the run weighs on
-  # each alike (one block per transport measured the host's load as often as the transports).
-  step "IPC: rtcd / bare iceoryx2 / Unix socket, 20000 round trips a row in 10 rounds"
-  "$bin/rtcd-latency" ipc --samples 20000 --rounds 10 --json > "$work/ipc.json"
+  # The transports take turns in rounds, so that a load that changes over the run weighs on each
+  # alike (one block per transport measured the host's load as much as the transports); 20000
+  # round trips a row still left the event p99 ratios between x0.7 and x1.4 from run to run.
+  ipc_samples=${BENCH_IPC_SAMPLES:-100000}
+  step "IPC: rtcd / bare iceoryx2 / Unix socket, $ipc_samples round trips a row in 20 rounds"
+  "$bin/rtcd-latency" ipc --samples "$ipc_samples" --rounds 20 --json > "$work/ipc.json"
 else
   echo null > "$work/ipc.json"
 fi
