@@ -7,7 +7,8 @@
 #   loop tool runs beside the hardware.
 #
 # usage: tools/bench/latency.sh [OUT.json]     (default target/bench/latency-<UTC time>.json)
-#        BENCH_SECONDS=N sets each measurement's length (default 10).
+#        BENCH_SECONDS=N sets each measurement's length (default 10), BENCH_WAKEUP_SECONDS the
+#        wake-up rows' (default 60).
 #        BENCH_LOAD=N runs N CPU-bound processes at normal priority throughout, as the other work
 #        of an ordinary machine, pinned round-robin to the CPUs so that every CPU carries the same
 #        (default: one per CPU; 0 for none). A CPU that is busy wakes a real-time thread faster
@@ -19,6 +20,9 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 
 secs=${BENCH_SECONDS:-10}
+# Wake-ups later than 100 us at 10 kHz come in tens in 10 s (47 against 26 in one run, 543
+# against 569 in a minute of the same machine): the wake-up rows run a minute by default.
+wake_secs=${BENCH_WAKEUP_SECONDS:-60}
 ncpu=$(nproc)
 load=${BENCH_LOAD:-$ncpu}
 out=${1:-target/bench/latency-$(date -u +%Y%m%dT%H%M%SZ).json}
@@ -39,10 +43,10 @@ for i in $(seq 0 $((load - 1))); do
 done
 [ "$load" -gt 0 ] && step "$load CPU-bound process(es) at normal priority, pinned round-robin to the $ncpu CPUs, run beside every measurement"
 
-step "wake-up, 1 kHz, ${secs} s, beside cyclictest"
-"$bin/rtcd-latency" wakeup --interval 1000 --duration "$secs" --vs-cyclictest --json > "$work/wakeup_1khz.json"
-step "wake-up, 10 kHz, ${secs} s, beside cyclictest"
-"$bin/rtcd-latency" wakeup --interval 100 --duration "$secs" --vs-cyclictest --json > "$work/wakeup_10khz.json"
+step "wake-up, 1 kHz, ${wake_secs} s, beside cyclictest"
+"$bin/rtcd-latency" wakeup --interval 1000 --duration "$wake_secs" --vs-cyclictest --json > "$work/wakeup_1khz.json"
+step "wake-up, 10 kHz, ${wake_secs} s, beside cyclictest"
+"$bin/rtcd-latency" wakeup --interval 100 --duration "$wake_secs" --vs-cyclictest --json > "$work/wakeup_10khz.json"
 
 if "$bin/rtcd-latency" ipc --help >/dev/null 2>&1; then
   # The transports take turns in rounds, so that a load that changes over the run weighs on each
