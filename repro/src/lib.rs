@@ -9,6 +9,7 @@ pub mod error;
 pub mod plot;
 pub mod sonar;
 pub mod sonar_channel;
+pub mod sonar_targets;
 pub mod srms;
 pub mod srms_conventions;
 pub mod srms_stability;

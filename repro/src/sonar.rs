@@ -603,6 +603,8 @@ pub struct SonarReport {
     pub ground_bounce: Vec<crate::sonar_channel::BounceCell>,
     /// Bearing accuracy in air 15..25 C: assumed 20 C, then measured.
     pub air: Vec<crate::sonar_channel::AirCell>,
+    /// Extended targets (segments of several highlights), along and across the line of sight.
+    pub extended: Vec<crate::sonar_targets::ExtendedCell>,
     pub targets: Vec<TargetRow>,
     pub mean_process_ms: f64,
     pub plots: Vec<PathBuf>,
@@ -692,6 +694,26 @@ impl fmt::Display for SonarReport {
                 c.rmse_deg,
                 c.crb_deg,
                 c.rmse_over_crb
+            )?;
+        }
+        writeln!(f, "extended targets (d = 2 lambda, free field, bearings -60..60 deg, ranges 1..4 m, {} highlights with Rayleigh speckle, the expected echo energy a point's at the SNR):", self.extended.first().map_or(0, |c| c.highlights))?;
+        writeln!(
+            f,
+            "  length m  lying   SNR dB  pings  ghost pings  missed  ghost or missed %  on target  centre RMSE deg"
+        )?;
+        for c in &self.extended {
+            writeln!(
+                f,
+                "  {:8.2}  {:<6}  {:6.1}  {:5}  {:11}  {:6}  {:17.2}  {:9.2}  {:15.3}",
+                c.length_m,
+                c.orientation,
+                c.snr_db,
+                c.trials,
+                c.ghost_pings,
+                c.missed_pings,
+                100.0 * c.bad_pings as f64 / c.trials.max(1) as f64,
+                c.detections_on_target,
+                c.centre_rmse_deg
             )?;
         }
         writeln!(
@@ -941,6 +963,15 @@ pub fn reproduce(
     progress("sonar: air 15..25 C");
     let air =
         crate::sonar_channel::air_temperature(5.0, 20.0, trials_for(800.0), rng.random())?.to_vec();
+    progress("sonar: extended targets");
+    let extended = crate::sonar_targets::extended_targets(
+        &[0.1, 0.3, 0.6],
+        &[10.0, 20.0],
+        9,
+        trials_for(100.0),
+        rng.random(),
+        progress,
+    )?;
 
     // Targets.
     let dm = format!("{default_method:?}");
@@ -1062,6 +1093,7 @@ pub fn reproduce(
         "gross error: strongest detection within 10 cm of the true range more than 3 deg off, or no detection there (misses counted as gross)".into(),
         "element radius 3 mm (2 mm at d = lambda/2 so the elements fit); transmitter radius 5 mm; blind zone 0.5 m".into(),
         "the bearing, resolution and range rows run in still air at 20 C with an exact temperature sensor: they measure the beam former alone; the air rows draw the air 15..25 C per trial".into(),
+        "extended target: a segment of 9 equally spaced highlights lying along the line of sight (spread in range) or across it (spread in bearing by its length over its range); clean: a detection within its bearing span +-3 deg and range span +-10 cm, none more than 3 deg outside the bearing span; centre RMSE: the strongest such detection's bearing from the segment's centre".into(),
         "ground bounce: the bounce level is the two single-bounce paths' summed amplitude over the direct echo's at the centre element; the path back by the ground arrives from a smaller cone angle (up to 7 deg off at 60 deg), so a detection of it counts as a ghost".into(),
         "temperature sensor: calibration error uniform in +-0.5 C per array plus 0.05 C rms reading noise; a bearing error of about (dT / 2 (273.15 + T)) tan(theta) follows from it, 0.023 deg rms over -60..60 deg, beside a CRB of about 0.024 deg at 20 dB: the sensor class alone puts the RMSE near 1.4 x CRB".into(),
     ];
@@ -1072,6 +1104,7 @@ pub fn reproduce(
         resolution_in_phase_1p5,
         ground_bounce,
         air,
+        extended,
         targets,
         mean_process_ms,
         plots,

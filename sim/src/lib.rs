@@ -7,6 +7,7 @@
 pub mod conveyor;
 pub mod error;
 pub mod sonar;
+pub mod sonar_target;
 pub mod srms;
 
 pub use error::SimError;
