@@ -5,6 +5,7 @@ use std::path::Path;
 
 use rtcd::config::{finite_in, load_with, one_line_toml_error, ConfigError};
 use rtcd_sim::sonar::{Reflector, Surface, MAX_SURFACES};
+use rtcd_sim::sonar_target::{ExtendedTarget, MAX_HIGHLIGHTS};
 use serde::Deserialize;
 
 pub use crate::sensor_faults::SensorFaultConfig;
@@ -147,6 +148,8 @@ pub struct SonarScene {
     /// A TOML file of further reflectors (`[[reflectors]]` tables) that the plant re-reads at
     /// every ping: put a reflector into the protective zone, or take it out, while running.
     pub intruder_file: Option<String>,
+    /// Extended targets (`[[sonar.targets]]`): segments whose echo is several highlights.
+    pub targets: Vec<TargetConfig>,
     /// Reflecting planes of the room (`[[sonar.surfaces]]`): each echo also arrives by them,
     /// bounced once or twice. None: free field.
     pub surfaces: Vec<SurfaceConfig>,
@@ -154,6 +157,60 @@ pub struct SonarScene {
     /// 0: white noise only.
     pub ambient_noise_rms_lsb: f64,
     pub seed: u64,
+}
+
+/// An extended target of the sonar scene: a straight segment centred at `range_m`,
+/// `bearing_deg`, turned `orientation_deg` from the line of sight (0: along it, 90: across),
+/// whose echo is `highlights` points with speckle of the target's expected `strength`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetConfig {
+    pub range_m: f64,
+    pub bearing_deg: f64,
+    pub length_m: f64,
+    pub orientation_deg: f64,
+    pub highlights: usize,
+    pub strength: f64,
+}
+
+impl TargetConfig {
+    /// The target, its speckle drawn from `seed`.
+    pub fn target(&self, seed: u64) -> ExtendedTarget {
+        ExtendedTarget {
+            range_m: self.range_m,
+            bearing_rad: self.bearing_deg.to_radians(),
+            length_m: self.length_m,
+            orientation_rad: self.orientation_deg.to_radians(),
+            highlights: self.highlights,
+            strength: self.strength,
+            seed,
+        }
+    }
+
+    fn validate(&self, key: &str) -> Result<(), WorldError> {
+        in_range(&format!("{key}.range_m"), self.range_m, 0.05, 20.0)?;
+        in_range(&format!("{key}.bearing_deg"), self.bearing_deg, -89.0, 89.0)?;
+        in_range(
+            &format!("{key}.length_m"),
+            self.length_m,
+            0.0,
+            0.9 * self.range_m,
+        )?;
+        in_range(
+            &format!("{key}.orientation_deg"),
+            self.orientation_deg,
+            -180.0,
+            180.0,
+        )?;
+        in_range(&format!("{key}.strength"), self.strength, 0.0, 1e6)?;
+        if !(1..=MAX_HIGHLIGHTS).contains(&self.highlights) {
+            return Err(WorldError::Range(format!(
+                "{key}.highlights: must be 1 to {MAX_HIGHLIGHTS}, got {}",
+                self.highlights
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// Which plane a [`SurfaceConfig`] is, in the array's frame (x along the array, y broadside,
@@ -215,6 +272,7 @@ impl Default for SonarScene {
                 strength: 150.0,
             }],
             intruder_file: None,
+            targets: Vec::new(),
             surfaces: Vec::new(),
             ambient_noise_rms_lsb: 0.0,
             seed: 1,
@@ -301,6 +359,9 @@ impl World {
         c.faults.validate("conveyor.faults")?;
         for (i, r) in self.sonar.reflectors.iter().enumerate() {
             validate_reflector(&format!("sonar.reflectors[{i}]"), r)?;
+        }
+        for (i, t) in self.sonar.targets.iter().enumerate() {
+            t.validate(&format!("sonar.targets[{i}]"))?;
         }
         if self.sonar.surfaces.len() > MAX_SURFACES {
             return Err(WorldError::Range(format!(
@@ -416,6 +477,30 @@ mod tests {
         assert!(err(wall).starts_with("sonar.surfaces[0].distance_m"));
         assert!(err("[sonar]\nambient_noise_rms_lsb = -1.0\n")
             .starts_with("sonar.ambient_noise_rms_lsb"));
+    }
+
+    #[test]
+    fn extended_targets_are_read_and_checked() {
+        let t = |extra: &str| {
+            format!(
+                "[[sonar.targets]]\nrange_m = 2.0\nbearing_deg = 10.0\nlength_m = 0.4\n\
+                 orientation_deg = 90.0\nhighlights = 5\nstrength = 100.0\n{extra}"
+            )
+        };
+        let w = World::parse(&t("")).unwrap();
+        let target = w.sonar.targets[0].target(4);
+        assert_eq!((target.highlights, target.seed), (5, 4));
+        assert!((target.orientation_rad - 90f64.to_radians()).abs() < 1e-15);
+        assert!(target.validate().is_ok());
+        assert!(err(&t("").replace("length_m = 0.4", "length_m = 1.9"))
+            .starts_with("sonar.targets[0].length_m"));
+        assert!(err(&t("").replace("highlights = 5", "highlights = 0"))
+            .starts_with("sonar.targets[0].highlights"));
+        assert!(
+            err(&t("").replace("bearing_deg = 10.0", "bearing_deg = 100.0"))
+                .starts_with("sonar.targets[0].bearing_deg")
+        );
+        assert!(err(&t("colour = 1\n")).contains("colour"));
     }
 
     #[test]

@@ -25,11 +25,21 @@ impl SimulatedArray {
             part: "sonar",
             source,
         })?;
-        let reflectors: Vec<Reflector> = scene
+        let mut reflectors: Vec<Reflector> = scene
             .reflectors
             .iter()
             .map(ReflectorConfig::reflector)
             .collect();
+        // Each target's speckle is drawn once, from the scene's seed and its place in the list,
+        // so that the scene is the same at every ping and in every run of one world.
+        for (i, t) in scene.targets.iter().enumerate() {
+            t.target(scene.seed.wrapping_add(1 + i as u64))
+                .scatterers_into(&mut reflectors)
+                .map_err(|source| BenchError::Model {
+                    part: "sonar",
+                    source,
+                })?;
+        }
         let fixed = reflectors.len();
         Ok(Self {
             sim,
