@@ -220,7 +220,7 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
         if publish != Publish::Nothing {
             let command = Self::command(
                 cx.tick,
-                &cx.sample.header(),
+                cx.sample.header(),
                 life.epoch(),
                 publish,
                 commanded,
