@@ -475,7 +475,7 @@ fn conveyor_workload(cfg: &Config, w: &World, warmup: u64, cycles: u64) -> Resul
         .collect();
     let mut law = match (p.catch_up, p.hinf) {
         (Some(c), _) => TrackingLaw::CatchUp(c),
-        (None, Some(h)) => TrackingLaw::Hinf(h),
+        (None, Some(h)) => TrackingLaw::Hinf(Box::new(h)),
         (None, None) => TrackingLaw::Pd(
             Pd::new(
                 PdGains {
@@ -495,7 +495,8 @@ fn conveyor_workload(cfg: &Config, w: &World, warmup: u64, cycles: u64) -> Resul
 /// The conveyor's tracking law as configured.
 enum TrackingLaw {
     CatchUp(CatchUp),
-    Hinf(DiscreteController),
+    /// Boxed: the controller's matrices are large beside the other laws.
+    Hinf(Box<DiscreteController>),
     /// PD and the feed-forward's volts per belt speed (m/s).
     Pd(Pd, f64),
 }

@@ -222,7 +222,8 @@ mod tests {
 
     #[test]
     fn bad_targets_are_one_line_errors_naming_the_field() {
-        let cases: [(fn(&mut ExtendedTarget), &str); 5] = [
+        type Spoil = fn(&mut ExtendedTarget);
+        let cases: [(Spoil, &str); 5] = [
             (|t| t.range_m = 0.0, "range_m"),
             (|t| t.bearing_rad = 2.0, "bearing_rad"),
             (|t| t.length_m = 5.0, "length_m"),
