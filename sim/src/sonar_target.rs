@@ -109,25 +109,23 @@ impl ExtendedTarget {
 
     /// The bearings the target covers, (lowest, highest), rad.
     pub fn bearing_span_rad(&self) -> (f64, f64) {
-        (0..self.highlights)
-            .map(|i| {
-                let (x, y) = self.point_m(i);
-                x.atan2(y)
-            })
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), b| {
-                (lo.min(b), hi.max(b))
-            })
+        self.span(|x, y| x.atan2(y))
     }
 
     /// The ranges the target covers, (nearest, farthest), m.
     pub fn range_span_m(&self) -> (f64, f64) {
+        self.span(f64::hypot)
+    }
+
+    /// The least and greatest of `f(x, y)` over the highlights.
+    fn span(&self, f: impl Fn(f64, f64) -> f64) -> (f64, f64) {
         (0..self.highlights)
             .map(|i| {
                 let (x, y) = self.point_m(i);
-                x.hypot(y)
+                f(x, y)
             })
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
-                (lo.min(r), hi.max(r))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(v), hi.max(v))
             })
     }
 }

@@ -514,45 +514,31 @@ fn run_one<T: Payload>(
     match t {
         Transport::Rtcd => {
             let link = RtcdLink::<T>::open(tag, true, m)?;
-            ping_pong(
-                link,
-                Peer::spawn(&args, None)?,
-                plan.warmup,
-                total,
-                plan,
-                tally,
-            )
+            ping_pong(link, Peer::spawn(&args, None)?, plan, total, tally)
         }
         Transport::Bare => {
             let link = BareLink::<T>::open(tag, true, m)?;
-            ping_pong(
-                link,
-                Peer::spawn(&args, None)?,
-                plan.warmup,
-                total,
-                plan,
-                tally,
-            )
+            ping_pong(link, Peer::spawn(&args, None)?, plan, total, tally)
         }
         Transport::Uds => {
             let (mine, theirs) = socket_pair()?;
             let peer = Peer::spawn(&args, Some(&theirs))?;
             drop(theirs);
             let link = UdsLink::new(mine, T::BYTES, m, ECHO_TIMEOUT)?;
-            ping_pong(link, peer, plan.warmup, total, plan, tally)
+            ping_pong(link, peer, plan, total, tally)
         }
     }
 }
 
-/// One round: `total` pings, the first `warmup` not recorded, into `tally`.
+/// One round: `total` pings, the plan's warm-up first and not recorded, into `tally`.
 fn ping_pong(
     mut link: impl Link,
     mut peer: Peer,
-    warmup: u64,
-    total: u64,
     plan: &Plan,
+    total: u64,
     tally: &mut Tally,
 ) -> Result<(), LatencyError> {
+    let warmup = plan.warmup;
     let ready = peer.line(PEER_START_TIMEOUT)?;
     if ready != "ready" {
         return Err(LatencyError::NotReady { said: ready });
