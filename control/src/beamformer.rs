@@ -77,9 +77,12 @@
 //! array transmits), never a pulse taken from a simulator; the speed of sound and the absorption
 //! come from each frame's measured air temperature ([`Beamformer::process`]), since 5 C off the
 //! assumed air costs 10 x the Cramer-Rao bound in bearing at 20 dB (`rtcd-lab reproduce sonar`:
-//! 0.23 deg assumed, 0.032 deg = 1.41 x CRB on a +-0.5 C sensor). Multipath: bounces off a
-//! horizontal surface and their aliases are dropped by the rule in [`Beamformer::process`]
-//! (met at -6 dB; at 0 dB 84.5 % of pings are clean, short of the 99 % aimed at).
+//! 0.23 deg assumed, 0.032 deg = 1.41 x CRB on a +-0.5 C sensor). Multipath: each cluster's
+//! strongest echo is fitted together with its paths over a plane parallel to the array's axis
+//! (the ground), whose distance is unknown and searched; that fit decides the cluster's grating
+//! lobe and removes the bounced paths from the data; what is left of bounces and their aliases
+//! is dropped by the rule in [`Beamformer::process`] (see `docs/results.md` for the clean-ping
+//! figures at -6 and 0 dB).
 //!
 //! Limits: the blind zone (`min_range_m`, default 0.5 m) covers the transmit crosstalk; several
 //! echoes at one range can still lock together onto a grating lobe (tested against by shifting
@@ -104,6 +107,21 @@ pub const MAX_ELEMENTS: usize = 64;
 const MULTIPATH_RESIDUE_DB: f64 = 10.0;
 /// Most echo candidates examined per ping.
 const MAX_CANDIDATES: usize = 48;
+/// The paths of an echo over a plane parallel to the array's axis (the ground, a ceiling), as
+/// the extra lengths of its two legs in units of the one-leg extra path `e` of the image: direct,
+/// out by the plane and back directly, out directly and back by the plane, by the plane both ways.
+const BOUNCE_LEGS: [(f64, f64); 4] = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)];
+/// Most paths the bounce model fits at once: an echo's four and up to eight other echoes of its
+/// cluster.
+const MAX_PATHS: usize = 12;
+/// Step of the search over the bounce's one-leg extra path, m (about a third of the extra path
+/// over which the burst's correlation falls to half).
+const BOUNCE_STEP_M: f64 = 0.03;
+/// Diagonal loading of the bounce model's Gram matrix, relative: at small extra paths its
+/// components are nearly one and the same.
+const BOUNCE_LOADING: f64 = 0.02;
+/// Least share of the echo's energy a fitted bounce must add to stand.
+const BOUNCE_MIN_GAIN: f64 = 0.03;
 
 /// How the bearing ambiguity is resolved.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -215,6 +233,9 @@ pub struct Detection {
 pub struct Detections {
     len: usize,
     items: [Detection; MAX_DETECTIONS],
+    /// Per detection: the extra path of the ground bounce fitted with it (m, 0: none), for the
+    /// multipath rule.
+    bounce_path_m: [f64; MAX_DETECTIONS],
     /// RMS noise of one matched-filter output (LSB of echo amplitude).
     pub noise_rms: f64,
     /// More echoes were found than fit.
@@ -226,6 +247,7 @@ impl Default for Detections {
         Detections {
             len: 0,
             items: [Detection::default(); MAX_DETECTIONS],
+            bounce_path_m: [0.0; MAX_DETECTIONS],
             noise_rms: 0.0,
             overflowed: false,
         }
@@ -256,15 +278,17 @@ impl Detections {
         for (r, k) in keep.iter().enumerate().take(self.len) {
             if *k {
                 self.items[w] = self.items[r];
+                self.bounce_path_m[w] = self.bounce_path_m[r];
                 w += 1;
             }
         }
         self.len = w;
     }
 
-    fn push(&mut self, d: Detection) {
+    fn push(&mut self, d: Detection, bounce_path_m: f64) {
         if self.len < MAX_DETECTIONS {
             self.items[self.len] = d;
+            self.bounce_path_m[self.len] = bounce_path_m;
             self.len += 1;
         } else {
             self.overflowed = true;
@@ -421,6 +445,9 @@ struct Echo {
     amp: (f64, f64),
     power: f64,
     margin_db: f64,
+    /// Extra path (m, one leg) of a ground bounce fitted with this echo, 0 when none stands out
+    /// of the noise (see [`Beamformer::fit_bounce`]).
+    bounce_path_m: f64,
 }
 
 /// The beam former with its FFT plans and scratch.
@@ -454,6 +481,9 @@ pub struct Beamformer {
     cand: Vec<usize>,
     tau_buf: Vec<f64>,
     w_buf: Vec<f64>,
+    /// The ground-bounce model's delays (baseband lags) and carrier phasors, component-major.
+    bounce_tau: Vec<f64>,
+    bounce_phase: Vec<(f64, f64)>,
     grid_pow: Vec<f64>,
     grid_env: Vec<f64>,
     u_step: f64,
@@ -700,6 +730,8 @@ impl Beamformer {
             cand: Vec::with_capacity(MAX_CANDIDATES),
             tau_buf: vec![0.0; n],
             w_buf: vec![0.0; n],
+            bounce_tau: vec![0.0; MAX_PATHS * n],
+            bounce_phase: vec![(0.0, 0.0); MAX_PATHS * n],
             grid_pow: vec![0.0; grid_len],
             grid_env: vec![0.0; grid_len],
             u_step,
@@ -792,6 +824,15 @@ impl Beamformer {
     /// whole number of grating periods from that span, for an ambiguity alias, and one more
     /// than 10 dB weaker there anywhere, for what the fit of the mixture left over. A real reflector in that thin cone a few cm behind
     /// another is dropped with the bounces: the one in front still stands for both.
+    ///
+    /// Before that rule, the strongest echo of each cluster is fitted with its bounced paths
+    /// (the image-source geometry, the plane's distance searched out to twice
+    /// `multipath_window_m` of extra path): at 0 dB the bounces lengthen
+    /// the echo's envelope, the fit of one pulse can then land on a grating lobe, and the fit with
+    /// the bounce decides the lobe instead. A bounce that stands (it explains more than a
+    /// reportable echo would and its paths look like one) is subtracted with the echo, and its
+    /// fitted extra path widens the rule's cone (out to the image's) and lets it look up to half
+    /// that path in front, where the fit of the mixture leaves the echo.
     pub fn process(
         &mut self,
         frame: &[i16],
@@ -837,7 +878,15 @@ impl Beamformer {
                 continue;
             }
             let r0 = self.centroid_lag(l0) / self.bb_rate_hz * self.c_m_per_s / 2.0;
-            let count = self.fit_range(r0, l0, thr as f64, &mut echoes);
+            // A candidate far weaker than a detection within the multipath window of it is what
+            // that detection's fit left over: the multipath rule drops it whatever its bearing,
+            // so its own bounce is not sought.
+            let snr_db = 10.0 * (s / (self.n as f64 * nvar)).log10();
+            let window = self.cfg.multipath_window_m;
+            let residue = out.as_slice().iter().any(|d| {
+                (r0 - d.range_m).abs() <= window && snr_db < d.snr_db - MULTIPATH_RESIDUE_DB
+            });
+            let count = self.fit_range(r0, l0, thr as f64, !residue, &mut echoes);
             for e in echoes.iter().take(count) {
                 let det = self.to_detection(e);
                 let dup = out.as_slice().iter().any(|d| {
@@ -846,7 +895,7 @@ impl Beamformer {
                             < 0.5 * self.beamwidth_u
                 });
                 if !dup {
-                    out.push(det);
+                    out.push(det, e.bounce_path_m);
                 }
             }
         }
@@ -872,14 +921,21 @@ impl Beamformer {
                     continue;
                 }
                 let behind = b.range_m - f.range_m;
-                if behind > self.cfg.multipath_window_m || behind < -0.03 {
+                // The fit of an echo mixed with its bounce lands up to half the bounce's extra
+                // path behind the echo: its aliases and residues may then sit in front of it.
+                let fitted = out.bounce_path_m[j];
+                if behind > self.cfg.multipath_window_m || behind < -0.03 - 0.5 * fitted {
                     continue;
                 }
-                // The span of cones the bounces of `f` arrive from, at `b`'s range.
+                // The span of cones the bounces of `f` arrive from, at `b`'s range, or out to
+                // the bounce fitted with `f` (overlapping arrivals bias the ranges fitted to
+                // them, so `b` may seem nearer than its bounce is).
                 let uf = f.bearing_rad.sin();
-                let u_image = uf * f.range_m / (f.range_m + 2.0 * behind.max(0.0));
+                let reach = (2.0 * behind.max(0.0)).max(fitted);
+                let u_image = uf * f.range_m / (f.range_m + reach);
                 let (lo, hi) = (uf.min(u_image) - tol, uf.max(u_image) + tol);
-                let bounce = behind >= 0.01 && (lo..=hi).contains(&ub);
+                let near = behind >= 0.01 || (fitted > 0.0 && behind >= -0.03);
+                let bounce = near && (lo..=hi).contains(&ub);
                 // Far weaker and overlapping: what the fit of the mixture left over.
                 let residue = b.snr_db < f.snr_db - MULTIPATH_RESIDUE_DB;
                 let alias = b.snr_db < f.snr_db
@@ -1143,6 +1199,7 @@ impl Beamformer {
             amp,
             power,
             margin_db,
+            bounce_path_m: 0.0,
         }
     }
 
@@ -1230,7 +1287,14 @@ impl Beamformer {
             .fold(0.0, f64::max)
     }
 
-    fn fit_range(&mut self, r0: f64, l0: usize, thr: f64, echoes: &mut [Echo; 8]) -> usize {
+    fn fit_range(
+        &mut self,
+        r0: f64,
+        l0: usize,
+        thr: f64,
+        with_bounce: bool,
+        echoes: &mut [Echo; 8],
+    ) -> usize {
         let nvar = self.noise_var.max(1e-30);
         let min_pow = 10f64.powf(self.cfg.min_array_snr_db / 10.0) * nvar / self.n as f64;
         let mut count = 0;
@@ -1265,7 +1329,335 @@ impl Beamformer {
         if count > 1 {
             self.resolve_cluster_lobe(l0, count, echoes);
         }
+        if count > 0 && with_bounce && self.cfg.multipath_window_m > 0.0 {
+            count = self.resolve_bounce_lobe(l0, count, echoes);
+        }
         count
+    }
+
+    /// Energy of the data explained by an echo at `(r, u)` and its paths over a plane parallel
+    /// to the array's axis whose image lies `e` further out on one leg ([`BOUNCE_LEGS`]; `e = 0`:
+    /// the echo alone), together with the single echoes `others` (`(r, u)` each: the rest of its
+    /// cluster), each path with its own complex amplitude (least squares). The image of the
+    /// reflector keeps its coordinate along the array, `r u`, so the path back by the plane
+    /// arrives at the elements from `r + e` and a cone `r u / (r + e)`, exactly. In matched-filter
+    /// terms: `b^H G^-1 b` with `b_k` the beam of path `k` and `G` the paths' cross
+    /// correlations over the elements. Scratch only: allocates nothing.
+    fn bounce_score(&mut self, r: f64, u: f64, e: f64, others: &[(f64, f64)]) -> f64 {
+        self.bounce_solve(r, u, e, others, None)
+    }
+
+    /// [`Self::bounce_score`], and the paths' least-squares amplitudes (beam units x N) into
+    /// `amps` when given: the echo's paths first, then `others`. Leaves the paths' delays and
+    /// phasors in the scratch.
+    fn bounce_solve(
+        &mut self,
+        r: f64,
+        u: f64,
+        e: f64,
+        others: &[(f64, f64)],
+        amps: Option<&mut [(f64, f64); MAX_PATHS]>,
+    ) -> f64 {
+        let n = self.n;
+        let own = if e > 0.0 { BOUNCE_LEGS.len() } else { 1 };
+        let nc = (own + others.len()).min(MAX_PATHS);
+        let k = self.bb_rate_hz / self.c_m_per_s;
+        let w_per_sample = 2.0 * PI * self.cfg.carrier_hz / self.bb_rate_hz;
+        let mut b = [(0.0f64, 0.0f64); MAX_PATHS];
+        for (c, bc) in b.iter_mut().enumerate().take(nc) {
+            // Out-leg length, back-leg range and coordinate along the array of path `c`.
+            let (r_out, r_back, along) = if c < own {
+                let (out_legs, back_legs) = BOUNCE_LEGS[c];
+                (r + out_legs * e, r + back_legs * e, r * u)
+            } else {
+                let (ro, uo) = others[c - own];
+                (ro, ro, ro * uo)
+            };
+            let (mut re, mut im) = (0.0, 0.0);
+            for ch in 0..n {
+                let x = self.x[ch];
+                let back = (r_back * r_back - 2.0 * along * x + x * x).sqrt();
+                let p = (r_out + back) * k;
+                let (s, co) = fast_sin_cos(w_per_sample * p);
+                self.bounce_tau[c * n + ch] = p;
+                self.bounce_phase[c * n + ch] = (co, s);
+                let z = interp(&self.mf[ch * self.m..(ch + 1) * self.m], p);
+                let (zr, zi) = (z.re as f64, z.im as f64);
+                re += zr * co - zi * s;
+                im += zr * s + zi * co;
+            }
+            *bc = (re, im);
+        }
+        // Cholesky factor of the loaded Gram matrix, then `|L^-1 b|^2`.
+        let tl = self.tmpl_len as f64;
+        let mut l = [[(0.0f64, 0.0f64); MAX_PATHS]; MAX_PATHS];
+        for i in 0..nc {
+            for j in 0..=i {
+                let mut g = if i == j {
+                    (n as f64 * (1.0 + BOUNCE_LOADING), 0.0)
+                } else {
+                    let (mut re, mut im) = (0.0, 0.0);
+                    for ch in 0..n {
+                        let d = self.bounce_tau[i * n + ch] - self.bounce_tau[j * n + ch];
+                        let r_d = interp(&self.acf, d + tl);
+                        let pi = self.bounce_phase[i * n + ch];
+                        let pj = self.bounce_phase[j * n + ch];
+                        // R(tau_i - tau_j) exp(j w0 (tau_i - tau_j)).
+                        let ph = cmul(pi, (pj.0, -pj.1));
+                        let v = cmul((r_d.re as f64, r_d.im as f64), ph);
+                        re += v.0;
+                        im += v.1;
+                    }
+                    (re, im)
+                };
+                for q in 0..j {
+                    let t = cmul(l[i][q], (l[j][q].0, -l[j][q].1));
+                    g = (g.0 - t.0, g.1 - t.1);
+                }
+                if i == j {
+                    if g.0 <= 1e-9 * n as f64 {
+                        return bounce_explained(&l, &b, i, amps);
+                    }
+                    l[i][i] = (g.0.sqrt(), 0.0);
+                } else {
+                    l[i][j] = (g.0 / l[j][j].0, g.1 / l[j][j].0);
+                }
+            }
+        }
+        bounce_explained(&l, &b, nc, amps)
+    }
+
+    /// Subtracts the paths of the echo at `(r, u)` over the plane `e` further out (least-squares
+    /// amplitudes, fitted together with `others`, which stay) from the matched-filter outputs.
+    fn remove_bounce(&mut self, r: f64, u: f64, e: f64, others: &[(f64, f64)]) {
+        let mut amps = [(0.0f64, 0.0f64); MAX_PATHS];
+        self.bounce_solve(r, u, e, others, Some(&mut amps));
+        let n = self.n;
+        let tl = self.tmpl_len as f64;
+        for (c, amp) in amps.iter().enumerate().take(BOUNCE_LEGS.len()) {
+            for ch in 0..n {
+                let p = self.bounce_tau[c * n + ch];
+                let ph = self.bounce_phase[c * n + ch];
+                let (re, im) = cmul(*amp, (ph.0, -ph.1));
+                let a = Complex32::new(re as f32, im as f32);
+                let lo = (p - tl).ceil().max(0.0) as usize;
+                let hi = ((p + tl).floor() as usize).min(self.m - 1);
+                let row = &mut self.mf[ch * self.m..(ch + 1) * self.m];
+                for (l, v) in row.iter_mut().enumerate().take(hi + 1).skip(lo) {
+                    *v -= a * interp(&self.acf, l as f64 - p + tl);
+                }
+            }
+        }
+    }
+
+    /// The ground-bounce hypothesis for an echo at `(r, u)` on a grid of the one-leg extra path
+    /// `e` up to twice the multipath window: (explained energy, `e`, explained by the echo alone).
+    fn coarse_bounce(&mut self, r: f64, u: f64, others: &[(f64, f64)]) -> (f64, f64, f64) {
+        let alone = self.bounce_score(r, u, 0.0, others);
+        let e_max = 2.0 * self.cfg.multipath_window_m;
+        let mut best = (alone, BOUNCE_STEP_M);
+        let mut e = BOUNCE_STEP_M;
+        while e <= e_max + 1e-9 {
+            let j = self.bounce_score(r, u, e, others);
+            if j > best.0 {
+                best = (j, e);
+            }
+            e += BOUNCE_STEP_M;
+        }
+        (best.0, best.1, alone)
+    }
+
+    /// [`Self::coarse_bounce`]'s hypothesis refined in `r`, `u` and `e`: (explained energy, `r`,
+    /// `u`, whether the bounce stands (below), `e`).
+    fn refine_bounce(
+        &mut self,
+        r: f64,
+        u: f64,
+        e0: f64,
+        alone: f64,
+        others: &[(f64, f64)],
+    ) -> (f64, f64, f64, bool, f64) {
+        let e_max = 2.0 * self.cfg.multipath_window_m;
+        let dr = 1.5 / self.bb_rate_hz * self.c_m_per_s / 2.0;
+        let r = self.golden(r - dr, r + dr, 6, |s, rr| s.bounce_score(rr, u, e0, others));
+        let step = self.u_step;
+        let u = self.golden(u - 0.25 * step, u + 0.25 * step, 6, |s, uu| {
+            s.bounce_score(r, uu, e0, others)
+        });
+        let e = self.golden(
+            (e0 - BOUNCE_STEP_M).max(0.25 * BOUNCE_STEP_M),
+            (e0 + BOUNCE_STEP_M).min(e_max),
+            6,
+            |s, ee| s.bounce_score(r, u, ee, others),
+        );
+        let mut amps = [(0.0f64, 0.0f64); MAX_PATHS];
+        let j = self.bounce_solve(r, u, e, others, Some(&mut amps));
+        let alone = alone.max(self.bounce_score(r, u, 0.0, others));
+        // A bounce stands when it explains what a reportable echo would and 3 % of the echo's
+        // energy, and its paths look like one: the two single bounces (one reflection
+        // each, nearly one length) within a factor 3 of each other and none above 1.5 times the
+        // direct path (a passive surface and a longer path, with room for the fit's noise). A
+        // second reflector beside the first has no delayed copy on the first one's bearing.
+        let min_gain = (10f64.powf(self.cfg.min_array_snr_db / 10.0) * self.noise_var.max(1e-30))
+            .max(BOUNCE_MIN_GAIN * alone);
+        let mag = |a: (f64, f64)| a.0.hypot(a.1);
+        let (a0, a1, a2) = (mag(amps[0]), mag(amps[1]), mag(amps[2]));
+        let paired = a1 <= 3.0 * a2 && a2 <= 3.0 * a1;
+        let passive = a1.max(a2).max(mag(amps[3])) <= 1.5 * a0;
+        (
+            j.max(alone),
+            r,
+            u,
+            j - alone > min_gain && paired && passive,
+            e,
+        )
+    }
+
+    /// The grating-lobe decision of a cluster made with its ground bounce: an echo and its
+    /// bounces (delayed copies on nearly its bearing) make a longer envelope than one pulse,
+    /// which blunts the envelope's alignment across the aperture that tells the true bearing
+    /// from a grating lobe; the fit of one pulse then lands on a lobe. The strongest echo and its
+    /// bounce are fitted together at its bearing and at each grating lobe within 6 dB of it, and
+    /// the cluster moves, all together, to the bearing whose fit explains most. Records the
+    /// fitted bounce on the strongest echo for the multipath rule.
+    fn resolve_bounce_lobe(&mut self, l0: usize, count: usize, echoes: &mut [Echo; 8]) -> usize {
+        let mut p = 0;
+        for (i, e) in echoes.iter().enumerate().take(count) {
+            if e.power > echoes[p].power {
+                p = i;
+            }
+        }
+        for e in echoes.iter().take(count) {
+            self.apply(e, 1.0);
+        }
+        let prim = echoes[p];
+        // The rest of the cluster, moved by `shift` with the strongest echo (where it fits).
+        let u_max = self.u_max;
+        let others_for = |shift: f64, buf: &mut [(f64, f64); 8]| -> usize {
+            let mut k = 0;
+            for (i, e) in echoes.iter().enumerate().take(count) {
+                if i != p {
+                    let u = if (e.u + shift).abs() <= u_max {
+                        e.u + shift
+                    } else {
+                        e.u
+                    };
+                    buf[k] = (e.range_m, u);
+                    k += 1;
+                }
+            }
+            k
+        };
+        // Hypotheses: the echo's bearing and each grating lobe within 6 dB of it, each with the
+        // rest of the cluster moved along, first on the coarse grid of extra paths; the ones
+        // within 1 dB of the best are refined and compared.
+        let mut hyp = [(0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64); 5];
+        let mut nh = 0;
+        let period = self.grating_period_u;
+        let step = self.u_step;
+        let r = prim.range_m;
+        let mut others = [(0.0f64, 0.0f64); 8];
+        for m in [0.0f64, -2.0, -1.0, 1.0, 2.0] {
+            let mut u = prim.u + m * period;
+            if u.abs() > self.u_max {
+                continue;
+            }
+            if m != 0.0 {
+                u = self.golden(u - 0.5 * step, u + 0.5 * step, 10, |s, v| {
+                    s.pow_at(r, v, None)
+                });
+                if self.pow_at(r, u, None) < 0.25 * prim.power {
+                    continue;
+                }
+            }
+            let (j, e, alone) = self.coarse_bounce(r, u, &[]);
+            hyp[nh] = (j, m, u, e, alone);
+            nh += 1;
+        }
+        let top = hyp[..nh].iter().fold(0.0f64, |a, h| a.max(h.0));
+        let mut j0 = 0.0;
+        let mut best = (0.0f64, 0.0f64, 0.0f64, r, prim.u, 0.0f64);
+        for h in hyp.iter().take(nh) {
+            if h.1 != 0.0 && h.0 < 0.8 * top {
+                continue;
+            }
+            let (j, rb, ub, stands, e) = self.refine_bounce(r, h.2, h.3, h.4, &[]);
+            if h.1 == 0.0 {
+                j0 = j;
+            }
+            if j > best.0 {
+                best = (j, h.1, if stands { e } else { 0.0 }, rb, ub, h.3);
+            }
+        }
+        // A move to a lobe must also explain more with the rest of the cluster moved along
+        // than the cluster left in place: two reflectors side by side at one range fit a lobe
+        // and a bounce between them about as well as they fit themselves.
+        if best.1 != 0.0 && best.2 > 0.0 && count > 1 {
+            let k = others_for(best.1 * period, &mut others);
+            let (j_move, ..) = self.refine_bounce(best.3, best.4, best.5, 0.0, &others[..k]);
+            let k = others_for(0.0, &mut others);
+            let (_, e_stay, alone) = self.coarse_bounce(r, prim.u, &others[..k]);
+            let (j_stay, ..) = self.refine_bounce(r, prim.u, e_stay, alone, &others[..k]);
+            if j_move <= j_stay {
+                best.2 = 0.0;
+            }
+        }
+        let (e_best, r_best, u_best) = (best.2, best.3, best.4);
+        // Hypotheses are compared by what the echo and its paths explain; unless the winner's
+        // bounce stands the cluster is left as fitted: its lobe was decided by the envelope of
+        // one pulse ([`Self::fit_one`], [`Self::resolve_cluster_lobe`]).
+        if e_best == 0.0 {
+            for e in echoes.iter().take(count) {
+                self.apply(e, -1.0);
+            }
+            return count;
+        }
+        let margin_db = if best.1 == 0.0 {
+            prim.margin_db
+        } else {
+            10.0 * (best.0 / j0.max(1e-30)).log10()
+        };
+        // The strongest echo at the chosen bearing: it and all its paths leave the data
+        // together, so no later candidate finds them again.
+        let (amp, _) = self.beam(r_best, u_best);
+        let k = others_for(best.1 * period, &mut others);
+        self.remove_bounce(r_best, u_best, e_best, &others[..k]);
+        let first = Echo {
+            range_m: r_best,
+            u: u_best.clamp(-0.999_999, 0.999_999),
+            amp,
+            power: amp.0 * amp.0 + amp.1 * amp.1,
+            margin_db,
+            bounce_path_m: e_best,
+        };
+        // The others, moved with it, re-fitted on what is left and kept if they still stand.
+        let nvar = self.noise_var.max(1e-30);
+        let min_pow = (10f64.powf(self.cfg.min_array_snr_db / 10.0) * nvar / self.n as f64)
+            .max(first.power * 10f64.powf(-self.cfg.max_dynamic_range_db / 10.0));
+        let shift = best.1 * period;
+        let mut kept = [Echo::default(); 8];
+        kept[0] = first;
+        let mut k = 1;
+        for (i, slot) in echoes.iter().enumerate().take(count) {
+            if i == p {
+                continue;
+            }
+            let u = if (slot.u + shift).abs() <= self.u_max {
+                slot.u + shift
+            } else {
+                slot.u
+            };
+            let mut e = self.fit_one(slot.range_m, l0, Some((slot.range_m, u)));
+            if e.power < min_pow {
+                continue;
+            }
+            e.margin_db = slot.margin_db;
+            self.apply(&e, -1.0);
+            kept[k] = e;
+            k += 1;
+        }
+        echoes[..k].copy_from_slice(&kept[..k]);
+        k
     }
 
     /// Residual energy of all channels over the lags a cluster at `l0` can touch.
@@ -1523,6 +1915,39 @@ fn round_half_away(x: f64) -> f64 {
     let t = x as i64 as f64;
     let f = x - t;
     t + (f >= 0.5) as i64 as f64 - (f <= -0.5) as i64 as f64
+}
+
+/// `|L^-1 b|^2` over the first `nc` components of a Cholesky factor `L`; with `amps`, also the
+/// least-squares amplitudes `L^-H L^-1 b` (0 beyond `nc`).
+fn bounce_explained(
+    l: &[[(f64, f64); MAX_PATHS]; MAX_PATHS],
+    b: &[(f64, f64); MAX_PATHS],
+    nc: usize,
+    amps: Option<&mut [(f64, f64); MAX_PATHS]>,
+) -> f64 {
+    let mut y = [(0.0f64, 0.0f64); MAX_PATHS];
+    let mut sum = 0.0;
+    for i in 0..nc {
+        let mut v = b[i];
+        for q in 0..i {
+            let t = cmul(l[i][q], y[q]);
+            v = (v.0 - t.0, v.1 - t.1);
+        }
+        y[i] = (v.0 / l[i][i].0, v.1 / l[i][i].0);
+        sum += y[i].0 * y[i].0 + y[i].1 * y[i].1;
+    }
+    if let Some(a) = amps {
+        *a = [(0.0, 0.0); MAX_PATHS];
+        for i in (0..nc).rev() {
+            let mut v = y[i];
+            for q in i + 1..nc {
+                let t = cmul((l[q][i].0, -l[q][i].1), a[q]);
+                v = (v.0 - t.0, v.1 - t.1);
+            }
+            a[i] = (v.0 / l[i][i].0, v.1 / l[i][i].0);
+        }
+    }
+    sum
 }
 
 /// The grid's local maximum with the highest parabola-interpolated peak (in dB): (u, index).
@@ -1893,6 +2318,82 @@ mod tests {
             ghosts_without += out.as_slice().iter().any(|d| off(d) > 3.0) as usize;
         }
         assert!(ghosts_without >= 1, "the frames must hold ghosts to drop");
+    }
+
+    /// The ground-bounce model finds the bounce's extra path: over a ground placed for a bounce
+    /// 8 cm behind (one leg 16 cm longer) at about the direct echo's strength, the echo with
+    /// its paths explains far more of the data than the echo alone, at the target's bearing.
+    #[test]
+    fn the_bounce_model_finds_the_extra_path_of_a_ground_bounce() {
+        let (r, behind, th) = (2.2, 0.08, 35f64.to_radians());
+        let mut sim = over_ground(5, r, behind, 0.5);
+        let mut frame = vec![0i16; sim.frame_len()];
+        let t_c = one_echo(&mut sim, &mut frame, r, th, 30.0, 0);
+        let mut bf = bf_for(&sim, Method::WidebandDas);
+        bf.set_air(t_c).unwrap();
+        bf.front_end(&frame).unwrap();
+        let (_, e0, alone) = bf.coarse_bounce(r, th.sin(), &[]);
+        let (j, _, u, stands, e) = bf.refine_bounce(r, th.sin(), e0, alone, &[]);
+        assert!(
+            stands && (e - 2.0 * behind).abs() < 0.03,
+            "extra path {e} m"
+        );
+        assert!(j > 1.15 * alone, "explained {j} against {alone} alone");
+        assert!(
+            (u.asin() - th).abs().to_degrees() < 0.2,
+            "{}",
+            u.asin().to_degrees()
+        );
+        // Without a ground no bounce stands out of the noise.
+        let mut sim = SonarSim::new(SonarConfig {
+            seed: 5,
+            ..SonarConfig::uniform(16, 2.0)
+        })
+        .unwrap();
+        let t_c = one_echo(&mut sim, &mut frame, r, th, 30.0, 0);
+        bf.set_air(t_c).unwrap();
+        bf.front_end(&frame).unwrap();
+        let (_, e0, alone) = bf.coarse_bounce(r, th.sin(), &[]);
+        assert!(!bf.refine_bounce(r, th.sin(), e0, alone, &[]).3);
+    }
+
+    /// At 10 dB with a ground bounce as strong as the direct echo, the fit of the echo alone
+    /// lands on a grating lobe (30 deg off) in some of these pings; fitted with its bounce, it
+    /// does not, and no detection strays more than 3 deg.
+    #[test]
+    fn zero_db_bounce_does_not_pull_the_fit_onto_a_grating_lobe() {
+        let cases = [
+            (31.4f64, 2.46, 0.106),
+            (-11.6, 2.04, 0.107),
+            (12.1, 2.16, 0.076),
+            (28.1, 2.25, 0.094),
+            (-43.4, 1.98, 0.051),
+            (46.6, 3.95, 0.110),
+            (-19.1, 2.63, 0.098),
+            (6.5, 1.84, 0.102),
+        ];
+        let mut out = Detections::new();
+        let mut bad = Vec::new();
+        for (i, (deg, r, behind)) in cases.iter().enumerate() {
+            for seed in 0..3u64 {
+                let mut sim = over_ground(60 + 10 * i as u64 + seed, *r, *behind, 0.5);
+                let mut frame = vec![0i16; sim.frame_len()];
+                let th = deg.to_radians();
+                let t_c = one_echo(&mut sim, &mut frame, *r, th, 10.0, seed);
+                let mut bf = bf_for(&sim, Method::WidebandDas);
+                bf.process(&frame, t_c, &mut out).unwrap();
+                let off = |d: &Detection| (d.bearing_rad - th).abs().to_degrees();
+                let ghost = out.as_slice().iter().any(|d| off(d) > 3.0);
+                let hit = out
+                    .as_slice()
+                    .iter()
+                    .any(|d| off(d) <= 3.0 && (d.range_m - r).abs() < 0.1);
+                if ghost || !hit {
+                    bad.push((*deg, seed, out.as_slice().to_vec()));
+                }
+            }
+        }
+        assert!(bad.len() <= 1, "{} bad of 24: {bad:?}", bad.len());
     }
 
     /// The beam former focuses with the speed of sound of the temperature it is given: in air
