@@ -1410,8 +1410,9 @@ impl Beamformer {
                     }
                     (re, im)
                 };
-                for q in 0..j {
-                    let t = cmul(l[i][q], (l[j][q].0, -l[j][q].1));
+                let (li, lj) = (l[i], l[j]);
+                for (a, c) in li.iter().zip(lj.iter()).take(j) {
+                    let t = cmul(*a, (c.0, -c.1));
                     g = (g.0 - t.0, g.1 - t.1);
                 }
                 if i == j {
