@@ -1590,16 +1590,21 @@ impl Beamformer {
                 best = (j, h.1, if stands { e } else { 0.0 }, rb, ub, h.3);
             }
         }
-        // A move to a lobe must also explain more with the rest of the cluster moved along
-        // than the cluster left in place: two reflectors side by side at one range fit a lobe
-        // and a bounce between them about as well as they fit themselves.
-        if best.1 != 0.0 && best.2 > 0.0 && count > 1 {
+        // With more echoes in the cluster, the bounce must also stand beside them (two
+        // reflectors side by side at one range fit an echo and a bounce between them about as
+        // well as they fit themselves), and a move to a lobe must explain more with the rest of
+        // the cluster moved along than the cluster left in place.
+        if best.2 > 0.0 && count > 1 {
             let k = others_for(best.1 * period, &mut others);
-            let (j_move, ..) = self.refine_bounce(best.3, best.4, best.5, 0.0, &others[..k]);
-            let k = others_for(0.0, &mut others);
-            let (_, e_stay, alone) = self.coarse_bounce(r, prim.u, &others[..k]);
-            let (j_stay, ..) = self.refine_bounce(r, prim.u, e_stay, alone, &others[..k]);
-            if j_move <= j_stay {
+            let (j_move, _, _, stands, _) =
+                self.refine_bounce(best.3, best.4, best.5, 0.0, &others[..k]);
+            let moved_better = best.1 == 0.0 || {
+                let k = others_for(0.0, &mut others);
+                let (_, e_stay, alone) = self.coarse_bounce(r, prim.u, &others[..k]);
+                let (j_stay, ..) = self.refine_bounce(r, prim.u, e_stay, alone, &others[..k]);
+                j_move > j_stay
+            };
+            if !(stands && moved_better) {
                 best.2 = 0.0;
             }
         }
