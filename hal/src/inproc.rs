@@ -51,9 +51,9 @@ impl<T: Stamped> Ring<T> {
     /// ring is full (that sample is lost). The caller must initialise it before the next read.
     fn push_slot(&mut self) -> &mut MaybeUninit<T> {
         let capacity = self.slots.len();
-        let tail = (self.head + self.len) % capacity;
+        let tail = wrap(self.head + self.len, capacity);
         if self.len == capacity {
-            self.head = (self.head + 1) % capacity;
+            self.head = wrap(self.head + 1, capacity);
         } else {
             self.len += 1;
         }
@@ -67,7 +67,7 @@ impl<T: Stamped> Ring<T> {
             return None;
         }
         let slot = self.head;
-        self.head = (slot + 1) % self.slots.len();
+        self.head = wrap(slot + 1, self.slots.len());
         self.len -= 1;
         Some(slot)
     }
@@ -80,6 +80,17 @@ impl<T: Stamped> Ring<T> {
         // SAFETY: a popped slot was pending, so a push initialised it, and no push has reused it
         // since (the caller's promise).
         unsafe { self.slots[slot].assume_init_ref() }
+    }
+}
+
+/// `i` modulo `capacity` for `i < 2 capacity` (a slot index plus at most the ring's length): a
+/// compare instead of a division, on every send and read.
+#[inline(always)]
+fn wrap(i: usize, capacity: usize) -> usize {
+    if i >= capacity {
+        i - capacity
+    } else {
+        i
     }
 }
 

@@ -37,7 +37,13 @@ pub struct Runner<L: PlantLaw, S, C, R, D> {
     stop_requested: bool,
     /// The law's command before limits, kept across cycles.
     raw: [f64; MAX_CHANNELS],
+    /// The cycle's command after the limit (and the plant's shaping when it drives); the
+    /// channels beyond the plant's stay 0.
+    cmd: [f64; MAX_CHANNELS],
 }
+
+/// What a command carries on the channels that do not drive.
+const NOT_DRIVEN: [f64; MAX_CHANNELS] = [0.0; MAX_CHANNELS];
 
 impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     /// `law` on these ports; the zone, limits and timing from `law`'s parameters.
@@ -57,6 +63,7 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
             life: Supervisor::default(),
             stop_requested: false,
             raw: [0.0; MAX_CHANNELS],
+            cmd: [0.0; MAX_CHANNELS],
         }
     }
 
@@ -75,27 +82,29 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
         self.law.mode()
     }
 
-    /// Clamps the law's command `raw` to `command_limit`. A non-finite channel is a fault:
-    /// then no channel is commanded, and the law's held command is dropped. (Safety: a phase of
-    /// its own.)
+    /// Clamps the law's command `raw` to `command_limit` into `cmd`. A non-finite channel is a
+    /// fault: then no channel is commanded, and the law's held command is dropped. (Safety: a
+    /// phase of its own.)
     #[inline(never)]
     fn limit(
         raw: &mut [f64; MAX_CHANNELS],
+        cmd: &mut [f64; MAX_CHANNELS],
         command_limit: f64,
         fault: &mut Fault,
-    ) -> [f64; MAX_CHANNELS] {
-        let mut cmd = [0.0; MAX_CHANNELS];
+    ) {
         for (out, raw) in cmd[..L::CHANNELS].iter_mut().zip(raw.iter()) {
             match limit_command(*raw, command_limit) {
                 Ok(v) => *out = v,
-                Err(f) => *fault = f,
+                Err(f) => {
+                    *out = 0.0;
+                    *fault = f;
+                }
             }
         }
         if *fault == Fault::NonFiniteCommand {
-            cmd = [0.0; MAX_CHANNELS];
-            *raw = cmd;
+            cmd[..L::CHANNELS].fill(0.0);
+            raw[..L::CHANNELS].fill(0.0);
         }
-        cmd
     }
 
     /// The command the state calls for: `values` to drive the plant, or the safe values;
@@ -105,7 +114,7 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
         sample: &Header,
         arm_epoch: u32,
         publish: Publish,
-        values: [f64; MAX_CHANNELS],
+        values: &[f64; MAX_CHANNELS],
     ) -> ActuatorCommand {
         ActuatorCommand {
             mode: if publish == Publish::Drive {
@@ -119,7 +128,7 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
             sensor_stamp_ns: sample.stamp_ns,
             cycle_deadline_ns: tick.deadline_ns,
             cycle_wake_ns: tick.wake_ns,
-            values,
+            values: *values,
             ..Default::default()
         }
     }
@@ -197,26 +206,27 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     }
 
     /// Publish: the limited command `cmd`, shaped by the plant, when the state drives the
-    /// plant; the safe command when it only publishes. Returns what drove the plant (0 where
-    /// it was not driven).
+    /// plant; the safe command when it only publishes. Returns what drove the plant: `cmd`, or
+    /// zeros where it was not driven.
     #[inline(never)]
-    fn publish(
+    fn publish<'c>(
         life: &Supervisor,
         law: &mut L,
         commands: &mut C,
         cx: &Cycle<'_, L::Sensors>,
-        cmd: &mut [f64; MAX_CHANNELS],
+        cmd: &'c mut [f64; MAX_CHANNELS],
         rec: &mut Record,
-    ) -> [f64; MAX_CHANNELS]
+    ) -> &'c [f64; MAX_CHANNELS]
     where
         C: Sink<ActuatorCommand>,
     {
         let publish = life.state().publishes();
-        let mut commanded = [0.0; MAX_CHANNELS];
-        if publish == Publish::Drive {
+        let commanded: &[f64; MAX_CHANNELS] = if publish == Publish::Drive {
             law.drive(cx, &mut cmd[..L::CHANNELS]);
-            commanded = *cmd;
-        }
+            cmd
+        } else {
+            &NOT_DRIVEN
+        };
         if publish != Publish::Nothing {
             let command = Self::command(
                 cx.tick,
@@ -281,6 +291,7 @@ where
             life,
             stop_requested,
             raw,
+            cmd,
             ..
         } = self;
 
@@ -296,9 +307,9 @@ where
             report: &reports.last,
         };
         Self::run_law(law, raw, &cx);
-        let mut cmd = Self::limit(raw, params.command_limit, &mut fault);
+        Self::limit(raw, cmd, params.command_limit, &mut fault);
         cx.fault = fault;
-        Self::note_limited(law, &cx, &cmd);
+        Self::note_limited(law, &cx, cmd);
         let seen = Seen {
             sensors_fresh,
             report: cx.report,
@@ -308,8 +319,8 @@ where
             stop_requested: *stop_requested,
         };
         Self::step_lifecycle(life, law, &cx, &seen, &params.timing, rec);
-        let commanded = Self::publish(life, law, commands, &cx, &mut cmd, rec);
-        Self::record(life, law, sensors.gaps, &cx, &commanded, rec);
+        let commanded = Self::publish(life, law, commands, &cx, cmd, rec);
+        Self::record(life, law, sensors.gaps, &cx, commanded, rec);
     }
 
     fn state(&self) -> State {
@@ -328,5 +339,152 @@ where
         self.law.set_params(p);
         self.params = self.law.runner_params();
         self.detections.set_zone(self.params.zone);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ProtectiveZone;
+    use rtcd_hal::device::Absent;
+    use rtcd_hal::inproc::{mailbox, MailReceiver, MailSender, VirtualClock};
+    use rtcd_hal::wire::{actuator_state, ConveyorSensors};
+    use std::cell::Cell;
+    use std::rc::Rc;
+
+    const MS: u64 = 1_000_000;
+
+    /// A two-channel law that commands what the test sets.
+    struct Fixed {
+        out: [f64; 2],
+    }
+
+    impl PlantLaw for Fixed {
+        type Sensors = ConveyorSensors;
+        type Params = ();
+        const CHANNELS: usize = 2;
+
+        fn runner_params(&self) -> RunnerParams {
+            RunnerParams {
+                stale_after_ns: 5 * MS,
+                actuator_timeout_ns: 5 * MS,
+                timing: Timing {
+                    rearm_after_ns: 2 * MS,
+                    safe_stop_ns: 3 * MS,
+                },
+                zone: ProtectiveZone {
+                    enabled: false,
+                    ..Default::default()
+                },
+                command_limit: 2.0,
+            }
+        }
+
+        fn control(&mut self, _cx: &Cycle<'_, ConveyorSensors>, raw: &mut [f64]) {
+            raw.copy_from_slice(&self.out);
+        }
+    }
+
+    type FixedRunner = Runner<
+        Fixed,
+        MailReceiver<ConveyorSensors>,
+        MailSender<ActuatorCommand>,
+        MailReceiver<ActuatorReport>,
+        Absent,
+    >;
+
+    struct Rig {
+        clock: VirtualClock,
+        runner: FixedRunner,
+        sensors: MailSender<ConveyorSensors>,
+        commands: MailReceiver<ActuatorCommand>,
+        reports: MailSender<ActuatorReport>,
+        cycle: u64,
+    }
+
+    impl Rig {
+        fn new() -> Self {
+            let clock: VirtualClock = Rc::new(Cell::new(0));
+            let (sensors, sensors_rx) = mailbox(&clock);
+            let (commands_tx, commands) = mailbox(&clock);
+            let (reports, reports_rx) = mailbox(&clock);
+            let law = Fixed { out: [0.0; 2] };
+            Rig {
+                clock,
+                runner: Runner::new(law, sensors_rx, commands_tx, reports_rx, Absent),
+                sensors,
+                commands,
+                reports,
+                cycle: 0,
+            }
+        }
+
+        /// One millisecond: a fresh sample and a valid report, then the runner's cycle. The
+        /// command it published, if any, and its record.
+        fn step(&mut self) -> (Option<ActuatorCommand>, Record) {
+            self.cycle += 1;
+            self.clock.set(self.cycle * MS);
+            self.sensors.send(ConveyorSensors::default()).unwrap();
+            let report = ActuatorReport {
+                state: actuator_state::DRIVING,
+                arm_epoch: self.runner.epoch(),
+                n_channels: 2,
+                ..Default::default()
+            };
+            self.reports.send(report).unwrap();
+            let tick = Tick {
+                cycle: self.cycle,
+                deadline_ns: self.cycle * MS,
+                wake_ns: self.cycle * MS,
+                skipped: 0,
+            };
+            let mut rec = Record::default();
+            self.runner.cycle(&tick, &mut rec);
+            (self.commands.read_latest().unwrap().0, rec)
+        }
+
+        fn arm(&mut self) {
+            for _ in 0..20 {
+                self.step();
+                if self.runner.state() == State::Active {
+                    return;
+                }
+            }
+            panic!("not armed: {:?}", self.runner.state());
+        }
+    }
+
+    #[test]
+    fn commands_are_clamped_to_the_limit_channel_by_channel() {
+        let mut rig = Rig::new();
+        rig.arm();
+        rig.runner.law.out = [5.0, -1.5];
+        let (cmd, rec) = rig.step();
+        let cmd = cmd.expect("a command every Active cycle");
+        assert_eq!(cmd.mode, command_mode::DRIVE);
+        assert_eq!(cmd.n_channels, 2);
+        assert_eq!(cmd.values[..3], [2.0, -1.5, 0.0]);
+        assert_eq!(rec.fault, Fault::None as u8);
+    }
+
+    #[test]
+    fn a_non_finite_channel_commands_no_channel_and_stops_the_plant() {
+        let mut rig = Rig::new();
+        rig.arm();
+        rig.runner.law.out = [1.0, 1.5];
+        let (cmd, _) = rig.step();
+        assert_eq!(cmd.unwrap().values[..2], [1.0, 1.5]);
+        rig.runner.law.out = [1.0, f64::NAN];
+        let (cmd, rec) = rig.step();
+        let cmd = cmd.expect("the safe command");
+        assert_eq!(rec.fault, Fault::NonFiniteCommand as u8);
+        assert_eq!(rig.runner.state(), State::SafeStop);
+        assert_eq!(cmd.mode, command_mode::SAFE);
+        assert_eq!(cmd.values, [0.0; MAX_CHANNELS], "no channel is commanded");
+        assert_eq!(
+            rig.runner.raw, [0.0; MAX_CHANNELS],
+            "the held command is dropped"
+        );
+        assert_eq!(rig.runner.cmd, [0.0; MAX_CHANNELS]);
     }
 }

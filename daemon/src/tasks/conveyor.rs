@@ -212,6 +212,13 @@ impl ConveyorPlantLaw {
         s.table_counts as f64 * self.p.encoders.table_count_m
     }
 
+    /// The table's speed from its step since the last fresh sample, m/s (0 before the first).
+    fn table_step_speed(&self, table_x_m: f64) -> f64 {
+        self.last_table_x_m
+            .map(|x| (table_x_m - x) / (self.p.period_ns as f64 * 1e-9))
+            .unwrap_or(0.0)
+    }
+
     fn set_mode(&mut self, m: u8, now_ns: u64) {
         if self.mode != m {
             self.mode = m;
@@ -238,13 +245,10 @@ impl ConveyorPlantLaw {
         zone_occupied: bool,
     ) -> (f64, f64) {
         let c = self.p.control;
-        let v_t = self
-            .last_table_x_m
-            .map(|x| (table_x_m - x) / (self.p.period_ns as f64 * 1e-9))
-            .unwrap_or(0.0);
         // The protective stop overrides every mode: brake to rest, hold there.
         if zone_occupied {
             self.set_mode(mode::PROTECTIVE_STOP, now_ns);
+            let v_t = self.table_step_speed(table_x_m);
             return (0.0, -self.p.runner.zone.brake_v_s_per_m * v_t);
         }
         if self.mode == mode::PROTECTIVE_STOP {
@@ -258,9 +262,9 @@ impl ConveyorPlantLaw {
             }
         }
         self.workpieces_seen = Some(s.workpiece_count);
-        let in_mode_s = now_ns.saturating_sub(self.mode_since_ns) as f64 * 1e-9;
         match self.mode {
             mode::TRACKING => {
+                let in_mode_s = now_ns.saturating_sub(self.mode_since_ns) as f64 * 1e-9;
                 if in_mode_s >= c.track_s {
                     self.set_mode(mode::RETURNING, now_ns);
                     return self.law(s, table_x_m, now_ns, false);
@@ -280,10 +284,7 @@ impl ConveyorPlantLaw {
             }
             _ => {
                 let e = -table_x_m;
-                let v = self
-                    .last_table_x_m
-                    .map(|x| (table_x_m - x) / (self.p.period_ns as f64 * 1e-9))
-                    .unwrap_or(0.0);
+                let v = self.table_step_speed(table_x_m);
                 if self.mode == mode::RETURNING && e.abs() < c.home_tolerance_m && v.abs() < 0.01 {
                     self.set_mode(mode::WAITING, now_ns);
                 }
