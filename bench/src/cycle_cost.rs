@@ -6,10 +6,15 @@
 //! cycles uncounted, then the counted cycles inside `measured_cycles`, then the law alone,
 //! evaluated as many times inside `law_alone_*`. Only those two functions are collected
 //! (`--collect-atstart=no --toggle-collect`), so the simulated plant, the drive and the set-up
-//! count for nothing outside the cycle. `callgrind_annotate --inclusive=yes` then gives each
-//! phase function's inclusive count (the runner's `read_inputs`, `check_inputs`, `run_law`,
-//! `limit`, `note_limited`, `step_lifecycle`, `publish`, `record`; the SRMS arm's reference,
-//! `MuTip::reference`, taken out of its law), divided by the counted cycles.
+//! count for nothing outside the cycle. `callgrind_annotate --inclusive=yes` then gives the
+//! cycle's inclusive count, divided by the counted cycles.
+//!
+//! As the daemon is shipped, the compiler inlines the cycle's phases into it: the count is the
+//! daemon's cycle. Built with the `phase-split` feature the phases stay functions of their own,
+//! and the tool gives each one's inclusive count too (the runner's `read_inputs`,
+//! `check_inputs`, `run_law`, `limit`, `note_limited`, `step_lifecycle`, `publish`, `record`;
+//! the SRMS arm's reference, `MuTip::reference`, taken out of its law); that cycle is larger by
+//! the calls between the phases and what the compiler could not optimise across them.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -167,6 +172,8 @@ struct PlantCost {
     law: f64,
     law_what: String,
     ratio: f64,
+    /// Whether this build keeps the phases apart (the `phase-split` feature).
+    phase_split: bool,
 }
 
 pub fn run(a: &CycleCostArgs) -> i32 {
@@ -232,6 +239,12 @@ fn print_table(c: &PlantCost) {
         "{}: instructions per cycle (callgrind Ir), {} cycles counted after {} ({})",
         c.plant, c.cycles, c.warmup, c.window
     );
+    if !c.phase_split {
+        println!(
+            "  the cycle as the daemon runs it, its phases inlined (built with --features \
+             phase-split, the tool splits it by phase, at the cost of the calls between them)"
+        );
+    }
     println!("  {:<28} {:>12} {:>7}", "phase", "Ir/cycle", "share");
     let row = |name: &str, v: Option<f64>| match v {
         Some(v) => println!(
@@ -242,10 +255,12 @@ fn print_table(c: &PlantCost) {
         ),
         None => println!("  {:<28} {:>12} {:>7}", name, "-", ""),
     };
-    for (name, v) in &c.phases {
-        row(name, *v);
+    if c.phase_split {
+        for (name, v) in &c.phases {
+            row(name, *v);
+        }
+        row("between the phases", c.between_phases);
     }
-    row("between the phases", c.between_phases);
     row("whole cycle", Some(c.cycle));
     println!(
         "  law alone ({}): {:.0} Ir per evaluation; cycle / law = {:.2}",
@@ -315,7 +330,9 @@ fn count(a: &CycleCostArgs, p: Plant, dir: &Path) -> Result<PlantCost, String> {
             )
         })
         .collect();
-    let known: Option<f64> = phases.iter().map(|(_, v)| *v).sum();
+    // A phase not found (an empty hook the linker folded away) counts in the cycle's own code.
+    let split = cfg!(feature = "phase-split");
+    let known: Option<f64> = split.then(|| phases.iter().filter_map(|(_, v)| *v).sum());
     // The workload names the law it evaluated alone (the conveyor's is the configured one).
     let law_what = window
         .get("law")
@@ -338,6 +355,7 @@ fn count(a: &CycleCostArgs, p: Plant, dir: &Path) -> Result<PlantCost, String> {
         law,
         law_what,
         ratio: cycle / law,
+        phase_split: split,
     })
 }
 

@@ -49,8 +49,9 @@ enum Cmd {
     },
     /// Run the conveyor (and SRMS) task in lockstep against the simulated plant on a virtual clock.
     Lockstep(rtcd_bench::cli::LockstepArgs),
-    /// Count the instructions of one cycle of each plant's task in lockstep, by phase, beside
-    /// its law's own (valgrind's callgrind; valgrind must be installed).
+    /// Count the instructions of one cycle of each plant's task in lockstep beside its law's
+    /// own, by phase when built with the `phase-split` feature (valgrind's callgrind; valgrind
+    /// must be installed).
     CycleCost(cycle_cost::CycleCostArgs),
     /// Measure this machine's wake-up latency at the plants' rates and check the timing budgets
     /// against it: exit 0 if they cover the worst wake-up seen, 1 if not, 78 for a bad config.

@@ -85,7 +85,7 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     /// Clamps the law's command `raw` to `command_limit` into `cmd`. A non-finite channel is a
     /// fault: then no channel is commanded, and the law's held command is dropped. (Safety: a
     /// phase of its own.)
-    #[inline(never)]
+    #[cfg_attr(feature = "phase-split", inline(never))]
     fn limit(
         raw: &mut [f64; MAX_CHANNELS],
         cmd: &mut [f64; MAX_CHANNELS],
@@ -134,14 +134,16 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     }
 }
 
-/// The cycle's phases, each its own function so that a profiler counts them apart
-/// (`rtcd-bench cycle-cost`); a call each is all that costs. From the law on they take the
+/// The cycle's phases, each its own function. Built with the `phase-split` feature they are
+/// never inlined, so that a profiler counts them apart (`rtcd-bench cycle-cost`); without it
+/// (the daemon as shipped) the compiler inlines them into the cycle, and optimises across them:
+/// the boundaries cost a third of the conveyor's cycle. From the law on they take the
 /// runner's parts they use, so that the cycle's [`Cycle`] can borrow the sample and the report
 /// where the ports keep them instead of a copy of each.
 impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     /// Read: the newest sensor sample and actuator report. Whether a new sample arrived, and
     /// the port's fault.
-    #[inline(never)]
+    #[cfg_attr(feature = "phase-split", inline(never))]
     fn read_inputs(&mut self, now_ns: u64) -> (bool, Fault)
     where
         S: Source<L::Sensors>,
@@ -155,7 +157,7 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     /// Freshness and checks: the plant's checks of the newest sample when it is fresh, the
     /// sensors' freshness and the zone's verdict. Returns the fault so far, whether the sensors
     /// are fresh and whether the zone is occupied.
-    #[inline(never)]
+    #[cfg_attr(feature = "phase-split", inline(never))]
     fn check_inputs(&mut self, now_ns: u64, fresh: bool, mut fault: Fault) -> (Fault, bool, bool)
     where
         S: Source<L::Sensors>,
@@ -174,19 +176,19 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     }
 
     /// The law: the command before limits.
-    #[inline(never)]
+    #[cfg_attr(feature = "phase-split", inline(never))]
     fn run_law(law: &mut L, raw: &mut [f64; MAX_CHANNELS], cx: &Cycle<'_, L::Sensors>) {
         law.control(cx, &mut raw[..L::CHANNELS]);
     }
 
     /// The plant's look at the limited command (the SRMS arm's tracking measures).
-    #[inline(never)]
+    #[cfg_attr(feature = "phase-split", inline(never))]
     fn note_limited(law: &mut L, cx: &Cycle<'_, L::Sensors>, cmd: &[f64; MAX_CHANNELS]) {
         law.limited(cx, &cmd[..L::CHANNELS]);
     }
 
     /// The lifecycle's step on what the cycle `seen`, and the plant's reactions to it.
-    #[inline(never)]
+    #[cfg_attr(feature = "phase-split", inline(never))]
     fn step_lifecycle(
         life: &mut Supervisor,
         law: &mut L,
@@ -208,7 +210,7 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     /// Publish: the limited command `cmd`, shaped by the plant, when the state drives the
     /// plant; the safe command when it only publishes. Returns what drove the plant: `cmd`, or
     /// zeros where it was not driven.
-    #[inline(never)]
+    #[cfg_attr(feature = "phase-split", inline(never))]
     fn publish<'c>(
         life: &Supervisor,
         law: &mut L,
@@ -244,7 +246,7 @@ impl<L: PlantLaw, S, C, R, D> Runner<L, S, C, R, D> {
     }
 
     /// Record: the cycle's common fields, the sensor gaps so far and the plant's signals.
-    #[inline(never)]
+    #[cfg_attr(feature = "phase-split", inline(never))]
     fn record(
         life: &Supervisor,
         law: &L,
@@ -277,6 +279,9 @@ where
 {
     type Params = L::Params;
 
+    /// Never inlined into the scheduler's loop, so that a profiler counts the whole cycle as
+    /// one function in every build (one call a cycle).
+    #[inline(never)]
     fn cycle(&mut self, tick: &Tick, rec: &mut Record) {
         let now = tick.wake_ns;
         let prev_stamp_ns = self.sensors.last.header().stamp_ns;
