@@ -1391,17 +1391,16 @@ impl fmt::Display for DamarenReport {
         }
         writeln!(
             f,
-            "Closed-loop eigenvalues at theta_n = 0.4 (linearised (33) + (29)), ours (sorted by modulus, upper half-plane) beside Table III:"
+            "Closed-loop eigenvalues at theta_n = 0.4 (linearised (33) + (29)), ours, sorted by modulus, upper half-plane (root by root beside Table III below):"
         )?;
         let rows = self
             .closed_loop
             .iter()
             .map(|c| c.eigenvalues.len())
             .max()
-            .unwrap_or(0)
-            .max(18);
+            .unwrap_or(0);
         for i in 0..rows {
-            for (ci, c) in self.closed_loop.iter().enumerate() {
+            for c in &self.closed_loop {
                 let s = c
                     .eigenvalues
                     .get(i)
@@ -1413,8 +1412,7 @@ impl fmt::Display for DamarenReport {
                         }
                     })
                     .unwrap_or_default();
-                let p = PAPER_TABLE3_CLOSED.get(i).map(|r| r[ci]).unwrap_or("");
-                write!(f, "mu={:<4} {:>22} [paper {:>16}]  ", c.mu, s, p)?;
+                write!(f, "mu={:<4} {:>22}  ", c.mu, s)?;
             }
             writeln!(f)?;
         }
