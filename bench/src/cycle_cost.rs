@@ -24,18 +24,14 @@ use serde_json::Value;
 use rtcd::config::Config;
 use rtcd::process::{EXIT_CONFIG, EXIT_SOFTWARE};
 use rtcd::scheduler::CycleHooks;
-use rtcd::tasks::conveyor::ConveyorParams;
+use rtcd::tasks::conveyor::{ConveyorParams, ConveyorPlantLaw};
 use rtcd::tasks::srms::build_law;
 use rtcd::tasks::Task;
 use rtcd_bench::config::World;
 use rtcd_bench::lockstep::conveyor::ConveyorLockstep;
 use rtcd_bench::lockstep::harness::Lockstep;
 use rtcd_bench::lockstep::srms::SrmsLockstep;
-use rtcd_control::catchup::CatchUp;
-use rtcd_control::hinf::DiscreteController;
 use rtcd_control::mutip::{MuTip, Reference, SrmsMeasurement};
-use rtcd_control::pd::{Pd, PdGains};
-use rtcd_control::predictive::PredictiveEstimator;
 
 /// `rtcd-bench cycle-cost`.
 #[derive(Debug, clap::Args)]
@@ -476,11 +472,9 @@ fn conveyor_workload(cfg: &Config, w: &World, warmup: u64, cycles: u64) -> Resul
     let ls = ConveyorLockstep::new(cfg, w, ring_for(warmup, cycles));
     let mut ls = ls.map_err(|e| e.to_string())?;
     let window = run_window(&mut ls, warmup, cycles)?;
-    // The law alone on a belt and table in motion, the sensor in range: the estimator's
-    // update and the tracking law the task runs (the catch-up, the H-infinity controller, or
-    // PD with the belt's feed-forward, in the task's order of precedence).
+    // The law alone on a belt and table in motion, the sensor in range: the task's own
+    // estimator update and tracking law, on a law built from the same parameters.
     let p = ConveyorParams::from_config(cfg).map_err(|e| e.to_string())?;
-    let mut est = PredictiveEstimator::new(p.predictive).map_err(|e| e.to_string())?;
     let dt_s = p.period_ns as f64 * 1e-9;
     let range = p.limits.sensor_range_m;
     let inputs: Vec<(i64, i64, f64)> = (0..cycles as i64)
@@ -491,62 +485,19 @@ fn conveyor_workload(cfg: &Config, w: &World, warmup: u64, cycles: u64) -> Resul
             (belt, table, e)
         })
         .collect();
-    let mut law = match (p.catch_up, p.hinf) {
-        (Some(c), _) => TrackingLaw::CatchUp(c),
-        (None, Some(h)) => TrackingLaw::Hinf(Box::new(h)),
-        (None, None) => TrackingLaw::Pd(
-            Pd::new(
-                PdGains {
-                    kp: p.control.kp_v_per_m,
-                    kd: p.control.kd_v_s_per_m,
-                    filter_s: p.control.derivative_filter_s,
-                },
-                dt_s,
-            ),
-            p.control.feedforward / p.model_gain_m_per_v_s,
-        ),
-    };
-    let acc = law_alone_conveyor(&mut est, &mut law, &inputs, dt_s);
-    Ok(serde_json::json!({ "window": window, "law": law.name(), "law_checksum": acc }))
-}
-
-/// The conveyor's tracking law as configured.
-enum TrackingLaw {
-    CatchUp(CatchUp),
-    /// Boxed: the controller's matrices are large beside the other laws.
-    Hinf(Box<DiscreteController>),
-    /// PD and the feed-forward's volts per belt speed (m/s).
-    Pd(Pd, f64),
-}
-
-impl TrackingLaw {
-    fn name(&self) -> &'static str {
-        match self {
-            TrackingLaw::CatchUp(_) => "predictive estimator update + catch-up (ptos)",
-            TrackingLaw::Hinf(_) => "predictive estimator update + H-infinity step",
-            TrackingLaw::Pd(..) => "predictive estimator update + PD with feed-forward",
-        }
-    }
+    let mut law = ConveyorPlantLaw::new(p).map_err(|e| e.to_string())?;
+    let acc = law_alone_conveyor(&mut law, &inputs, dt_s);
+    let what = format!("predictive estimator update + {}", law.tracking_law());
+    Ok(serde_json::json!({ "window": window, "law": what, "law_checksum": acc }))
 }
 
 /// The conveyor's law alone, once per input: the estimator's update and the tracking law.
 #[inline(never)]
-fn law_alone_conveyor(
-    est: &mut PredictiveEstimator,
-    law: &mut TrackingLaw,
-    inputs: &[(i64, i64, f64)],
-    dt_s: f64,
-) -> f64 {
+fn law_alone_conveyor(law: &mut ConveyorPlantLaw, inputs: &[(i64, i64, f64)], dt_s: f64) -> f64 {
     let mut acc = 0.0;
     for &(belt, table, rel_e) in inputs {
         let (belt, table, rel_e) = std::hint::black_box((belt, table, rel_e));
-        let e = est.update(belt, table, rel_e, false, dt_s);
-        let v_b = est.belt_speed_m_per_s();
-        acc += match law {
-            TrackingLaw::CatchUp(c) => c.step(e, v_b, est.table_speed_m_per_s()),
-            TrackingLaw::Hinf(h) => h.step(e),
-            TrackingLaw::Pd(pd, ff_v_per_m_s) => pd.step(e, *ff_v_per_m_s * v_b),
-        };
+        acc += law.law_alone(belt, table, rel_e, dt_s);
     }
     std::hint::black_box(acc)
 }

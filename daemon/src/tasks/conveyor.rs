@@ -270,17 +270,7 @@ impl ConveyorPlantLaw {
                     return self.law(s, table_x_m, now_ns, false);
                 }
                 let e = self.e_est_m;
-                let (v_b, v_t) = (self.belt_speed(), self.est.table_speed_m_per_s());
-                if let Some(c) = self.catch_up.as_mut() {
-                    return (e, c.step(e, v_b, v_t));
-                }
-                match self.hinf.as_mut() {
-                    Some(h) => (e, h.step(e)),
-                    None => {
-                        let ff = c.feedforward * self.belt_speed() / self.p.model_gain_m_per_v_s;
-                        (e, self.pd.step(e, ff))
-                    }
-                }
+                (e, self.track(e))
             }
             _ => {
                 let e = -table_x_m;
@@ -291,6 +281,53 @@ impl ConveyorPlantLaw {
                 (e, self.pd.step(e, 0.0))
             }
         }
+    }
+}
+
+impl ConveyorPlantLaw {
+    /// The tracking law on the error `e_m`: the catch-up when configured, else the H-infinity
+    /// controller, else PD with the belt's feed-forward.
+    #[inline]
+    fn track(&mut self, e_m: f64) -> f64 {
+        let (v_b, v_t) = (self.belt_speed(), self.est.table_speed_m_per_s());
+        if let Some(c) = self.catch_up.as_mut() {
+            return c.step(e_m, v_b, v_t);
+        }
+        match self.hinf.as_mut() {
+            Some(h) => h.step(e_m),
+            None => {
+                let ff = self.p.control.feedforward * v_b / self.p.model_gain_m_per_v_s;
+                self.pd.step(e_m, ff)
+            }
+        }
+    }
+
+    /// Which law [`Self::law_alone`] runs.
+    pub fn tracking_law(&self) -> &'static str {
+        if self.catch_up.is_some() {
+            "catch-up (ptos)"
+        } else if self.hinf.is_some() {
+            "H-infinity step"
+        } else {
+            "PD with the belt's feed-forward"
+        }
+    }
+
+    /// The law alone, as a tracking cycle runs it: the predictive estimator's update on a
+    /// sample's readings (sensor not saturated), then the tracking law on its estimate; the
+    /// command before limits, V. What `rtcd-bench cycle-cost` sets the cycle beside.
+    #[inline]
+    pub fn law_alone(
+        &mut self,
+        belt_counts: i64,
+        table_counts: i64,
+        rel_e_m: f64,
+        dt_s: f64,
+    ) -> f64 {
+        let e = self
+            .est
+            .update(belt_counts, table_counts, rel_e_m, false, dt_s);
+        self.track(e)
     }
 }
 
