@@ -90,6 +90,13 @@ pub struct MuTipConfig {
 /// inertia the loop gives the arm's own motion a bandwidth `omega` whatever the payload, and
 /// takes a negligible share of the 15 t payload's (the links' inertia is ~0.3 % of it).
 /// `omega_rad_s = 0` turns it off.
+///
+/// What it costs: `theta_d` is the rigid plan, and the law drives the joints ahead of it by the
+/// booms' deflection (the joints lead, the booms bend, the payload follows). Near the start the
+/// lead is far larger than the plan's own motion (2-4e-2 rad and 4e-2 rad/s at t = 1 s, where
+/// the plan has moved 3e-4 rad), so the joint loop's torque there is spent pulling the joints
+/// back towards the rigid plan and the Cartesian feedback answers it with a tip error; the
+/// damping `D_j` carries most of it (the joint rates lead by more, relatively, than the angles).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct JointLoop {
     pub omega_rad_s: f64,
@@ -1236,6 +1243,46 @@ mod tests {
         })
         .unwrap();
         assert_eq!(ff.joint_loop_gains().1, [0.0; 6]);
+    }
+
+    /// The joint loop's planned part is taken from the reference the law tracks: `theta_d` is
+    /// the plan at the clock's time, `rho_d` its rigid pose, and `theta_d'` moves with the
+    /// clock's rate, so that nothing of the rate part is left once the clock halts.
+    #[test]
+    fn the_joint_loop_feedforward_follows_the_clock_and_halts_with_it() {
+        let c = MuTip::new(MuTipConfig {
+            joint_loop: JointLoop {
+                omega_rad_s: 2.0,
+                zeta: 1.0,
+            },
+            ..Default::default()
+        })
+        .unwrap();
+        let (k, d) = c.joint_loop_gains();
+        let s = 7.0;
+        let (th, thd) = c.desired_joints(s);
+        assert!(thd.iter().all(|v| v.abs() > 1e-3), "moving at {s} s");
+        for rate in [1.0, 0.5, 0.0] {
+            let r = c.reference(s, rate, -0.3);
+            assert_eq!(r.theta_d_rad, th);
+            let (pose, _, _) = c.model.rigid_kinematics(&r.theta_d_rad);
+            for i in 0..6 {
+                assert!(wrap_angle(pose[i] - r.rho_d[i]).abs() < 1e-9, "rho_d[{i}]");
+            }
+            let ff = c.joint_loop_feedforward(&r);
+            for i in 0..6 {
+                let want = k[i] * th[i] + d[i] * rate * thd[i];
+                assert!(
+                    (ff[i] - want).abs() <= 1e-12 * want.abs().max(1.0),
+                    "rate {rate}, joint {i}: {} against {want}",
+                    ff[i]
+                );
+            }
+        }
+        let halted = c.joint_loop_feedforward(&c.reference(s, 0.0, 0.0));
+        for i in 0..6 {
+            assert_eq!(halted[i], k[i] * th[i], "joint {i}: no rate part at a halt");
+        }
     }
 
     #[test]
