@@ -106,10 +106,15 @@ pub struct SrmsControl {
     pub stop_ramp_s: f64,
     /// The drives' joint loop about the planned joint motion (`rtcd_control::mutip::JointLoop`):
     /// its bandwidth on the links' own inertia, rad/s (0: off, the paper's law), and damping
-    /// ratio. Off by default: at 2 rad/s the loop linearised along the manoeuvre is stable but
-    /// for the axial boom modes (`rtcd-lab srms stability`; the paper's law has eigenvalues up
-    /// to +0.24 1/s near the start), but the lockstep runs with it track the start to 1.4 cm
-    /// (1 cm without) and do not hold the pose within 2 cm through a protective stop.
+    /// ratio. Off by default: at 2 rad/s, zeta 1, the loop linearised along the manoeuvre is
+    /// stable but for the axial boom modes (`rtcd-lab srms stability`; the paper's law has
+    /// eigenvalues up to +0.24 1/s near the start), but it costs the 15 t payload's tracking:
+    /// the law drives the joints ahead of the rigid plan by the booms' deflection (2-4e-2 rad
+    /// at t = 1 s, where the plan has moved 3e-4 rad) and the joint loop pulls them back, its
+    /// damping most of all. The tip is then 14 mm off at t = 1 s (5 mm without) and 37 mm off
+    /// the halted reference in a protective stop (14 mm without). With zeta 0.2 at 2 rad/s:
+    /// 9 mm and 19 mm, and the loop along the manoeuvre at -0.050 1/s without the axial modes
+    /// (-0.114 with zeta 1).
     pub joint_loop_omega_rad_s: f64,
     pub joint_loop_zeta: f64,
 }
