@@ -363,9 +363,28 @@ mod tests {
         assert!(a.0.iter().any(|r| r.mode == mode::MANOEUVRE));
     }
 
+    /// The drives' joint loop on at 2 rad/s. Its damping ratio is 0.2, not the key's default
+    /// 1: the law drives the joints ahead of the rigid plan by the booms' deflection, and the
+    /// loop's damping, pulling the joint rates back to the plan's, costs most of its tracking
+    /// (at zeta 1 the tip is 14 mm off at t = 1 s and 37 mm off the halted reference in the
+    /// stop, past both checks below).
+    const JOINT_LOOP: &str =
+        "[srms.control]\njoint_loop_omega_rad_s = 2.0\njoint_loop_zeta = 0.2\n";
+
     #[test]
     fn the_arm_follows_the_manoeuvre_and_a_stale_sensor_gives_safe_stop() {
-        let mut ls = SrmsLockstep::new(&cfg(""), &World::default(), 1 << 12).unwrap();
+        follows_the_manoeuvre_and_stops_on_a_stale_sensor(&cfg(""));
+    }
+
+    #[test]
+    fn with_the_joint_loop_the_arm_follows_the_manoeuvre_and_a_stale_sensor_gives_safe_stop() {
+        let cfg = cfg(JOINT_LOOP);
+        assert!(cfg.srms.control.mutip().joint_loop.omega_rad_s > 0.0);
+        follows_the_manoeuvre_and_stops_on_a_stale_sensor(&cfg);
+    }
+
+    fn follows_the_manoeuvre_and_stops_on_a_stale_sensor(cfg: &Config) {
+        let mut ls = SrmsLockstep::new(cfg, &World::default(), 1 << 12).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         ls.run(1_000);
         assert_eq!(ls.task.state(), State::Active);
@@ -401,7 +420,18 @@ mod tests {
 
     #[test]
     fn an_intruder_stops_the_arm_smoothly_and_a_clear_zone_resumes_the_manoeuvre() {
-        let mut ls = SrmsLockstep::new(&cfg(""), &World::default(), 1 << 13).unwrap();
+        stops_for_an_intruder_and_resumes(&cfg(""));
+    }
+
+    #[test]
+    fn with_the_joint_loop_an_intruder_stops_the_arm_smoothly_and_a_clear_zone_resumes() {
+        let cfg = cfg(JOINT_LOOP);
+        assert!(cfg.srms.control.mutip().joint_loop.omega_rad_s > 0.0);
+        stops_for_an_intruder_and_resumes(&cfg);
+    }
+
+    fn stops_for_an_intruder_and_resumes(cfg: &Config) {
+        let mut ls = SrmsLockstep::new(cfg, &World::default(), 1 << 13).unwrap();
         let mut c = ls.take_telemetry().unwrap();
         ls.run(1_200);
         let before = drain(&mut c);
@@ -454,10 +484,8 @@ mod tests {
             rest < 1.5e-2 && rest < peak / 10.0,
             "joint rates up to {rest} rad/s at the end of the stop (peak {peak})"
         );
-        assert!(
-            stopping.iter().all(|r| r.signals[2] < 0.02),
-            "the pose is held"
-        );
+        let e_max_m = stopping.iter().map(|r| r.signals[2]).fold(0.0, f64::max);
+        assert!(e_max_m < 0.02, "the pose is held: {e_max_m} m off");
         // Clear: held for clear_ms (1 s), then the manoeuvre resumes from where it paused.
         ls.sim.set_intruders(&[]);
         ls.run(900);
