@@ -607,23 +607,28 @@ impl MuTip {
         } = *r;
         let rho_dot = Vec6::from_column_slice(&m.rho_dot);
         let v_t = p_t(&m.rho) * rho_dot;
-        let (f_theta, j0, jh0) = self.model.rigid_kinematics(&m.theta_rad);
-        let (j_fb, jh_ff) = match self.cfg.jacobian {
-            JacobianMode::Approx => (j0, jh0),
+        // The feedforward's Jacobian; with feedback also F(theta), J_theta(theta, 0) and the
+        // feedback's Jacobian. The rigid kinematics are computed only where they are used.
+        let (jh_ff, fb) = match self.cfg.jacobian {
+            JacobianMode::Approx => {
+                let (f_theta, j0, jh0) = self.model.rigid_kinematics(&m.theta_rad);
+                (jh0, self.cfg.feedback.then_some((f_theta, j0, j0)))
+            }
             JacobianMode::Full => {
                 let mut q = VecQ::zeros();
                 q.fixed_rows_mut::<6>(0).copy_from_slice(&m.theta_rad);
                 q.fixed_rows_mut::<12>(6).copy_from_slice(&m.q_e);
-                let (_, jc, jb) = self.model.ee_jacobians(&q);
-                (
-                    jc.fixed_columns::<6>(0).into_owned(),
-                    jb.fixed_columns::<6>(0).into_owned(),
-                )
+                let (_, jc, jb) = self.model.ee_joint_jacobians(&q);
+                let fb = self.cfg.feedback.then(|| {
+                    let (f_theta, j0, _) = self.model.rigid_kinematics(&m.theta_rad);
+                    (f_theta, j0, jc)
+                });
+                (jb, fb)
             }
         };
         let wrench = self.mt * v_d_dot + v_cross(&v_d) * (self.mt * v_t);
         let mut tau = jh_ff.transpose() * wrench;
-        if self.cfg.feedback {
+        if let Some((f_theta, j0, j_fb)) = fb {
             let mu = self.cfg.mu;
             let thd = Vec6::from_column_slice(&m.theta_dot_rad_s);
             let jthd = j0 * thd;

@@ -25,6 +25,8 @@ pub type VecQ = SVector<f64, NQ>;
 pub type MatQ = SMatrix<f64, NQ, NQ>;
 /// 3 x 18 (translational or rotational Jacobian).
 pub type Mat3Q = SMatrix<f64, 3, NQ>;
+/// 3 x 6: the joints' columns of a translational or rotational Jacobian.
+pub type Mat3J = SMatrix<f64, 3, N_JOINTS>;
 /// 6 x 18 (Cartesian Jacobian).
 pub type Mat6Q = SMatrix<f64, 6, NQ>;
 /// 6 x 6.

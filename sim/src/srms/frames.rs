@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::coords::{Mat3Q, VecQ, BOOM_OFFSET, N_SECTIONS};
+use super::coords::{Mat3J, Mat3Q, VecQ, BOOM_OFFSET, N_JOINTS, N_SECTIONS};
 use super::model::Srms;
 use super::rotation::{rot_x, rot_y, rot_z, skew};
 
@@ -23,6 +23,23 @@ impl Tangent for Mat3Q {
     fn add_dir(&mut self, col: usize, v: &Vector3<f64>, _dir: &VecQ) {
         let mut c = self.column_mut(col);
         c += v;
+    }
+    fn sub_cross(&self, a: &Vector3<f64>, other: &Self) -> Self {
+        self - skew(a) * other
+    }
+}
+
+/// The joints' columns alone: every operation on a tangent acts column by column, so dropping the
+/// elastic columns leaves the joints' ones exactly as in the full Jacobian, at a third of the work.
+impl Tangent for Mat3J {
+    fn zero() -> Self {
+        Mat3J::zeros()
+    }
+    fn add_dir(&mut self, col: usize, v: &Vector3<f64>, _dir: &VecQ) {
+        if col < N_JOINTS {
+            let mut c = self.column_mut(col);
+            c += v;
+        }
     }
     fn sub_cross(&self, a: &Vector3<f64>, other: &Self) -> Self {
         self - skew(a) * other

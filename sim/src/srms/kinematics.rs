@@ -1,9 +1,10 @@
 //! End-effector kinematics: pose, rates, Cartesian and body-frame Jacobians, the rigid arm's
 //! kinematics, and the end-effector's motion along a trajectory.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, SMatrix, Vector3};
 
-use super::coords::{Mat3Q, Mat6, Mat6Q, Pose, VecQ, NQ};
+use super::coords::{Mat3Q, Mat6, Mat6Q, Pose, VecQ, NQ, N_JOINTS};
+use super::frames::Tangent;
 use super::model::Srms;
 use super::motion::Mot;
 use super::rotation::{euler321, euler_rate_matrix, rotate_about};
@@ -42,20 +43,35 @@ impl Srms {
     /// End-effector pose, Cartesian Jacobian (as [`Srms::ee_jacobian`]) and body-frame Jacobian
     /// (as [`Srms::ee_body_jacobian`]) from one pass.
     pub fn ee_jacobians(&self, q: &VecQ) -> (Pose, Mat6Q, Mat6Q) {
-        let kin_ee = self.ee_frame::<Mat3Q>(q, q);
+        self.ee_jacobian_pair::<NQ>(q)
+    }
+
+    /// The joints' columns of [`Srms::ee_jacobians`]' two Jacobians (Cartesian, body-frame) at the
+    /// deflected configuration `q`, from one pass that carries those columns only.
+    pub fn ee_joint_jacobians(&self, q: &VecQ) -> (Pose, Mat6, Mat6) {
+        self.ee_jacobian_pair::<N_JOINTS>(q)
+    }
+
+    /// The pose and the first `C` columns of the Cartesian and body-frame Jacobians.
+    fn ee_jacobian_pair<const C: usize>(
+        &self,
+        q: &VecQ,
+    ) -> (Pose, SMatrix<f64, 6, C>, SMatrix<f64, 6, C>)
+    where
+        SMatrix<f64, 3, C>: Tangent,
+    {
+        let kin_ee = self.ee_frame::<SMatrix<f64, 3, C>>(q, q);
         let pose = pose_of(&kin_ee.rot, &kin_ee.r);
         let e = euler_rate_matrix(&[pose[3], pose[4], pose[5]]);
         let einv = e.try_inverse().unwrap_or_else(Matrix3::zeros);
         let rt = kin_ee.rot.transpose();
-        let mut j = Mat6Q::zeros();
-        j.fixed_view_mut::<3, NQ>(0, 0).copy_from(&kin_ee.tv);
-        j.fixed_view_mut::<3, NQ>(3, 0)
+        let mut j = SMatrix::<f64, 6, C>::zeros();
+        j.fixed_view_mut::<3, C>(0, 0).copy_from(&kin_ee.tv);
+        j.fixed_view_mut::<3, C>(3, 0)
             .copy_from(&(einv * kin_ee.tw));
-        let mut jb = Mat6Q::zeros();
-        jb.fixed_view_mut::<3, NQ>(0, 0)
-            .copy_from(&(rt * kin_ee.tv));
-        jb.fixed_view_mut::<3, NQ>(3, 0)
-            .copy_from(&(rt * kin_ee.tw));
+        let mut jb = SMatrix::<f64, 6, C>::zeros();
+        jb.fixed_view_mut::<3, C>(0, 0).copy_from(&(rt * kin_ee.tv));
+        jb.fixed_view_mut::<3, C>(3, 0).copy_from(&(rt * kin_ee.tw));
         (pose, j, jb)
     }
 
@@ -169,6 +185,25 @@ mod tests {
     use crate::srms::test_support::{model, random_q};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn joint_jacobians_are_the_full_ones_joint_columns() {
+        let m = model();
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        for _ in 0..5 {
+            let q = random_q(&mut rng);
+            assert!(q.rows(6, NQ - 6).amax() > 0.0, "a deflected configuration");
+            let (pose, jc, jb) = m.ee_jacobians(&q);
+            let (pose_j, jc_j, jb_j) = m.ee_joint_jacobians(&q);
+            assert_eq!(pose, pose_j);
+            let dc = (jc.fixed_columns::<6>(0) - jc_j).amax();
+            let db = (jb.fixed_columns::<6>(0) - jb_j).amax();
+            assert!(
+                dc <= 1e-12 * jc.amax() && db <= 1e-12 * jb.amax(),
+                "{dc:e} {db:e}"
+            );
+        }
+    }
 
     #[test]
     fn jacobian_matches_finite_differences() {
