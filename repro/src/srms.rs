@@ -1561,6 +1561,8 @@ mod tests {
         }
     }
 
+    /// One Table II row on its own, for profiling: `SRMS_CASE` (a controller of Table II,
+    /// FB(2,3) by default), `SRMS_BETA` (the payload scale of FB(2,3), 1 by default), `SRMS_H`.
     #[test]
     #[ignore]
     fn one_case() {
@@ -1572,13 +1574,16 @@ mod tests {
             .ok()
             .and_then(|v| v.parse().ok())
             .unwrap_or(STEP_S);
-        let (row, _, _) = run_case(
-            "FB(2,3)",
-            MuTipConfig::fb23(beta),
-            ControllerTiming::Continuous,
-            h,
-        )
-        .unwrap();
+        let name = std::env::var("SRMS_CASE").unwrap_or_else(|_| "FB(2,3)".into());
+        let cfg = match name.as_str() {
+            "FB(2,3)" => MuTipConfig::fb23(beta),
+            other => match table2_cases().into_iter().find(|(n, _)| *n == other) {
+                Some((_, cfg)) => cfg,
+                None => panic!("SRMS_CASE {other:?} is none of Table II's controllers"),
+            },
+        };
+        let (row, _, _) = run_case(&name, cfg, ControllerTiming::Continuous, h).unwrap();
+        assert!(row.stable, "{row}");
         eprintln!("{row}");
     }
 
