@@ -97,7 +97,12 @@ wait_for() {
     sleep 0.2
   done
 }
-journal_has() { in_c journalctl --no-pager -u "$1" -o cat | grep -q -- "$2"; }
+# How many of unit $1's journal lines hold $2. grep -c reads to the end: under pipefail, grep -q
+# would leave journalctl writing into a closed pipe and the match would count as a failure.
+journal_count() { in_c journalctl --no-pager -u "$1" -o cat | grep -c -- "$2" || true; }
+journal_has() { [ "$(journal_count "$1" "$2")" -gt 0 ]; }
+# journal_more UNIT PATTERN N: more than N such lines.
+journal_more() { [ "$(journal_count "$1" "$2")" -gt "$3" ]; }
 status_has() { show rtcd StatusText | grep -q -- "$1"; }
 
 step "the README's installation steps"
@@ -206,10 +211,12 @@ wait_for 20 "the daemon Active after the watchdog restart" status_has "conveyor 
 
 step "shared memory survives the rtcd user's processes coming and going (RemoveIPC=no)"
 in_c runuser -u rtcd -- touch /dev/shm/rtcd-probe
+# The daemon was stopped before (the restart that switched the arm on): this stop's line is a new one.
+STOPS=$(journal_count rtcd "stop requested")
 in_c systemctl stop rtcd.service
 [ "$(show rtcd ExecMainStatus)" = 0 ] || fail "systemctl stop: the daemon exited $(show rtcd ExecMainStatus)"
 [ "$(show rtcd Result)" = success ] || fail "systemctl stop: result $(show rtcd Result)"
-wait_for 5 "the daemon logged its stop" journal_has rtcd "stop requested"
+wait_for 10 "the daemon logged its stop" journal_more rtcd "stop requested" "$STOPS"
 in_c rtcd status && fail "rtcd status says a stopped daemon runs"
 in_c systemctl stop rtcd-plant.service 'rtcd-actuator@*'
 in_c test -e /dev/shm/rtcd-probe || fail "the rtcd user's shared memory was removed when its processes ended"
@@ -222,7 +229,7 @@ in_c systemctl start rtcd.service && fail "a daemon with a bad configuration sta
 sleep 3
 [ "$(show rtcd ExecMainStatus)" = 78 ] || fail "bad configuration: exit $(show rtcd ExecMainStatus), not 78"
 [ "$(in_c systemctl is-active rtcd)" != active ] || fail "bad configuration: restarted"
-in_c journalctl --no-pager -u rtcd -p err -o cat | grep -q "rate_hz" || fail "the refusal is not in the journal at priority err"
+in_c journalctl --no-pager -u rtcd -p err -o cat | grep -c "rate_hz" >/dev/null || fail "the refusal is not in the journal at priority err"
 echo "bad configuration: exit 78, $(show rtcd ActiveState), NRestarts $(show rtcd NRestarts)"
 
 step "mlockall and SCHED_FIFO as the units got them"
