@@ -1608,7 +1608,7 @@ mod tests {
 #[cfg(test)]
 mod full_run {
     /// The full Monte Carlo (minutes in release):
-    /// `RTCD_SONAR_SCALE=1 cargo test --release -p rtcd-repro sonar::full_run -- --ignored --nocapture`
+    /// `RTCD_SONAR_SCALE=1 cargo test --release -p rtcd-repro sonar::tests::full_reproduction -- --ignored --nocapture`
     #[test]
     #[ignore]
     fn full_reproduction() {

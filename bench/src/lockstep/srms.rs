@@ -249,8 +249,8 @@ mod tests {
         Config::parse(&format!("[srms]\nenabled = true\n{extra}")).unwrap()
     }
 
-    /// The whole manoeuvre in lockstep, with the peaks (release: `cargo test --release -p rtcd
-    /// --lib backend::srms::tests::whole_manoeuvre -- --ignored --nocapture`).
+    /// The whole manoeuvre in lockstep, with the peaks (release: `cargo test --release -p rtcd-bench
+    /// --lib lockstep::srms::tests::whole_manoeuvre -- --ignored --nocapture`).
     #[test]
     #[ignore]
     fn whole_manoeuvre() {
