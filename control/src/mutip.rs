@@ -30,9 +30,8 @@
 // Index loops over fixed-size coordinates read closer to the equations.
 #![allow(clippy::needless_range_loop)]
 
-use nalgebra::Matrix3;
 use rtcd_sim::srms::{
-    euler321, euler_rate_matrix, p_t, trajectory37, v_cross, Mat6, Pose, Srms, SrmsParams, Vec6,
+    euler321, euler_rate_inverse, p_t, trajectory37, v_cross, Mat6, Pose, Srms, SrmsParams, Vec6,
     VecQ, NQ,
 };
 
@@ -538,10 +537,7 @@ impl MuTip {
         let em = self.model.ee_motion(&q, &qd, &qdd);
         let psi = euler321(&em.rot);
         let pose = [em.r.x, em.r.y, em.r.z, psi[0], psi[1], psi[2]];
-        let psid = euler_rate_matrix(&psi)
-            .try_inverse()
-            .unwrap_or_else(Matrix3::zeros)
-            * em.w;
+        let psid = euler_rate_inverse(&em.rot) * em.w;
         let rd = [em.v.x, em.v.y, em.v.z, psid.x, psid.y, psid.z];
         // Body-frame twist [R^T v; R^T w] (= P_t rho_d') and its rate
         // [R^T (a - w x v); R^T alpha].

@@ -5,7 +5,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::coords::{Mat3J, Mat3Q, VecQ, BOOM_OFFSET, N_JOINTS, N_SECTIONS};
 use super::model::Srms;
-use super::rotation::{rot_x, rot_y, rot_z, skew};
+use super::rotation::{rotate_about, skew};
 
 /// First-order "tangent" of a frame: a full Jacobian (3 x 18) or one directional derivative (3).
 pub(super) trait Tangent: Copy {
@@ -78,15 +78,15 @@ impl<T: Tangent> Fr<T> {
         }
     }
     fn revolute(&self, axis: &Vector3<f64>, angle: f64, col: usize, dir: &VecQ) -> Self {
-        let r_rel = match (axis.x != 0.0, axis.y != 0.0) {
-            (true, _) => rot_x(angle),
-            (_, true) => rot_y(angle),
-            _ => rot_z(angle),
+        let local_axis = match (axis.x != 0.0, axis.y != 0.0) {
+            (true, _) => 0,
+            (_, true) => 1,
+            _ => 2,
         };
         let mut tw = self.tw;
         tw.add_dir(col, &(self.rot * axis), dir);
         Fr {
-            rot: self.rot * r_rel,
+            rot: rotate_about(&self.rot, local_axis, angle),
             r: self.r,
             tv: self.tv,
             tw,
@@ -157,8 +157,10 @@ impl Srms {
         let p = Vector3::new(bd.length_m + qs, f1 * qv1 + f2 * qv2, f1 * qw1 + f2 * qw2);
         let alpha = d1 * qv1 + d2 * qv2;
         let beta = -(d1 * qw1 + d2 * qw2);
-        let rz = rot_z(alpha);
-        let rzy = rz * rot_y(beta);
+        // The tip's rotation Rz(alpha) Ry(beta) Rx(qt) relative to the root, applied one axis at
+        // a time: each mixes two columns.
+        let r_z = rotate_about(&root.rot, 2, alpha);
+        let r_zy = rotate_about(&r_z, 1, beta);
         let dw = root.rot * p;
         let mut tv = root.tv.sub_cross(&dw, &root.tw);
         tv.add_dir(o, &(e3 * f1), dir);
@@ -167,15 +169,15 @@ impl Srms {
         tv.add_dir(o + 3, &(e2 * f2), dir);
         tv.add_dir(o + 4, &e1, dir);
         let mut tw = root.tw;
-        let ay = root.rot * (rz * Vector3::y());
-        let ax = root.rot * (rzy * Vector3::x());
+        let ay = r_z.column(1).into_owned();
+        let ax = r_zy.column(0).into_owned();
         tw.add_dir(o, &(-ay * d1), dir);
         tw.add_dir(o + 1, &(-ay * d2), dir);
         tw.add_dir(o + 2, &(e3 * d1), dir);
         tw.add_dir(o + 3, &(e3 * d2), dir);
         tw.add_dir(o + 5, &ax, dir);
         Fr {
-            rot: root.rot * rzy * rot_x(qt),
+            rot: rotate_about(&r_zy, 0, qt),
             r: root.r + dw,
             tv,
             tw,

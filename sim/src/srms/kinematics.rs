@@ -7,7 +7,7 @@ use super::coords::{Mat3Q, Mat6, Mat6Q, Pose, VecQ, NQ, N_JOINTS};
 use super::frames::Tangent;
 use super::model::Srms;
 use super::motion::Mot;
-use super::rotation::{euler321, euler_rate_matrix, rotate_about};
+use super::rotation::{euler321, euler_rate_inverse, rotate_about};
 
 impl Srms {
     /// End-effector position (m) and 3-2-1 Euler angles (rad) at `q`.
@@ -21,8 +21,7 @@ impl Srms {
     pub fn ee_jacobian(&self, q: &VecQ) -> (Pose, Mat6Q, Matrix3<f64>) {
         let kin_ee = self.ee_frame::<Mat3Q>(q, q);
         let pose = pose_of(&kin_ee.rot, &kin_ee.r);
-        let e = euler_rate_matrix(&[pose[3], pose[4], pose[5]]);
-        let einv = e.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let einv = euler_rate_inverse(&kin_ee.rot);
         let mut j = Mat6Q::zeros();
         j.fixed_view_mut::<3, NQ>(0, 0).copy_from(&kin_ee.tv);
         j.fixed_view_mut::<3, NQ>(3, 0)
@@ -34,8 +33,7 @@ impl Srms {
     pub fn ee_state(&self, q: &VecQ, qd: &VecQ) -> (Pose, Pose) {
         let ee = self.ee_frame::<Vector3<f64>>(q, qd);
         let pose = pose_of(&ee.rot, &ee.r);
-        let e = euler_rate_matrix(&[pose[3], pose[4], pose[5]]);
-        let psid = e.try_inverse().unwrap_or_else(Matrix3::zeros) * ee.tw;
+        let psid = euler_rate_inverse(&ee.rot) * ee.tw;
         let v = ee.tv;
         (pose, [v.x, v.y, v.z, psid.x, psid.y, psid.z])
     }
@@ -62,8 +60,7 @@ impl Srms {
     {
         let kin_ee = self.ee_frame::<SMatrix<f64, 3, C>>(q, q);
         let pose = pose_of(&kin_ee.rot, &kin_ee.r);
-        let e = euler_rate_matrix(&[pose[3], pose[4], pose[5]]);
-        let einv = e.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let einv = euler_rate_inverse(&kin_ee.rot);
         let rt = kin_ee.rot.transpose();
         let mut j = SMatrix::<f64, 6, C>::zeros();
         j.fixed_view_mut::<3, C>(0, 0).copy_from(&kin_ee.tv);
@@ -114,8 +111,7 @@ impl Srms {
         }
         r += rot.column(0) * ls[5].length_m;
         let pose = pose_of(&rot, &r);
-        let e = euler_rate_matrix(&[pose[3], pose[4], pose[5]]);
-        let einv = e.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let einv = euler_rate_inverse(&rot);
         let mut j = Mat6::zeros();
         let mut jh = Mat6::zeros();
         for c in 0..6 {

@@ -99,5 +99,7 @@ pub use integrator::MidpointWorkspace;
 pub use kinematics::EeMotion;
 pub use model::Srms;
 pub use params::{BoomStiffness, LinkProps, PayloadProps, SrmsParams};
-pub use rotation::{euler321, euler321_rotation, euler_rate_matrix, p_t, skew, v_cross};
+pub use rotation::{
+    euler321, euler321_rotation, euler_rate_inverse, euler_rate_matrix, p_t, skew, v_cross,
+};
 pub use trajectory::trajectory37;
