@@ -614,7 +614,7 @@ impl MuTip {
                 let mut q = VecQ::zeros();
                 q.fixed_rows_mut::<6>(0).copy_from_slice(&m.theta_rad);
                 q.fixed_rows_mut::<12>(6).copy_from_slice(&m.q_e);
-                let (_, jc, jb) = self.model.ee_joint_jacobians(&q);
+                let (jc, jb) = self.model.ee_joint_jacobians(&q);
                 let fb = self.cfg.feedback.then(|| {
                     let (f_theta, j0, _) = self.model.rigid_kinematics(&m.theta_rad);
                     (f_theta, j0, jc)

@@ -1,11 +1,11 @@
 //! The chain's frames carried with first-order tangents, a full Jacobian or one directional
 //! derivative: the path behind the Jacobians and the mass matrix.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, SMatrix, Vector3};
 
 use super::coords::{Mat3J, Mat3Q, VecQ, BOOM_OFFSET, N_JOINTS, N_SECTIONS};
 use super::model::Srms;
-use super::rotation::{rotate_about, skew};
+use super::rotation::rotate_about;
 
 /// First-order "tangent" of a frame: a full Jacobian (3 x 18) or one directional derivative (3).
 pub(super) trait Tangent: Copy {
@@ -14,6 +14,20 @@ pub(super) trait Tangent: Copy {
     fn add_dir(&mut self, col: usize, v: &Vector3<f64>, dir: &VecQ);
     /// `self - a x other`.
     fn sub_cross(&self, a: &Vector3<f64>, other: &Self) -> Self;
+}
+
+/// `m - a x other`, column by column: the cross products without `skew(a)`'s zeros.
+#[inline(always)]
+fn sub_cross_columns<const C: usize>(
+    m: &SMatrix<f64, 3, C>,
+    a: &Vector3<f64>,
+    other: &SMatrix<f64, 3, C>,
+) -> SMatrix<f64, 3, C> {
+    let mut out = *m;
+    for (mut o, t) in out.column_iter_mut().zip(other.column_iter()) {
+        o -= a.cross(&t);
+    }
+    out
 }
 
 impl Tangent for Mat3Q {
@@ -25,7 +39,7 @@ impl Tangent for Mat3Q {
         c += v;
     }
     fn sub_cross(&self, a: &Vector3<f64>, other: &Self) -> Self {
-        self - skew(a) * other
+        sub_cross_columns(self, a, other)
     }
 }
 
@@ -42,7 +56,7 @@ impl Tangent for Mat3J {
         }
     }
     fn sub_cross(&self, a: &Vector3<f64>, other: &Self) -> Self {
-        self - skew(a) * other
+        sub_cross_columns(self, a, other)
     }
 }
 
@@ -77,6 +91,8 @@ impl<T: Tangent> Fr<T> {
             tw: T::zero(),
         }
     }
+    // Inlined, like `Mot`'s: out of line, a call returns its frame (up to 1 KB) through memcpy.
+    #[inline(always)]
     fn revolute(&self, axis: &Vector3<f64>, angle: f64, col: usize, dir: &VecQ) -> Self {
         let local_axis = match (axis.x != 0.0, axis.y != 0.0) {
             (true, _) => 0,
@@ -92,6 +108,7 @@ impl<T: Tangent> Fr<T> {
             tw,
         }
     }
+    #[inline(always)]
     fn offset_x(&self, d: f64) -> Self {
         let dw = self.rot.column(0) * d;
         Fr {

@@ -41,25 +41,33 @@ impl Srms {
     /// End-effector pose, Cartesian Jacobian (as [`Srms::ee_jacobian`]) and body-frame Jacobian
     /// (as [`Srms::ee_body_jacobian`]) from one pass.
     pub fn ee_jacobians(&self, q: &VecQ) -> (Pose, Mat6Q, Mat6Q) {
-        self.ee_jacobian_pair::<NQ>(q)
+        let (rot, r, j, jb) = self.ee_jacobian_pair::<NQ>(q);
+        (pose_of(&rot, &r), j, jb)
     }
 
     /// The joints' columns of [`Srms::ee_jacobians`]' two Jacobians (Cartesian, body-frame) at the
-    /// deflected configuration `q`, from one pass that carries those columns only.
-    pub fn ee_joint_jacobians(&self, q: &VecQ) -> (Pose, Mat6, Mat6) {
-        self.ee_jacobian_pair::<N_JOINTS>(q)
+    /// deflected configuration `q`, from one pass that carries those columns only (no pose: a
+    /// law has the measured one).
+    pub fn ee_joint_jacobians(&self, q: &VecQ) -> (Mat6, Mat6) {
+        let (_, _, j, jb) = self.ee_jacobian_pair::<N_JOINTS>(q);
+        (j, jb)
     }
 
-    /// The pose and the first `C` columns of the Cartesian and body-frame Jacobians.
+    /// The end-effector's rotation and position and the first `C` columns of the Cartesian and
+    /// body-frame Jacobians.
     fn ee_jacobian_pair<const C: usize>(
         &self,
         q: &VecQ,
-    ) -> (Pose, SMatrix<f64, 6, C>, SMatrix<f64, 6, C>)
+    ) -> (
+        Matrix3<f64>,
+        Vector3<f64>,
+        SMatrix<f64, 6, C>,
+        SMatrix<f64, 6, C>,
+    )
     where
         SMatrix<f64, 3, C>: Tangent,
     {
         let kin_ee = self.ee_frame::<SMatrix<f64, 3, C>>(q, q);
-        let pose = pose_of(&kin_ee.rot, &kin_ee.r);
         let einv = euler_rate_inverse(&kin_ee.rot);
         let rt = kin_ee.rot.transpose();
         let mut j = SMatrix::<f64, 6, C>::zeros();
@@ -69,7 +77,7 @@ impl Srms {
         let mut jb = SMatrix::<f64, 6, C>::zeros();
         jb.fixed_view_mut::<3, C>(0, 0).copy_from(&(rt * kin_ee.tv));
         jb.fixed_view_mut::<3, C>(3, 0).copy_from(&(rt * kin_ee.tw));
-        (pose, j, jb)
+        (kin_ee.rot, kin_ee.r, j, jb)
     }
 
     /// The end-effector's body-frame velocity Jacobian `[C Jv; C Jw]` (6 x 18, `C = R^T`):
@@ -189,9 +197,8 @@ mod tests {
         for _ in 0..5 {
             let q = random_q(&mut rng);
             assert!(q.rows(6, NQ - 6).amax() > 0.0, "a deflected configuration");
-            let (pose, jc, jb) = m.ee_jacobians(&q);
-            let (pose_j, jc_j, jb_j) = m.ee_joint_jacobians(&q);
-            assert_eq!(pose, pose_j);
+            let (_, jc, jb) = m.ee_jacobians(&q);
+            let (jc_j, jb_j) = m.ee_joint_jacobians(&q);
             let dc = (jc.fixed_columns::<6>(0) - jc_j).amax();
             let db = (jb.fixed_columns::<6>(0) - jb_j).amax();
             assert!(
