@@ -397,6 +397,19 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
         say("rtcd-bench demo: cyclictest is not installed (apt-get install rt-tests): no baseline in this run");
         None
     };
+    // The simulated hardware's CPUs have their own tails, which explain its late samples: one
+    // cyclictest on each, one priority above the plant.
+    let mut hardware_cyclic = Vec::new();
+    if let (Some(c), true) = (cpus.as_ref(), cyclic.is_some()) {
+        let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
+        let priority = (hardware_top_priority(&cfg) + 1).min(99);
+        for &cpu in &c.bench {
+            let path = dir.join(format!("cyclictest-cpu{cpu}.txt"));
+            let out = std::fs::File::create(&path)?;
+            let child = cyclictest::spawn(period_us, priority, Some(cpu), seconds, out)?;
+            hardware_cyclic.push((cpu, priority, path, child));
+        }
+    }
 
     // Run, with progress on a terminal.
     let start = Instant::now();
@@ -475,6 +488,19 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
         None => None,
     };
     let cyclic_figures = cyclic_hist.as_ref().and_then(|h| h.figures().ok());
+    let mut hardware_at = Vec::new();
+    let mut hardware_max_us: Option<f64> = None;
+    for (cpu, priority, path, mut child) in hardware_cyclic {
+        let _ = child.wait();
+        let text = std::fs::read_to_string(&path).unwrap_or_default();
+        let figures = cyclictest::parse_us_histogram(&text)
+            .ok()
+            .and_then(|h| h.figures().ok());
+        if let Some(f) = &figures {
+            hardware_max_us = Some(hardware_max_us.map_or(f.max_us, |m| m.max(f.max_us)));
+        }
+        hardware_at.push(json!({"cpu": cpu, "priority": priority, "figures": figures}));
+    }
     if let Some(e) = early_exit {
         return Err(e);
     }
@@ -511,6 +537,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
             "cyclictest_later_than_period": late,
             "cyclictest_share_later_than_period": late as f64 / c.samples.max(1) as f64,
             "daemon_overrun_share": conv["overruns"].as_f64().unwrap_or(0.0) / conv["cycles"].as_f64().unwrap_or(1.0).max(1.0),
+            "hardware_cyclictest": hardware_at,
         })
     });
     let sent = conv["commands_sent"].as_u64().unwrap_or(0)
@@ -609,7 +636,8 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
             }),
         });
     }
-    // SafeStops from timing beside cyclictest's worst wake-up on the daemon's CPU.
+    // SafeStops from timing beside cyclictest's worst wake-ups on the daemon's CPU and the
+    // hardware's.
     let timing: Vec<TimingStop> = match cyclic_figures.as_ref().map(|c| c.max_us) {
         Some(max_us) => facts
             .iter()
@@ -625,7 +653,13 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
                     freshness_periods,
                     actuator_timeout_ms: task.actuator_timeout_ms,
                 };
-                timing_stops(&f.plant, &f.safe_stop_causes, &budgets, max_us)
+                timing_stops(
+                    &f.plant,
+                    &f.safe_stop_causes,
+                    &budgets,
+                    max_us,
+                    hardware_max_us,
+                )
             })
             .collect(),
         None => Vec::new(),
@@ -679,6 +713,17 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
         "clean": clean,
     });
     Ok(report)
+}
+
+/// The simulated plant's priority, the highest of the hardware's: two above the task it serves.
+fn hardware_top_priority(cfg: &Config) -> u8 {
+    use crate::procs::plant::priority_above;
+    let conveyor = priority_above(cfg.conveyor.task.priority);
+    if cfg.srms.enabled {
+        conveyor.max(priority_above(cfg.srms.task.priority))
+    } else {
+        conveyor
+    }
 }
 
 /// Where cyclictest runs beside the demo, and at what priority. With the daemon's tasks on a
@@ -814,8 +859,14 @@ pub fn print_summary(r: &Value) {
     );
     if let Some(p) = r["placement"]["summary"].as_str() {
         let ct = &r["placement"]["cyclictest"];
+        let hardware: Vec<String> = r["baseline"]["hardware_cyclictest"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|h| format!("{} at priority {}", h["cpu"], h["priority"]))
+            .collect();
         println!(
-            "placement: {p}{}",
+            "placement: {p}{}{}",
             if ct.is_object() {
                 format!(
                     "; cyclictest on CPU {} at priority {}",
@@ -823,6 +874,11 @@ pub fn print_summary(r: &Value) {
                 )
             } else {
                 String::new()
+            },
+            if hardware.is_empty() {
+                String::new()
+            } else {
+                format!(" and on the hardware's CPU {}", hardware.join(", "))
             }
         );
     }
@@ -857,17 +913,21 @@ pub fn print_summary(r: &Value) {
         println!("  SafeStops by cause: {line}");
     }
     for t in r["timing_safe_stops"].as_array().into_iter().flatten() {
+        let hardware = t["hardware_cyclictest_max_us"]
+            .as_f64()
+            .map_or(String::new(), |h| format!(", on the hardware's {h:.0} us"));
         println!(
-            "  {} SafeStop \"{}\" x{}: budget {:.0} us, cyclictest's worst wake-up on the daemon's CPU {:.0} us: {}",
+            "  {} SafeStop \"{}\" x{}: budget {:.0} us; cyclictest's worst wake-up on the daemon's CPU {:.0} us{}: {}",
             t["plant"].as_str().unwrap_or(""),
             t["cause"].as_str().unwrap_or(""),
             t["count"],
             t["budget_us"].as_f64().unwrap_or(0.0),
             t["cyclictest_max_us"].as_f64().unwrap_or(0.0),
+            hardware,
             if t["explained_by_the_machine"].as_bool() == Some(true) {
                 "the machine's own tail"
             } else {
-                "within the machine's tail: the daemon's own"
+                "not explained by the machine's tails"
             }
         );
     }

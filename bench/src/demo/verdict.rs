@@ -171,9 +171,11 @@ pub fn judge(
     }
 }
 
-/// A plant's SafeStops from one timing cause, beside the machine's own worst wake-up on the
-/// daemon's CPU in the same run: a SafeStop whose budget cyclictest's worst wake-up exceeds is
-/// one the machine's tails explain; one within it is the daemon's own.
+/// A plant's SafeStops from one timing cause, beside the machine's own worst wake-ups in the same
+/// run (cyclictest on the daemon's CPU and on the simulated hardware's): a SafeStop whose budget
+/// the worst wake-up on its path exceeds is one the machine's tails explain. The path of stale
+/// sensors is the plant's (a daemon that wakes late still reads the newest sample); that of a
+/// latched or missing drive crosses the daemon's CPU and the drive's.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TimingStop {
     pub plant: String,
@@ -181,8 +183,24 @@ pub struct TimingStop {
     pub count: u64,
     /// How late the cause's message may be before the SafeStop, us.
     pub budget_us: f64,
+    /// cyclictest's worst wake-up on the daemon's CPU, us.
     pub cyclictest_max_us: f64,
+    /// cyclictest's worst wake-up on the CPUs of the simulated plant and drives, us; None when
+    /// they were not apart from the daemon's or not measured.
+    pub hardware_cyclictest_max_us: Option<f64>,
     pub explained_by_the_machine: bool,
+}
+
+impl TimingStop {
+    /// The worst wake-up measured on the cause's path, us.
+    pub fn path_max_us(&self) -> f64 {
+        use rtcd::lifecycle::StopCause as C;
+        match self.hardware_cyclictest_max_us {
+            Some(h) if self.cause == C::StaleSensors.as_str() => h,
+            Some(h) => h.max(self.cyclictest_max_us),
+            None => self.cyclictest_max_us,
+        }
+    }
 }
 
 /// A plant's timing budgets: its period and the periods or time each timing cause allows.
@@ -210,25 +228,31 @@ impl TimingBudgets {
     }
 }
 
-/// Each timing cause among `causes`, with whether cyclictest's worst wake-up explains it.
+/// Each timing cause among `causes`, with whether the machine's worst wake-up on its path
+/// explains it: `daemon_max_us` on the daemon's CPU, `hardware_max_us` on the simulated
+/// hardware's when it runs apart.
 pub fn timing_stops(
     plant: &str,
     causes: &[(String, u64)],
     budgets: &TimingBudgets,
-    cyclictest_max_us: f64,
+    daemon_max_us: f64,
+    hardware_max_us: Option<f64>,
 ) -> Vec<TimingStop> {
     causes
         .iter()
         .filter_map(|(cause, count)| {
             let budget_us = budgets.of(cause)?;
-            Some(TimingStop {
+            let mut stop = TimingStop {
                 plant: plant.to_string(),
                 cause: cause.clone(),
                 count: *count,
                 budget_us,
-                cyclictest_max_us,
-                explained_by_the_machine: cyclictest_max_us > budget_us,
-            })
+                cyclictest_max_us: daemon_max_us,
+                hardware_cyclictest_max_us: hardware_max_us,
+                explained_by_the_machine: false,
+            };
+            stop.explained_by_the_machine = stop.path_max_us() > budget_us;
+            Some(stop)
         })
         .collect()
 }
@@ -339,14 +363,30 @@ mod tests {
             ("stop requested".to_string(), 1),
             ("stale sensors".to_string(), 2),
         ];
-        let t = timing_stops("conveyor", &causes, &b, 2995.0);
+        let t = timing_stops("conveyor", &causes, &b, 2995.0, None);
         assert_eq!(t.len(), 2, "{t:?}");
         assert!(t
             .iter()
             .all(|s| s.budget_us == 1800.0 && s.explained_by_the_machine));
         assert_eq!(t[1].count, 2);
-        let within = timing_stops("conveyor", &causes, &b, 1200.0);
+        let within = timing_stops("conveyor", &causes, &b, 1200.0, None);
         assert!(within.iter().all(|s| !s.explained_by_the_machine));
+        // The hardware apart: stale sensors are the plant's CPU's to explain, a late command the
+        // daemon's or the drive's.
+        let hw_late = timing_stops("conveyor", &causes, &b, 1200.0, Some(2400.0));
+        assert!(
+            hw_late.iter().all(|s| s.explained_by_the_machine),
+            "{hw_late:?}"
+        );
+        let daemon_late = timing_stops("conveyor", &causes, &b, 2400.0, Some(900.0));
+        assert!(
+            daemon_late[0].explained_by_the_machine,
+            "a late command: the daemon's CPU"
+        );
+        assert!(
+            !daemon_late[1].explained_by_the_machine,
+            "stale sensors while the plant's CPU woke in time are not the daemon CPU's tail"
+        );
         assert_eq!(b.of("actuator missing"), Some(100_000.0));
         assert_eq!(b.of("fault"), None);
     }

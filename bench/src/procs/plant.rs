@@ -84,6 +84,12 @@ pub struct SrmsPlantStats {
     pub faults_injected: Vec<(String, u64)>,
 }
 
+/// The simulated plant's SCHED_FIFO priority: two above the task it serves (its drive is one
+/// above), as real hardware is not preempted by the controller it serves.
+pub fn priority_above(task_priority: u8) -> u8 {
+    task_priority.saturating_add(2).min(99)
+}
+
 pub fn run(config_path: &Path, world_path: Option<&Path>, stats_path: Option<&Path>) -> i32 {
     let loaded =
         Config::load(config_path).and_then(|c| Ok((c, World::load_or_example(world_path)?)));
@@ -150,7 +156,7 @@ fn run_with(cfg: &Config, world: &World, stats_path: Option<&Path>) -> Result<()
     // Simulated hardware runs above the daemon and the drive: real hardware is not preempted by
     // the controller it serves.
     let mut rt = RtReport::default();
-    setup_current_thread(c.task.priority.saturating_add(2).min(99), None, 0, &mut rt);
+    setup_current_thread(priority_above(c.task.priority), None, 0, &mut rt);
     let node = IpcNode::open(&cfg.instance, ROLE)?;
     let mut sensors = node.publisher::<ConveyorSensors>(Plant::Conveyor, Channel::Sensors)?;
     let mut reports = node.subscriber::<ActuatorReport>(Plant::Conveyor, Channel::Reports)?;
@@ -309,7 +315,7 @@ fn srms_arm(
     let t = &cfg.srms.task;
     let period_ns = t.period_ns();
     let mut rt = RtReport::default();
-    setup_current_thread(t.priority.saturating_add(2).min(99), None, 0, &mut rt);
+    setup_current_thread(priority_above(t.priority), None, 0, &mut rt);
     let mut ticker = RealTicker::on_grid(period_ns, period_ns / 2);
     let mut stats = SrmsPlantStats::default();
     let mut cost = LatencyHistogram::default();
