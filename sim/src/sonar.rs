@@ -29,9 +29,9 @@
 //! `h` below the array is the plane `z = -h`.
 //!
 //! The air: its true temperature drifts over a run, `temperature_c + temperature_drift_c
-//! sin(2 pi t / temperature_drift_period_s)` at `t = ping / ping_rate_hz`, and the echoes of a
-//! ping are rendered with the speed of sound and the absorption of that temperature
-//! ([`rtcd_hal::air`]). The array's temperature sensor reports it with a calibration error drawn
+//! sin(2 pi t / temperature_drift_period_s)` at `t = ping / ping_rate_hz`, in steps of
+//! [`AIR_STEP_C`], and the echoes of a ping are rendered with the speed of sound and the
+//! absorption of that temperature ([`rtcd_hal::air`]). The array's temperature sensor reports it with a calibration error drawn
 //! once, uniform in `+-temperature_sensor_accuracy_c`, plus a reading noise of RMS
 //! `temperature_sensor_noise_c`; [`SonarSim::render`] returns both, the measured one to go out
 //! with the frame.
@@ -78,6 +78,13 @@ pub const ADC_MIN: i16 = -2048;
 pub const MAX_CHANNELS: usize = 64;
 /// Default ping rate.
 pub const PING_RATE_HZ: f64 = 25.0;
+
+/// The true air temperature's step, C: a ping's air is the drift rounded to it, a function of
+/// the ping alone. A hundredth of a degree is a fifth of the temperature sensor's reading noise
+/// (0.05 C RMS) and a fiftieth of its calibration class; it moves a 3 m echo by 0.3 us (53 um of
+/// range) on every channel alike, and it lets the noise-free frame be rendered once for many
+/// pings (the drift's fastest is a step in 12 pings at the default 2 C over 600 s).
+pub const AIR_STEP_C: f64 = 0.01;
 
 /// Bessel function of the first kind, order 1 (power series; |x| <= 20 is plenty here).
 pub fn bessel_j1(x: f64) -> f64 {
@@ -327,14 +334,15 @@ impl SonarConfig {
         speed_of_sound_m_per_s(self.temperature_c)
     }
 
-    /// True air temperature at ping `ping`, C.
+    /// True air temperature at ping `ping`, C: the drift in steps of [`AIR_STEP_C`].
     pub fn air_temperature_c(&self, ping: u64) -> f64 {
         if self.temperature_drift_c == 0.0 {
             return self.temperature_c;
         }
         let t_s = ping as f64 / self.ping_rate_hz;
-        self.temperature_c
-            + self.temperature_drift_c * (2.0 * PI * t_s / self.temperature_drift_period_s).sin()
+        let drift_c =
+            self.temperature_drift_c * (2.0 * PI * t_s / self.temperature_drift_period_s).sin();
+        self.temperature_c + (drift_c / AIR_STEP_C).round() * AIR_STEP_C
     }
 
     pub fn wavelength_m(&self) -> f64 {
@@ -1428,7 +1436,7 @@ mod tests {
         for ping in [0, quarter, 3 * quarter] {
             let st = sim.render(&scene, ping, &mut f).unwrap();
             let want = 20.0 + 3.0 * (2.0 * PI * ping as f64 / (40.0 * cfg.ping_rate_hz)).sin();
-            assert!((st.air_temperature_c - want).abs() < 1e-9);
+            assert!((st.air_temperature_c - want).abs() < AIR_STEP_C);
             let err = st.measured_air_temperature_c - st.air_temperature_c;
             assert!(err.abs() <= 0.5 + 4.0 * 0.05, "sensor error {err}");
             assert!((err - sim.temperature_sensor_bias_c()).abs() < 4.0 * 0.05);
@@ -1455,6 +1463,33 @@ mod tests {
             .collect();
         assert!(biases.iter().all(|b| b.abs() <= 0.5));
         assert!(biases.iter().any(|b| *b > 0.3) && biases.iter().any(|b| *b < -0.3));
+    }
+
+    #[test]
+    fn the_air_drifts_in_steps_of_a_hundredth_of_a_degree() {
+        let cfg = SonarConfig::default();
+        let mut steps = 0;
+        let mut last = cfg.air_temperature_c(0);
+        for ping in 0..20_000u64 {
+            let t_s = ping as f64 / cfg.ping_rate_hz;
+            let smooth = cfg.temperature_c
+                + cfg.temperature_drift_c * (2.0 * PI * t_s / cfg.temperature_drift_period_s).sin();
+            let air = cfg.air_temperature_c(ping);
+            assert!(
+                (air - smooth).abs() <= AIR_STEP_C / 2.0 + 1e-12,
+                "ping {ping}"
+            );
+            let on_grid = (air - cfg.temperature_c) / AIR_STEP_C;
+            assert!(
+                (on_grid - on_grid.round()).abs() < 1e-9,
+                "ping {ping}: {air}"
+            );
+            steps += (air != last) as usize;
+            last = air;
+        }
+        // 800 s of the default drift (2 C over 600 s) travels 4/3 * 4 * 2 C = 10.7 C: about
+        // 1,070 steps of 0.01 C.
+        assert!((1000..1100).contains(&steps), "{steps} steps");
     }
 
     #[test]
