@@ -121,6 +121,16 @@ impl Proc {
     }
 }
 
+/// A process still running when its `Proc` goes (an early return on an error) is stopped as at
+/// the end of a run, so that no simulated plant, drive or daemon outlives the demo.
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.stop(Duration::from_secs(2));
+        }
+    }
+}
+
 /// The demo daemon's instance: its own, so that it never meets an installed daemon.
 fn demo_instance() -> String {
     format!("demo-{}", std::process::id())
@@ -405,9 +415,15 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
         let priority = (hardware_top_priority(&cfg) + 1).min(99);
         for &cpu in &c.bench {
             let path = dir.join(format!("cyclictest-cpu{cpu}.txt"));
-            let out = std::fs::File::create(&path)?;
-            let child = cyclictest::spawn(period_us, priority, Some(cpu), seconds, out)?;
-            hardware_cyclic.push((cpu, priority, path, child));
+            let started = std::fs::File::create(&path)
+                .and_then(|out| cyclictest::spawn(period_us, priority, Some(cpu), seconds, out));
+            match started {
+                Ok(child) => hardware_cyclic.push((cpu, priority, path, child)),
+                // A baseline less, not a failed run.
+                Err(e) => say(&format!(
+                    "rtcd-bench demo: cyclictest on CPU {cpu} did not start ({e}): the bench's CPUs go unmeasured"
+                )),
+            }
         }
     }
 
@@ -1080,5 +1096,33 @@ fn print_verdict(r: &Value) {
             reason["plant"].as_str().unwrap_or("?"),
             reason["reason"].as_str().unwrap_or("?")
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_process_still_running_is_stopped_when_its_proc_goes() {
+        let dir = std::env::temp_dir().join(format!("rtcd-demo-proc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = Proc::spawn("sleeper", Path::new("sleep"), &["30"], &dir, None).unwrap();
+        let pid = p.child.id() as i32;
+        // SAFETY: signal 0 only checks that the process exists.
+        assert_eq!(unsafe { libc::kill(pid, 0) }, 0, "it runs");
+        let t = Instant::now();
+        drop(p);
+        assert!(
+            t.elapsed() < Duration::from_secs(3),
+            "SIGTERM ends sleep at once"
+        );
+        // Stopped and reaped: the pid no longer names our child.
+        assert_ne!(
+            unsafe { libc::kill(pid, 0) },
+            0,
+            "still running after the drop"
+        );
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
