@@ -515,9 +515,21 @@ impl NoiseLanes {
         }
     }
 
-    /// One output of every lane.
+    /// One output of every lane; with `AVX2` from [`next_avx2`], the same bits in one register.
     #[inline(always)]
-    fn next(&mut self) -> [u32; LANES] {
+    fn next<const AVX2: bool>(&mut self) -> [u32; LANES] {
+        #[cfg(target_arch = "x86_64")]
+        if AVX2 {
+            // SAFETY: `AVX2` is true only below `noisy_frame_avx2`, which runs where the CPU has
+            // AVX2.
+            return unsafe { next_avx2(&mut self.s) };
+        }
+        self.next_portable()
+    }
+
+    /// [`NoiseLanes::next`] lane by lane.
+    #[inline(always)]
+    fn next_portable(&mut self) -> [u32; LANES] {
         let [s0, s1, s2, s3] = &mut self.s;
         let mut out = [0u32; LANES];
         for l in 0..LANES {
@@ -535,10 +547,10 @@ impl NoiseLanes {
 
     /// Fills `z` with independent standard normal draws.
     #[inline(always)]
-    fn fill_normal(&mut self, z: &mut [f32; NOISE_BLOCK]) {
+    fn fill_normal<const AVX2: bool>(&mut self, z: &mut [f32; NOISE_BLOCK]) {
         for pair in z.chunks_exact_mut(2 * LANES) {
-            let a = self.next();
-            let b = self.next();
+            let a = self.next::<AVX2>();
+            let b = self.next::<AVX2>();
             let (z0, z1) = pair.split_at_mut(LANES);
             for l in 0..LANES {
                 // u1 in (0, 1]: the radius; b's top two bits the quadrant, the rest the angle.
@@ -555,6 +567,40 @@ impl NoiseLanes {
             }
         }
     }
+}
+
+/// xoshiro128++'s step for the eight lanes at once (AVX2 has no vector rotate: two shifts and
+/// an or). Compiled lane by lane the state went through scalar registers and the stack, the
+/// largest part of a noisy frame.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn next_avx2(s: &mut [[u32; LANES]; 4]) -> [u32; LANES] {
+    use std::arch::x86_64::*;
+    // SAFETY: each row of `s` is eight u32, one unaligned 256-bit load or store.
+    let p = |w: usize| s[w].as_ptr() as *const __m256i;
+    let (s0, s1, s2, s3) = (
+        _mm256_loadu_si256(p(0)),
+        _mm256_loadu_si256(p(1)),
+        _mm256_loadu_si256(p(2)),
+        _mm256_loadu_si256(p(3)),
+    );
+    let sum = _mm256_add_epi32(s0, s3);
+    let rotated = _mm256_or_si256(_mm256_slli_epi32::<7>(sum), _mm256_srli_epi32::<25>(sum));
+    let out = _mm256_add_epi32(rotated, s0);
+    let t = _mm256_slli_epi32::<9>(s1);
+    let s2 = _mm256_xor_si256(s2, s0);
+    let s3 = _mm256_xor_si256(s3, s1);
+    let s1 = _mm256_xor_si256(s1, s2);
+    let s0 = _mm256_xor_si256(s0, s3);
+    let s2 = _mm256_xor_si256(s2, t);
+    let s3 = _mm256_or_si256(_mm256_slli_epi32::<11>(s3), _mm256_srli_epi32::<21>(s3));
+    for (w, v) in [s0, s1, s2, s3].into_iter().enumerate() {
+        _mm256_storeu_si256(s[w].as_mut_ptr() as *mut __m256i, v);
+    }
+    let mut o = [0u32; LANES];
+    _mm256_storeu_si256(o.as_mut_ptr() as *mut __m256i, out);
+    o
 }
 
 /// Natural logarithm of a positive normal `f32`: exponent and mantissa in [sqrt(1/2), sqrt(2)),
@@ -594,7 +640,7 @@ fn noisy_frame(clean: &[f32], sigma: f32, rng: &mut NoiseLanes, out: &mut [i16])
         // SAFETY: the CPU has AVX2 (checked above), all this function requires.
         return unsafe { noisy_frame_avx2(clean, sigma, rng, out) };
     }
-    noisy_frame_lanes(clean, sigma, rng, out)
+    noisy_frame_lanes::<false>(clean, sigma, rng, out)
 }
 
 /// [`noisy_frame`] compiled for AVX2.
@@ -606,15 +652,20 @@ unsafe fn noisy_frame_avx2(
     rng: &mut NoiseLanes,
     out: &mut [i16],
 ) -> usize {
-    noisy_frame_lanes(clean, sigma, rng, out)
+    noisy_frame_lanes::<true>(clean, sigma, rng, out)
 }
 
 #[inline(always)]
-fn noisy_frame_lanes(clean: &[f32], sigma: f32, rng: &mut NoiseLanes, out: &mut [i16]) -> usize {
+fn noisy_frame_lanes<const AVX2: bool>(
+    clean: &[f32],
+    sigma: f32,
+    rng: &mut NoiseLanes,
+    out: &mut [i16],
+) -> usize {
     let mut clipped = 0;
     let mut z = [0f32; NOISE_BLOCK];
     for (o, v) in out.chunks_mut(NOISE_BLOCK).zip(clean.chunks(NOISE_BLOCK)) {
-        rng.fill_normal(&mut z);
+        rng.fill_normal::<AVX2>(&mut z);
         for ((o, v), z) in o.iter_mut().zip(v).zip(&z) {
             // Rounded half away from zero, clipped to the rails; branch-free, since the noise
             // makes every branch on the value unpredictable. `max` and `min` map NaN to a rail.
@@ -1142,7 +1193,7 @@ const AMBIENT_WARM_UP: usize = 2048;
 fn fill_normal_slice(rng: &mut NoiseLanes, x: &mut [f32]) {
     let mut z = [0f32; NOISE_BLOCK];
     for chunk in x.chunks_mut(NOISE_BLOCK) {
-        rng.fill_normal(&mut z);
+        rng.fill_normal::<false>(&mut z);
         chunk.copy_from_slice(&z[..chunk.len()]);
     }
 }
@@ -1639,6 +1690,27 @@ mod tests {
             let c = x.windows(lag + 1).map(|w| w[0] * w[lag]).sum::<f64>() / (n * var);
             assert!(c.abs() < 5.0 / n.sqrt(), "correlation {c} at lag {lag}");
         }
+    }
+
+    /// The AVX2 frame is the portable one to the bit: the same generator, the same float
+    /// operations (no fused multiply-add), so frames do not depend on the CPU.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_noisy_frame_is_the_portable_one_to_the_bit() {
+        assert!(
+            std::arch::is_x86_feature_detected!("avx2"),
+            "this test needs a CPU with AVX2 (the project's machines have it)"
+        );
+        // Not a multiple of the block, some samples at the rails.
+        let clean: Vec<f32> = (0..10_007)
+            .map(|i| (i as f32 * 0.37).sin() * 4200.0)
+            .collect();
+        let (mut a, mut b) = (vec![0i16; clean.len()], vec![0i16; clean.len()]);
+        // SAFETY: the CPU has AVX2 (asserted above).
+        let clipped_a = unsafe { noisy_frame_avx2(&clean, 5.0, &mut NoiseLanes::new(42), &mut a) };
+        let clipped_b = noisy_frame_lanes::<false>(&clean, 5.0, &mut NoiseLanes::new(42), &mut b);
+        assert!(clipped_a > 0 && a.iter().any(|v| *v != 0));
+        assert_eq!((clipped_a, &a), (clipped_b, &b));
     }
 
     #[test]
