@@ -127,4 +127,16 @@ mod cli_tests {
     fn every_flag_has_help_and_the_command_line_is_consistent() {
         rtcd::cli::check_command_line(super::Cli::command());
     }
+
+    /// The commands `rtcd` points here are this binary's.
+    #[test]
+    fn the_commands_rtcd_points_here_exist() {
+        let cmd = super::Cli::command();
+        for name in rtcd::cli::BENCH_COMMANDS {
+            assert!(
+                cmd.get_subcommands().any(|c| c.get_name() == name),
+                "rtcd-bench has no command '{name}'"
+            );
+        }
+    }
 }

@@ -145,6 +145,25 @@ pub fn default_sigpipe() {
     unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
 }
 
+/// rtcd-bench's commands: the simulated world and the tools around it live beside the daemon.
+pub const BENCH_COMMANDS: [&str; 6] = [
+    "demo",
+    "lockstep",
+    "cycle-cost",
+    "check-machine",
+    "plant",
+    "actuator",
+];
+
+/// One line pointing a command of rtcd-bench's, given to rtcd, where it lives.
+pub fn bench_pointer(cmd: &str) -> Option<String> {
+    BENCH_COMMANDS.contains(&cmd).then(|| {
+        format!(
+            "rtcd: '{cmd}' is rtcd-bench's, not the daemon's: cargo run --release -p rtcd-bench -- {cmd} (installed: rtcd-bench {cmd})"
+        )
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use rtcd::config::DEFAULT_PATH;
-use rtcd::process::{EXIT_CONFIG, EXIT_OK, EXIT_UNAVAILABLE};
+use rtcd::process::{EXIT_CONFIG, EXIT_OK, EXIT_UNAVAILABLE, EXIT_USAGE};
 use rtcd::status::Seen;
 
 #[derive(Parser)]
@@ -96,7 +96,17 @@ fn main() -> ExitCode {
     rtcd::cli::init_logging();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
-        Err(e) => return rtcd::cli::usage_error(e),
+        Err(e) => {
+            if let Some(line) = std::env::args()
+                .nth(1)
+                .as_deref()
+                .and_then(rtcd::cli::bench_pointer)
+            {
+                eprintln!("{line}");
+                return rtcd::cli::exit_code(EXIT_USAGE);
+            }
+            return rtcd::cli::usage_error(e);
+        }
     };
     if !matches!(cli.cmd, Cmd::Run { .. }) {
         rtcd::cli::default_sigpipe();
@@ -125,6 +135,25 @@ fn main() -> ExitCode {
 #[cfg(test)]
 mod cli_tests {
     use clap::CommandFactory;
+
+    #[test]
+    fn a_bench_command_given_to_rtcd_is_pointed_to_rtcd_bench() {
+        let line = rtcd::cli::bench_pointer("demo").unwrap();
+        assert!(
+            line.contains("cargo run --release -p rtcd-bench -- demo"),
+            "{line}"
+        );
+        assert!(rtcd::cli::bench_pointer("run").is_none());
+        assert!(rtcd::cli::bench_pointer("dem").is_none());
+        // None of them is one of rtcd's own (rtcd-bench's test checks they are all its).
+        let ours: Vec<String> = super::Cli::command()
+            .get_subcommands()
+            .map(|c| c.get_name().to_string())
+            .collect();
+        assert!(rtcd::cli::BENCH_COMMANDS
+            .iter()
+            .all(|c| !ours.contains(&c.to_string())));
+    }
 
     #[test]
     fn every_flag_has_help_and_the_command_line_is_consistent() {
