@@ -31,10 +31,10 @@
 //! The air: its true temperature drifts over a run, `temperature_c + temperature_drift_c
 //! sin(2 pi t / temperature_drift_period_s)` at `t = ping / ping_rate_hz`, in steps of
 //! [`AIR_STEP_C`], and the echoes of a ping are rendered with the speed of sound and the
-//! absorption of that temperature ([`rtcd_hal::air`]). The array's temperature sensor reports it with a calibration error drawn
-//! once, uniform in `+-temperature_sensor_accuracy_c`, plus a reading noise of RMS
-//! `temperature_sensor_noise_c`; [`SonarSim::render`] returns both, the measured one to go out
-//! with the frame.
+//! absorption of that temperature ([`rtcd_hal::air`]). The array's temperature sensor reports it
+//! with a calibration error drawn once, uniform in `+-temperature_sensor_accuracy_c`, plus a
+//! reading noise of RMS `temperature_sensor_noise_c`; [`SonarSim::render`] returns both, the
+//! measured one to go out with the frame.
 //!
 //! The transmit waveform and its transmit-receive pulse are [`rtcd_hal::sonar_waveform`]'s, the
 //! definition the beam former builds its replica from.

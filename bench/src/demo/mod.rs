@@ -396,10 +396,11 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
     let daemon_ix = procs.len() - 1;
 
     let seconds = opt_seconds.ceil() as u64;
+    // The conveyor's period: the cyclictests' interval and what an overrun is measured against.
+    let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
     let mut cyclictest_at = None;
     let cyclic = if cyclictest::installed() {
         let out = std::fs::File::create(dir.join("cyclictest.txt"))?;
-        let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
         let (cpu, priority) = cyclictest_place(&cfg, cpus.as_ref(), ncpu);
         cyclictest_at = Some((cpu, priority));
         Some(cyclictest::spawn(period_us, priority, cpu, seconds, out)?)
@@ -411,8 +412,7 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
     // cyclictest on each, one priority above the plant.
     let mut hardware_cyclic = Vec::new();
     if let (Some(c), true) = (cpus.as_ref(), cyclic.is_some()) {
-        let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
-        let priority = (hardware_top_priority(&cfg) + 1).min(99);
+        let priority = (crate::procs::plant::priority_above(daemon_top_priority(&cfg)) + 1).min(99);
         for &cpu in &c.bench {
             let path = dir.join(format!("cyclictest-cpu{cpu}.txt"));
             let started = std::fs::File::create(&path)
@@ -541,7 +541,6 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
     };
     // An overrun is a cycle that woke and computed past its period; cyclictest's wake-ups later
     // than a period are the machine's own share of those.
-    let period_us = (1e6 / cfg.conveyor.task.rate_hz).round() as u64;
     let versus = cyclic_figures.as_ref().map(|c| {
         let late = cyclic_hist.as_ref().map_or(0, |h| h.later_than_us(period_us));
         json!({
@@ -731,15 +730,15 @@ pub fn collect(opts: &DemoOptions) -> Result<Value, BenchError> {
     Ok(report)
 }
 
-/// The simulated plant's priority, the highest of the hardware's: two above the task it serves.
-fn hardware_top_priority(cfg: &Config) -> u8 {
-    use crate::procs::plant::priority_above;
-    let conveyor = priority_above(cfg.conveyor.task.priority);
-    if cfg.srms.enabled {
-        conveyor.max(priority_above(cfg.srms.task.priority))
+/// The highest priority of the daemon's tasks; the simulated plant runs
+/// [`crate::procs::plant::priority_above`] it.
+fn daemon_top_priority(cfg: &Config) -> u8 {
+    let srms = if cfg.srms.enabled {
+        cfg.srms.task.priority
     } else {
-        conveyor
-    }
+        0
+    };
+    cfg.conveyor.task.priority.max(srms)
 }
 
 /// Where cyclictest runs beside the demo, and at what priority. With the daemon's tasks on a
@@ -753,14 +752,7 @@ fn cyclictest_place(
     ncpu: usize,
 ) -> (Option<usize>, u8) {
     match cpus {
-        Some(c) => {
-            let top = cfg.conveyor.task.priority.max(if cfg.srms.enabled {
-                cfg.srms.task.priority
-            } else {
-                0
-            });
-            (Some(c.daemon), (top + 1).min(99))
-        }
+        Some(c) => (Some(c.daemon), (daemon_top_priority(cfg) + 1).min(99)),
         None => ((ncpu >= 2).then_some(ncpu - 1), cfg.conveyor.task.priority),
     }
 }

@@ -91,18 +91,14 @@ impl<T: Tangent> Fr<T> {
             tw: T::zero(),
         }
     }
-    // Inlined, like `Mot`'s: out of line, a call returns its frame (up to 1 KB) through memcpy.
+    /// Rotation about the local `axis` (0 x, 1 y, 2 z) by `angle`, joint coordinate `col`.
+    /// Inlined, like `Mot`'s: out of line, a call returns its frame (up to 1 KB) through memcpy.
     #[inline(always)]
-    fn revolute(&self, axis: &Vector3<f64>, angle: f64, col: usize, dir: &VecQ) -> Self {
-        let local_axis = match (axis.x != 0.0, axis.y != 0.0) {
-            (true, _) => 0,
-            (_, true) => 1,
-            _ => 2,
-        };
+    fn revolute(&self, axis: usize, angle: f64, col: usize, dir: &VecQ) -> Self {
         let mut tw = self.tw;
-        tw.add_dir(col, &(self.rot * axis), dir);
+        tw.add_dir(col, &self.rot.column(axis).into_owned(), dir);
         Fr {
-            rot: rotate_about(&self.rot, local_axis, angle),
+            rot: rotate_about(&self.rot, axis, angle),
             r: self.r,
             tv: self.tv,
             tw,
@@ -203,21 +199,18 @@ impl Srms {
 
     /// Propagates frames along the chain; `full` also fills the mass-carrying bodies and sections.
     pub(super) fn propagate<T: Tangent>(&self, q: &VecQ, dir: &VecQ, out: &mut Kin<T>, full: bool) {
-        let x = Vector3::x();
-        let y = Vector3::y();
-        let z = Vector3::z();
         let ls = &self.params.links;
-        let f1 = Fr::<T>::base().revolute(&z, q[0], 0, dir);
+        let f1 = Fr::<T>::base().revolute(2, q[0], 0, dir);
         if full {
             out.bodies[0] = f1.offset_x(self.body_cm[0]);
         }
-        let f2 = f1.offset_x(ls[0].length_m).revolute(&y, q[1], 1, dir);
+        let f2 = f1.offset_x(ls[0].length_m).revolute(1, q[1], 1, dir);
         let t2 = self.boom(&f2, 0, q, dir, full.then_some(&mut out.sections[0]));
-        let f3 = t2.revolute(&y, q[2], 2, dir);
+        let f3 = t2.revolute(1, q[2], 2, dir);
         let t3 = self.boom(&f3, 1, q, dir, full.then_some(&mut out.sections[1]));
-        let f4 = t3.revolute(&y, q[3], 3, dir);
-        let f5 = f4.offset_x(ls[3].length_m).revolute(&z, q[4], 4, dir);
-        let f6 = f5.offset_x(ls[4].length_m).revolute(&x, q[5], 5, dir);
+        let f4 = t3.revolute(1, q[3], 3, dir);
+        let f5 = f4.offset_x(ls[3].length_m).revolute(2, q[4], 4, dir);
+        let f6 = f5.offset_x(ls[4].length_m).revolute(0, q[5], 5, dir);
         let ee = f6.offset_x(ls[5].length_m);
         if full {
             out.boom_frames = [f2, f3];
@@ -231,18 +224,15 @@ impl Srms {
 
     /// The end-effector frame alone (no mass-carrying bodies): the cheap path for kinematics.
     pub(super) fn ee_frame<T: Tangent>(&self, q: &VecQ, dir: &VecQ) -> Fr<T> {
-        let x = Vector3::x();
-        let y = Vector3::y();
-        let z = Vector3::z();
         let ls = &self.params.links;
-        let f1 = Fr::<T>::base().revolute(&z, q[0], 0, dir);
-        let f2 = f1.offset_x(ls[0].length_m).revolute(&y, q[1], 1, dir);
+        let f1 = Fr::<T>::base().revolute(2, q[0], 0, dir);
+        let f2 = f1.offset_x(ls[0].length_m).revolute(1, q[1], 1, dir);
         let t2 = self.boom(&f2, 0, q, dir, None);
-        let f3 = t2.revolute(&y, q[2], 2, dir);
+        let f3 = t2.revolute(1, q[2], 2, dir);
         let t3 = self.boom(&f3, 1, q, dir, None);
-        let f4 = t3.revolute(&y, q[3], 3, dir);
-        let f5 = f4.offset_x(ls[3].length_m).revolute(&z, q[4], 4, dir);
-        let f6 = f5.offset_x(ls[4].length_m).revolute(&x, q[5], 5, dir);
+        let f4 = t3.revolute(1, q[3], 3, dir);
+        let f5 = f4.offset_x(ls[3].length_m).revolute(2, q[4], 4, dir);
+        let f6 = f5.offset_x(ls[4].length_m).revolute(0, q[5], 5, dir);
         f6.offset_x(ls[5].length_m)
     }
 
