@@ -594,14 +594,15 @@ struct WatchdogMark {
     overruns: u64,
 }
 
-/// Whether every plant met its deadlines since `marks` (then moved to now).
+/// Whether every plant met its deadlines over the `window` since `marks` (then moved to now);
+/// the first plant that did not, and why.
 fn all_meet_deadlines(
     tasks: &Tasks,
     cfg: &Config,
-    every: Duration,
+    window: Duration,
     marks: &mut [WatchdogMark],
-) -> bool {
-    let mut ok = true;
+) -> Result<(), (Plant, systemd::Missed)> {
+    let mut verdict = Ok(());
     for ((plant, h), mark) in tasks.plants().zip(marks.iter_mut()) {
         let rate_hz = match plant {
             Plant::Srms => cfg.srms.task.rate_hz,
@@ -611,11 +612,15 @@ fn all_meet_deadlines(
             h.cycles.load(Ordering::Relaxed),
             h.overruns.load(Ordering::Relaxed),
         );
-        let expected = (every.as_secs_f64() * rate_hz) as u64;
-        ok &= systemd::meets_deadlines(cycles - mark.cycles, overruns - mark.overruns, expected);
+        let expected = (window.as_secs_f64() * rate_hz) as u64;
+        let window_verdict =
+            systemd::meets_deadlines(cycles - mark.cycles, overruns - mark.overruns, expected);
+        if verdict.is_ok() {
+            verdict = window_verdict.map_err(|m| (plant, m));
+        }
         *mark = WatchdogMark { cycles, overruns };
     }
-    ok
+    verdict
 }
 
 fn supervise(
@@ -678,9 +683,15 @@ fn supervise(
             );
         }
         if let Some(every) = watchdog_every {
-            if last_watchdog.elapsed() >= every {
-                if all_meet_deadlines(tasks, &s.cfg, every, &mut marks) {
-                    systemd::watchdog();
+            let window = last_watchdog.elapsed();
+            if window >= every {
+                match all_meet_deadlines(tasks, &s.cfg, window, &mut marks) {
+                    Ok(()) => systemd::watchdog(),
+                    Err((plant, missed)) => tracing::warn!(
+                        "watchdog ping withheld: {} {missed} in the last {:.2} s",
+                        plant.as_str(),
+                        window.as_secs_f64()
+                    ),
                 }
                 last_watchdog = Instant::now();
             }
