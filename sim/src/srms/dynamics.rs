@@ -349,10 +349,25 @@ mod tests {
             let q = random_q(&mut rng);
             let qd = random_rates(&mut rng, 0.5);
             let qdd = random_rates(&mut rng, 2.0);
-            let expect = m.mass_matrix(&q) * qdd + m.bias_forces_fd(&q, &qd);
+            let mm = m.mass_matrix(&q);
+            let bias = m.bias_forces_fd(&q, &qd);
+            let expect = mm * qdd + bias;
             let got = m.inverse_dynamics(&q, &qd, &qdd);
             let err = (got - expect).amax();
             assert!(err < 1e-9 * expect.amax(), "err {err} vs {}", expect.amax());
+            // Coordinate by coordinate too, against the size of the terms its row sums: the
+            // booms' elastic forces are small beside the joints' torques.
+            for i in 0..NQ {
+                let scale =
+                    (0..NQ).map(|j| (mm[(i, j)] * qdd[j]).abs()).sum::<f64>() + bias[i].abs();
+                assert!(
+                    (got[i] - expect[i]).abs() < 1e-7 * scale,
+                    "{}: {} vs {} (terms {scale})",
+                    COORD_NAMES[i],
+                    got[i],
+                    expect[i]
+                );
+            }
         }
     }
 

@@ -1,9 +1,9 @@
 //! Inverse dynamics `M(q) q'' + c(q, q')` without forming `M`: a forward pass of the motions and
 //! a backward pass of the inertial wrenches (checked against the mass matrix in `dynamics`).
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Matrix3x5, Matrix5, Vector3};
 
-use super::coords::{VecQ, BOOM_OFFSET, N_SECTIONS};
+use super::coords::{VecQ, BOOM_OFFSET};
 use super::model::Srms;
 use super::motion::Mot;
 
@@ -76,6 +76,13 @@ impl Srms {
     /// Forward pass through boom `b` from its root motion; adds the sections' generalised forces
     /// along the boom's own elastic coordinates to `out`, returns the tip's motion and what the
     /// backward pass needs.
+    ///
+    /// In the root frame a section's point is `p_i = C(q) s_i`, linear in the shape basis `s_i`
+    /// ([`BoomIntegrals`](super::model::BoomIntegrals)), and its acceleration
+    /// `a0 + L p_i + 2 W p'_i + p''_i` (`W = [w]x`, `L = [al]x + W W`) is `a0 + T s_i` with
+    /// `T = L C + 2 W C' + C''`. So the sums over the sections of `m_i a_i s_i^T` are
+    /// `a0 G_0^T + T G` with `G = sum m_i s_i s_i^T`, and every force, moment and generalised
+    /// force of the sections is read off that 3x5 matrix.
     #[inline(always)]
     fn boom_pass(
         &self,
@@ -87,51 +94,64 @@ impl Srms {
         out: &mut VecQ,
     ) -> (Mot, BoomPass) {
         let bd = &self.booms[b];
+        let ints = &bd.integrals;
         let o = BOOM_OFFSET + 6 * b;
-        let e1 = root.rot.column(0).into_owned();
-        let e2 = root.rot.column(1).into_owned();
-        let e3 = root.rot.column(2).into_owned();
-        let mut sec = Wrench::zero();
-        let (mut gw1, mut gw2, mut gv1, mut gv2, mut gs, mut gt) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-        let w_twist = root.w.cross(&e1);
-        for i in 0..N_SECTIONS {
-            let [f1, f2, ps] = bd.shape[i];
-            let p = Vector3::new(
-                bd.x[i] + ps * q[o + 4],
-                f1 * q[o + 2] + f2 * q[o + 3],
-                f1 * q[o] + f2 * q[o + 1],
-            );
-            let pd = Vector3::new(
-                ps * qd[o + 4],
-                f1 * qd[o + 2] + f2 * qd[o + 3],
-                f1 * qd[o] + f2 * qd[o + 1],
-            );
-            let pdd = Vector3::new(
-                ps * qdd[o + 4],
-                f1 * qdd[o + 2] + f2 * qdd[o + 3],
-                f1 * qdd[o] + f2 * qdd[o + 1],
-            );
-            let s = root.offset(&p, &pd, &pdd);
-            let f = s.a * bd.m[i];
-            // Torsional inertia of the cross-section about e1 (the root's axis).
-            let w = root.w + e1 * (ps * qd[o + 5]);
-            let al = root.al + e1 * (ps * qdd[o + 5]) + w_twist * (ps * qd[o + 5]);
-            let n = (e1 * e1.dot(&al) + w.cross(&e1) * e1.dot(&w)) * bd.j[i];
-            sec.add(&s.r, &f, &n);
-            let (f3, f2d, f1d) = (e3.dot(&f), e2.dot(&f), e1.dot(&f));
-            gw1 += f1 * f3;
-            gw2 += f2 * f3;
-            gv1 += f1 * f2d;
-            gv2 += f2 * f2d;
-            gs += ps * f1d;
-            gt += ps * e1.dot(&n);
-        }
-        out[o] += gw1;
-        out[o + 1] += gw2;
-        out[o + 2] += gv1;
-        out[o + 3] += gv2;
-        out[o + 4] += gs;
-        out[o + 5] += gt;
+        let rot = &root.rot;
+        let w = rot.tr_mul(&root.w);
+        let al = rot.tr_mul(&root.al);
+        let a0 = rot.tr_mul(&root.a);
+        // C(q): the coefficients of the basis (1, x, sin, phi1, phi2) in p_i, by component.
+        let coeffs = |v: &VecQ, x: f64| {
+            Matrix3x5::new(
+                0.0,
+                x,
+                v[o + 4],
+                0.0,
+                0.0, //
+                0.0,
+                0.0,
+                0.0,
+                v[o + 2],
+                v[o + 3], //
+                0.0,
+                0.0,
+                0.0,
+                v[o],
+                v[o + 1],
+            )
+        };
+        let c = coeffs(q, 1.0);
+        let wx = w.cross_matrix();
+        let l = al.cross_matrix() + wx * wx;
+        let t = l * c + wx * coeffs(qd, 0.0) * 2.0 + coeffs(qdd, 0.0);
+        let g = Matrix5::from_fn(|r, k| ints.mass_ss[r][k]);
+        // X = sum m_i a_i s_i^T (root-frame components).
+        let x = a0 * g.row(0) + t * g;
+        let f_b = x.column(0).into_owned();
+        // sum m_i p_i x a_i from M = C X^T = sum m_i p_i a_i^T.
+        let pm = c * x.transpose();
+        let moment_b = Vector3::new(
+            pm[(1, 2)] - pm[(2, 1)],
+            pm[(2, 0)] - pm[(0, 2)],
+            pm[(0, 1)] - pm[(1, 0)],
+        );
+        // The cross-sections' torsional inertia about the boom's axis x, twisting with
+        // sin(pi x / 2L) q_twist.
+        let [j0, j1, j2] = ints.roll_kgm2;
+        let (twist_d, twist_dd) = (qd[o + 5], qdd[o + 5]);
+        let spin = j0 * w.x + j1 * twist_d;
+        let n_b = Vector3::new(j0 * al.x + j1 * twist_dd, w.z * spin, -w.y * spin);
+        out[o] += x[(2, 3)];
+        out[o + 1] += x[(2, 4)];
+        out[o + 2] += x[(1, 3)];
+        out[o + 3] += x[(1, 4)];
+        out[o + 4] += x[(0, 2)];
+        out[o + 5] += j1 * al.x + j2 * twist_dd;
+        let f = rot * f_b;
+        let mut sec = Wrench {
+            f,
+            m: root.r.cross(&f) + rot * (moment_b + n_b),
+        };
         // The transverse rotary inertia rides on the root frame's rotation: it loads the joints
         // and everything inboard, not the boom's own elastic coordinates.
         sec.add_moment(&euler_moment(root, &bd.frame_j_kgm2));
@@ -139,7 +159,11 @@ impl Srms {
         (
             m3,
             BoomPass {
-                e: [e1, e2, e3],
+                e: [
+                    rot.column(0).into_owned(),
+                    rot.column(1).into_owned(),
+                    rot.column(2).into_owned(),
+                ],
                 ay,
                 ax,
                 tip,

@@ -25,6 +25,38 @@ pub(super) struct BoomData {
     /// the sections' lumped masses; none about the roll axis x, which the sections carry with
     /// the twist.
     pub(super) frame_j_kgm2: Matrix3<f64>,
+    /// The sections' inertia integrals, for the inverse dynamics.
+    pub(super) integrals: BoomIntegrals,
+}
+
+/// A boom's inertia integrals over its sections. Every section point is linear in the elastic
+/// coordinates with coefficients from the shape basis `s = (1, x, sin(pi x / 2L), phi1, phi2)`,
+/// so the sums of the sections' inertial forces and moments reduce to these constants.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct BoomIntegrals {
+    /// `sum m_i s_i s_i^T` (kg, kg m, kg m^2 by entry).
+    pub(super) mass_ss: [[f64; 5]; 5],
+    /// `sum j_i`, `sum j_i sin(..)`, `sum j_i sin(..)^2` of the torsional inertia (kg m^2).
+    pub(super) roll_kgm2: [f64; 3],
+}
+
+impl BoomIntegrals {
+    fn of(boom: &BoomData) -> Self {
+        let mut out = BoomIntegrals::default();
+        for i in 0..N_SECTIONS {
+            let [f1, f2, ps] = boom.shape[i];
+            let s = [1.0, boom.x[i], ps, f1, f2];
+            for a in 0..5 {
+                for b in 0..5 {
+                    out.mass_ss[a][b] += boom.m[i] * s[a] * s[b];
+                }
+            }
+            out.roll_kgm2[0] += boom.j[i];
+            out.roll_kgm2[1] += boom.j[i] * ps;
+            out.roll_kgm2[2] += boom.j[i] * ps * ps;
+        }
+        out
+    }
 }
 
 /// The transverse rotary inertia a boom's frame carries beyond its lumped sections (see
@@ -72,6 +104,7 @@ impl Srms {
             shape: [[0.0; 3]; N_SECTIONS],
             tip: [0.0; 4],
             frame_j_kgm2: Matrix3::zeros(),
+            integrals: BoomIntegrals::default(),
         }; 2];
         let mut k = MatQ::zeros();
         for (b, boom) in booms.iter_mut().enumerate() {
@@ -94,6 +127,7 @@ impl Srms {
             let (p2, d2) = bending_mode(1, l, l);
             boom.tip = [p1, p2, d1, d2];
             boom.frame_j_kgm2 = boom_frame_inertia(link, boom);
+            boom.integrals = BoomIntegrals::of(boom);
             let st = &params.booms[b];
             let o = BOOM_OFFSET + 6 * b;
             let kb = |j: usize| st.ei_nm2 * (BETA_L[j] / l).powi(4) * l;
