@@ -522,19 +522,13 @@ impl MuTip {
         (th, thd)
     }
 
-    /// One pass of the rigid chain (q_e = 0) along the desired joint motion at `t`: `rho_d`,
-    /// `rho_d'`, `v_d = P_t(rho_d) rho_d'` and `v_d'`.
-    fn desired_motion(&self, t: f64) -> (Pose, Pose, Vec6, Vec6) {
-        let (th, thd, thdd) = self.desired_joint_motion(t);
-        let mut q = VecQ::zeros();
-        let mut qd = VecQ::zeros();
-        let mut qdd = VecQ::zeros();
-        for i in 0..6 {
-            q[i] = th[i];
-            qd[i] = thd[i];
-            qdd[i] = thdd[i];
-        }
-        let em = self.model.ee_motion(&q, &qd, &qdd);
+    /// One pass of the rigid chain (q_e = 0) along the desired joint motion `(th, thd, thdd)`:
+    /// `rho_d`, `rho_d'`, `v_d = P_t(rho_d) rho_d'` and `v_d'`.
+    fn desired_motion(
+        &self,
+        (th, thd, thdd): &([f64; 6], [f64; 6], [f64; 6]),
+    ) -> (Pose, Pose, Vec6, Vec6) {
+        let em = self.model.rigid_ee_motion(th, thd, thdd);
         let psi = euler321(&em.rot);
         let pose = [em.r.x, em.r.y, em.r.z, psi[0], psi[1], psi[2]];
         let psid = euler_rate_inverse(&em.rot) * em.w;
@@ -552,7 +546,7 @@ impl MuTip {
 
     /// Desired end-effector pose and rates `(rho_d, rho_d')` and body-frame velocity `v_d`.
     pub fn desired(&self, t: f64) -> (Pose, Pose, Vec6) {
-        let (pose, rd, v_d, _) = self.desired_motion(t);
+        let (pose, rd, v_d, _) = self.desired_motion(&self.desired_joint_motion(t));
         (pose, rd, v_d)
     }
 
@@ -561,12 +555,13 @@ impl MuTip {
     /// `rho_d' = rate drho_d/ds`, `v_d' = rate^2 dv_d/ds + rate_dot v_d(s)`: a reference slowed
     /// to a stop this way decelerates smoothly and never jumps.
     pub fn reference(&self, s: f64, rate: f64, rate_dot: f64) -> Reference {
-        let (rho_d, rd, v, dv) = self.desired_motion(s);
+        let joints = self.desired_joint_motion(s);
+        let (rho_d, rd, v, dv) = self.desired_motion(&joints);
         let mut rho_d_dot = rd;
         for r in rho_d_dot.iter_mut() {
             *r *= rate;
         }
-        let (theta_d_rad, mut theta_d_dot_rad_s) = self.desired_joints(s);
+        let (theta_d_rad, mut theta_d_dot_rad_s, _) = joints;
         for r in theta_d_dot_rad_s.iter_mut() {
             *r *= rate;
         }

@@ -140,12 +140,45 @@ impl Srms {
     /// The end-effector frame's motion along `(q, q', q'')`: rotation, origin, angular velocity
     /// and acceleration, origin velocity and acceleration (inertial components).
     pub fn ee_motion(&self, q: &VecQ, qd: &VecQ, qdd: &VecQ) -> EeMotion {
+        self.ee_motion_of(q, qd, qdd, false)
+    }
+
+    /// [`Srms::ee_motion`] of the rigid arm (`q_e = 0`) along the joints' motion: the same
+    /// figures to the bit, without the booms' tip steps (each a rotation by zero there).
+    pub fn rigid_ee_motion(
+        &self,
+        theta_rad: &[f64; 6],
+        theta_dot_rad_s: &[f64; 6],
+        theta_ddot_rad_s2: &[f64; 6],
+    ) -> EeMotion {
+        let lift = |v: &[f64; 6]| {
+            let mut out = VecQ::zeros();
+            out.fixed_rows_mut::<6>(0).copy_from_slice(v);
+            out
+        };
+        self.ee_motion_of(
+            &lift(theta_rad),
+            &lift(theta_dot_rad_s),
+            &lift(theta_ddot_rad_s2),
+            true,
+        )
+    }
+
+    #[inline(always)]
+    fn ee_motion_of(&self, q: &VecQ, qd: &VecQ, qdd: &VecQ, rigid: bool) -> EeMotion {
         let ls = &self.params.links;
+        let tip = |root: &Mot, b: usize| {
+            if rigid {
+                root.offset_x(self.booms[b].length_m)
+            } else {
+                self.boom_tip(root, b, q, qd, qdd).0
+            }
+        };
         let (f1, _) = Mot::base().revolute(2, q[0], qd[0], qdd[0]);
         let (f2, _) = f1.offset_x(ls[0].length_m).revolute(1, q[1], qd[1], qdd[1]);
-        let t2 = self.boom_tip(&f2, 0, q, qd, qdd).0;
+        let t2 = tip(&f2, 0);
         let (f3, _) = t2.revolute(1, q[2], qd[2], qdd[2]);
-        let t3 = self.boom_tip(&f3, 1, q, qd, qdd).0;
+        let t3 = tip(&f3, 1);
         let (f4, _) = t3.revolute(1, q[3], qd[3], qdd[3]);
         let (f5, _) = f4.offset_x(ls[3].length_m).revolute(2, q[4], qd[4], qdd[4]);
         let (f6, _) = f5.offset_x(ls[4].length_m).revolute(0, q[5], qd[5], qdd[5]);
@@ -189,6 +222,29 @@ mod tests {
     use crate::srms::test_support::{model, random_q};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn rigid_motion_is_the_full_chains_with_the_booms_straight_to_the_bit() {
+        let m = model();
+        let mut rng = ChaCha8Rng::seed_from_u64(14);
+        for _ in 0..5 {
+            let mut th = [0.0; 6];
+            let mut thd = [0.0; 6];
+            let mut thdd = [0.0; 6];
+            for i in 0..6 {
+                th[i] = rng.random_range(-1.5..1.5);
+                thd[i] = rng.random_range(-0.5..0.5);
+                thdd[i] = rng.random_range(-2.0..2.0);
+            }
+            let lift = |v: &[f64; 6]| {
+                let mut out = VecQ::zeros();
+                out.fixed_rows_mut::<6>(0).copy_from_slice(v);
+                out
+            };
+            let full = m.ee_motion(&lift(&th), &lift(&thd), &lift(&thdd));
+            assert_eq!(m.rigid_ee_motion(&th, &thd, &thdd), full);
+        }
+    }
 
     #[test]
     fn joint_jacobians_are_the_full_ones_joint_columns() {

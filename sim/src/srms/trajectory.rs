@@ -6,14 +6,15 @@ pub fn trajectory37(theta0: f64, theta_t: f64, t_final_s: f64, t: f64) -> (f64, 
     let tau = (t / t_final_s).clamp(0.0, 1.0);
     let w = 2.0 * std::f64::consts::PI;
     let inside = t > 0.0 && t < t_final_s;
-    let th = (theta_t - theta0) * (tau - (w * tau).sin() / w) + theta0;
+    let (sin_wt, cos_wt) = (w * tau).sin_cos();
+    let th = (theta_t - theta0) * (tau - sin_wt / w) + theta0;
     let thd = if inside {
-        (theta_t - theta0) / t_final_s * (1.0 - (w * tau).cos())
+        (theta_t - theta0) / t_final_s * (1.0 - cos_wt)
     } else {
         0.0
     };
     let thdd = if inside {
-        (theta_t - theta0) / (t_final_s * t_final_s) * w * (w * tau).sin()
+        (theta_t - theta0) / (t_final_s * t_final_s) * w * sin_wt
     } else {
         0.0
     };
