@@ -572,7 +572,17 @@ pub struct TableIIRow {
     pub wall_s: f64,
     pub model_evals_per_step: f64,
     pub note: String,
+    /// How far the five figures move, relative, when the run starts with boom 1's first bending
+    /// coordinate nudged by [`NUDGE`]: about 1e-9 for a settled loop; near 1, or infinite
+    /// when the nudged run goes unstable, for a loop whose figures are chaotic in the rounding.
+    /// `None` until [`with_nudge_spread`] checks it (unstable rows are not checked).
+    pub nudge_spread: Option<f64>,
 }
+
+/// The nudge of [`TableIIRow::nudge_spread`]: boom 1's first bending coordinate at the start.
+pub const NUDGE: f64 = 1e-12;
+/// Spread beyond which a row's figures are not reproducible to the three digits printed.
+pub const CHAOTIC_SPREAD: f64 = 1e-3;
 
 /// Normalised rate errors `(rho' - rho_d') / max |rho_d'|` per Cartesian coordinate.
 pub type RateErrors = [f64; 6];
@@ -604,6 +614,49 @@ pub fn run_case_observed(
     h_s: f64,
     observe: &mut dyn FnMut(usize, &VecQ, &VecQ),
 ) -> Result<(TableIIRow, Vec<f64>, Vec<RateErrors>), ReproError> {
+    run_case_from(name, cfg, timing, h_s, observe, 0.0)
+}
+
+/// `row` with its [`TableIIRow::nudge_spread`]: the same case run again from a start nudged by
+/// [`NUDGE`] (about the row's own time once more).
+pub fn with_nudge_spread(
+    mut row: TableIIRow,
+    cfg: MuTipConfig,
+    timing: ControllerTiming,
+    h_s: f64,
+) -> Result<TableIIRow, ReproError> {
+    if !row.stable {
+        return Ok(row);
+    }
+    let (nudged, _, _) =
+        run_case_from(&row.controller, cfg, timing, h_s, &mut |_, _, _| {}, NUDGE)?;
+    let spread = if nudged.stable {
+        [
+            (row.e_t_pos, nudged.e_t_pos),
+            (row.e_b_pos, nudged.e_b_pos),
+            (row.e_t_rate, nudged.e_t_rate),
+            (row.e_b_rate, nudged.e_b_rate),
+            (row.tau_norm_knm, nudged.tau_norm_knm),
+        ]
+        .iter()
+        .map(|(a, b)| (a - b).abs() / a.abs().max(f64::MIN_POSITIVE))
+        .fold(0.0, f64::max)
+    } else {
+        f64::INFINITY
+    };
+    row.nudge_spread = Some(spread);
+    Ok(row)
+}
+
+/// [`run_case_observed`] from the start with boom 1's first bending coordinate at `nudge`.
+fn run_case_from(
+    name: &str,
+    cfg: MuTipConfig,
+    timing: ControllerTiming,
+    h_s: f64,
+    observe: &mut dyn FnMut(usize, &VecQ, &VecQ),
+    nudge: f64,
+) -> Result<(TableIIRow, Vec<f64>, Vec<RateErrors>), ReproError> {
     if !(h_s.is_finite() && h_s > 0.0 && h_s <= 0.01) {
         return Err(ReproError::Step { h_s });
     }
@@ -615,6 +668,7 @@ pub fn run_case_observed(
     for i in 0..6 {
         q[i] = cfg.theta0_rad[i];
     }
+    q[6] += nudge;
     let n = (cfg.t_final_s / h_s).round() as usize;
     // The reference depends on t alone, and every Newton iteration of a step evaluates the law
     // at the same midpoint time: computed once per distinct t.
@@ -775,6 +829,7 @@ pub fn run_case_observed(
         wall_s: start.elapsed().as_secs_f64(),
         model_evals_per_step: evals as f64 / n.max(1) as f64,
         note,
+        nudge_spread: None,
     };
     Ok((row, hist.t, hist.rate_err_norm))
 }
@@ -1146,7 +1201,12 @@ pub fn reproduce_damaren(
         if i < 4 {
             fig.push((name.to_string(), t, h));
         }
-        table2.push(row);
+        table2.push(with_nudge_spread(
+            row,
+            *cfg,
+            ControllerTiming::Continuous,
+            STEP_S,
+        )?);
     }
     let mut table2_digital = Vec::new();
     for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
@@ -1154,13 +1214,9 @@ pub fn reproduce_damaren(
             "Table II {name} beta_t = {} (sampled 1 kHz)",
             cfg.beta_t
         ));
-        let (row, _, _) = run_case(
-            name,
-            *cfg,
-            ControllerTiming::Sampled { period_s: 1e-3 },
-            SAMPLED_STEP_S,
-        )?;
-        table2_digital.push(row);
+        let timing = ControllerTiming::Sampled { period_s: 1e-3 };
+        let (row, _, _) = run_case(name, *cfg, timing, SAMPLED_STEP_S)?;
+        table2_digital.push(with_nudge_spread(row, *cfg, timing, SAMPLED_STEP_S)?);
     }
     let mut table2_inner = Vec::new();
     for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
@@ -1168,13 +1224,9 @@ pub fn reproduce_damaren(
             "Table II {name} beta_t = {} (sampled 1 kHz + continuous drive-loop rate feedback)",
             cfg.beta_t
         ));
-        let (row, _, _) = run_case(
-            name,
-            *cfg,
-            ControllerTiming::SampledInnerRate { period_s: 1e-3 },
-            SAMPLED_STEP_S,
-        )?;
-        table2_inner.push(row);
+        let timing = ControllerTiming::SampledInnerRate { period_s: 1e-3 };
+        let (row, _, _) = run_case(name, *cfg, timing, SAMPLED_STEP_S)?;
+        table2_inner.push(with_nudge_spread(row, *cfg, timing, SAMPLED_STEP_S)?);
     }
     let mut table2_terminal_gains = Vec::new();
     for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
@@ -1187,7 +1239,12 @@ pub fn reproduce_damaren(
             ..*cfg
         };
         let (row, _, _) = run_case(name, cfg, ControllerTiming::Continuous, STEP_S)?;
-        table2_terminal_gains.push(row);
+        table2_terminal_gains.push(with_nudge_spread(
+            row,
+            cfg,
+            ControllerTiming::Continuous,
+            STEP_S,
+        )?);
     }
     let mut table2_joint_loop = Vec::new();
     for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
@@ -1199,13 +1256,9 @@ pub fn reproduce_damaren(
             joint_loop: crate::srms_stability::PROPOSED_JOINT_LOOP,
             ..*cfg
         };
-        let (row, _, _) = run_case(
-            name,
-            cfg,
-            ControllerTiming::SampledInnerRate { period_s: 1e-3 },
-            SAMPLED_STEP_S,
-        )?;
-        table2_joint_loop.push(row);
+        let timing = ControllerTiming::SampledInnerRate { period_s: 1e-3 };
+        let (row, _, _) = run_case(name, cfg, timing, SAMPLED_STEP_S)?;
+        table2_joint_loop.push(with_nudge_spread(row, cfg, timing, SAMPLED_STEP_S)?);
     }
     progress("closed loop along the diagonal");
     let diagonal = diagonal_rows()?;
@@ -1316,6 +1369,18 @@ impl fmt::Display for TableIIRow {
         )?;
         if !self.note.is_empty() {
             write!(f, " ({})", self.note)?;
+        }
+        match self.nudge_spread {
+            Some(s) if s.is_infinite() => write!(
+                f,
+                " (chaotic: started {NUDGE:e} off, the same run goes unstable)"
+            )?,
+            Some(s) if s > CHAOTIC_SPREAD => write!(
+                f,
+                " (chaotic: started {NUDGE:e} off, these figures move by up to {:.0} %)",
+                s * 100.0
+            )?,
+            _ => {}
         }
         Ok(())
     }
@@ -1509,6 +1574,32 @@ mod tests {
             }
         }
         assert!(m.to_string().contains("theta1"));
+    }
+
+    /// A settled loop barely moves when its start is nudged (but does move: the nudge is
+    /// applied), and a row that does is printed as chaotic.
+    #[test]
+    fn nudge_spread_of_a_settled_loop_is_round_off_and_a_chaotic_row_says_so() {
+        let cfg = MuTipConfig::fb23(1.0);
+        let (row, _, _) = run_case("FB(2,3)", cfg, ControllerTiming::Continuous, STEP_S).unwrap();
+        assert!(row.stable, "{row}");
+        let row = with_nudge_spread(row, cfg, ControllerTiming::Continuous, STEP_S).unwrap();
+        let spread = row.nudge_spread.unwrap();
+        assert!(spread > 0.0 && spread < 1e-6, "{spread:e}");
+        assert!(!row.to_string().contains("chaotic"), "{row}");
+        let chaotic = TableIIRow {
+            nudge_spread: Some(0.23),
+            ..row.clone()
+        };
+        assert!(
+            chaotic.to_string().contains("move by up to 23 %"),
+            "{chaotic}"
+        );
+        let lost = TableIIRow {
+            nudge_spread: Some(f64::INFINITY),
+            ..row
+        };
+        assert!(lost.to_string().contains("goes unstable"), "{lost}");
     }
 
     /// The full reproduction (minutes in release): `cargo test --release -p rtcd-repro --lib
