@@ -16,7 +16,8 @@ const SMALL_ANGLE_RAD: f64 = 1.0 / 32.0;
 
 /// `(sin a, cos a)`. For `|a| < 1/32` the Taylor series to `a^7` and `a^8`, whose truncation
 /// (below `a^9 / 9!` and `a^10 / 10!`) is under 1e-18 relative, a quarter of libm's cost;
-/// elsewhere libm's.
+/// elsewhere the `libm` crate's (musl's kernels: about half the instructions of the system
+/// libm's `sincos`, within a unit in its last place).
 #[inline(always)]
 pub(super) fn sin_cos(a: f64) -> (f64, f64) {
     if a.abs() < SMALL_ANGLE_RAD {
@@ -25,7 +26,7 @@ pub(super) fn sin_cos(a: f64) -> (f64, f64) {
         let c = 1.0 + a2 * (-0.5 + a2 * (1.0 / 24.0 + a2 * (-1.0 / 720.0 + a2 * (1.0 / 40320.0))));
         (s, c)
     } else {
-        a.sin_cos()
+        libm::sincos(a)
     }
 }
 
@@ -171,9 +172,25 @@ mod tests {
             worst > 0.0,
             "the Taylor branch was never different from libm: not taken?"
         );
-        // Above the threshold libm's own values.
-        for a in [SMALL_ANGLE_RAD, -0.5, 2.0, 100.0] {
-            assert_eq!(sin_cos(a), a.sin_cos());
+        // Above the threshold the `libm` crate's: within a unit in the last place of the
+        // system libm's over the joints' range and beyond.
+        for a in
+            [SMALL_ANGLE_RAD, -0.5, 2.0, 100.0]
+                .into_iter()
+                .chain((0..100_000).map(|_| {
+                    rng.random_range(-2.0 * std::f64::consts::TAU..2.0 * std::f64::consts::TAU)
+                }))
+        {
+            if a.abs() < SMALL_ANGLE_RAD {
+                continue;
+            }
+            let (s, c) = sin_cos(a);
+            let (s_ref, c_ref) = a.sin_cos();
+            assert!(
+                (s - s_ref).abs() <= f64::EPSILON * s_ref.abs()
+                    && (c - c_ref).abs() <= f64::EPSILON * c_ref.abs(),
+                "a = {a:e}: sin {s:e} vs {s_ref:e}, cos {c:e} vs {c_ref:e}"
+            );
         }
     }
 
