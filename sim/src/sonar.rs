@@ -615,8 +615,9 @@ fn ln_f32(x: f32) -> f32 {
     e += big;
     let t = (m - 1.0) / (m + 1.0);
     let t2 = t * t;
-    let series =
-        1.0 + t2 * (1.0 / 3.0 + t2 * (1.0 / 5.0 + t2 * (1.0 / 7.0 + t2 * (1.0 / 9.0 + t2 / 11.0))));
+    let series = 1.0
+        + t2 * (1.0 / 3.0
+            + t2 * (1.0 / 5.0 + t2 * (1.0 / 7.0 + t2 * (1.0 / 9.0 + t2 * (1.0 / 11.0)))));
     e as f32 * std::f32::consts::LN_2 + 2.0 * t * series
 }
 
@@ -626,8 +627,16 @@ fn ln_f32(x: f32) -> f32 {
 fn sin_cos_quarter(frac: f32) -> (f32, f32) {
     let x = (frac - 0.5) * std::f32::consts::FRAC_PI_2;
     let x2 = x * x;
-    let s = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0))));
-    let c = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0)));
+    // The series' coefficients as products with their reciprocals: a vector division costs
+    // about five multiplications, and there were eight of them a pair of draws.
+    let s = x
+        * (1.0
+            - x2 * (1.0 / 6.0)
+                * (1.0
+                    - x2 * (1.0 / 20.0) * (1.0 - x2 * (1.0 / 42.0) * (1.0 - x2 * (1.0 / 72.0)))));
+    let c = 1.0
+        - x2 * 0.5
+            * (1.0 - x2 * (1.0 / 12.0) * (1.0 - x2 * (1.0 / 30.0) * (1.0 - x2 * (1.0 / 56.0))));
     let h = std::f32::consts::FRAC_1_SQRT_2;
     ((s + c) * h, (c - s) * h)
 }
