@@ -1993,6 +1993,24 @@ mod tests {
     use super::*;
     use rtcd_sim::sonar::{Reflector, Scene, SonarConfig, SonarSim};
 
+    #[test]
+    fn fast_sin_cos_is_libms_to_a_billionth_in_every_quadrant() {
+        let quarter = PI / 2.0;
+        let edges = (-12..=12).flat_map(|k| {
+            let e = k as f64 * quarter / 2.0;
+            [e, e - 1e-12, e + 1e-12]
+        });
+        let spread = (0..20_000).map(|i| (i as f64 - 10_000.0) * 0.0037);
+        for x in edges.chain(spread).chain([0.0, 1e3, -2.5e3]) {
+            let (s, c) = fast_sin_cos(x);
+            let (s_ref, c_ref) = x.sin_cos();
+            assert!(
+                (s - s_ref).abs() < 1e-9 && (c - c_ref).abs() < 1e-9,
+                "x = {x}: ({s}, {c}) vs ({s_ref}, {c_ref})"
+            );
+        }
+    }
+
     fn bf_for(sim: &SonarSim, method: Method) -> Beamformer {
         let s = sim.config();
         Beamformer::new(BeamformerConfig {
