@@ -1,7 +1,7 @@
 //! Inverse dynamics `M(q) q'' + c(q, q')` without forming `M`: a forward pass of the motions and
 //! a backward pass of the inertial wrenches (checked against the mass matrix in `dynamics`).
 
-use nalgebra::{Matrix3, Matrix3x5, Matrix5, Vector3};
+use nalgebra::{Matrix3, Matrix3x5, Matrix5, RowVector5, Vector3};
 
 use super::coords::{VecQ, BOOM_OFFSET};
 use super::model::Srms;
@@ -102,23 +102,11 @@ impl Srms {
         let a0 = rot.tr_mul(&root.a);
         // C(q): the coefficients of the basis (1, x, sin, phi1, phi2) in p_i, by component.
         let coeffs = |v: &VecQ, x: f64| {
-            Matrix3x5::new(
-                0.0,
-                x,
-                v[o + 4],
-                0.0,
-                0.0, //
-                0.0,
-                0.0,
-                0.0,
-                v[o + 2],
-                v[o + 3], //
-                0.0,
-                0.0,
-                0.0,
-                v[o],
-                v[o + 1],
-            )
+            Matrix3x5::from_rows(&[
+                RowVector5::new(0.0, x, v[o + 4], 0.0, 0.0),
+                RowVector5::new(0.0, 0.0, 0.0, v[o + 2], v[o + 3]),
+                RowVector5::new(0.0, 0.0, 0.0, v[o], v[o + 1]),
+            ])
         };
         let c = coeffs(q, 1.0);
         let wx = w.cross_matrix();
