@@ -28,8 +28,9 @@ pub fn watchdog_interval() -> Option<Duration> {
 }
 
 /// The least share of a window's periods the loop must have run: fewer means it stalled or
-/// fell behind its rate (missed more than a tenth of its deadlines).
-pub const WATCHDOG_MIN_CYCLES_PERCENT: u64 = 90;
+/// runs at half its rate or less. A virtual machine's host stalls it for a hundred milliseconds
+/// and more now and then, which a restart does not cure.
+pub const WATCHDOG_MIN_CYCLES_PERCENT: u64 = 50;
 /// The most overruns a window may hold, as a share of the cycles run. A virtual machine's
 /// millisecond stalls give a few overruns a second; a restart does not cure those, so only a
 /// loop that overruns persistently loses its watchdog.
@@ -107,16 +108,17 @@ mod tests {
                 expected: 1000
             })
         );
-        assert!(meets_deadlines(899, 0, 1000).is_err());
-        assert!(meets_deadlines(900, 0, 1000).is_ok());
+        assert!(meets_deadlines(499, 0, 1000).is_err());
+        assert!(meets_deadlines(500, 0, 1000).is_ok());
+        assert!(meets_deadlines(872, 1, 1001).is_ok());
     }
 
     #[test]
     fn a_missed_window_says_what_it_missed() {
-        let m = meets_deadlines(500, 0, 1000).unwrap_err();
+        let m = meets_deadlines(400, 0, 1000).unwrap_err();
         assert_eq!(
             m.to_string(),
-            "ran 500 of 1000 cycles (at least 90 % needed)"
+            "ran 400 of 1000 cycles (at least 50 % needed)"
         );
         let m = meets_deadlines(1000, 80, 1000).unwrap_err();
         assert_eq!(
