@@ -31,8 +31,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use rtcd_sim::srms::{
-    euler321, euler_rate_inverse, p_t, trajectory37, v_cross, Mat6, Pose, Srms, SrmsParams, Vec6,
-    VecQ, NQ,
+    euler321, euler_rate_inverse, p_t, rigid_q, trajectory37, v_cross, Mat6, Pose, Srms,
+    SrmsParams, Vec6, VecQ, NQ,
 };
 
 /// Which Jacobian the law uses.
@@ -831,8 +831,7 @@ pub fn links_inertia_diagonal(
     params: &SrmsParams,
     theta_rad: &[f64; 6],
 ) -> Result<[f64; 6], MuTipError> {
-    let mut q = VecQ::zeros();
-    q.fixed_rows_mut::<6>(0).copy_from_slice(theta_rad);
+    let q = rigid_q(theta_rad);
     let m1 = Srms::new(*params)?.mass_matrix(&q);
     let m2 = Srms::new(SrmsParams {
         payload_scale: 2.0 * params.payload_scale,

@@ -36,3 +36,11 @@ pub type Vec6 = SVector<f64, 6>;
 
 /// End-effector position and 3-2-1 Euler angles `[x, y, z, psi1, psi2, psi3]` (m, rad).
 pub type Pose = [f64; 6];
+
+/// The coordinates of the rigid arm at the joints' `v` (angles, rates or accelerations): the
+/// elastic ones zero.
+pub fn rigid_q(v: &[f64; N_JOINTS]) -> VecQ {
+    let mut q = VecQ::zeros();
+    q.fixed_rows_mut::<N_JOINTS>(0).copy_from_slice(v);
+    q
+}

@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 
-use super::coords::{Mat3Q, Mat6, Mat6Q, Pose, VecQ, NQ, N_JOINTS};
+use super::coords::{rigid_q, Mat3Q, Mat6, Mat6Q, Pose, VecQ, NQ, N_JOINTS};
 use super::frames::Tangent;
 use super::model::Srms;
 use super::motion::Mot;
@@ -151,15 +151,10 @@ impl Srms {
         theta_dot_rad_s: &[f64; 6],
         theta_ddot_rad_s2: &[f64; 6],
     ) -> EeMotion {
-        let lift = |v: &[f64; 6]| {
-            let mut out = VecQ::zeros();
-            out.fixed_rows_mut::<6>(0).copy_from_slice(v);
-            out
-        };
         self.ee_motion_of(
-            &lift(theta_rad),
-            &lift(theta_dot_rad_s),
-            &lift(theta_ddot_rad_s2),
+            &rigid_q(theta_rad),
+            &rigid_q(theta_dot_rad_s),
+            &rigid_q(theta_ddot_rad_s2),
             true,
         )
     }
@@ -236,12 +231,7 @@ mod tests {
                 thd[i] = rng.random_range(-0.5..0.5);
                 thdd[i] = rng.random_range(-2.0..2.0);
             }
-            let lift = |v: &[f64; 6]| {
-                let mut out = VecQ::zeros();
-                out.fixed_rows_mut::<6>(0).copy_from_slice(v);
-                out
-            };
-            let full = m.ee_motion(&lift(&th), &lift(&thd), &lift(&thdd));
+            let full = m.ee_motion(&rigid_q(&th), &rigid_q(&thd), &rigid_q(&thdd));
             assert_eq!(m.rigid_ee_motion(&th, &thd, &thdd), full);
         }
     }
@@ -305,9 +295,7 @@ mod tests {
         let m = model();
         let th = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
         let (p, j, _) = m.rigid_kinematics(&th);
-        let mut q = VecQ::zeros();
-        q.fixed_rows_mut::<6>(0).copy_from_slice(&th);
-        let (pf, jf, _) = m.ee_jacobian(&q);
+        let (pf, jf, _) = m.ee_jacobian(&rigid_q(&th));
         for r in 0..6 {
             assert!((p[r] - pf[r]).abs() < 1e-12);
             for c in 0..6 {
@@ -328,9 +316,7 @@ mod tests {
         let m = model();
         let th = [0.3, -0.2, 0.5, 0.1, -0.4, 0.7];
         let (_, _, jh) = m.rigid_kinematics(&th);
-        let mut q = VecQ::zeros();
-        q.fixed_rows_mut::<6>(0).copy_from_slice(&th);
-        let (_, jb) = m.ee_body_jacobian(&q);
+        let (_, jb) = m.ee_body_jacobian(&rigid_q(&th));
         for r in 0..6 {
             for c in 0..6 {
                 assert!((jh[(r, c)] - jb[(r, c)]).abs() < 1e-12);

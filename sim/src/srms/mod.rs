@@ -92,8 +92,8 @@ mod trajectory;
 mod test_support;
 
 pub use coords::{
-    Mat3Q, Mat6, Mat6Q, MatQ, Pose, Vec6, VecQ, BOOM_OFFSET, COORD_NAMES, NQ, N_ELASTIC, N_JOINTS,
-    N_SECTIONS,
+    rigid_q, Mat3Q, Mat6, Mat6Q, MatQ, Pose, Vec6, VecQ, BOOM_OFFSET, COORD_NAMES, NQ, N_ELASTIC,
+    N_JOINTS, N_SECTIONS,
 };
 pub use integrator::MidpointWorkspace;
 pub use kinematics::EeMotion;
