@@ -617,9 +617,21 @@ pub fn run_case_observed(
     run_case_from(name, cfg, timing, h_s, observe, 0.0)
 }
 
-/// `row` with its [`TableIIRow::nudge_spread`]: the same case run again from a start nudged by
-/// [`NUDGE`] (about the row's own time once more).
-pub fn with_nudge_spread(
+/// [`run_case`] with the row's [`TableIIRow::nudge_spread`]: a stable case is run again from a
+/// start nudged by [`NUDGE`] (about the row's own time once more; its wall time is the first
+/// run's).
+pub fn run_case_with_spread(
+    name: &str,
+    cfg: MuTipConfig,
+    timing: ControllerTiming,
+    h_s: f64,
+) -> Result<(TableIIRow, Vec<f64>, Vec<RateErrors>), ReproError> {
+    let (row, t, h) = run_case(name, cfg, timing, h_s)?;
+    Ok((with_nudge_spread(row, cfg, timing, h_s)?, t, h))
+}
+
+/// `row` with its [`TableIIRow::nudge_spread`], from the case that gave it.
+fn with_nudge_spread(
     mut row: TableIIRow,
     cfg: MuTipConfig,
     timing: ControllerTiming,
@@ -1197,16 +1209,11 @@ pub fn reproduce_damaren(
             "Table II {name} beta_t = {} (continuous)",
             cfg.beta_t
         ));
-        let (row, t, h) = run_case(name, *cfg, ControllerTiming::Continuous, STEP_S)?;
+        let (row, t, h) = run_case_with_spread(name, *cfg, ControllerTiming::Continuous, STEP_S)?;
         if i < 4 {
             fig.push((name.to_string(), t, h));
         }
-        table2.push(with_nudge_spread(
-            row,
-            *cfg,
-            ControllerTiming::Continuous,
-            STEP_S,
-        )?);
+        table2.push(row);
     }
     let mut table2_digital = Vec::new();
     for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
@@ -1215,8 +1222,8 @@ pub fn reproduce_damaren(
             cfg.beta_t
         ));
         let timing = ControllerTiming::Sampled { period_s: 1e-3 };
-        let (row, _, _) = run_case(name, *cfg, timing, SAMPLED_STEP_S)?;
-        table2_digital.push(with_nudge_spread(row, *cfg, timing, SAMPLED_STEP_S)?);
+        let (row, _, _) = run_case_with_spread(name, *cfg, timing, SAMPLED_STEP_S)?;
+        table2_digital.push(row);
     }
     let mut table2_inner = Vec::new();
     for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
@@ -1225,8 +1232,8 @@ pub fn reproduce_damaren(
             cfg.beta_t
         ));
         let timing = ControllerTiming::SampledInnerRate { period_s: 1e-3 };
-        let (row, _, _) = run_case(name, *cfg, timing, SAMPLED_STEP_S)?;
-        table2_inner.push(with_nudge_spread(row, *cfg, timing, SAMPLED_STEP_S)?);
+        let (row, _, _) = run_case_with_spread(name, *cfg, timing, SAMPLED_STEP_S)?;
+        table2_inner.push(row);
     }
     let mut table2_terminal_gains = Vec::new();
     for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
@@ -1238,13 +1245,8 @@ pub fn reproduce_damaren(
             gain_pose: GainPose::Terminal,
             ..*cfg
         };
-        let (row, _, _) = run_case(name, cfg, ControllerTiming::Continuous, STEP_S)?;
-        table2_terminal_gains.push(with_nudge_spread(
-            row,
-            cfg,
-            ControllerTiming::Continuous,
-            STEP_S,
-        )?);
+        let (row, _, _) = run_case_with_spread(name, cfg, ControllerTiming::Continuous, STEP_S)?;
+        table2_terminal_gains.push(row);
     }
     let mut table2_joint_loop = Vec::new();
     for (name, cfg) in cases.iter().filter(|(n, _)| n.starts_with("FB")) {
@@ -1257,8 +1259,8 @@ pub fn reproduce_damaren(
             ..*cfg
         };
         let timing = ControllerTiming::SampledInnerRate { period_s: 1e-3 };
-        let (row, _, _) = run_case(name, cfg, timing, SAMPLED_STEP_S)?;
-        table2_joint_loop.push(with_nudge_spread(row, cfg, timing, SAMPLED_STEP_S)?);
+        let (row, _, _) = run_case_with_spread(name, cfg, timing, SAMPLED_STEP_S)?;
+        table2_joint_loop.push(row);
     }
     progress("closed loop along the diagonal");
     let diagonal = diagonal_rows()?;
@@ -1581,9 +1583,9 @@ mod tests {
     #[test]
     fn nudge_spread_of_a_settled_loop_is_round_off_and_a_chaotic_row_says_so() {
         let cfg = MuTipConfig::fb23(1.0);
-        let (row, _, _) = run_case("FB(2,3)", cfg, ControllerTiming::Continuous, STEP_S).unwrap();
+        let (row, _, _) =
+            run_case_with_spread("FB(2,3)", cfg, ControllerTiming::Continuous, STEP_S).unwrap();
         assert!(row.stable, "{row}");
-        let row = with_nudge_spread(row, cfg, ControllerTiming::Continuous, STEP_S).unwrap();
         let spread = row.nudge_spread.unwrap();
         assert!(spread > 0.0 && spread < 1e-6, "{spread:e}");
         assert!(!row.to_string().contains("chaotic"), "{row}");
