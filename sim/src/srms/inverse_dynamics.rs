@@ -1,7 +1,7 @@
 //! Inverse dynamics `M(q) q'' + c(q, q')` without forming `M`: a forward pass of the motions and
 //! a backward pass of the inertial wrenches (checked against the mass matrix in `dynamics`).
 
-use nalgebra::{Matrix3, Matrix3x5, Matrix5, RowVector5, Vector3};
+use nalgebra::{Matrix3, Matrix3x5, RowVector5, Vector3};
 
 use super::coords::{VecQ, BOOM_OFFSET};
 use super::model::Srms;
@@ -112,7 +112,7 @@ impl Srms {
         let wx = w.cross_matrix();
         let l = al.cross_matrix() + wx * wx;
         let t = l * c + wx * coeffs(qd, 0.0) * 2.0 + coeffs(qdd, 0.0);
-        let g = Matrix5::from_fn(|r, k| ints.mass_ss[r][k]);
+        let g = &ints.mass_ss;
         // X = sum m_i a_i s_i^T (root-frame components).
         let x = a0 * g.row(0) + t * g;
         let f_b = x.column(0).into_owned();

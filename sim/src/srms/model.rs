@@ -2,7 +2,7 @@
 //! bodies' inertias and the constant stiffness and damping matrices.
 
 use crate::SimError;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Matrix5, Vector3};
 
 use super::coords::{MatQ, VecQ, BOOM_OFFSET, N_SECTIONS};
 use super::params::{LinkProps, SrmsParams};
@@ -35,7 +35,7 @@ pub(super) struct BoomData {
 #[derive(Clone, Copy, Debug, Default)]
 pub(super) struct BoomIntegrals {
     /// `sum m_i s_i s_i^T` (kg, kg m, kg m^2 by entry).
-    pub(super) mass_ss: [[f64; 5]; 5],
+    pub(super) mass_ss: Matrix5<f64>,
     /// `sum j_i`, `sum j_i sin(..)`, `sum j_i sin(..)^2` of the torsional inertia (kg m^2).
     pub(super) roll_kgm2: [f64; 3],
 }
@@ -48,7 +48,7 @@ impl BoomIntegrals {
             let s = [1.0, boom.x[i], ps, f1, f2];
             for a in 0..5 {
                 for b in 0..5 {
-                    out.mass_ss[a][b] += boom.m[i] * s[a] * s[b];
+                    out.mass_ss[(a, b)] += boom.m[i] * s[a] * s[b];
                 }
             }
             out.roll_kgm2[0] += boom.j[i];
